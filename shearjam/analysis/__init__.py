@@ -1,0 +1,1 @@
+"""shearjam.analysis (under construction)."""

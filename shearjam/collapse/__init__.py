@@ -1,0 +1,1 @@
+"""shearjam.collapse (under construction)."""

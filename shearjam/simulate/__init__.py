@@ -1,0 +1,1 @@
+"""shearjam.simulate (under construction)."""

@@ -1,0 +1,1 @@
+"""shearjam.sweep (under construction)."""
