@@ -1,0 +1,54 @@
+"""``shearjam run SCENE.toml --out DIR``: run one scene, resumably.
+
+Parameters may come from a scene file, from flags, or both (flags win)::
+
+    shearjam run scene.toml --out runs/phi0.84
+    shearjam run --n 512 --phi 0.84 --rate 1e-3 --production-strain 5 --out runs/x
+"""
+
+from dataclasses import fields
+
+from .scene import Scene, load_toml
+
+
+def add_arguments(parser):
+    """Add the options of ``shearjam run`` to ``parser``."""
+    parser.add_argument("scene", nargs="?", help="scene file (TOML); flags override its values")
+    parser.add_argument("--out", required=True, help="output folder (created; a rerun resumes)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_scene_flags(parser)
+
+
+def add_scene_flags(parser):
+    """One ``--flag`` per :class:`Scene` parameter (e.g. ``--production-strain``)."""
+    group = parser.add_argument_group("scene parameters (override the file)")
+    for f in fields(Scene):
+        flag = "--" + f.name.replace("_", "-")
+        if f.name == "observables":
+            group.add_argument(flag, dest=f"scene_{f.name}", metavar="LIST",
+                               help="comma-separated subset of msd,corr,stress,mobile")
+        else:
+            kind = f.type if f.type in (int, float) else float
+            group.add_argument(flag, dest=f"scene_{f.name}", type=kind, metavar=kind.__name__.upper())
+
+
+def scene_from_args(args):
+    """The scene described by ``args.scene`` (a TOML file) and the scene flags."""
+    data = dict(load_toml(args.scene)) if args.scene else {}
+    for f in fields(Scene):
+        value = getattr(args, f"scene_{f.name}", None)
+        if value is not None:
+            data[f.name] = value
+    return Scene.from_dict(data, source=args.scene or "command line")
+
+
+def run(args):
+    """Run the scene; return the exit status."""
+    from .runner import run_scene, check_stability
+    scene = scene_from_args(args)
+    check_stability(scene)
+    result = run_scene(scene, args.out, progress=not args.no_progress)
+    obs = result.get("observables", {})
+    summary = ", ".join(f"{k}={v:.4g}" for k, v in obs.items() if isinstance(v, float))
+    print(f"{scene.name}: {summary or 'done'} -> {args.out}")
+    return 0

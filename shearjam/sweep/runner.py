@@ -1,0 +1,291 @@
+"""Run one scene: packing, relaxation, warm-up, production with on-the-fly observables.
+
+:func:`run_scene` is resumable.  It writes into its folder
+
+``scene.toml``
+    the scene's parameters (written first; a sweep refuses to reuse a folder
+    holding a different scene);
+``checkpoint.pkl``
+    the driver's state (:meth:`OverdampedShear.state_dict`) plus the
+    accumulators, written atomically every ``checkpoint_strain``;
+``result.json``
+    written last: the one-row result with provenance (parameters, shearjam
+    version, seed, steps, wall time, strain) and the scalar observables;
+``msd.csv``, ``corr.csv``, ``stress.csv``, ``mobile.csv``, ``snapshot.npz``
+    the requested time series only.
+
+A ``kill -9`` at any moment loses at most the work since the last
+checkpoint; rerunning resumes from it.  The run is split into blocks of a fixed
+number of steps that depend only on the scene (never on wall time), so an
+interrupted and resumed run follows exactly the same sequence of driver calls
+as an uninterrupted one and gives the same numbers.
+"""
+
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from ..errors import InputError
+from .atomic import atomic_write_json, atomic_write_text, load_checkpoint, save_checkpoint
+from .scene import Scene
+
+__all__ = ["run_scene", "check_stability", "load_result"]
+
+CHECKPOINT_FILE = "checkpoint.pkl"
+RESULT_FILE = "result.json"
+SCENE_FILE = "scene.toml"
+_CHECKPOINT_FORMAT = 1
+
+
+def run_scene(scene, out_dir, progress=True):
+    """Run (or resume, or just read back) one scene.
+
+    Parameters
+    ----------
+    scene : Scene or str
+        The scene, or the path of its TOML file.
+    out_dir : str or os.PathLike
+        The scene's folder (created).  If it holds a finished result, that
+        result is returned without running anything.
+    progress : bool
+        Show a tqdm progress bar on stderr (strain done, steps/s, ETA).
+
+    Returns
+    -------
+    dict
+        The content of ``result.json``: ``scene`` (parameters), ``provenance``
+        and ``observables`` (scalars such as ``D_over_rate``, ``xi``,
+        ``pressure`` with their ``*_err``).
+    """
+    from .sweep import check_scene_folder  # sweep imports runner lazily; avoid a cycle
+
+    if not isinstance(scene, Scene):
+        scene = Scene.from_toml(scene)
+    out_dir = os.fspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    check_scene_folder(scene, out_dir)
+    done = load_result(out_dir)
+    if done is not None:
+        return done
+    if not os.path.exists(os.path.join(out_dir, SCENE_FILE)):
+        atomic_write_text(os.path.join(out_dir, SCENE_FILE), scene.to_toml())
+    check_stability(scene)
+
+    ckpt_path = os.path.join(out_dir, CHECKPOINT_FILE)
+    state = load_checkpoint(ckpt_path)
+    if state is not None and state.get("format") != _CHECKPOINT_FORMAT:
+        raise InputError(f"{ckpt_path} was written by another shearjam version; remove it to restart")
+    t_start = time.perf_counter()
+    if state is None:
+        state = _initial_state(scene)
+        save_checkpoint(ckpt_path, state)
+    resumed = state["phase_steps_done"] > 0 or state["phase"] != "warmup"
+    wall_before = state["wall_s"]
+    sim = _sim()
+    driver = sim.OverdampedShear.from_state_dict(state["driver"])
+    accumulators = state["accumulators"]
+
+    bar = _bar(progress, scene, state)
+    try:
+        for phase, phase_steps in (("warmup", scene.warmup_steps), ("production", scene.production_steps)):
+            if _PHASES.index(phase) < _PHASES.index(state["phase"]):
+                continue
+            if phase == "production" and accumulators is None:
+                accumulators = make_accumulators(scene)
+            if phase == "production":
+                for name, acc in accumulators.items():
+                    driver.observe(acc, scene.interval_steps(name))
+            while state["phase_steps_done"] < phase_steps:
+                block = min(_block_steps(scene), phase_steps - state["phase_steps_done"])
+                driver.run(block)
+                state["phase_steps_done"] += block
+                bar.update(block)
+                bar.set_postfix_str(f"strain {driver.strain:.3g}/{scene.warmup_strain + scene.production_strain:.3g}",
+                                    refresh=False)
+                if state["phase_steps_done"] % scene.checkpoint_steps == 0 or state["phase_steps_done"] == phase_steps:
+                    state.update(driver=driver.state_dict(), accumulators=accumulators,
+                                 wall_s=wall_before + time.perf_counter() - t_start)
+                    save_checkpoint(ckpt_path, state)
+            if phase == "warmup":
+                state.update(phase="production", phase_steps_done=0, driver=driver.state_dict(),
+                             wall_s=wall_before + time.perf_counter() - t_start)
+                save_checkpoint(ckpt_path, state)
+    finally:
+        bar.close()
+
+    wall = wall_before + time.perf_counter() - t_start
+    result = _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed)
+    # The result is safely on disk; the checkpoint is now only a cost.
+    try:
+        os.unlink(ckpt_path)
+    except FileNotFoundError:
+        pass
+    return result
+
+
+_PHASES = ("warmup", "production")
+
+
+def load_result(out_dir):
+    """The ``result.json`` of a finished scene folder, or ``None``."""
+    import json
+    path = os.path.join(os.fspath(out_dir), RESULT_FILE)
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def check_stability(scene):
+    """Reject a time step the simulator's stability check deems unstable for (k, alpha, eta, phi).
+
+    Raises
+    ------
+    InputError
+        Naming dt and a stable value.
+    """
+    sim = _sim()
+    check = getattr(sim, "check_time_step", None)
+    if check is None:
+        return
+    try:
+        check(dt=scene.dt, k=scene.k, alpha=scene.alpha, eta=scene.eta, phi=scene.phi)
+    except InputError:
+        raise
+    except Exception as exc:  # the simulator's own exception type: keep its message
+        raise InputError(f"dt={scene.dt} is unstable: {exc}") from None
+
+
+def _sim():
+    import shearjam.simulate as sim
+    return sim
+
+
+def _initial_state(scene):
+    """Random packing, rate-0 relaxation, and a fresh driver at the scene's rate."""
+    sim = _sim()
+    t0 = time.perf_counter()
+    atoms = sim.random_packing(scene.n, scene.phi, seed=scene.seed)
+    atoms.calc = sim.SoftDisks(k=scene.k, alpha=scene.alpha)
+    relax_steps = 0
+    fmax = float("nan")
+    if scene.relax_steps > 0:
+        relax = sim.OverdampedShear(atoms, 0.0, dt=scene.dt, eta=scene.eta)
+        chunk = 200
+        while relax_steps < scene.relax_steps:
+            n = min(chunk, scene.relax_steps - relax_steps)
+            relax.run(n)
+            relax_steps += n
+            fmax = float(np.abs(atoms.get_forces()[:, :2]).max()) if len(atoms) else 0.0
+            if fmax < scene.relax_force_tol:
+                break
+        atoms.info["shear_strain"] = 0.0
+    driver = sim.OverdampedShear(atoms, scene.rate, dt=scene.dt, eta=scene.eta)
+    return {"format": _CHECKPOINT_FORMAT, "scene": scene.to_dict(), "phase": "warmup",
+            "phase_steps_done": 0, "driver": driver.state_dict(), "accumulators": None,
+            "relax": {"steps": relax_steps, "max_force": fmax},
+            "wall_s": time.perf_counter() - t0}
+
+
+def _block_steps(scene):
+    """Steps per driver call: about half a second of work, a divisor of the checkpoint interval.
+
+    Depends only on the scene, never on wall time, so resumed and uninterrupted
+    runs make the same sequence of calls.
+    """
+    target = max(1, int(2.5e7 / scene.n))
+    ck = scene.checkpoint_steps
+    if target >= ck:
+        return ck
+    # the largest divisor of ck not above target keeps checkpoints on block edges
+    for b in range(target, 0, -1):
+        if ck % b == 0:
+            return b
+    return 1
+
+
+def make_accumulators(scene):
+    """The on-the-fly accumulators of the scene's observables, keyed by observable name."""
+    import shearjam.analysis as ana
+    accs = {}
+    window_max = min(scene.max_msd_strain, scene.production_strain)
+    if "msd" in scene.observables:
+        accs["msd"] = ana.TransverseMSD(rate=scene.rate, timestep=scene.dt * scene.interval_steps("msd"),
+                                        max_strain=window_max)
+    if "corr" in scene.observables:
+        accs["corr"] = ana.VelocityCorrelation()
+    if "stress" in scene.observables:
+        accs["stress"] = ana.FlowCurve()
+    if "mobile" in scene.observables:
+        accs["mobile"] = ana.MobileParticles(rate=scene.rate)
+    return accs
+
+
+def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
+    from .._version import __version__
+    from .atomic import atomic_write_csv
+    observables = {}
+    series_files = []
+    for name, acc in (accumulators or {}).items():
+        res = acc.result() if hasattr(acc, "result") else acc
+        for key in _SCALARS[name]:
+            value = getattr(res, key, None)
+            if value is not None:
+                observables[key] = float(value)
+        table = _series(name, res)
+        if table is not None:
+            fname = f"{name}.csv"
+            atomic_write_csv(os.path.join(out_dir, fname), table)
+            series_files.append(fname)
+    provenance = {
+        "shearjam_version": __version__, "python": sys.version.split()[0],
+        "host": platform.node(), "seed": scene.seed,
+        "steps": int(scene.total_steps), "warmup_steps": int(scene.warmup_steps),
+        "production_steps": int(scene.production_steps), "relax_steps": int(state["relax"]["steps"]),
+        "relax_max_force": state["relax"]["max_force"],
+        "strain": float(driver.strain), "wall_s": float(wall), "resumed": bool(resumed),
+        "series": series_files,
+    }
+    result = {"scene": scene.to_dict(), "provenance": provenance, "observables": observables}
+    atomic_write_json(os.path.join(out_dir, RESULT_FILE), result)
+    return result
+
+
+#: Scalars copied from each observable's result into the result row.
+_SCALARS = {
+    "msd": ("D_over_rate", "D_over_rate_err"),
+    "corr": ("xi", "xi_err"),
+    "stress": ("pressure", "pressure_err", "shear_stress", "shear_stress_err"),
+    "mobile": ("mobile_fraction",),
+}
+
+
+def _series(name, res):
+    for attr in ("to_frame", "table", "to_dataframe"):
+        fn = getattr(res, attr, None)
+        if callable(fn):
+            return fn()
+    return None
+
+
+class _NoBar:
+    def update(self, n):
+        pass
+
+    def set_postfix_str(self, *args, **kwargs):
+        pass
+
+    def close(self):
+        pass
+
+
+def _bar(progress, scene, state):
+    if not progress:
+        return _NoBar()
+    from tqdm.auto import tqdm
+    done = state["phase_steps_done"] + (scene.warmup_steps if state["phase"] == "production" else 0)
+    return tqdm(total=scene.total_steps, initial=done, desc=scene.name, unit="step", unit_scale=True,
+                file=sys.stderr, leave=False, smoothing=0.1)
