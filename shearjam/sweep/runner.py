@@ -32,7 +32,7 @@ from ..errors import InputError
 from .atomic import atomic_write_json, atomic_write_text, load_checkpoint, save_checkpoint
 from .scene import Scene
 
-__all__ = ["run_scene", "check_stability", "load_result"]
+__all__ = ["run_scene", "relaxed_packing", "check_stability", "load_result"]
 
 CHECKPOINT_FILE = "checkpoint.pkl"
 RESULT_FILE = "result.json"
@@ -164,30 +164,48 @@ def _sim():
     return sim
 
 
-def _initial_state(scene):
-    """Random packing, rate-0 relaxation, and a fresh driver at the scene's rate."""
+def relaxed_packing(scene):
+    """The scene's random packing, relaxed at rate 0.
+
+    Overdamped steepest descent (the driver at rate 0) until the largest
+    force is below ``relax_force_tol`` or ``relax_steps`` steps have run.
+
+    Returns
+    -------
+    atoms : ase.Atoms
+        With a :class:`SoftDisks` calculator attached and strain 0.
+    info : dict
+        ``steps`` run and the final ``max_force`` (k d0).
+    """
     sim = _sim()
-    t0 = time.perf_counter()
     atoms = sim.random_packing(scene.n, scene.phi, seed=scene.seed)
     atoms.calc = sim.SoftDisks(k=scene.k, alpha=scene.alpha)
-    relax_steps = 0
+    steps = 0
     fmax = float("nan")
     if scene.relax_steps > 0:
         relax = sim.OverdampedShear(atoms, 0.0, dt=scene.dt, eta=scene.eta)
-        chunk = 200
-        while relax_steps < scene.relax_steps:
-            n = min(chunk, scene.relax_steps - relax_steps)
+        while steps < scene.relax_steps:
+            n = min(_RELAX_CHUNK, scene.relax_steps - steps)
             relax.run(n)
-            relax_steps += n
-            fmax = float(np.abs(atoms.get_forces()[:, :2]).max()) if len(atoms) else 0.0
+            steps += n
+            fmax = float(np.abs(atoms.get_forces()[:, :2]).max())
             if fmax < scene.relax_force_tol:
                 break
-        atoms.info["shear_strain"] = 0.0
-    driver = sim.OverdampedShear(atoms, scene.rate, dt=scene.dt, eta=scene.eta)
+    atoms.info["shear_strain"] = 0.0
+    return atoms, {"steps": steps, "max_force": fmax}
+
+
+_RELAX_CHUNK = 500
+
+
+def _initial_state(scene):
+    """Relaxed packing and a fresh driver at the scene's rate, as a checkpoint state."""
+    t0 = time.perf_counter()
+    atoms, relax = relaxed_packing(scene)
+    driver = _sim().OverdampedShear(atoms, scene.rate, dt=scene.dt, eta=scene.eta)
     return {"format": _CHECKPOINT_FORMAT, "scene": scene.to_dict(), "phase": "warmup",
             "phase_steps_done": 0, "driver": driver.state_dict(), "accumulators": None,
-            "relax": {"steps": relax_steps, "max_force": fmax},
-            "wall_s": time.perf_counter() - t0}
+            "relax": relax, "wall_s": time.perf_counter() - t0}
 
 
 def _block_steps(scene):

@@ -1,0 +1,39 @@
+"""Run a small phi x rate sweep from Python and fit the pressure collapse.
+
+    python examples/run_small_sweep.py [--out small-sweep] [--quick]
+
+The sweep is resumable: run it again and finished scenes are reused.
+"""
+
+import argparse
+
+from shearjam.sweep import Sweep, run_sweep
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="small-sweep")
+    parser.add_argument("--quick", action="store_true", help="a tiny grid (seconds), used by the tests")
+    args = parser.parse_args()
+
+    if args.quick:
+        n, phis, rates, strain = 32, [0.80, 0.82, 0.86, 0.88], [1e-2, 1e-1], 2.0
+    else:
+        n, phis, rates, strain = 256, [0.80, 0.82, 0.83, 0.85, 0.86, 0.88], [1e-3, 1e-2, 1e-1], 10.0
+    sweep = Sweep(base={"n": n, "observables": ["stress"], "warmup_strain": 0.5,
+                        "stress_interval": 0.05, "relax_steps": 2000},
+                  phi=phis, rate=rates, seeds=[1], production_strain=strain)
+    table = run_sweep(sweep, args.out, workers=1, progress=not args.quick)
+    print(table[["phi", "rate", "pressure", "pressure_err", "shear_stress", "shear_stress_err"]]
+          .to_string(index=False))
+
+    from shearjam.collapse import fit_collapse
+    try:
+        fit = fit_collapse(table, "pressure", value_col="pressure", error_col="pressure_err", seed=0)
+        print(fit.report())
+    except ValueError as exc:  # a tiny grid may not constrain the fit
+        print(f"pressure collapse not fitted: {exc}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""``shearjam export-lammps SCENE.toml --out DIR``: a LAMMPS deck that runs the scene.
+
+Writes the scene's relaxed packing as a LAMMPS data file and an input deck
+(harmonic contacts, noise-free overdamped drift, ``fix deform`` shear) for
+systems that outgrow one machine; the dump it writes is read back by
+``shearjam analyze``.
+"""
+
+from .cli_run import add_scene_flags, scene_from_args
+
+
+def add_arguments(parser):
+    """Add the options of ``shearjam export-lammps`` to ``parser``."""
+    parser.add_argument("scene", nargs="?", help="scene file (TOML); flags override its values")
+    parser.add_argument("--out", required=True, help="folder for the LAMMPS input and data file")
+    parser.add_argument("--dump-every", type=int, default=None,
+                        help="steps between dump frames (default: the scene's msd_interval in steps)")
+    add_scene_flags(parser)
+
+
+def export_scene(scene, out_dir, dump_every=None):
+    """Relax the scene's packing and write the LAMMPS deck that runs warm-up plus production.
+
+    Returns the :class:`~shearjam.simulate.lammps_deck.LammpsDeck` of
+    :func:`shearjam.simulate.lammps_deck.export_scene_deck` (the paths written).
+    """
+    from ..simulate.lammps_deck import export_scene_deck
+    from .runner import check_stability, relaxed_packing
+    check_stability(scene)
+    atoms, _ = relaxed_packing(scene)
+    if dump_every is None:
+        dump_every = scene.interval_steps("msd")
+    if dump_every < 1:
+        raise ValueError(f"--dump-every must be >= 1, got {dump_every}")
+    return export_scene_deck(atoms, out_dir, rate=scene.rate, dt=scene.dt, k=scene.k, eta=scene.eta,
+                             alpha=scene.alpha, steps=scene.total_steps, dump_every=dump_every)
+
+
+def run(args):
+    """Write the deck; return the exit status."""
+    scene = scene_from_args(args)
+    deck = export_scene(scene, args.out, args.dump_every)
+    print(f"LAMMPS deck for {scene.name} ({scene.total_steps} steps) -> {args.out}")
+    for name in ("input", "data", "dump"):
+        path = getattr(deck, name, None)
+        if path:
+            print(f"  {name}: {path}")
+    print(f"run it with: cd {args.out} && lmp -in {getattr(deck, 'input', 'in.shearjam')}")
+    return 0

@@ -1,0 +1,197 @@
+"""The main job: a small real sweep, the collapse fits and every figure of the paper.
+
+:func:`run_demo` runs the sweep below (resumably, through :func:`run_sweep`),
+fits the scaling collapses of D/rate, xi, p and sigma, fits the relation
+D/rate ~ xi, prints the fitted parameters beside the paper's and writes the
+figures, ``fits.json`` and ``summary.txt`` into the output folder.
+
+Cost model (``shearjam sweep --estimate``): steps = strain / (rate dt);
+at about 20 ns per particle-step, N = 512 at rate 1e-4 is 1e5 steps (about 1 s)
+per unit strain, so the lowest rates get the least strain.
+"""
+
+import json
+import os
+import sys
+import time
+import tomllib
+
+from .atomic import atomic_write_json, atomic_write_text
+from .sweep import Sweep, run_sweep
+
+__all__ = ["run_demo", "DEMO_SWEEP", "QUICK_SWEEP"]
+
+#: The demo's sweep file (written to ``OUT/sweep/sweep.toml``).
+DEMO_SWEEP = """\
+# shearjam demo: N = 512 bidisperse disks, 8 packing fractions around phi_J = 0.8433,
+# 7 rates from 1e-4 to 1e-1.  Cost: steps = strain / (rate dt).
+[scene]
+n = 512
+dt = 0.1
+warmup_strain = 1.0
+observables = ["msd", "corr", "stress", "mobile"]
+msd_interval = 0.02
+corr_interval = 0.1
+stress_interval = 0.02
+mobile_interval = 0.5
+checkpoint_strain = 1.0
+
+[grid]
+phi = [0.80, 0.82, 0.83, 0.84, 0.85, 0.86, 0.88, 0.90]
+rate = [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1]
+seed = [1]
+
+[production_strain]
+default = 30.0
+"1e-4" = 5.0
+"3e-4" = 10.0
+"1e-3" = 20.0
+"""
+
+#: A tiny version for tests (< 60 s): N = 64, three rates.
+QUICK_SWEEP = """\
+# shearjam demo --quick: a tiny sweep that exercises every step of the demo.
+[scene]
+n = 64
+dt = 0.1
+warmup_strain = 0.5
+observables = ["msd", "corr", "stress", "mobile"]
+msd_interval = 0.02
+corr_interval = 0.1
+stress_interval = 0.02
+mobile_interval = 0.5
+checkpoint_strain = 2.0
+relax_steps = 2000
+
+[grid]
+phi = [0.80, 0.82, 0.86, 0.88]
+rate = [1e-2, 3e-2, 1e-1]
+seed = [1]
+
+[production_strain]
+default = 4.0
+"""
+
+#: Observable -> (collapse form, value column, error column, paper parameter names, rate_max).
+#: As in the paper, the highest rate (0.1) is left out of the D and xi collapses.
+COLLAPSES = {
+    "diffusion": ("diffusion", "D_over_rate", "D_over_rate_err", {"nu": "nu", "lambda": "lambda"}, 0.05),
+    "length": ("length", "xi", "xi_err", {"nu": "nu", "lambda": "lambda"}, 0.05),
+    "pressure": ("pressure", "pressure", "pressure_err", {"kappa": "kappa_p", "mu": "mu_p"}, None),
+    "stress": ("stress", "shear_stress", "shear_stress_err", {"kappa": "kappa_sigma", "mu": "mu_sigma"}, None),
+}
+
+
+def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, seed=0, stream=None):
+    """Run the demo; return a dict with the fits, the D-xi slope and the paths written.
+
+    Parameters
+    ----------
+    out_dir : str
+        Output folder: ``sweep/`` (the scenes, ``results.csv``), ``figures/``,
+        ``fits.json``, ``summary.txt``.  A rerun reuses finished scenes.
+    quick : bool
+        Run :data:`QUICK_SWEEP` instead of :data:`DEMO_SWEEP`.
+    workers : int, optional
+        Parallel scenes (default: min(2, number of CPUs)).
+    progress : bool
+        Progress bar on stderr.
+    seed : int
+        Seed of the collapse fits' global search.
+    stream : file, optional
+        Where the report is printed (default stdout).
+    """
+    from .figures import PAPER, aggregate_seeds, fit_diffusion_vs_xi, write_figures
+    stream = stream or sys.stdout
+    t0 = time.perf_counter()
+    text = QUICK_SWEEP if quick else DEMO_SWEEP
+    sweep_dir = os.path.join(out_dir, "sweep")
+    os.makedirs(sweep_dir, exist_ok=True)
+    atomic_write_text(os.path.join(sweep_dir, "sweep.toml"), text)
+    sweep = Sweep.from_dict(tomllib.loads(text), source="demo sweep")
+    if workers is None:
+        workers = max(1, min(2, os.cpu_count() or 1))
+    scenes = sweep.scenes()
+    print(f"shearjam demo: {len(scenes)} scenes (N={scenes[0].n}, {len(sweep.phi)} phi x "
+          f"{len(sweep.rate)} rates) on {workers} worker(s) -> {out_dir}", file=stream, flush=True)
+    table = run_sweep(sweep, sweep_dir, workers=workers, progress=progress)
+    t_sweep = time.perf_counter() - t0
+
+    agg = aggregate_seeds(table)
+    fits, fit_dicts, errors = {}, {}, {}
+    for obs, (form, value, err, _names, rate_max) in COLLAPSES.items():
+        try:
+            fits[obs] = fit_collapse_table(agg, form, value, err, rate_max=rate_max, seed=seed)
+            fit_dicts[obs] = fits[obs].to_dict()
+        except Exception as exc:  # a failed fit is reported, the other figures are still drawn
+            fits[obs] = None
+            errors[obs] = f"{type(exc).__name__}: {exc}"
+    try:
+        slope = fit_diffusion_vs_xi(agg, rate_max=0.05)
+    except ValueError as exc:
+        slope, errors["D_vs_xi"] = None, str(exc)
+    figures = write_figures(sweep_dir, os.path.join(out_dir, "figures"), table=table, fits=fits, slope=slope)
+
+    lines = comparison_lines(fits, PAPER)
+    if slope is not None:
+        lines.append("")
+        lines.append("D/rate against xi (rate <= 0.05), log-log fit D/rate = A xi^s:")
+        lines.append(f"  slope s = {slope['slope']:.3f} +- {slope['slope_err']:.3f}   (paper: 1, D ~ d0 xi rate)")
+        lines.append(f"  with s = 1: D/rate = c xi, c = {slope['c']:.4g} +- {slope['c_err']:.2g} d0"
+                     f"   ({slope['n_points']} points, chi2_red of the power law {slope['chi2_red']:.2g})")
+    for obs, msg in errors.items():
+        lines.append(f"fit of {obs} failed: {msg}")
+    wall = time.perf_counter() - t0
+    lines.append("")
+    lines.append(f"{len(table)} scenes; sweep {t_sweep:.0f} s, total {wall:.0f} s wall; figures in "
+                 f"{os.path.join(out_dir, 'figures')}")
+    report = "\n".join(lines)
+    print(report, file=stream, flush=True)
+    summary = {"fits": fit_dicts, "fit_errors": errors, "D_vs_xi": slope, "paper": PAPER,
+               "wall_s": wall, "sweep_wall_s": t_sweep, "n_scenes": int(len(table)), "quick": quick,
+               "figures": [os.path.basename(f) for f in figures]}
+    atomic_write_json(os.path.join(out_dir, "fits.json"), summary)
+    atomic_write_text(os.path.join(out_dir, "summary.txt"), report + "\n")
+    return {"fits": fits, "slope": slope, "figures": figures, "errors": errors, "wall_s": wall,
+            "table": table}
+
+
+def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0):
+    """Fit one collapse to an aggregated sweep table (thin wrapper of :func:`shearjam.collapse.fit_collapse`)."""
+    from ..collapse import fit_collapse
+    cols = ["phi", "rate", value_col] + ([error_col] if error_col in table else [])
+    data = table[cols].dropna()
+    data = data[data[value_col] > 0]
+    return fit_collapse(data, form, value_col=value_col,
+                        error_col=error_col if error_col in data else None,
+                        rate_max=rate_max, seed=seed)
+
+
+def _param(fit, name):
+    """(value, stderr) of a fitted parameter from a CollapseResult."""
+    d = fit.to_dict()
+    params = d.get("params", d.get("parameters", d))
+    p = params.get(name)
+    if p is None:
+        return None, None
+    if isinstance(p, dict):
+        return p.get("value"), p.get("stderr")
+    return float(p), None
+
+
+def comparison_lines(fits, paper):
+    """Table lines: each fitted parameter with its error beside the paper's value."""
+    lines = ["collapse fits (ours +- 1 s.e.)            paper",
+             "----------------------------------------------"]
+    for obs, (form, _v, _e, names, _rmax) in COLLAPSES.items():
+        fit = fits.get(obs)
+        if fit is None:
+            lines.append(f"{obs:10s}  (no fit)")
+            continue
+        for ours, theirs in [("phi_J", "phi_J")] + list(names.items()):
+            value, err = _param(fit, ours)
+            if value is None:
+                continue
+            err_text = f"{err:.2g}" if err is not None and err == err else "?"
+            lines.append(f"{obs:10s} {theirs:12s} {value:8.4f} +- {err_text:8s}  {paper[theirs]:.4g}")
+    return lines

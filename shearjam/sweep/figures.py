@@ -1,0 +1,387 @@
+"""The paper's figures, drawn from a sweep's output folder.
+
+Every function takes the sweep folder (``results.csv`` plus each scene's
+``msd.csv``, ``corr.csv``, ``stress.csv``, ``snapshot.npz``) and returns a
+matplotlib Figure; :func:`write_figures` draws them all into a folder.
+
+=====================  =====================================================
+file                   paper figure
+=====================  =====================================================
+``snapshots.png``      Fig. 1: mobile (filled) and immobile (open) disks
+``msd.png``            Fig. 2: transverse MSD vs strain, (a) by phi (b) by rate
+``diffusion.png``      Fig. 3: (a) D/rate vs rate, (b) its scaling collapse
+``correlation.png``    Fig. 4: C(x)/C(0), (a) by phi (b) by rate
+``xi.png``             Fig. 5: (a) xi collapse, (b) D/rate vs xi with the fitted slope
+``flow_curves.png``    Fig. 6: p and sigma vs rate
+``flow_collapse.png``  Fig. 7: collapses of p and sigma
+=====================  =====================================================
+"""
+
+import os
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["write_figures", "aggregate_seeds", "fit_diffusion_vs_xi", "PAPER"]
+
+#: The paper's values (N = 8192), printed beside our fits.
+PAPER = {"phi_J": 0.8433, "nu": 1.0, "lambda": 4.0, "kappa_p": 1.1, "mu_p": 3.5,
+         "kappa_sigma": 1.2, "mu_sigma": 3.3}
+
+_VALUE_ERR = [("D_over_rate", "D_over_rate_err"), ("xi", "xi_err"),
+              ("pressure", "pressure_err"), ("shear_stress", "shear_stress_err")]
+
+
+def _plt():
+    import matplotlib
+    if not os.environ.get("DISPLAY"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def aggregate_seeds(table):
+    """One row per (phi, rate): the mean over seeds, errors combined.
+
+    The error of the mean of m independent seeds is
+    ``sqrt(sum err_i^2) / m``, or the standard error of the seeds' scatter
+    when that is larger (so that the errors of badly converged runs are not
+    trusted blindly).
+    """
+    rows = []
+    for (phi, rate), group in table.groupby(["phi", "rate"], sort=True):
+        row = {"phi": phi, "rate": rate, "n_seeds": len(group)}
+        m = len(group)
+        for value, err in _VALUE_ERR:
+            if value not in group:
+                continue
+            v = group[value].to_numpy(float)
+            row[value] = float(np.mean(v))
+            if err in group:
+                e = group[err].to_numpy(float)
+                combined = np.sqrt(np.sum(e ** 2)) / m
+                scatter = np.std(v, ddof=1) / np.sqrt(m) if m > 1 else 0.0
+                row[err] = float(max(combined, scatter))
+        if "mobile_fraction" in group:
+            row["mobile_fraction"] = float(group["mobile_fraction"].mean())
+        if "L" in group:
+            row["L"] = float(group["L"].iloc[0])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def fit_diffusion_vs_xi(table, rate_max=None):
+    """Fit the paper's central relation D/rate ~ xi (in units of d0).
+
+    Two fits in log-log coordinates, weighted by the effective variance
+    ``(dlnD)^2 + s^2 (dln xi)^2``:
+
+    * the power law ``D/rate = A xi^s`` (``slope`` = s, expected 1);
+    * the linear relation ``D/rate = c xi`` with s fixed at 1 (``c`` = D/(rate xi)).
+
+    Returns
+    -------
+    dict
+        ``slope``, ``slope_err``, ``log_prefactor``, ``c``, ``c_err``,
+        ``n_points``, ``chi2_red``.  Errors are scaled by sqrt(chi2_red)
+        when chi2_red > 1 (scatter beyond the error bars).
+    """
+    t = table.dropna(subset=["D_over_rate", "xi"])
+    if rate_max is not None:
+        t = t[t.rate <= rate_max]
+    t = t[(t.D_over_rate > 0) & (t.xi > 0)]
+    if len(t) < 3:
+        raise ValueError(f"need at least 3 points with D/rate > 0 and xi > 0, got {len(t)}")
+    x = np.log(t.xi.to_numpy(float))
+    y = np.log(t.D_over_rate.to_numpy(float))
+    ex = (t.xi_err / t.xi).to_numpy(float) if "xi_err" in t else np.zeros_like(x)
+    ey = (t.D_over_rate_err / t.D_over_rate).to_numpy(float) if "D_over_rate_err" in t else np.zeros_like(y)
+    ex = np.nan_to_num(ex, nan=0.0)
+    ey = np.nan_to_num(ey, nan=0.0)
+    floor = 1e-3  # a zero error bar must not take all the weight
+    slope = 1.0
+    for _ in range(20):  # effective-variance iteration (slope enters the weights)
+        w = 1.0 / (ey ** 2 + slope ** 2 * ex ** 2 + floor ** 2)
+        A = np.vstack([np.ones_like(x), x]).T
+        cov = np.linalg.inv(A.T @ (A * w[:, None]))
+        coef = cov @ (A.T @ (w * y))
+        if abs(coef[1] - slope) < 1e-12:
+            break
+        slope = coef[1]
+    resid = y - A @ coef
+    dof = max(1, len(x) - 2)
+    chi2_red = float(np.sum(w * resid ** 2) / dof)
+    scale = max(1.0, chi2_red)
+    w1 = 1.0 / (ey ** 2 + ex ** 2 + floor ** 2)
+    lnc = float(np.sum(w1 * (y - x)) / np.sum(w1))
+    lnc_err = float(np.sqrt(1.0 / np.sum(w1)))
+    chi2_c = float(np.sum(w1 * (y - x - lnc) ** 2) / max(1, len(x) - 1))
+    lnc_err *= np.sqrt(max(1.0, chi2_c))
+    return {"slope": float(coef[1]), "slope_err": float(np.sqrt(cov[1, 1] * scale)),
+            "log_prefactor": float(coef[0]), "c": float(np.exp(lnc)),
+            "c_err": float(np.exp(lnc) * lnc_err), "n_points": int(len(x)), "chi2_red": chi2_red}
+
+
+# ----------------------------------------------------------------------------- helpers
+def _scene_folder(sweep_dir, row):
+    from .scene import Scene
+    return os.path.join(sweep_dir, f"phi{row.phi:.4f}_rate{row.rate:.2e}_seed{int(row.seed)}")
+
+
+def _read_series(sweep_dir, row, name):
+    path = os.path.join(_scene_folder(sweep_dir, row), name)
+    if not os.path.exists(path):
+        return None
+    if name.endswith(".npz"):
+        return dict(np.load(path))
+    return pd.read_csv(path)
+
+
+def _colors(values, cmap="viridis"):
+    plt = _plt()
+    values = sorted(set(values))
+    cm = plt.get_cmap(cmap)
+    n = max(1, len(values) - 1)
+    return {v: cm(i / n) for i, v in enumerate(values)}
+
+
+def _nearest(values, target):
+    values = np.asarray(sorted(set(values)))
+    return float(values[np.argmin(np.abs(values - target))])
+
+
+def _one_seed(table):
+    # series plots use one scene per (phi, rate): the smallest seed
+    return table.sort_values("seed").drop_duplicates(["phi", "rate"])
+
+
+# ----------------------------------------------------------------------------- figures
+def snapshots_figure(sweep_dir, table, phis=(0.80, 0.84, 0.85, 0.90)):
+    """Fig. 1: mobile (filled) and immobile (open) disks at the lowest rate, four phi."""
+    plt = _plt()
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle
+    t = _one_seed(table)
+    rate = t.rate.min()
+    at_rate = t[t.rate == rate]
+    chosen = []
+    for target in phis:
+        phi = _nearest(at_rate.phi, target)
+        if phi not in chosen:
+            chosen.append(phi)
+    fig, axes = plt.subplots(1, len(chosen), figsize=(3.2 * len(chosen), 3.4), squeeze=False)
+    for ax, phi, label in zip(axes[0], chosen, "abcdefgh"):
+        row = at_rate[at_rate.phi == phi].iloc[0]
+        snap = _read_series(sweep_dir, row, "snapshot.npz")
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"({label}) phi = {phi:.3f}", fontsize=9)
+        if snap is None:
+            ax.text(0.5, 0.5, "no snapshot\n(observable 'mobile' off)", ha="center", va="center",
+                    transform=ax.transAxes)
+            continue
+        pos, radii, mobile = snap["positions"], snap["radii"], snap["mobile"].astype(bool)
+        lx, ly, xy = snap["box"]
+        # draw in the sheared cell's fractional-x frame so the box is a square
+        frac_x = (pos[:, 0] - xy * pos[:, 1] / ly) % lx
+        filled = [Circle((x, y), r) for x, y, r, m in zip(frac_x, pos[:, 1], radii, mobile) if m]
+        empty = [Circle((x, y), r) for x, y, r, m in zip(frac_x, pos[:, 1], radii, mobile) if not m]
+        ax.add_collection(PatchCollection(empty, facecolor="none", edgecolor="0.4", linewidth=0.4))
+        ax.add_collection(PatchCollection(filled, facecolor="tab:red", edgecolor="k", linewidth=0.3))
+        ax.set_xlim(0, lx)
+        ax.set_ylim(0, ly)
+        if label == "a":
+            for y0, sign in ((ly * 1.04, 1), (-ly * 0.04, -1)):
+                ax.annotate("", xy=(lx * (0.5 + 0.25 * sign), y0), xytext=(lx * (0.5 - 0.25 * sign), y0),
+                            arrowprops=dict(arrowstyle="->", lw=1.2), annotation_clip=False)
+        ax.set_xlabel(f"mobile fraction {mobile.mean():.2f}", fontsize=8)
+    fig.suptitle(f"mobile particles: |v - u| > 10 d0 rate, rate = {rate:g}", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _series_panels(sweep_dir, table, fname, xcol, ycol, xlabel, ylabel, logx, logy, phi_fixed=0.84,
+                   guide=None):
+    plt = _plt()
+    t = _one_seed(table)
+    rate0 = t.rate.min()
+    phi0 = _nearest(t.phi, phi_fixed)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    colors = _colors(t.phi)
+    for _, row in t[t.rate == rate0].sort_values("phi").iterrows():
+        s = _read_series(sweep_dir, row, fname)
+        if s is not None:
+            ax1.plot(s[xcol], s[ycol], "-", color=colors[row.phi], label=f"{row.phi:.3f}")
+    rcolors = _colors(np.log10(t.rate), "plasma")
+    for _, row in t[t.phi == phi0].sort_values("rate").iterrows():
+        s = _read_series(sweep_dir, row, fname)
+        if s is not None:
+            ax2.plot(s[xcol], s[ycol], "-", color=rcolors[np.log10(row.rate)], label=f"{row.rate:g}")
+    for ax, title in ((ax1, f"(a) rate = {rate0:g}"), (ax2, f"(b) phi = {phi0:.3f}")):
+        if logx:
+            ax.set_xscale("log")
+        if logy:
+            ax.set_yscale("log")
+        if guide is not None:
+            guide(ax)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=6, ncol=2, title="phi" if ax is ax1 else "rate", title_fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def msd_figure(sweep_dir, table):
+    """Fig. 2: transverse MSD against strain gamma = rate tau, (a) by phi, (b) by rate."""
+    def guide(ax):
+        g = np.logspace(0, 2, 10)
+        lo = ax.get_ylim()[0] if ax.lines else 1e-2
+        ax.plot(g, g * 0.1, "k--", lw=0.8, label="~ gamma")
+    return _series_panels(sweep_dir, table, "msd.csv", "strain", "msd", "strain gamma",
+                          "transverse MSD Delta^2 (d0^2)", True, True, guide=guide)
+
+
+def correlation_figure(sweep_dir, table):
+    """Fig. 4: normalised velocity correlation C(x)/C(0), (a) by phi, (b) by rate."""
+    def guide(ax):
+        ax.axhline(0, color="0.6", lw=0.6)
+    fig = _series_panels(sweep_dir, table, "corr.csv", "x", "C_over_C0", "x (d0)", "C(x)/C(0)",
+                         False, False, guide=guide)
+    return fig
+
+
+def _collapse_panel(ax, fit, title):
+    if fit is None:
+        ax.text(0.5, 0.5, "collapse fit failed\n(see the printed report)", ha="center", va="center",
+                transform=ax.transAxes)
+    else:
+        fit.plot(ax)
+    ax.set_title(title, fontsize=9)
+
+
+def diffusion_figure(sweep_dir, table, fit=None):
+    """Fig. 3: (a) D/rate against rate by phi, (b) the collapse |dphi|^nu D/rate vs rate/|dphi|^lambda."""
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    _by_phi(ax1, table, "D_over_rate", "D_over_rate_err")
+    ax1.set_ylabel("D / rate (d0^2)")
+    ax1.set_title("(a) diffusivity over rate", fontsize=9)
+    _collapse_panel(ax2, fit, "(b) collapse of D/rate")
+    fig.tight_layout()
+    return fig
+
+
+def _by_phi(ax, table, value, err):
+    colors = _colors(table.phi)
+    for phi, g in table.groupby("phi"):
+        g = g.sort_values("rate")
+        ax.errorbar(g.rate, g[value], yerr=g[err] if err in g else None, fmt="o-", ms=3, lw=0.8,
+                    color=colors[phi], label=f"{phi:.3f}", capsize=1.5)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("rate (1/t0)")
+    ax.legend(fontsize=6, ncol=2, title="phi", title_fontsize=7)
+
+
+def xi_figure(sweep_dir, table, fit=None, slope=None):
+    """Fig. 5: (a) xi collapse, (b) D/rate against xi with the fitted relation."""
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    _collapse_panel(ax1, fit, "(a) collapse of xi")
+    colors = _colors(table.phi)
+    for phi, g in table.groupby("phi"):
+        ax2.errorbar(g.xi, g.D_over_rate, xerr=g.get("xi_err"), yerr=g.get("D_over_rate_err"), fmt="o",
+                     ms=3, color=colors[phi], label=f"{phi:.3f}", capsize=1.5)
+    ax2.set_xscale("log")
+    ax2.set_yscale("log")
+    ax2.set_xlabel("xi (d0)")
+    ax2.set_ylabel("D / rate (d0^2)")
+    if slope is not None:
+        xs = np.logspace(np.log10(table.xi.min()), np.log10(table.xi.max()), 20)
+        ax2.plot(xs, slope["c"] * xs, "k:", label=f"D/rate = {slope['c']:.3g} xi")
+        ax2.plot(xs, np.exp(slope["log_prefactor"]) * xs ** slope["slope"], "k-", lw=0.8,
+                 label=f"fit: slope {slope['slope']:.2f} +- {slope['slope_err']:.2f}")
+    if "L" in table:
+        ax2.axvspan(table.L.max() / 2, ax2.get_xlim()[1], color="0.9", zorder=0)
+    ax2.legend(fontsize=6, ncol=2)
+    ax2.set_title("(b) D/rate against xi", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def flow_curves_figure(sweep_dir, table):
+    """Fig. 6: flow curves, (a) pressure and (b) shear stress against rate."""
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    _by_phi(ax1, table, "pressure", "pressure_err")
+    _by_phi(ax2, table, "shear_stress", "shear_stress_err")
+    ax1.set_ylabel("pressure p (k/d0)")
+    ax2.set_ylabel("shear stress sigma (k/d0)")
+    for ax in (ax1, ax2):
+        r = np.logspace(np.log10(table.rate.min()), np.log10(table.rate.max()), 5)
+        low = table[table.phi == table.phi.min()].sort_values("rate")
+        col = "pressure" if ax is ax1 else "shear_stress"
+        if len(low):
+            ax.plot(r, low[col].iloc[0] * r / low.rate.iloc[0], "k:", lw=0.8, label="~ rate")
+    ax1.set_title("(a) pressure", fontsize=9)
+    ax2.set_title("(b) shear stress", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def flow_collapse_figure(sweep_dir, table, fit_p=None, fit_s=None):
+    """Fig. 7: collapses of (a) the pressure and (b) the shear stress."""
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    _collapse_panel(ax1, fit_p, "(a) collapse of p")
+    _collapse_panel(ax2, fit_s, "(b) collapse of sigma")
+    fig.tight_layout()
+    return fig
+
+
+def write_figures(sweep_dir, fig_dir, table=None, fits=None, slope=None, dpi=130):
+    """Draw every figure of the paper into ``fig_dir``; return the paths written.
+
+    Parameters
+    ----------
+    sweep_dir : str
+        The sweep's output folder.
+    fig_dir : str
+        Where the PNG files go (created).
+    table : pandas.DataFrame, optional
+        The per-scene table (default: ``sweep_dir/results.csv``).
+    fits : dict, optional
+        ``{"diffusion": CollapseResult, "length": ..., "pressure": ..., "stress": ...}``.
+    slope : dict, optional
+        The result of :func:`fit_diffusion_vs_xi`.
+    """
+    from .atomic import atomic_write_bytes
+    import io
+    plt = _plt()
+    if table is None:
+        table = pd.read_csv(os.path.join(sweep_dir, "results.csv"))
+    fits = fits or {}
+    agg = aggregate_seeds(table)
+    os.makedirs(fig_dir, exist_ok=True)
+    jobs = {
+        "snapshots.png": lambda: snapshots_figure(sweep_dir, table),
+        "msd.png": lambda: msd_figure(sweep_dir, table),
+        "diffusion.png": lambda: diffusion_figure(sweep_dir, agg, fits.get("diffusion")),
+        "correlation.png": lambda: correlation_figure(sweep_dir, table),
+        "xi.png": lambda: xi_figure(sweep_dir, agg, fits.get("length"), slope),
+        "flow_curves.png": lambda: flow_curves_figure(sweep_dir, agg),
+        "flow_collapse.png": lambda: flow_collapse_figure(sweep_dir, agg, fits.get("pressure"),
+                                                          fits.get("stress")),
+    }
+    written = []
+    for name, make in jobs.items():
+        fig = make()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=dpi)
+        plt.close(fig)
+        path = os.path.join(fig_dir, name)
+        atomic_write_bytes(path, buf.getvalue())
+        written.append(path)
+    return written
