@@ -1,0 +1,109 @@
+"""Calibration study of shearjam.collapse error bars.
+
+For each configuration, the same ragged phi x rate grid gets many independent
+noise draws; each draw is fitted (seeded), and the reported errors are
+compared with the actual scatter of the estimates around the truth:
+
+- ratio  = mean reported stderr / standard deviation of the estimates
+           (1 = calibrated; the issue asks for agreement within 30 %),
+- cover2 = fraction of draws whose +-2 stderr interval contains the truth
+           (about 0.95 expected),
+- bias   = (mean estimate - truth) / standard deviation of the estimates.
+
+Both the curvature errors and (with --bootstrap N) the parametric-bootstrap
+errors are checked.  Prints a markdown table, then a JSON object as the last
+line of stdout.
+
+    python benchmarks/calibrate_collapse.py            # 40 draws per configuration
+    python benchmarks/calibrate_collapse.py --draws 30 --bootstrap 100
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from shearjam.collapse import fit_collapse, synthetic_table
+
+#: name -> (observable, n_points, relative noise, fixed exponents?)
+CONFIGS = {
+    "diffusion-400-3%": ("diffusion", 400, 0.03, False),
+    "pressure-400-3%": ("pressure", 400, 0.03, False),
+    "length-130-5%": ("length", 130, 0.05, False),
+    "stress-130-1%": ("stress", 130, 0.01, False),
+    "diffusion-130-3%-fixed-exponents": ("diffusion", 130, 0.03, True),
+}
+
+
+def run_config(name, draws, bootstrap, grid_seed=11):
+    observable, n_points, noise, fixed = CONFIGS[name]
+    truth = synthetic_table(observable, n_points=n_points, noise=noise, seed=grid_seed).attrs["truth"]
+    fix = {k: v for k, v in truth.items() if k != "phi_J"} if fixed else None
+    est, err, berr, redchi, t0 = [], [], [], [], time.perf_counter()
+    for draw in range(draws):
+        df = synthetic_table(observable, n_points=n_points, noise=noise, seed=grid_seed,
+                             noise_seed=1000 + draw)
+        res = fit_collapse(df, observable, error_col="value_err", fix=fix, seed=draw,
+                           bootstrap=bootstrap)
+        names = [k for k in res.values if res.vary[k]]
+        est.append([res.values[k] for k in names])
+        err.append([res.stderr[k] for k in names])
+        if bootstrap:
+            berr.append([res.stderr_bootstrap[k] for k in names])
+        redchi.append(res.quality["redchi"])
+    seconds = time.perf_counter() - t0
+    est, err = np.array(est), np.array(err)
+    rows = {}
+    for j, k in enumerate(names):
+        scatter = est[:, j].std(ddof=1)
+        row = {"truth": truth[k], "mean": est[:, j].mean(), "scatter": scatter,
+               "mean_stderr": err[:, j].mean(), "ratio": err[:, j].mean() / scatter,
+               "cover2": float(np.mean(np.abs(est[:, j] - truth[k]) <= 2 * err[:, j])),
+               "cover1": float(np.mean(np.abs(est[:, j] - truth[k]) <= err[:, j])),
+               "bias_over_scatter": (est[:, j].mean() - truth[k]) / scatter,
+               "rms_error": float(np.sqrt(np.mean((est[:, j] - truth[k]) ** 2)))}
+        if bootstrap:
+            b = np.array(berr)[:, j]
+            row.update(boot_ratio=b.mean() / scatter,
+                       boot_cover2=float(np.mean(np.abs(est[:, j] - truth[k]) <= 2 * b)))
+        rows[k] = row
+    return {"observable": observable, "n_points": n_points, "noise": noise, "fixed_exponents": fixed,
+            "draws": draws, "bootstrap": bootstrap, "mean_redchi": float(np.mean(redchi)),
+            "seconds": seconds, "params": rows}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--draws", type=int, default=40, help="noise draws per configuration (>= 30 for the study)")
+    ap.add_argument("--bootstrap", type=int, default=0, help="bootstrap refits per draw (0: curvature errors only)")
+    ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--quick", action="store_true", help="5 draws of the first configuration (a smoke run)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.draws, args.configs = 5, args.configs[:1]
+    out = {}
+    head = "| configuration | param | truth | mean | scatter (SD) | mean stderr | ratio | 2-sigma coverage | 1-sigma coverage | bias/SD |"
+    if args.bootstrap:
+        head += " boot ratio | boot 2-sigma cov. |"
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for name in args.configs:
+        r = run_config(name, args.draws, args.bootstrap)
+        out[name] = r
+        for k, row in r["params"].items():
+            line = (f"| {name} | {k} | {row['truth']:g} | {row['mean']:.5g} | {row['scatter']:.3g} | "
+                    f"{row['mean_stderr']:.3g} | {row['ratio']:.2f} | {row['cover2']:.2f} | "
+                    f"{row['cover1']:.2f} | {row['bias_over_scatter']:+.2f} |")
+            if args.bootstrap:
+                line += f" {row['boot_ratio']:.2f} | {row['boot_cover2']:.2f} |"
+            print(line)
+        print(f"<!-- {name}: {r['draws']} draws, mean reduced chi2 {r['mean_redchi']:.3f}, "
+              f"{r['seconds']:.1f} s -->")
+        sys.stdout.flush()
+    print(json.dumps({"calibration": out}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,596 @@
+"""Fitting scaling collapses: global search, lmfit refinement, errors, bootstrap.
+
+The optimiser works on the smooth objective of :mod:`.quality` (chi2 of
+per-branch master polynomials whose coefficients are solved linearly for
+every trial of the scaling parameters).
+
+1. Global search over the bounded free parameters (scipy's differential
+   evolution, seeded; or a seeded multi-start) on chi2 / dof, where the
+   windows and branch assignment follow the trial phi_J.  chi2 / dof rather
+   than chi2, because a trial phi_J that pushes points out of the |dphi|
+   window would otherwise be rewarded for having fewer points.
+2. Local refinement with lmfit (Levenberg-Marquardt on the residual vector),
+   with the set of points and their branches frozen, so that the objective
+   is smooth; repeated until the frozen set agrees with the refined phi_J.
+3. Errors from the curvature: cov = (J^T J)^-1 of the residual vector of the
+   profiled (variable-projection) problem.  When the table had errors,
+   cov is multiplied by max(1, chi2/dof): an excess chi2 means the errors or
+   the master-curve model are too optimistic, and is never used to shrink
+   the errors.  Without errors the floor is arbitrary, so cov is always
+   scaled by chi2/dof.
+4. Optional parametric bootstrap: new data = fitted master curves + Gaussian
+   noise with the (scaled) errors, refitted from the optimum.
+"""
+
+import itertools
+import math
+import re
+from dataclasses import dataclass, field
+
+import lmfit
+import numpy as np
+import pandas as pd
+from scipy import optimize
+
+from .data import prepare_data
+from .errors import CollapseInputError
+from .forms import TwoBranchForm, get_form, internal_name, public_name
+from .quality import fit_master, houdayer_hartmann
+
+#: the |dphi| below which two-branch points are dropped by default (singular there)
+DEFAULT_DPHI_MIN = 1e-3
+#: degree='auto': global search at SEARCH_DEGREE, then the BIC picks a degree <= MAX_DEGREE
+SEARCH_DEGREE = 8
+MAX_DEGREE = 10
+_PENALTY = 1e12
+
+
+@dataclass
+class _Component:
+    """One observable inside a (possibly joint) fit."""
+
+    key: str
+    form: object
+    data: object
+    pmap: dict            # local public name -> global public name
+    degree: int
+    meet: bool
+    dphi_min: float
+    dphi_max: float
+    min_curves: int = 2
+    auto_degree: bool = False
+
+    def local(self, values):
+        return {name: values[g] for name, g in self.pmap.items()}
+
+    def select(self, values):
+        """Dynamic selection: (u, v, sigma, branch, included) at these parameter values."""
+        p = self.local(values)
+        u, v, sigma, branch = self.form.coordinates(p, self.data)
+        dphi = np.abs(self.data.phi - p[self.form.center])
+        inc = np.isfinite(u) & np.isfinite(v)
+        if self.dphi_min is not None:
+            inc &= dphi >= self.dphi_min
+        if self.dphi_max is not None:
+            inc &= dphi <= self.dphi_max
+        return u, v, sigma, branch, inc
+
+    def problem_with(self, branch, inc):
+        """Why the selection cannot be fitted (a message), or None."""
+        need = self.degree + 2
+        labels = range(self.form.n_branches)
+        for b in labels:
+            sel = inc & (branch == b)
+            n_curves = len(np.unique(self.data.phi[sel]))
+            side = ("below" if b == 0 else "above") if self.form.n_branches == 2 else "in"
+            if n_curves < self.min_curves or sel.sum() < need:
+                return (f"{self.key}: {int(sel.sum())} point(s) on {n_curves} curve(s) {side} "
+                        f"the critical point; need >= {need} points on >= {self.min_curves} curves")
+        return None
+
+    def solve(self, values, frozen=None):
+        """Master fit; returns (MasterFit, branch, included) (frozen selection if given)."""
+        u, v, sigma, branch, inc = self.select(values)
+        if frozen is not None:
+            branch, inc = frozen
+            inc = inc & np.isfinite(u) & np.isfinite(v)
+        fit = fit_master(u[inc], v[inc], sigma[inc], branch[inc], self.degree, self.meet)
+        return fit, branch, inc
+
+
+class _Problem:
+    """Parameters + components; the objective functions of the optimiser."""
+
+    def __init__(self, components, params):
+        self.components = components
+        self.params = params
+        self.free = [n for n, p in params.items() if p.vary and not p.expr]
+        self.has_expr = any(p.expr for p in params.values())
+
+    def values(self, params=None):
+        params = self.params if params is None else params
+        return {public_name(k): v for k, v in params.valuesdict().items()}
+
+    def values_at(self, theta):
+        for name, x in zip(self.free, theta):
+            self.params[name].value = float(x)
+        if self.has_expr:
+            self.params.update_constraints()
+        return self.values()
+
+    def cost(self, theta):
+        """chi2/dof with the selection following the trial (for the global search)."""
+        values = self.values_at(theta)
+        chi2, n, n_coef = 0.0, 0, 0
+        for comp in self.components:
+            u, v, sigma, branch, inc = comp.select(values)
+            if comp.problem_with(branch, inc):
+                return _PENALTY
+            fit = fit_master(u[inc], v[inc], sigma[inc], branch[inc], comp.degree, comp.meet)
+            chi2 += fit.chi2
+            n += int(inc.sum())
+            n_coef += fit.n_coef
+        dof = n - n_coef - len(self.free)
+        return chi2 / dof if dof > 0 else _PENALTY
+
+    def residual(self, params, frozen):
+        values = self.values(params)
+        return np.concatenate([c.solve(values, f)[0].residuals
+                               for c, f in zip(self.components, frozen)])
+
+    def selection(self, values):
+        out = []
+        for comp in self.components:
+            _, _, _, branch, inc = comp.select(values)
+            msg = comp.problem_with(branch, inc)
+            if msg:
+                raise CollapseInputError(msg)
+            out.append((branch, inc))
+        return out
+
+    def refine(self, params, max_rounds=6):
+        """lmfit refinement with a frozen selection, repeated until it is self-consistent."""
+        frozen = self.selection(self.values(params))
+        for _ in range(max_rounds):
+            out = lmfit.minimize(self.residual, params, args=(frozen,), method="leastsq",
+                                 scale_covar=False, nan_policy="raise")
+            new = self.selection(self.values(out.params))
+            if all(np.array_equal(a[0][a[1]], b[0][b[1]]) and np.array_equal(a[1], b[1])
+                   for a, b in zip(frozen, new)):
+                return out, frozen
+            frozen, params = new, out.params
+        return out, frozen
+
+
+def _default_center(phis):
+    u = np.unique(phis)
+    if len(u) < 4:
+        raise CollapseInputError(
+            f"need at least 4 distinct phi values (2 curves per branch), got {len(u)}")
+    k = len(u) // 2
+    return 0.5 * (u[k - 1] + u[k]), float(u[1]), float(u[-2])
+
+
+def _build_params(components, params, fix, share):
+    """lmfit.Parameters with internal names, from form defaults and the user's settings."""
+    out = lmfit.Parameters()
+    all_phis = np.concatenate([c.data.phi for c in components])
+    for comp in components:
+        for name, gname in comp.pmap.items():
+            iname = internal_name(gname)
+            if iname in out:
+                continue
+            init, lo, hi = comp.form.defaults[name]
+            if name == comp.form.center:
+                c_init, c_lo, c_hi = _default_center(all_phis)
+                init = c_init if init is None else init
+                lo = c_lo if lo is None else lo
+                hi = c_hi if hi is None else hi
+            out.add(iname, value=init, min=lo, max=hi)
+    known = sorted(public_name(n) for n in out)
+    user = {}
+    if isinstance(params, lmfit.Parameters):
+        user = {public_name(n): {"value": p.value, "min": p.min, "max": p.max,
+                                 "vary": p.vary, "expr": p.expr} for n, p in params.items()}
+    elif params:
+        user = dict(params)
+    for name, spec in user.items():
+        if internal_name(name) not in out:
+            raise CollapseInputError(f"unknown parameter {name!r}; parameters are {known}")
+        par = out[internal_name(name)]
+        if isinstance(spec, dict):
+            unknown = set(spec) - {"value", "min", "max", "vary", "expr"}
+            if unknown:
+                raise CollapseInputError(f"parameter {name!r}: unknown setting(s) {sorted(unknown)}")
+            expr = spec.get("expr")
+            if expr:  # the public name "lambda" is a Python keyword; lmfit sees "lam"
+                expr = re.sub(r"\blambda(?=_|\b)", "lam", expr)
+            par.set(value=spec.get("value"), min=spec.get("min", par.min),
+                    max=spec.get("max", par.max), vary=spec.get("vary"), expr=expr)
+        else:
+            par.set(value=float(spec))
+    for name, value in (fix or {}).items():
+        if internal_name(name) not in out:
+            raise CollapseInputError(f"cannot fix unknown parameter {name!r}; parameters are {known}")
+        out[internal_name(name)].set(value=float(value), vary=False)
+    for name, par in out.items():
+        if par.vary and not par.expr and not (par.min <= par.value <= par.max):
+            raise CollapseInputError(
+                f"initial {public_name(name)} = {par.value} is outside its bounds [{par.min}, {par.max}]")
+    return out
+
+
+def _make_component(key, table, observable, *, form="two-branch", phi_col="phi", rate_col="rate",
+                    value_col="value", error_col=None, rate_min=None, rate_max=None,
+                    dphi_window="auto", degree="auto", meet=False, error_floor=0.05, share=None):
+    sform = get_form(observable, form)
+    data = prepare_data(table, sform, phi_col=phi_col, rate_col=rate_col, value_col=value_col,
+                        error_col=error_col, rate_min=rate_min, rate_max=rate_max,
+                        error_floor=error_floor)
+    if isinstance(dphi_window, str) and dphi_window == "auto":
+        dphi_window = (DEFAULT_DPHI_MIN if isinstance(sform, TwoBranchForm) else None, None)
+    elif dphi_window is None:
+        dphi_window = (None, None)
+    dmin, dmax = dphi_window
+    if dmin is not None and dmax is not None and dmin >= dmax:
+        raise CollapseInputError(f"empty |dphi| window [{dmin}, {dmax}]")
+    auto_degree = isinstance(degree, str) and degree == "auto"
+    if auto_degree:
+        degree = 1
+    elif int(degree) < 1:
+        raise CollapseInputError(f"degree must be 'auto' or >= 1, got {degree!r}")
+    if meet and sform.n_branches != 2:
+        raise CollapseInputError("meet=True needs a two-branch form")
+    pmap = {name: (name if share is None or name in share else f"{name}_{key}")
+            for name in sform.param_names}
+    return _Component(key, sform, data, pmap, int(degree), bool(meet), dmin, dmax,
+                      auto_degree=auto_degree)
+
+
+def _largest_degree(comp, values):
+    _, _, _, branch, inc = comp.select(values)
+    return min(int((inc & (branch == b)).sum()) for b in range(comp.form.n_branches)) - 3
+
+
+def _global_search(problem, search, rng, n_starts, maxiter):
+    """Best free-parameter vector from the global stage (or the initial guess)."""
+    x0 = np.array([problem.params[n].value for n in problem.free])
+    if search == "local" or not problem.free:
+        return x0
+    bounds = [(problem.params[n].min, problem.params[n].max) for n in problem.free]
+    for n, (lo, hi) in zip(problem.free, bounds):
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise CollapseInputError(
+                f"global search needs finite bounds for {public_name(n)}; give min/max or search='local'")
+    seed = int(rng.integers(2 ** 31))
+    if search == "de":
+        res = optimize.differential_evolution(
+            problem.cost, bounds, seed=seed, x0=x0, popsize=12, maxiter=maxiter, tol=1e-8,
+            mutation=(0.5, 1.0), recombination=0.7, polish=False, init="sobol")
+        best = res.x if res.fun < problem.cost(x0) else x0
+        return np.asarray(best)
+    if search == "multistart":
+        sampler = optimize.qmc.Sobol(len(bounds), seed=seed)
+        lo, hi = np.array(bounds).T
+        starts = np.vstack([x0, lo + (hi - lo) * sampler.random(n_starts)])
+        best, best_cost = x0, problem.cost(x0)
+        for start in starts:
+            r = optimize.minimize(problem.cost, start, method="Nelder-Mead",
+                                  bounds=bounds, options={"xatol": 1e-6, "fatol": 1e-9})
+            if r.fun < best_cost:
+                best, best_cost = r.x, r.fun
+        return np.asarray(best)
+    raise CollapseInputError(f"unknown search {search!r}; choose 'de', 'multistart' or 'local'")
+
+
+@dataclass
+class _Fit:
+    """Everything the result object needs from one optimisation."""
+
+    problem: _Problem
+    minimizer: object
+    frozen: list
+    values: dict
+    covar: np.ndarray
+    error_scale: float
+    chi2: float
+    dof: int
+    extras: dict = field(default_factory=dict)
+
+
+def _choose_degree(comp, values, max_degree=MAX_DEGREE):
+    """Smallest-BIC master-polynomial degree at these parameters (chi2 + n_coef ln n)."""
+    u, v, sigma, branch, inc = comp.select(values)
+    counts = [int((inc & (branch == b)).sum()) for b in range(comp.form.n_branches)]
+    top = min(max_degree, min(counts) - 3)
+    best, best_bic = 1, np.inf
+    for degree in range(1, top + 1):
+        fit = fit_master(u[inc], v[inc], sigma[inc], branch[inc], degree, comp.meet)
+        bic = fit.chi2 + fit.n_coef * np.log(inc.sum())
+        if bic < best_bic:
+            best, best_bic = degree, bic
+    return best
+
+
+def _optimise(problem, search, rng, n_starts=20, maxiter=200):
+    init = problem.values()
+    auto = [c for c in problem.components if c.auto_degree]
+    for comp in auto:  # a generous degree for the global stage, chosen again at its optimum
+        comp.degree = min(SEARCH_DEGREE, max(1, _largest_degree(comp, problem.values())))
+    best = _global_search(problem, search, rng, n_starts, maxiter)
+    values = problem.values_at(best)
+    for comp in auto:
+        comp.degree = _choose_degree(comp, values)
+    out, frozen = problem.refine(problem.params)
+    values = problem.values(out.params)
+    for name in problem.free:
+        problem.params[name].value = out.params[name].value
+    if problem.has_expr:
+        problem.params.update_constraints()
+    chi2 = float(out.residual @ out.residual)
+    n_coef = sum(c.solve(values, f)[0].n_coef for c, f in zip(problem.components, frozen))
+    dof = len(out.residual) - n_coef - len(problem.free)
+    redchi = chi2 / dof if dof > 0 else float("nan")
+    errors_given = all(c.data.errors_given for c in problem.components)
+    scale = max(1.0, redchi) if errors_given else redchi
+    covar = None if out.covar is None else np.asarray(out.covar) * scale
+    return _Fit(problem, out, frozen, values, covar, scale, chi2, dof, extras={"init": init})
+
+
+def _propagate(problem, fit, func):
+    """Values and errors of func(values) -> dict, by linear propagation with the covariance."""
+    theta = np.array([fit.values[public_name(n)] for n in problem.free])
+    base = func(problem.values_at(theta))
+    if fit.covar is None or not problem.free:
+        problem.values_at(theta)
+        return {k: (v, float("nan") if problem.free else 0.0) for k, v in base.items()}
+    grads = {k: np.zeros(len(theta)) for k in base}
+    for i in range(len(theta)):
+        h = 1e-6 * max(1.0, abs(theta[i]))
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        fp, fm = func(problem.values_at(tp)), func(problem.values_at(tm))
+        for k in base:
+            grads[k][i] = (fp[k] - fm[k]) / (2 * h)
+    problem.values_at(theta)
+    return {k: (base[k], float(np.sqrt(max(grads[k] @ fit.covar @ grads[k], 0.0)))) for k in base}
+
+
+def _derived_all(problem):
+    def func(values):
+        out = {}
+        joint = len(problem.components) > 1
+        for comp in problem.components:
+            for name, val in comp.form.derived(comp.local(values)).items():
+                out[f"{name} [{comp.key}]" if joint else name] = val
+        return out
+    return func
+
+
+def _bootstrap(problem, fit, n, rng):
+    """Parametric bootstrap: refit n synthetic tables drawn around the optimum."""
+    noise = math.sqrt(fit.error_scale)
+    models = []
+    for comp, frozen in zip(problem.components, fit.frozen):
+        mfit, branch, inc = comp.solve(fit.values, frozen)
+        u, v, sigma, _, _ = comp.select(fit.values)
+        v_model = v.copy()
+        v_model[inc] = v[inc] - mfit.residuals * sigma[inc]
+        models.append((v_model, sigma, inc))
+    rows = []
+    start = problem.params.copy()
+    for _ in range(int(n)):
+        comps = []
+        for comp, (v_model, sigma, inc) in zip(problem.components, models):
+            v_new = v_model + noise * sigma * rng.standard_normal(len(v_model))
+            obs = comp.data.obs.copy()
+            obs[inc] = comp.form.observed(comp.local(fit.values), comp.data, v_new)[inc]
+            comps.append(_Component(comp.key, comp.form, comp.data.with_obs(obs), comp.pmap,
+                                    comp.degree, comp.meet, comp.dphi_min, comp.dphi_max,
+                                    comp.min_curves))  # degree as chosen for the data
+        sub = _Problem(comps, start.copy())
+        try:
+            out, _ = sub.refine(sub.params)
+        except (CollapseInputError, ValueError, np.linalg.LinAlgError):
+            continue
+        rows.append(sub.values(out.params))
+    return pd.DataFrame(rows)
+
+
+def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter, settings):
+    from .result import CollapseResult
+    rng = np.random.default_rng(seed)
+    lm_params = _build_params(components, params, fix, share)
+    problem = _Problem(components, lm_params)
+    problem.selection(problem.values())  # clear message when the start cannot be fitted
+    fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter)
+    samples = _bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
+    problem.values_at([fit.values[public_name(n)] for n in problem.free])
+    return CollapseResult._from_fit(problem, fit, samples, settings)
+
+
+def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col="value",
+                 error_col=None, params=None, fix=None, rate_max=None, rate_min=None,
+                 dphi_window="auto", form="two-branch", degree="auto", meet=False,
+                 search="de", bootstrap=0, seed=None, error_floor=0.05, n_starts=20,
+                 maxiter=200):
+    """Fit a scaling collapse to a table and return phi_J and the exponents with errors.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame or path
+        One row per (phi, rate) point, ragged grids allowed.
+    observable : str or ScalingForm
+        ``'diffusion'`` (value = D/rate; params phi_J, nu, lambda),
+        ``'length'`` (xi; phi_J, nu, lambda), ``'pressure'``, ``'stress'``
+        (phi_J, kappa, mu), ``'two-branch'`` (phi_J, a, b: Y = y|dphi|^-a,
+        X = rate|dphi|^-b), ``'finite-size'`` (rho_c, nu, zeta; phi_col = rho,
+        rate_col = L), or a :class:`~shearjam.collapse.forms.ScalingForm`.
+    phi_col, rate_col, value_col, error_col : str
+        Column names.  ``error_col`` is the one-sigma error of the value;
+        without it every point gets the relative error ``error_floor`` and
+        the errors are scaled by the reduced chi2.
+    params : dict or lmfit.Parameters, optional
+        Initial values and settings: ``{'nu': 1.1}`` or
+        ``{'lambda': {'value': 4, 'min': 2, 'max': 6, 'vary': True, 'expr': None}}``.
+        Default bounds: phi_J between the second-lowest and second-highest
+        phi of the table; exponents in broad physical ranges (see
+        ``shearjam.collapse.forms.FORMS``).
+    fix : dict, optional
+        Parameters held fixed, e.g. ``{'nu': 1.0, 'lambda': 4.0}``.
+    rate_min, rate_max : float, optional
+        Rate window, inclusive (the paper leaves out rate = 0.1 / t0).
+    dphi_window : (float or None, float or None) or 'auto'
+        Keep points with min <= |phi - phi_J| <= max, following phi_J.
+        'auto': (1e-3, None) for two-branch forms, where points at phi_J are
+        singular (X -> infinity); no window for the other forms.
+    form : {'two-branch', 'branch-free'}
+        Fit the two-branch form or its exactly equivalent branch-free form
+        y = rate^(a/b) H(dphi / rate^(1/b)) (same parameters).
+    degree : int or 'auto'
+        Degree of the master polynomial per branch (of ln Y in ln X).  'auto':
+        the global search uses degree 8, then the degree <= 10 with the
+        smallest BIC (chi2 + n_coef ln n) at its optimum is used for the
+        refinement and the errors.
+    meet : bool
+        Demand that the two master curves meet at the large-X end of their
+        common range (plastic flow).
+    search : {'de', 'multistart', 'local'}
+        Global stage: differential evolution, multi-start Nelder-Mead, or
+        none (refine from the initial values only).
+    bootstrap : int
+        Number of parametric-bootstrap refits (0: none).
+    seed : int, optional
+        Seeds the global search and the bootstrap: same seed, same result.
+    error_floor : float
+        Relative error used when ``error_col`` is None.
+    n_starts, maxiter : int
+        Multi-start points; differential-evolution generations.
+
+    Returns
+    -------
+    CollapseResult
+
+    Raises
+    ------
+    CollapseInputError
+        Bad table (missing columns, NaN, non-positive values on a log scale,
+        one branch only, too few points per branch) or bad settings.
+
+    Examples
+    --------
+    >>> from shearjam.collapse import fit_collapse, synthetic_table
+    >>> df = synthetic_table("pressure", n_points=120, noise=0.02, seed=3)
+    >>> res = fit_collapse(df, "pressure", error_col="value_err", seed=0)
+    >>> abs(res.values["phi_J"] - 0.8433) < 3e-3
+    True
+    """
+    comp = _make_component(observable if isinstance(observable, str) else "observable", table,
+                           observable, form=form, phi_col=phi_col, rate_col=rate_col,
+                           value_col=value_col, error_col=error_col, rate_min=rate_min,
+                           rate_max=rate_max, dphi_window=dphi_window, degree=degree, meet=meet,
+                           error_floor=error_floor)
+    settings = {"rate_min": rate_min, "rate_max": rate_max,
+                "dphi_window": [comp.dphi_min, comp.dphi_max], "form": form, "degree": degree,
+                "meet": meet, "search": search, "seed": seed, "bootstrap": bootstrap,
+                "columns": {"phi": phi_col, "rate": rate_col, "value": value_col, "error": error_col}}
+    return _run([comp], params=params, fix=fix, share=None, search=search, seed=seed,
+                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
+
+
+def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, search="de",
+                       bootstrap=0, seed=None, n_starts=20, maxiter=200, **common):
+    """Fit several observables at once, sharing phi_J (and optionally more).
+
+    Parameters
+    ----------
+    observables : dict
+        key -> dict of :func:`fit_collapse` arguments for that observable,
+        which must include ``table`` and may include ``observable`` (default:
+        the key), ``value_col``, ``error_col``, windows, ``degree``, ``meet``.
+        Example: ``{'pressure': {'table': df, 'value_col': 'pressure',
+        'error_col': 'pressure_err'}, 'diffusion': {...}}``.
+    share : sequence of str
+        Parameters common to all observables (``phi_J``; add ``nu`` and
+        ``lambda`` to share them between diffusion and length).  Other
+        parameters get the key as suffix: ``kappa_pressure``, ``mu_stress``.
+    params, fix : dict, optional
+        As in :func:`fit_collapse`, with the suffixed names.
+    common : dict
+        Arguments applied to every observable unless it overrides them.
+
+    Returns
+    -------
+    CollapseResult
+        Derived exponents are named ``'kappa/mu [pressure]'`` etc.
+    """
+    if not observables:
+        raise CollapseInputError("fit_joint_collapse needs at least one observable")
+    components, settings = [], {"share": list(share), "observables": {}}
+    allowed = {"table", "observable", "form", "phi_col", "rate_col", "value_col", "error_col",
+               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor"}
+    for key, spec in observables.items():
+        spec = {**common, **spec}
+        unknown = set(spec) - allowed
+        if unknown:
+            raise CollapseInputError(f"observable {key!r}: unknown argument(s) {sorted(unknown)}")
+        if "table" not in spec:
+            raise CollapseInputError(f"observable {key!r}: no 'table' given")
+        kind = spec.pop("observable", key)
+        table = spec.pop("table")
+        components.append(_make_component(key, table, kind, share=tuple(share), **spec))
+        settings["observables"][key] = {k: v for k, v in spec.items()}
+    settings.update(search=search, seed=seed, bootstrap=bootstrap)
+    return _run(components, params=params, fix=fix, share=tuple(share), search=search, seed=seed,
+                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
+
+
+def scan_windows(table, observable, *, rate_max=(None,), rate_min=(None,), dphi_min=("auto",),
+                 dphi_max=(None,), **fit_kwargs):
+    """Window-stability scan: refit over every combination of windows.
+
+    Parameters
+    ----------
+    table, observable :
+        As in :func:`fit_collapse`.
+    rate_max, rate_min, dphi_min, dphi_max : sequence
+        Values to try (``None``: no limit; ``'auto'`` for dphi_min: the
+        default 1e-3 of two-branch forms).
+    fit_kwargs :
+        Passed to :func:`fit_collapse` (e.g. ``value_col``, ``error_col``, ``seed``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per window: the window, ``n_points``, ``redchi``, ``S``,
+        each parameter and ``<name>_err``, and ``<name>_shift`` = (value -
+        value in the first row) / error in the first row, which shows how
+        far the estimate moves in units of its error as the window changes.
+        Windows that cannot be fitted get a row with an ``error`` message.
+    """
+    rows = []
+    for rmax, rmin, dmin, dmax in itertools.product(rate_max, rate_min, dphi_min, dphi_max):
+        row = {"rate_min": rmin, "rate_max": rmax, "dphi_min": dmin, "dphi_max": dmax}
+        if dmin == "auto":
+            dmin = DEFAULT_DPHI_MIN if isinstance(get_form(observable, fit_kwargs.get("form")),
+                                                   TwoBranchForm) else None
+            row["dphi_min"] = dmin
+        try:
+            res = fit_collapse(table, observable, rate_max=rmax, rate_min=rmin,
+                               dphi_window=(dmin, dmax), **fit_kwargs)
+        except CollapseInputError as exc:
+            row["error"] = str(exc)
+            rows.append(row)
+            continue
+        row.update(n_points=res.n_points, redchi=res.quality["redchi"], S=res.quality["S"])
+        for name in res.values:
+            row[name] = res.values[name]
+            row[f"{name}_err"] = res.stderr[name]
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    if len(out) and "n_points" in out and pd.notna(out["n_points"].iloc[0]):
+        for name in [c[:-4] for c in out.columns if c.endswith("_err")]:
+            base, err = out[name].iloc[0], out[f"{name}_err"].iloc[0]
+            out[f"{name}_shift"] = (out[name] - base) / err if err and err > 0 else np.nan
+    return out
