@@ -1,0 +1,149 @@
+"""shearjam against LAMMPS on the same scene: nanoseconds per particle-step.
+
+Scene: phi = 0.84, rate = 1e-4, dt = 0.1, k = eta = 1, harmonic contacts,
+after a short relaxation at rate 0.  LAMMPS runs the deck of
+:func:`shearjam.simulate.lammps_deck.write_lammps_deck` (``pair_style
+harmonic/cut``, ``fix brownian ... rng none``, ``fix deform ... remap x flip
+yes``; no dump, sparse thermo) on 1 MPI rank and, when ``mpirun`` works, on
+2 ranks; its time is LAMMPS's "Loop time" of the sheared run (setup and the
+relaxation run excluded).  shearjam is timed by ``benchmarks/bench_step.py``'s
+``measure(n, steps, threads)`` with threads = 1 and 2.  The codes run
+alternately, ``--reps`` times each, and the minimum is reported (the machine
+may be shared).
+
+Usage::
+
+    python benchmarks/bench_vs_lammps.py --n 1024 8192 --reps 3
+
+Prints a table, the ratios shearjam-1-thread / LAMMPS-1-rank and
+shearjam-2-threads / LAMMPS-2-ranks (below 1: shearjam faster), the load
+average, and a JSON object as the last line.
+"""
+
+import argparse
+import importlib.util
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from shearjam.simulate.lammps_deck import (find_lammps, find_mpirun, run_lammps,  # noqa: E402
+                                           write_lammps_deck)
+
+PHI, RATE, DT = 0.84, 1e-4, 0.1
+
+
+def load_measure():
+    """``measure`` from benchmarks/bench_step.py, or None if it is not there."""
+    path = HERE / "bench_step.py"
+    if not path.exists():
+        return None
+    spec = importlib.util.spec_from_file_location("bench_step", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return getattr(module, "measure", None)
+
+
+def lammps_deck_for(n, steps, relax_steps, seed, directory):
+    """Write the benchmark deck for n disks (a random packing relaxed by LAMMPS)."""
+    try:
+        from shearjam import random_packing
+    except ImportError:  # before the simulator's exports land
+        from shearjam.simulate.packing import random_packing
+
+    atoms = random_packing(n, PHI, seed=seed)
+    return write_lammps_deck(atoms, directory, rate=RATE, dt=DT, steps=steps, dump_every=0,
+                             thermo_every=steps, relax_steps=relax_steps)
+
+
+def default_steps(n):
+    """Steps so that one timing covers about 2e7 particle-steps (>= 500 steps)."""
+    return max(500, int(2e7 // n))
+
+
+def load_average():
+    try:
+        return list(os.getloadavg())
+    except OSError:
+        return None
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, nargs="+", default=[1024, 8192], help="system sizes")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="timed steps (default: about 2e7 particle-steps per timing)")
+    parser.add_argument("--relax-steps", type=int, default=500, help="relaxation steps at rate 0")
+    parser.add_argument("--reps", type=int, default=3, help="alternating repetitions (min reported)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--no-shearjam", action="store_true", help="time LAMMPS only")
+    args = parser.parse_args(argv)
+
+    if find_lammps() is None:
+        print("LAMMPS executable lmp not found (pip install 'lammps[mpi]')", file=sys.stderr)
+        return 2
+    ranks = [1, 2] if find_mpirun() is not None else [1]
+    measure = None if args.no_shearjam else load_measure()
+    if measure is None and not args.no_shearjam:
+        print("benchmarks/bench_step.py with measure() not found: timing LAMMPS only",
+              file=sys.stderr)
+    threads = [1, 2] if measure is not None else []
+
+    load_before = load_average()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_vs_lammps_") as tmp:
+        for n in args.n:
+            steps = args.steps or default_steps(n)
+            decks = {r: lammps_deck_for(n, steps, args.relax_steps, args.seed,
+                                        Path(tmp) / f"n{n}_r{r}") for r in ranks}
+            times = {("lammps", r): [] for r in ranks}
+            times.update({("shearjam", t): [] for t in threads})
+            for _ in range(args.reps):
+                for r in ranks:
+                    run = run_lammps(decks[r], nprocs=r)
+                    times[("lammps", r)].append(run.ns_per_particle_step)
+                for t in threads:
+                    result = measure(n, steps, t)
+                    times[("shearjam", t)].append(float(result["ns_per_particle_step"]))
+            for (code, width), values in times.items():
+                rows.append({"code": code, "n": n, "steps": steps,
+                             "ranks_or_threads": width, "ns_per_particle_step": min(values),
+                             "all_ns_per_particle_step": values})
+    load_after = load_average()
+
+    def best(code, n, width):
+        for row in rows:
+            if (row["code"], row["n"], row["ranks_or_threads"]) == (code, n, width):
+                return row["ns_per_particle_step"]
+        return None
+
+    ratios = []
+    for n in args.n:
+        entry = {"n": n}
+        for width in (1, 2):
+            sj, lmp = best("shearjam", n, width), best("lammps", n, width)
+            entry[f"shearjam{width}_over_lammps{width}"] = (sj / lmp) if sj and lmp else None
+        ratios.append(entry)
+
+    print(f"{'code':10s} {'N':>7s} {'ranks/threads':>13s} {'steps':>7s} {'ns/particle-step':>17s}"
+          "   (all repetitions)")
+    for row in rows:
+        reps = " ".join(f"{v:.1f}" for v in row["all_ns_per_particle_step"])
+        print(f"{row['code']:10s} {row['n']:7d} {row['ranks_or_threads']:13d} {row['steps']:7d} "
+              f"{row['ns_per_particle_step']:17.2f}   ({reps})")
+    for entry in ratios:
+        text = ", ".join(f"{k} = {v:.3f}" for k, v in entry.items() if k != "n" and v is not None)
+        print(f"N = {entry['n']}: {text or 'no shearjam timing'}")
+    print(f"load average before {load_before}, after {load_after}")
+    print(json.dumps({"rows": rows, "ratios": ratios, "load_before": load_before,
+                      "load_after": load_after, "phi": PHI, "rate": RATE, "dt": DT,
+                      "relax_steps": args.relax_steps, "reps": args.reps}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
