@@ -1,0 +1,529 @@
+"""Compiled (numba) kernels of the soft-disk simulator.
+
+Geometry
+--------
+Positions are Cartesian ``(x, y)``; the lattice is spanned by a = (L, 0) and
+b = (xy, L).  A pair entry ``(i, j, ox, nb, sr)`` stands for the separation
+
+    d_ij = r_i - r_j + ox * e_x + nb * b(xy) ,   ox = na * L ,
+
+so the stored integers stay valid while the tilt xy changes (the affine shear
+of the cell) as long as positions are not re-wrapped: the driver wraps only
+when it rebuilds the list.  ``sr`` is the radius sum R_i + R_j.
+
+Each unordered pair of disk images is listed once per periodic cell; a disk's
+contact with its own image (possible only in tiny boxes) appears with i == j
+and gives zero net force but its share of the stress.
+
+Status codes returned by :func:`run_steps` are the ``STATUS_*`` constants.
+"""
+
+import math
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+STATUS_OK = 0
+STATUS_OVERFLOW = 1       # pair arrays too small: grow them and call again
+STATUS_NONFINITE = 2      # NaN or inf in forces/positions
+STATUS_RUNAWAY = 3        # a disk moved more than the smallest radius in one step
+
+# indices into the float and int state arrays of run_steps
+XY, STRAIN, STRAIN_REF, TIME = 0, 1, 2, 3
+NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def reduce_tilt(xy, L):
+    """Lattice-equivalent tilt in [-L/2, L/2)."""
+    while xy >= 0.5 * L:
+        xy -= L
+    while xy < -0.5 * L:
+        xy += L
+    return xy
+
+
+@njit(cache=True)
+def wrap_positions(pos, L, xy):
+    """Wrap Cartesian positions in place into the cell a=(L,0), b=(xy,L)."""
+    for i in range(pos.shape[0]):
+        ny = math.floor(pos[i, 1] / L)
+        y = pos[i, 1] - ny * L
+        x = pos[i, 0] - ny * xy
+        if y >= L:      # rounding of a tiny negative y
+            y -= L
+            x -= xy
+        nx = math.floor((x - y / L * xy) / L)
+        x -= nx * L
+        pos[i, 0] = x
+        pos[i, 1] = y
+
+
+def cell_grid(L, xy, rcut):
+    """Number of cell columns and rows (fractional coordinates) for cut-off rcut.
+
+    A point within rcut of another differs by at most rcut/L in fractional y
+    and rcut (1 + |xy|/L) / L in fractional x, so cells that wide guarantee
+    that every neighbour lies in the 3 x 3 block.  Fewer than 3 cells in a
+    direction means the box is too small for a cell list (brute force).
+    """
+    ncy = int(math.floor(L / rcut))
+    ncx = int(math.floor(L / (rcut * (1.0 + abs(xy) / L))))
+    return max(ncx, 1), max(ncy, 1)
+
+
+_cell_grid_jit = njit(cache=True)(cell_grid)
+
+
+@njit(cache=True)
+def cell_sort(pos, L, xy, ncx, ncy, key, order, cell_start):
+    """Counting sort of particles by cell; ties ordered by ``key`` (unique ints).
+
+    Fills ``order`` (N,) and ``cell_start`` (ncx*ncy + 1,).  The result
+    depends only on the cells and the keys, not on the input order, so a
+    rebuilt list is the same whatever the history.
+    """
+    n = pos.shape[0]
+    ncell = ncx * ncy
+    cell = np.empty(n, np.int64)
+    for c in range(ncell + 1):
+        cell_start[c] = 0
+    for i in range(n):
+        sy = pos[i, 1] / L
+        sx = (pos[i, 0] - sy * xy) / L
+        cy = int(math.floor(sy * ncy))
+        cx = int(math.floor(sx * ncx))
+        cy = min(max(cy, 0), ncy - 1)
+        cx = min(max(cx, 0), ncx - 1)
+        c = cy * ncx + cx
+        cell[i] = c
+        cell_start[c + 1] += 1
+    for c in range(ncell):
+        cell_start[c + 1] += cell_start[c]
+    fill = cell_start[:ncell].copy()
+    for i in range(n):
+        c = cell[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    # insertion sort by key inside each cell (a handful of disks per cell)
+    for c in range(ncell):
+        for a in range(cell_start[c] + 1, cell_start[c + 1]):
+            v = order[a]
+            kv = key[v]
+            b = a - 1
+            while b >= cell_start[c] and key[order[b]] > kv:
+                order[b + 1] = order[b]
+                b -= 1
+            order[b + 1] = v
+
+
+@njit(cache=True)
+def _try_add(p, cap, i, j, dx, dy, cut2, sr, ox, nb, pi, pj, pox, pnb, psr):
+    if dx * dx + dy * dy < cut2:
+        if p < cap:
+            pi[p] = i
+            pj[p] = j
+            pox[p] = ox
+            pnb[p] = nb
+            psr[p] = sr
+        return p + 1
+    return p
+
+
+@njit(cache=True)
+def build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin,
+                      pi, pj, pox, pnb, psr):
+    """Half list of pairs closer than R_i + R_j + skin, cell-list search.
+
+    ``order`` lists particles cell by cell (see :func:`cell_sort`); pair
+    indices refer to rows of ``pos``.  Needs ncx >= 3 and ncy >= 3.
+    Returns the number of pairs found (which may exceed the capacity: then
+    nothing beyond it was written and the caller must grow the arrays).
+    """
+    cap = pi.shape[0]
+    p = 0
+    for cy in range(ncy):
+        for cx in range(ncx):
+            c = cy * ncx + cx
+            for a in range(cell_start[c], cell_start[c + 1]):
+                i = order[a]
+                xi = pos[i, 0]
+                yi = pos[i, 1]
+                ri = radii[i]
+                # same cell, later particles
+                for b in range(a + 1, cell_start[c + 1]):
+                    j = order[b]
+                    sr = ri + radii[j]
+                    cut = sr + skin
+                    p = _try_add(p, cap, i, j, xi - pos[j, 0], yi - pos[j, 1],
+                                 cut * cut, sr, 0.0, 0.0, pi, pj, pox, pnb, psr)
+                # forward half stencil: (+1,0), (-1,+1), (0,+1), (+1,+1)
+                for s in range(4):
+                    if s == 0:
+                        dcx, dcy = 1, 0
+                    elif s == 1:
+                        dcx, dcy = -1, 1
+                    elif s == 2:
+                        dcx, dcy = 0, 1
+                    else:
+                        dcx, dcy = 1, 1
+                    nx = cx + dcx
+                    ny = cy + dcy
+                    na = 0.0
+                    nb = 0.0
+                    if nx >= ncx:
+                        nx -= ncx
+                        na = -1.0
+                    elif nx < 0:
+                        nx += ncx
+                        na = 1.0
+                    if ny >= ncy:
+                        ny -= ncy
+                        nb = -1.0
+                    ox = na * L
+                    sx = ox + nb * xy
+                    sy = nb * L
+                    c2 = ny * ncx + nx
+                    for b in range(cell_start[c2], cell_start[c2 + 1]):
+                        j = order[b]
+                        sr = ri + radii[j]
+                        cut = sr + skin
+                        p = _try_add(p, cap, i, j, xi - pos[j, 0] + sx, yi - pos[j, 1] + sy,
+                                     cut * cut, sr, ox, nb, pi, pj, pox, pnb, psr)
+    return p
+
+
+@njit(cache=True)
+def build_pairs_brute(pos, radii, L, xy, skin, pi, pj, pox, pnb, psr):
+    """Half list by brute force over all pairs and all relevant images.
+
+    For boxes too small for a cell list (L below about three cut-offs); it
+    also finds a pair's contacts through several images and a disk's contact
+    with its own image.  ``xy`` must be reduced to [-L/2, L/2).
+    """
+    n = pos.shape[0]
+    cap = pi.shape[0]
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, radii[i])
+    rcut = 2.0 * rmax + skin
+    kb = int(math.ceil(rcut / L)) + 1
+    ka = kb + (kb + 1) // 2 + 1
+    p = 0
+    for i in range(n):
+        for j in range(i, n):
+            sr = radii[i] + radii[j]
+            cut = sr + skin
+            cut2 = cut * cut
+            dx0 = pos[i, 0] - pos[j, 0]
+            dy0 = pos[i, 1] - pos[j, 1]
+            for ib in range(-kb, kb + 1):
+                for ia in range(-ka, ka + 1):
+                    if i == j and (ib < 0 or (ib == 0 and ia <= 0)):
+                        continue
+                    ox = ia * L
+                    nb = float(ib)
+                    p = _try_add(p, cap, i, j, dx0 + ox + nb * xy, dy0 + nb * L,
+                                 cut2, sr, ox, nb, pi, pj, pox, pnb, psr)
+    return p
+
+
+@njit(cache=True)
+def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
+    """Add the contact forces of the listed pairs to ``forces`` (N, 2).
+
+    Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.
+    """
+    if alpha == 2.0:
+        for p in range(npairs):
+            i = pi[p]
+            j = pj[p]
+            nb = pnb[p]
+            dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
+            dy = pos[i, 1] - pos[j, 1] + nb * L
+            r = math.sqrt(dx * dx + dy * dy)
+            fr = k * max(psr[p] - r, 0.0) / r
+            fx = fr * dx
+            fy = fr * dy
+            forces[i, 0] += fx
+            forces[i, 1] += fy
+            forces[j, 0] -= fx
+            forces[j, 1] -= fy
+    else:
+        am1 = alpha - 1.0
+        for p in range(npairs):
+            i = pi[p]
+            j = pj[p]
+            nb = pnb[p]
+            dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
+            dy = pos[i, 1] - pos[j, 1] + nb * L
+            r = math.sqrt(dx * dx + dy * dy)
+            fr = k * max(psr[p] - r, 0.0) ** am1 / r
+            fx = fr * dx
+            fy = fr * dy
+            forces[i, 0] += fx
+            forces[i, 1] += fy
+            forces[j, 0] -= fx
+            forces[j, 1] -= fy
+
+
+@njit(cache=True, parallel=True)
+def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
+    """Threaded :func:`pair_forces`: chunks of pairs into per-chunk force buffers.
+
+    ``scratch`` has shape (nchunk, N, 2); chunks and their summation order are
+    fixed, so results do not depend on thread scheduling.
+    """
+    nchunk = scratch.shape[0]
+    n = pos.shape[0]
+    am1 = alpha - 1.0
+    harmonic = alpha == 2.0
+    for t in prange(nchunk):
+        buf = scratch[t]
+        for i in range(n):
+            buf[i, 0] = 0.0
+            buf[i, 1] = 0.0
+        lo = npairs * t // nchunk
+        hi = npairs * (t + 1) // nchunk
+        for p in range(lo, hi):
+            i = pi[p]
+            j = pj[p]
+            nb = pnb[p]
+            dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
+            dy = pos[i, 1] - pos[j, 1] + nb * L
+            r = math.sqrt(dx * dx + dy * dy)
+            d = max(psr[p] - r, 0.0)
+            if harmonic:
+                fr = k * d / r
+            else:
+                fr = k * d ** am1 / r
+            fx = fr * dx
+            fy = fr * dy
+            buf[i, 0] += fx
+            buf[i, 1] += fy
+            buf[j, 0] -= fx
+            buf[j, 1] -= fy
+    for i in prange(n):
+        sx = 0.0
+        sy = 0.0
+        for t in range(nchunk):
+            sx += scratch[t, i, 0]
+            sy += scratch[t, i, 1]
+        forces[i, 0] += sx
+        forces[i, 1] += sy
+
+
+@njit(cache=True)
+def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha,
+                     forces, contact_numbers, contacts):
+    """Energy, forces, virial and contacts of the listed pairs.
+
+    Fills ``forces`` (N, 2, zeroed here), ``contact_numbers`` (N,) and the
+    first rows of ``contacts`` (npairs, 2) with pairs (min, max) in contact.
+    Returns ``(energy, tau_xx, tau_yy, tau_xy, ncontacts)`` with
+    tau_ab = sum over pairs of f_ij,a d_ij,b (not yet divided by the area).
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        forces[i, 0] = 0.0
+        forces[i, 1] = 0.0
+        contact_numbers[i] = 0
+    energy = 0.0
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    m = 0
+    am1 = alpha - 1.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        nb = pnb[p]
+        dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
+        dy = pos[i, 1] - pos[j, 1] + nb * L
+        r = math.sqrt(dx * dx + dy * dy)
+        d = psr[p] - r
+        if d > 0.0:
+            fm = k * d ** am1
+            energy += fm * d / alpha
+            fr = fm / r
+            fx = fr * dx
+            fy = fr * dy
+            forces[i, 0] += fx
+            forces[i, 1] += fy
+            forces[j, 0] -= fx
+            forces[j, 1] -= fy
+            txx += fx * dx
+            tyy += fy * dy
+            txy += 0.5 * (fx * dy + fy * dx)
+            contact_numbers[i] += 1
+            contact_numbers[j] += 1
+            if i != j:
+                contacts[m, 0] = min(i, j)
+                contacts[m, 1] = max(i, j)
+                m += 1
+    return energy, txx, tyy, txy, m
+
+
+@njit(cache=True)
+def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha, v, out):
+    """out = H v, H the Hessian of the contact energy (2N x 2N, as (N, 2))."""
+    n = pos.shape[0]
+    for i in range(n):
+        out[i, 0] = 0.0
+        out[i, 1] = 0.0
+    am1 = alpha - 1.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        nb = pnb[p]
+        dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
+        dy = pos[i, 1] - pos[j, 1] + nb * L
+        r = math.sqrt(dx * dx + dy * dy)
+        d = psr[p] - r
+        if d > 0.0 and i != j:
+            kn = k * am1 * d ** (alpha - 2.0)
+            kt = -k * d ** am1 / r
+            ux = dx / r
+            uy = dy / r
+            wx = v[i, 0] - v[j, 0]
+            wy = v[i, 1] - v[j, 1]
+            wn = wx * ux + wy * uy
+            hx = kt * wx + (kn - kt) * wn * ux
+            hy = kt * wy + (kn - kt) * wn * uy
+            out[i, 0] += hx
+            out[i, 1] += hy
+            out[j, 0] -= hx
+            out[j, 1] -= hy
+
+
+@njit(cache=True)
+def _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, L, xys, skin, rmax,
+             pi, pj, pox, pnb, psr):
+    """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
+
+    Arrays pos, nad, radii, perm are permuted in place (fscr, iscr scratch);
+    ref is set to nad.  Returns (npairs, xy_reduced).
+    """
+    n = pos.shape[0]
+    xy = reduce_tilt(xys, L)
+    wrap_positions(pos, L, xy)
+    rcut = 2.0 * rmax + skin
+    ncx, ncy = _cell_grid_jit(L, xy, rcut)
+    if ncx < 3 or ncy < 3:
+        for i in range(n):
+            ref[i, 0] = nad[i, 0]
+            ref[i, 1] = nad[i, 1]
+        return build_pairs_brute(pos, radii, L, xy, skin, pi, pj, pox, pnb, psr), xy
+    ncell = ncx * ncy
+    if cell_start_buf.shape[0] < ncell + 1:
+        cell_start = np.empty(ncell + 1, np.int64)
+    else:
+        cell_start = cell_start_buf[:ncell + 1]
+    order = iscr[:n]
+    cell_sort(pos, L, xy, ncx, ncy, perm, order, cell_start)
+    # gather into cell order
+    for col in range(2):
+        for a in range(n):
+            fscr[a, col] = pos[order[a], col]
+        for a in range(n):
+            pos[a, col] = fscr[a, col]
+        for a in range(n):
+            fscr[a, col] = nad[order[a], col]
+        for a in range(n):
+            nad[a, col] = fscr[a, col]
+            ref[a, col] = fscr[a, col]
+    for a in range(n):
+        fscr[a, 0] = radii[order[a]]
+        fscr[a, 1] = perm[order[a]]
+    for a in range(n):
+        radii[a] = fscr[a, 0]
+        perm[a] = np.int64(fscr[a, 1])
+        order[a] = a
+    np_ = build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin,
+                            pi, pj, pox, pnb, psr)
+    return np_, xy
+
+
+@njit(cache=True)
+def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf, scratch,
+              pi, pj, pox, pnb, psr, fstate, istate,
+              L, k, alpha, dt, eta, rate, skin, rmax, srmax, threads):
+    """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
+
+    One step (forward Euler, forces at the start of the step):
+
+        r_i += dt * (rate * y_i e_x + F_i / eta);   xy += rate * dt * L
+
+    with the pair list rebuilt before the force evaluation whenever the
+    Verlet criterion 2 max|du| + |d gamma| (srmax + skin) >= skin failed
+    (du: non-affine displacement since the last build; d gamma: strain since).
+
+    Returns (status, steps_done, worst_particle).  On STATUS_OVERFLOW no step
+    was taken in the failing iteration and the call can simply be repeated
+    with larger pair arrays.
+    """
+    n = pos.shape[0]
+    cap = pi.shape[0]
+    xy = fstate[XY]
+    strain = fstate[STRAIN]
+    dstrain = rate * dt
+    dxy = rate * dt * L
+    c = dt / eta
+    rmin = 1e300
+    for i in range(n):
+        rmin = min(rmin, radii[i])
+    lim2 = rmin * rmin
+    for step in range(nsteps):
+        if istate[NEED_REBUILD] != 0:
+            npairs, xy = _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, L, xy,
+                                  skin, rmax, pi, pj, pox, pnb, psr)
+            fstate[XY] = xy
+            if npairs > cap:
+                istate[NEEDED] = npairs
+                return STATUS_OVERFLOW, step, -1
+            istate[NPAIRS] = npairs
+            istate[NEED_REBUILD] = 0
+            istate[NREBUILDS] += 1
+            fstate[STRAIN_REF] = strain
+        npairs = istate[NPAIRS]
+        if threads > 1:
+            pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha)
+        else:
+            pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha)
+        # fused update: move, accumulate non-affine displacement, check, clear forces
+        umax2 = 0.0
+        bad = -1
+        for i in range(n):
+            ux = c * forces[i, 0]
+            uy = c * forces[i, 1]
+            forces[i, 0] = 0.0
+            forces[i, 1] = 0.0
+            pos[i, 0] += ux + dstrain * pos[i, 1]
+            pos[i, 1] += uy
+            nad[i, 0] += ux
+            nad[i, 1] += uy
+            s2 = ux * ux + uy * uy
+            if not s2 < lim2:
+                bad = i
+            ex = nad[i, 0] - ref[i, 0]
+            ey = nad[i, 1] - ref[i, 1]
+            umax2 = max(umax2, ex * ex + ey * ey)
+        xy += dxy
+        strain += dstrain
+        fstate[XY] = xy
+        fstate[STRAIN] = strain
+        if bad >= 0:
+            if math.isfinite(forces[bad, 0] + pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
+                return STATUS_RUNAWAY, step + 1, bad
+            return STATUS_NONFINITE, step + 1, bad
+        if 2.0 * math.sqrt(umax2) + abs(strain - fstate[STRAIN_REF]) * (srmax + skin) >= skin:
+            istate[NEED_REBUILD] = 1
+    return STATUS_OK, nsteps, -1
+
+
+def set_threads(threads):
+    """Set numba's thread count; returns the previous one (for scoped use)."""
+    previous = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    return previous

@@ -1,0 +1,583 @@
+"""The :class:`OverdampedShear` driver: athermal overdamped disks under simple shear."""
+
+import math
+import numbers
+
+import numpy as np
+from ase import Atoms
+from ase.md.md import MolecularDynamics
+
+from ..errors import InputError, NumericalInstabilityError
+from ..frame import OPTIONAL_FIELDS, Frame
+from ..system import RADIUS_ARRAY_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
+from . import _kernels as K
+from .calculator import SoftDisks
+from .pairs import empty_pair_arrays, evaluate_contacts, gershgorin_bound, largest_hessian_eigenvalue, \
+    pair_capacity, pair_list
+
+#: Frame fields this driver can fill.
+FRAME_FIELDS = OPTIONAL_FIELDS - {"image"}
+
+#: Steps x particles per compiled call at most, so that Ctrl-C is honoured
+#: within about a second.
+_CHUNK_WORK = 20_000_000
+
+_STATE_VERSION = 1
+
+
+class _FastState:
+    """Arrays of the compiled loop (rows in cell order, ``perm`` = original ids)."""
+
+    def __init__(self, pos, nad, radii, xy, strain, threads, skin):
+        n = pos.shape[0]
+        self.pos = np.ascontiguousarray(pos, dtype=np.float64).copy()
+        self.nad = np.ascontiguousarray(nad, dtype=np.float64).copy()
+        self.ref = self.nad.copy()
+        self.radii = np.ascontiguousarray(radii, dtype=np.float64).copy()
+        self.perm = np.arange(n, dtype=np.int64)
+        self.forces = np.zeros((n, 2))
+        self.fscr = np.empty((n, 2))
+        self.iscr = np.empty(n, np.int64)
+        self.cell_start = np.empty(0, np.int64)
+        self.pairs = empty_pair_arrays(pair_capacity(n, skin))
+        self.fstate = np.array([xy, strain, strain, 0.0])
+        self.istate = np.array([0, 1, 0, 0], dtype=np.int64)
+        self.set_threads(threads)
+
+    def set_threads(self, threads):
+        n = self.pos.shape[0]
+        self.scratch = np.zeros((threads, n, 2)) if threads > 1 else np.zeros((1, 1, 2))
+
+    def to_original_order(self, a):
+        out = np.empty_like(a)
+        out[self.perm] = a
+        return out
+
+    def to_dict(self):
+        m = int(self.istate[K.NPAIRS])
+        return {"pos": self.pos.copy(), "nad": self.nad.copy(), "ref": self.ref.copy(),
+                "radii": self.radii.copy(), "perm": self.perm.copy(),
+                "pairs": tuple(a[:m].copy() for a in self.pairs),
+                "fstate": self.fstate.copy(), "istate": self.istate.copy()}
+
+    @classmethod
+    def from_dict(cls, d, threads, skin):
+        self = cls(d["pos"], d["nad"], d["radii"], 0.0, 0.0, threads, skin)
+        self.ref = np.array(d["ref"], dtype=np.float64)
+        self.perm = np.array(d["perm"], dtype=np.int64)
+        m = len(d["pairs"][0])
+        cap = max(m + 16, pair_capacity(len(self.perm), skin))
+        self.pairs = empty_pair_arrays(cap)
+        for dst, src in zip(self.pairs, d["pairs"]):
+            dst[:m] = src
+        self.fstate = np.array(d["fstate"], dtype=np.float64)
+        self.istate = np.array(d["istate"], dtype=np.int64)
+        return self
+
+
+class OverdampedShear(MolecularDynamics):
+    r"""Overdamped athermal dynamics of soft disks under Lees-Edwards simple shear.
+
+    Each disk moves with the imposed flow u(r) = (rate y, 0) plus its
+    non-affine velocity F_i / eta,
+
+    .. math::  \dot r_i = u(r_i) + F_i / \eta ,
+
+    integrated by forward Euler with time step dt: forces at the start of
+    the step, then r_i += dt (rate y_i e_x + F_i/eta), and the cell row b
+    tilts by rate dt L (the Lees-Edwards shift).  The tilt is kept in
+    [-L/2, L/2) by the lattice-equivalent remap b -= a; the accumulated strain
+    gamma = rate t is unbounded and kept in ``atoms.info['shear_strain']``.
+    Positions in ``atoms`` stay wrapped into the cell; the unwrapped
+    non-affine displacement (time integral of F_i/eta) is
+    :attr:`nonaffine_displacement`.
+
+    Units: lengths d0, times t0 = eta/k, rate 1/t0.
+
+    With a :class:`SoftDisks` calculator many steps run in one compiled call
+    (cell list + Verlet skin, rebuilt only when a pair could have entered
+    contact) and Python is re-entered only at observer events; any other ASE
+    calculator is driven through ``atoms.get_forces()`` once per step.
+
+    Observers (``attach``, ``observe``, ``trajectory=``, ``logfile=``) follow
+    ASE: an observer of interval n is called when ``nsteps % n == 0``,
+    including step 0 at the start of the first run.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        2D disks in the cell convention of :mod:`shearjam.system`; if it has
+        no calculator, ``SoftDisks()`` is attached.
+    rate : float
+        Shear rate, 1/t0 (0: relaxation; negative: reverse shear).
+    dt : float
+        Time step, t0.  Explicit Euler needs dt lambda_max / eta < 2
+        (lambda_max: largest eigenvalue of the contact Hessian, about
+        2 k z for harmonic disks with z contacts); dt = 0.1 is safe for k = 1.
+    eta : float
+        Drag coefficient (the unit of time is eta/k).
+    trajectory, logfile, loginterval, append_trajectory
+        As for any ASE ``MolecularDynamics``.
+    threads : int
+        Threads of the compiled loop (opt-in; default 1).
+    skin : float
+        Verlet skin, d0.
+    tilt_remap : bool
+        Keep the tilt in [-L/2, L/2) (default).  False lets it grow (the
+        physics is the same; meant for tests).
+    check_stability : bool
+        Estimate lambda_max before the first step and refuse an unstable dt.
+    fast : bool or None
+        None: compiled path when the calculator is a SoftDisks; False: always
+        the generic path.
+
+    Raises
+    ------
+    NumericalInstabilityError
+        When dt is unstable for the contacts, or a step produces NaN/inf or
+        moves a disk by more than the smallest radius (runaway overlaps).
+
+    Examples
+    --------
+    >>> from shearjam import random_packing, OverdampedShear
+    >>> atoms = random_packing(32, 0.9, seed=0)
+    >>> dyn = OverdampedShear(atoms, rate=1e-2)
+    >>> dyn.run(100)
+    True
+    >>> round(dyn.strain, 6), atoms.info['shear_strain'] == dyn.strain
+    (0.1, True)
+    """
+
+    def __init__(self, atoms, rate, *, dt=0.1, eta=1.0, trajectory=None, logfile=None,
+                 loginterval=1, append_trajectory=False, threads=1, skin=0.3, tilt_remap=True,
+                 check_stability=True, fast=None):
+        rate = float(rate)
+        dt = float(dt)
+        eta = float(eta)
+        skin = float(skin)
+        if not math.isfinite(rate):
+            raise InputError(f"shear rate must be finite, got {rate}")
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise InputError(f"time step dt must be positive, got {dt}")
+        if not (eta > 0.0 and math.isfinite(eta)):
+            raise InputError(f"drag coefficient eta must be positive, got {eta}")
+        if not (skin > 0.0 and math.isfinite(skin)):
+            raise InputError(f"Verlet skin must be positive, got {skin}")
+        if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
+            raise InputError(f"threads must be a positive integer, got {threads!r}")
+        if not isinstance(atoms, Atoms):
+            raise InputError("OverdampedShear needs an ase.Atoms object")
+        L, Ly, _ = get_box(atoms)
+        if abs(L - Ly) > 1e-12 * L:
+            raise InputError(f"OverdampedShear needs a square cell (Lx = Ly), got {L} x {Ly}")
+        if not (atoms.pbc[0] and atoms.pbc[1]):
+            raise InputError("OverdampedShear needs pbc in x and y (Lees-Edwards cell)")
+        get_radii(atoms)
+        if atoms.calc is None:
+            atoms.calc = SoftDisks()
+        super().__init__(atoms, timestep=dt, trajectory=trajectory, logfile=logfile,
+                         loginterval=loginterval, append_trajectory=append_trajectory)
+        self.rate = rate
+        self.eta = eta
+        self.skin = skin
+        self.threads = int(threads)
+        self.tilt_remap = bool(tilt_remap)
+        self.check_stability = bool(check_stability)
+        is_soft = isinstance(atoms.calc, SoftDisks)
+        if fast and not is_soft:
+            raise InputError("fast=True needs a SoftDisks calculator")
+        self.fast = is_soft if fast is None else bool(fast)
+        self._strain = get_shear_strain(atoms)
+        self._nad = np.zeros((len(atoms), 2))
+        self._state = None
+        self._synced = None
+        self._lambda_max = None
+        self._stability_checked = False
+        self.accumulators = []
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def strain(self):
+        """Accumulated shear strain gamma (unbounded)."""
+        return self._strain
+
+    @property
+    def time(self):
+        """Time since this driver's step 0, t0."""
+        return self.nsteps * self.dt
+
+    @property
+    def nonaffine_displacement(self):
+        """Unwrapped non-affine displacement since step 0, (N, 2), d0 (a copy)."""
+        if self._state is not None and self._synced is not None:
+            return self._state.to_original_order(self._state.nad)
+        return self._nad.copy()
+
+    @property
+    def n_rebuilds(self):
+        """Number of Verlet-list builds of the compiled path so far (diagnostic)."""
+        return 0 if self._state is None else int(self._state.istate[K.NREBUILDS])
+
+    def todict(self):
+        d = super().todict()
+        d.update(rate=self.rate, eta=self.eta, skin=self.skin)
+        return d
+
+    def _contact_law(self):
+        calc = self.atoms.calc
+        return float(calc.parameters["k"]), float(calc.parameters["alpha"])
+
+    # ------------------------------------------------------------------ running
+    def run_strain(self, strain):
+        """Run until the accumulated strain has changed by ``strain`` (same sign as rate).
+
+        The number of steps is round(strain / (rate dt)).
+        """
+        strain = float(strain)
+        if self.rate == 0.0:
+            raise InputError("run_strain needs a non-zero shear rate")
+        steps = int(round(strain / (self.rate * self.dt)))
+        if steps < 0:
+            raise InputError(f"strain {strain} has the opposite sign of the shear rate {self.rate}")
+        return self.run(steps)
+
+    def run(self, steps=50):
+        """Run ``steps`` steps; returns True (the ASE convention for MD)."""
+        if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 0:
+            raise InputError(f"steps must be a non-negative integer, got {steps!r}")
+        return super().run(int(steps))
+
+    def irun(self, steps=50):
+        """Run as a generator (ASE protocol).
+
+        The compiled path yields at observer events and at the end only.
+        """
+        self._check_stability()
+        if not self.fast:
+            yield from super().irun(steps)
+            return
+        self.max_steps = self.nsteps + steps
+        self._prepare_fast()
+        if self.nsteps == 0:
+            self.log()
+            self.call_observers()
+        yield self.nsteps == self.max_steps
+        while self.nsteps < self.max_steps:
+            target = min(self.max_steps, self._next_event())
+            self._advance_fast(target - self.nsteps)
+            self.log()
+            self.call_observers()
+            yield self.nsteps == self.max_steps
+
+    def _refresh_properties(self):
+        # ASE computes forces after every step for its observers; our
+        # observers ask for what they need, so the generic path only does so
+        # when the next step would anyway (it then hits the cache).
+        pass
+
+    def _next_event(self):
+        nxt = self.max_steps
+        for _, interval, _, _ in self.observers:
+            if interval > 0:
+                nxt = min(nxt, (self.nsteps // interval + 1) * interval)
+            elif abs(interval) > self.nsteps:
+                nxt = min(nxt, abs(interval))
+        return nxt
+
+    # ------------------------------------------------------------------ generic path
+    def step(self):
+        """One forward-Euler step through ``atoms.get_forces()`` (generic path)."""
+        atoms = self.atoms
+        forces = atoms.get_forces()[:, :2]
+        L, _, xy = get_box(atoms)
+        pos = np.ascontiguousarray(atoms.positions[:, :2], dtype=np.float64).copy()
+        u = (self.dt / self.eta) * forces
+        pos[:, 0] += u[:, 0] + (self.rate * self.dt) * pos[:, 1]
+        pos[:, 1] += u[:, 1]
+        self._nad += u
+        xy += self.rate * self.dt * L
+        self._strain += self.rate * self.dt
+        if self.tilt_remap:
+            xy = K.reduce_tilt(xy, L)
+        step = self.nsteps + 1
+        s2 = np.sum(u * u, axis=1)
+        radii = get_radii(atoms)
+        if not np.all(np.isfinite(s2)) or not np.all(np.isfinite(pos)):
+            self._raise(step, "non-finite forces or positions (NaN/inf)", int(np.argmax(~np.isfinite(s2))))
+        K.wrap_positions(pos, L, xy)
+        cell = atoms.cell.array.copy()
+        cell[1, 0] = xy
+        atoms.set_cell(cell, scale_atoms=False)
+        new = atoms.positions.copy()
+        new[:, :2] = pos
+        atoms.positions = new
+        atoms.info[STRAIN_KEY] = self._strain
+        worst = int(np.argmax(s2))
+        if s2[worst] >= radii.min() ** 2:
+            self._raise(step, f"disk {worst} moved {math.sqrt(s2[worst]):.3g} d0 in one step "
+                        "(more than the smallest radius): runaway overlaps", worst)
+
+    # ------------------------------------------------------------------ fast path
+    def _atoms_changed(self):
+        atoms = self.atoms
+        pos_s, cell_s, radii_s, law_s = self._synced
+        return (not np.array_equal(atoms.positions, pos_s) or not np.array_equal(atoms.cell.array, cell_s)
+                or not np.array_equal(get_radii(atoms), radii_s) or self._contact_law() != law_s
+                or get_shear_strain(atoms) != self._strain)
+
+    def _prepare_fast(self):
+        if self._state is not None and self._synced is not None and not self._atoms_changed():
+            if self._state.scratch.shape[0] != (self.threads if self.threads > 1 else 1):
+                self._state.set_threads(self.threads)
+            return
+        atoms = self.atoms
+        if self._state is not None:
+            self._nad = self._state.to_original_order(self._state.nad)
+        L, _, xy = get_box(atoms)
+        self._strain = get_shear_strain(atoms)
+        radii = get_radii(atoms)
+        self._state = _FastState(atoms.positions[:, :2], self._nad, radii, xy, self._strain,
+                                 self.threads, self.skin)
+        self._xy_ref = (xy, self._strain)   # to recover an unreduced tilt
+        self._sync_atoms()
+
+    def _advance_fast(self, steps):
+        st = self._state
+        k, alpha = self._contact_law()
+        L = float(self.atoms.cell[0, 0])
+        rmax = float(st.radii.max())
+        chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
+        previous = K.set_threads(self.threads) if self.threads > 1 else None
+        try:
+            while steps > 0:
+                todo = min(steps, chunk)
+                status, done, worst = K.run_steps(
+                    todo, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm, st.fscr, st.iscr,
+                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate,
+                    L, k, alpha, self.dt, self.eta, self.rate, self.skin, rmax, 2.0 * rmax,
+                    self.threads)
+                self.nsteps += done
+                steps -= done
+                self._strain = float(st.fstate[K.STRAIN])
+                if status == K.STATUS_OVERFLOW:
+                    st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
+                    continue
+                if status != K.STATUS_OK:
+                    self._sync_atoms()
+                    wid = int(st.perm[worst])
+                    if status == K.STATUS_NONFINITE:
+                        self._raise(self.nsteps, "non-finite forces or positions (NaN/inf)", wid)
+                    u = st.nad[worst] - st.ref[worst]
+                    self._raise(self.nsteps, f"disk {wid} moved more than the smallest radius in one "
+                                f"step (runaway overlaps; displacement since last list build "
+                                f"{math.hypot(*u):.3g} d0)", wid)
+        finally:
+            if previous is not None:
+                K.set_threads(previous)
+        self._sync_atoms()
+
+    def _display_tilt(self):
+        L = float(self.atoms.cell[0, 0])
+        xy = float(self._state.fstate[K.XY])
+        if self.tilt_remap:
+            return float(K.reduce_tilt(xy, L))
+        xy0, strain0 = self._xy_ref
+        estimate = xy0 + (self._strain - strain0) * L
+        return xy + L * round((estimate - xy) / L)
+
+    def _sync_atoms(self):
+        """Write the compiled state (wrapped, original order) into ``atoms``."""
+        atoms = self.atoms
+        st = self._state
+        xy = self._display_tilt()
+        L = float(atoms.cell[0, 0])
+        pos = st.to_original_order(st.pos)
+        K.wrap_positions(pos, L, xy)
+        cell = atoms.cell.array.copy()
+        cell[1, 0] = xy
+        atoms.set_cell(cell, scale_atoms=False)
+        new = atoms.positions.copy()
+        new[:, :2] = pos
+        atoms.positions = new
+        atoms.info[STRAIN_KEY] = self._strain
+        self._synced = (atoms.positions.copy(), atoms.cell.array.copy(), get_radii(atoms),
+                        self._contact_law())
+
+    # ------------------------------------------------------------------ stability
+    def _raise(self, step, cause, particle=None):
+        stable = self.dt / 2.0
+        if self._lambda_max:
+            stable = min(stable, 1.6 * self.eta / self._lambda_max)
+        msg = (f"numerical instability at step {step} (strain {self._strain:.6g}): {cause}; "
+               f"try dt <= {stable:.3g} t0 (now {self.dt})")
+        raise NumericalInstabilityError(msg, step=step, cause=cause, stable_dt=stable)
+
+    def _check_stability(self):
+        if self._stability_checked or not self.check_stability:
+            return
+        if not isinstance(self.atoms.calc, SoftDisks):
+            self._stability_checked = True
+            return
+        atoms = self.atoms
+        L, _, xy = get_box(atoms)
+        k, alpha = self._contact_law()
+        plist = pair_list(atoms.positions[:, :2], get_radii(atoms), L, xy)
+        bound = gershgorin_bound(plist, k, alpha)
+        self._stability_checked = True
+        if self.dt * bound / self.eta < 2.0:     # cheap sufficient condition
+            self._lambda_max = bound
+            return
+        lam = largest_hessian_eigenvalue(plist, k, alpha)
+        self._lambda_max = lam
+        if self.dt * lam / self.eta >= 2.0:
+            res = evaluate_contacts(plist, k, alpha)
+            zmax = int(res["contact_numbers"].max()) if len(atoms) else 0
+            self._raise(self.nsteps, f"dt = {self.dt} exceeds the explicit-Euler limit 2 eta/lambda_max "
+                        f"= {2 * self.eta / lam:.3g} (lambda_max = {lam:.3g} k/d0^2 with k = {k}, "
+                        f"alpha = {alpha}, up to {zmax} contacts per disk)")
+
+    # ------------------------------------------------------------------ frames and observers
+    def frame(self, fields=()):
+        """The current configuration as a :class:`shearjam.frame.Frame`.
+
+        Parameters
+        ----------
+        fields : iterable of str
+            Optional fields to fill: ``ids``, ``nonaffine_displacement``,
+            ``velocities`` (non-affine, F/eta), ``forces``, ``radii``,
+            ``pressure``, ``shear_stress``, ``contacts``.  Only these are
+            computed.
+        """
+        fields = frozenset(fields)
+        unknown = fields - FRAME_FIELDS
+        if unknown:
+            raise InputError(f"frame fields {sorted(unknown)} are not available; "
+                             f"choose from {sorted(FRAME_FIELDS)}")
+        atoms = self.atoms
+        L, Ly, xy = get_box(atoms)
+        kw = {}
+        if "ids" in fields:
+            kw["ids"] = np.arange(len(atoms))
+        if "nonaffine_displacement" in fields:
+            kw["nonaffine_displacement"] = self.nonaffine_displacement
+        if "radii" in fields:
+            kw["radii"] = get_radii(atoms)
+        if fields & {"velocities", "forces", "pressure", "shear_stress", "contacts"}:
+            if isinstance(atoms.calc, SoftDisks):
+                k, alpha = self._contact_law()
+                res = evaluate_contacts(pair_list(atoms.positions[:, :2], get_radii(atoms), L, xy),
+                                        k, alpha)
+                forces = res["forces"]
+                txx, tyy, txy = (t / (L * Ly) for t in res["virial"])
+                pressure, shear = 0.5 * (txx + tyy), -txy
+                contacts = res["contacts"]
+            else:
+                forces = atoms.get_forces()[:, :2].copy()
+                if fields & {"pressure", "shear_stress"}:
+                    s = atoms.get_stress(voigt=True)
+                    pressure, shear = -0.5 * (s[0] + s[1]), float(s[5])
+                if "contacts" in fields:
+                    if not hasattr(atoms.calc, "get_contacts"):
+                        raise InputError("this calculator does not provide contacts")
+                    contacts = atoms.calc.get_contacts(atoms)
+            if "forces" in fields:
+                kw["forces"] = forces
+            if "velocities" in fields:
+                kw["velocities"] = forces / self.eta
+            if "pressure" in fields:
+                kw["pressure"] = float(pressure)
+            if "shear_stress" in fields:
+                kw["shear_stress"] = float(shear)
+            if "contacts" in fields:
+                kw["contacts"] = contacts
+        return Frame(positions=atoms.positions[:, :2].copy(), box=(L, Ly, xy), time=self.time,
+                     strain=self._strain, step=self.nsteps, **kw)
+
+    def observe(self, accumulator, interval=1):
+        """Feed ``accumulator.update(self.frame(accumulator.requires))`` every ``interval`` steps.
+
+        Same timing as ``attach`` (so also at step 0 of the first run).
+        """
+        if isinstance(interval, bool) or not isinstance(interval, numbers.Integral) or interval < 1:
+            raise InputError(f"observe interval must be a positive integer, got {interval!r}")
+        requires = frozenset(getattr(accumulator, "requires", frozenset()))
+        unknown = requires - FRAME_FIELDS
+        if unknown:
+            raise InputError(f"accumulator requires unavailable frame fields {sorted(unknown)}")
+        self.accumulators.append(accumulator)
+        self.attach(lambda: accumulator.update(self.frame(requires)), interval=int(interval))
+        return accumulator
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self):
+        """A picklable snapshot from which :meth:`from_state_dict` continues bit for bit.
+
+        Observers, trajectory and log files are not part of it.
+        """
+        atoms = self.atoms
+        calc = atoms.calc
+        d = {
+            "version": _STATE_VERSION,
+            "numbers": atoms.numbers.copy(),
+            "positions": atoms.positions.copy(),
+            "cell": atoms.cell.array.copy(),
+            "pbc": atoms.pbc.copy(),
+            "info": dict(atoms.info),
+            "radius_array": (atoms.arrays[RADIUS_ARRAY_KEY].copy()
+                             if RADIUS_ARRAY_KEY in atoms.arrays else None),
+            "radii": get_radii(atoms),
+            "strain": self._strain,
+            "time": self.time,
+            "nsteps": self.nsteps,
+            "nonaffine_displacement": self.nonaffine_displacement,
+            "rate": self.rate, "dt": self.dt, "eta": self.eta, "skin": self.skin,
+            "threads": self.threads, "tilt_remap": self.tilt_remap,
+            "check_stability": self.check_stability, "fast": self.fast,
+            "calculator": type(calc).__name__,
+            "k": float(calc.parameters.get("k", float("nan"))) if isinstance(calc, SoftDisks) else None,
+            "alpha": float(calc.parameters.get("alpha", float("nan"))) if isinstance(calc, SoftDisks) else None,
+            "lambda_max": self._lambda_max,
+            "stability_checked": self._stability_checked,
+            "fast_state": None,
+        }
+        if self.fast and self._state is not None and self._synced is not None and not self._atoms_changed():
+            d["fast_state"] = self._state.to_dict()
+            d["xy_ref"] = self._xy_ref
+        return d
+
+    @classmethod
+    def from_state_dict(cls, state, *, calc=None, trajectory=None, logfile=None, loginterval=1,
+                        append_trajectory=True, threads=None):
+        """Rebuild a driver (and its atoms) from :meth:`state_dict`.
+
+        ``calc`` is needed only when the saved driver used a calculator other
+        than SoftDisks.
+        """
+        if not isinstance(state, dict) or state.get("version") != _STATE_VERSION:
+            raise InputError("not a state_dict of this version of OverdampedShear")
+        atoms = Atoms(numbers=state["numbers"], positions=state["positions"], cell=state["cell"],
+                      pbc=state["pbc"])
+        atoms.info.update(state["info"])
+        if state["radius_array"] is not None:
+            atoms.set_array(RADIUS_ARRAY_KEY, np.array(state["radius_array"]))
+        if calc is None:
+            if state["calculator"] != "SoftDisks":
+                raise InputError(f"the saved driver used a {state['calculator']} calculator: pass calc=")
+            calc = SoftDisks(k=state["k"], alpha=state["alpha"])
+        atoms.calc = calc
+        dyn = cls(atoms, state["rate"], dt=state["dt"], eta=state["eta"], trajectory=trajectory,
+                  logfile=logfile, loginterval=loginterval, append_trajectory=append_trajectory,
+                  threads=state["threads"] if threads is None else threads, skin=state["skin"],
+                  tilt_remap=state["tilt_remap"], check_stability=state["check_stability"],
+                  fast=state["fast"])
+        dyn.nsteps = int(state["nsteps"])
+        dyn._strain = float(state["strain"])
+        dyn._nad = np.array(state["nonaffine_displacement"], dtype=np.float64)
+        dyn._lambda_max = state["lambda_max"]
+        dyn._stability_checked = state["stability_checked"]
+        if state["fast_state"] is not None:
+            dyn._state = _FastState.from_dict(state["fast_state"], dyn.threads, dyn.skin)
+            dyn._xy_ref = tuple(state["xy_ref"])
+            dyn._synced = (atoms.positions.copy(), atoms.cell.array.copy(), get_radii(atoms),
+                           dyn._contact_law())
+        return dyn

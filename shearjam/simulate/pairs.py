@@ -1,0 +1,169 @@
+"""Pair lists of soft disks in a sheared periodic cell (Python front end).
+
+:func:`pair_list` finds every pair of disk images closer than
+R_i + R_j + skin with a cell list (or by brute force over images in boxes
+too small for one) and returns a :class:`PairList`; :func:`evaluate_contacts`
+turns it into energy, forces, virial and contacts.  Used by the
+:class:`~shearjam.simulate.SoftDisks` calculator, by the driver's frames and
+by the stability estimate; the driver's fast path keeps its own Verlet list
+inside :mod:`shearjam.simulate._kernels`.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _kernels as K
+
+
+@dataclass
+class PairList:
+    """Pairs (i, j, image) of a configuration; see :mod:`._kernels` for the geometry.
+
+    ``pos`` are the wrapped positions the list refers to, ``xy`` the reduced
+    tilt used for the images.
+    """
+
+    pos: np.ndarray
+    L: float
+    xy: float
+    i: np.ndarray
+    j: np.ndarray
+    ox: np.ndarray
+    nb: np.ndarray
+    sr: np.ndarray
+
+    @property
+    def n_pairs(self):
+        return int(self.i.shape[0])
+
+    def arrays(self):
+        """Positional arguments ``pos, pi, pj, pox, pnb, psr, npairs, L, xy`` of the kernels."""
+        return (self.pos, self.i, self.j, self.ox, self.nb, self.sr, self.n_pairs, self.L, self.xy)
+
+
+def empty_pair_arrays(capacity):
+    """Pair arrays (i, j, ox, nb, sr) of the given capacity."""
+    capacity = int(capacity)
+    return (np.empty(capacity, np.int32), np.empty(capacity, np.int32),
+            np.empty(capacity, np.float64), np.empty(capacity, np.float64),
+            np.empty(capacity, np.float64))
+
+
+def pair_capacity(n, skin):
+    """A first guess of the pair-array size (grown on demand)."""
+    return int(16 + n * (4.0 + 8.0 * skin))
+
+
+def pair_list(positions, radii, L, xy, skin=0.0):
+    """All pairs of disk images closer than R_i + R_j + skin.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 2)
+        Cartesian positions (any image), d0.
+    radii : ndarray, shape (N,)
+        Disk radii, d0.
+    L : float
+        Box side, d0.
+    xy : float
+        Tilt of the cell row b = (xy, L), d0 (any value: it is reduced).
+    skin : float
+        Extra distance beyond contact, d0.
+    """
+    pos = np.array(positions, dtype=np.float64, order="C")[:, :2].copy()
+    radii = np.ascontiguousarray(radii, dtype=np.float64)
+    n = pos.shape[0]
+    xy = float(K.reduce_tilt(float(xy), float(L)))
+    K.wrap_positions(pos, L, xy)
+    rcut = 2.0 * float(radii.max()) + skin
+    ncx, ncy = K.cell_grid(L, xy, rcut)
+    cap = pair_capacity(n, skin)
+    if ncx >= 3 and ncy >= 3:
+        order = np.empty(n, np.int64)
+        cell_start = np.empty(ncx * ncy + 1, np.int64)
+        K.cell_sort(pos, L, xy, ncx, ncy, np.arange(n, dtype=np.int64), order, cell_start)
+    while True:
+        arrays = empty_pair_arrays(cap)
+        if ncx >= 3 and ncy >= 3:
+            m = K.build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin, *arrays)
+        else:
+            m = K.build_pairs_brute(pos, radii, L, xy, skin, *arrays)
+        if m <= cap:
+            break
+        cap = m
+    return PairList(pos, float(L), xy, *(a[:m] for a in arrays))
+
+
+def evaluate_contacts(plist, k, alpha):
+    """Energy, forces, virial and contacts of a pair list.
+
+    Returns
+    -------
+    dict
+        ``energy`` (k d0^2), ``forces`` (N, 2), ``virial`` (tau_xx, tau_yy,
+        tau_xy) summed but not divided by the area, ``contact_numbers`` (N,),
+        ``contacts`` (M, 2) with i < j (contacts of a disk with its own image
+        are counted in ``contact_numbers`` but not listed).
+    """
+    n = plist.pos.shape[0]
+    forces = np.empty((n, 2))
+    z = np.empty(n, np.int64)
+    contacts = np.empty((plist.n_pairs, 2), np.int64)
+    energy, txx, tyy, txy, m = K.pair_observables(*plist.arrays(), float(k), float(alpha),
+                                                   forces, z, contacts)
+    return {"energy": energy, "forces": forces, "virial": (txx, tyy, txy),
+            "contact_numbers": z, "contacts": contacts[:m]}
+
+
+def largest_hessian_eigenvalue(plist, k, alpha):
+    """Largest eigenvalue of the contact Hessian, k / d0^2 (0 without contacts).
+
+    Lanczos (``scipy.sparse.linalg.eigsh``, largest algebraic) on Hessian-vector
+    products, from a fixed start vector so the result is deterministic.  Deep
+    overlaps give negative (tangential) eigenvalues; they do not limit the
+    explicit-Euler step and are ignored.
+    """
+    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
+
+    n = plist.pos.shape[0]
+    args = plist.arrays() + (float(k), float(alpha))
+    out = np.empty((n, 2))
+
+    def matvec(v):
+        v = np.ascontiguousarray(np.asarray(v, dtype=np.float64).reshape(n, 2))
+        K.hessian_times(*args, v, out)
+        return out.reshape(-1).copy()
+
+    if n < 4:
+        h = np.column_stack([matvec(e) for e in np.eye(2 * n)])
+        return max(float(np.linalg.eigvalsh(0.5 * (h + h.T))[-1]), 0.0)
+    op = LinearOperator((2 * n, 2 * n), matvec=matvec, dtype=np.float64)
+    v0 = np.random.default_rng(12345).standard_normal(2 * n)
+    try:
+        lam = eigsh(op, k=1, which="LA", v0=v0, tol=1e-4, maxiter=2000,
+                    return_eigenvectors=False)[0]
+    except ArpackNoConvergence as exc:
+        lam = exc.eigenvalues[0] if len(exc.eigenvalues) else 0.0
+    return max(float(lam), 0.0)
+
+
+def gershgorin_bound(plist, k, alpha):
+    """Cheap upper bound of the largest Hessian eigenvalue, k / d0^2.
+
+    Block Gershgorin: lambda_max <= max_i 2 sum_{contacts c of i} ||K_c||,
+    with ||K_c|| = max(kn, |kt|), kn = (alpha-1) k delta^(alpha-2) the normal
+    and kt = -k delta^(alpha-1)/r the tangential stiffness of the contact.
+    """
+    pos, i, j, ox, nb, sr, m, L, xy = plist.arrays()
+    d = np.column_stack([pos[i, 0] - pos[j, 0] + ox + nb * xy, pos[i, 1] - pos[j, 1] + nb * L])
+    r = np.sqrt(np.sum(d * d, axis=1))
+    delta = sr - r
+    on = (delta > 0) & (i != j)
+    if not np.any(on):
+        return 0.0
+    delta, r = delta[on], r[on]
+    norm = np.maximum((alpha - 1.0) * k * delta ** (alpha - 2.0), k * delta ** (alpha - 1.0) / r)
+    row = np.bincount(i[on], weights=norm, minlength=pos.shape[0]) + \
+        np.bincount(j[on], weights=norm, minlength=pos.shape[0])
+    return float(2.0 * row.max())
