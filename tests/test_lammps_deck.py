@@ -22,7 +22,7 @@ from shearjam.system import get_radii, set_radius_table
 R_SMALL, R_LARGE = 0.5 / 1.2, 0.7 / 1.2
 
 
-def _lammps_works():
+def _lmp_works():
     lmp = ld.find_lammps()
     if lmp is None:
         return False
@@ -33,8 +33,10 @@ def _lammps_works():
     return proc.returncode == 0
 
 
-HAVE_LAMMPS = _lammps_works()
-needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason="LAMMPS executable lmp missing or not starting")
+HAVE_LMP = _lmp_works()
+HAVE_MODULE = ld.lammps_module_works()
+HAVE_LAMMPS = HAVE_LMP or HAVE_MODULE
+needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason="LAMMPS (lmp or Python module) missing or not starting")
 
 
 def disks(positions, radii_by_species, numbers, box):
@@ -86,7 +88,8 @@ def reference_forces(x, radii, L, xy, k=1.0, alpha=2.0):
 def reference_run(atoms, rate, steps, *, dt=0.1, k=1.0, eta=1.0, alpha=2.0, affine_first_step=True):
     """Forward Euler x += dt (rate y e_x + F/eta) in a shearing cell, O(N^2).
 
-    Returns positions, tilt, forces and virial of the final state.  With
+    Returns positions, tilt, forces and virial of the final state (and sets
+    ``reference_run.previous_forces``, the forces of the last step taken).  With
     ``affine_first_step=False`` the first step has rate 0 (what a LAMMPS run does).
     """
     radii = get_radii(atoms)
@@ -95,6 +98,7 @@ def reference_run(atoms, rate, steps, *, dt=0.1, k=1.0, eta=1.0, alpha=2.0, affi
     x = atoms.get_positions()[:, :2].copy()
     for step in range(steps):
         f, _ = reference_forces(x, radii, L, xy, k, alpha)
+        reference_run.previous_forces = f
         r = rate if (step > 0 or affine_first_step) else 0.0
         x[:, 0] += dt * r * x[:, 1]
         x += dt * f / eta
@@ -115,18 +119,20 @@ def read_last_dump_frame(path):
     return int(head.split()[0]), {c: table[:, i] for i, c in enumerate(lines[0].split())}
 
 
-def lammps_state(deck, rate, dt):
+def lammps_state(deck, rate, dt, velocities=False):
     """The LAMMPS state at its last force evaluation: dumped x with the end-of-step
-    affine remap undone, positions, forces and the stress row of that step."""
+    affine remap undone, forces and the stress row of that step (and the dumped
+    velocities if asked)."""
     step, cols = read_last_dump_frame(deck.dump)
     order = np.argsort(cols["id"])
     x = np.column_stack([cols["x"], cols["y"]])[order]
     f = np.column_stack([cols["fx"], cols["fy"]])[order]
+    v = np.column_stack([cols["vx"], cols["vy"]])[order]
     # fix deform remap x at the end of the step: x += rate dt (y - ylo), ylo = 0
     x[:, 0] -= rate * dt * x[:, 1]
     stress = ld.read_stress_series(deck.stress)
     row = stress[stress["step"] == step].iloc[0]
-    return x, f, row
+    return (x, f, row, v) if velocities else (x, f, row)
 
 
 # --------------------------------------------------------------- writer alone
@@ -234,13 +240,19 @@ def test_lammps_matches_brute_force_euler_across_box_flips(tmp_path, rate, tilt_
     # rate 0.1 over 100 steps from tilt 0.45 L flips the box twice over
     steps, dt = 100, 0.1
     atoms = random_disks(64, 0.85, seed=7, tilt_fraction=tilt_fraction)
-    deck = ld.write_lammps_deck(atoms, tmp_path, rate=rate, dt=dt, steps=steps, dump_every=steps)
+    eta = 1.5
+    deck = ld.write_lammps_deck(atoms, tmp_path, rate=rate, dt=dt, eta=eta, steps=steps,
+                                dump_every=steps)
     ld.run_lammps(deck, timeout=60)
-    x_ref, xy_ref, f_ref, tau = reference_run(atoms, rate, steps, dt=dt, affine_first_step=False)
-    x, f, row = lammps_state(deck, rate, dt)
+    x_ref, xy_ref, f_ref, tau = reference_run(atoms, rate, steps, dt=dt, eta=eta,
+                                              affine_first_step=False)
+    x, f, row, v = lammps_state(deck, rate, dt, velocities=True)
     L = atoms.cell[0, 0]
     assert np.abs(min_image(x - x_ref, L, xy_ref)).max() < 1e-9
     assert np.abs(f - f_ref).max() < 1e-10
+    # dumped velocities: non-affine, F/eta of the step before the dump
+    assert np.abs(v - reference_run.previous_forces / eta).max() < 1e-10
+    assert np.abs(v - f_ref / eta).max() > 1e-8
     assert np.abs(f_ref).max() > 1e-3  # a real, jammed-ish configuration
     p, sigma = (tau[0, 0] + tau[1, 1]) / 2, -tau[0, 1]
     assert row["pressure"] == pytest.approx(p, abs=1e-10)
@@ -282,8 +294,7 @@ def test_hertzian_deck_with_lepton_matches_brute_force(tmp_path):
     assert row["shear_stress"] == pytest.approx(-tau[0, 1], abs=1e-10)
 
 
-@needs_lammps
-@pytest.mark.skipif(ld.find_mpirun() is None, reason="mpirun missing")
+@pytest.mark.skipif(not HAVE_LMP or ld.find_mpirun() is None, reason="lmp or mpirun missing")
 def test_two_mpi_ranks_give_the_same_trajectory(tmp_path):
     steps, dt, rate = 60, 0.1, 0.1
     atoms = random_disks(128, 0.85, seed=11, tilt_fraction=0.3)
@@ -307,3 +318,16 @@ def test_run_lammps_reports_failures_clearly(tmp_path):
         fh.write("no_such_command 1\n")
     with pytest.raises(ld.ShearjamError, match="LAMMPS failed"):
         ld.run_lammps(deck, timeout=60)
+
+
+@pytest.mark.skipif(not (HAVE_LMP and HAVE_MODULE), reason="needs both lmp and the Python module")
+def test_python_module_backend_runs_the_same_deck(tmp_path):
+    steps, dt, rate = 30, 0.1, 0.05
+    atoms = random_disks(48, 0.85, seed=4, tilt_fraction=0.2)
+    decks = [ld.write_lammps_deck(atoms, tmp_path / b, rate=rate, dt=dt, steps=steps,
+                                  dump_every=steps) for b in ("lmp", "python")]
+    runs = [ld.run_lammps(d, backend=b, timeout=60) for d, b in zip(decks, ("lmp", "python"))]
+    assert [r.backend for r in runs] == ["lmp", "python"]
+    (x1, f1, r1), (x2, f2, r2) = (lammps_state(d, rate, dt) for d in decks)
+    assert np.abs(x1 - x2).max() < 1e-12 and np.abs(f1 - f2).max() < 1e-12
+    assert r1["pressure"] == pytest.approx(r2["pressure"], abs=1e-14)

@@ -87,6 +87,14 @@ _UNUSED_SEED = 12345
 
 _LOOP_RE = re.compile(
     r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+_DANGEROUS_RE = re.compile(r"Dangerous builds = (\d+)")
+
+# Runs a deck through the LAMMPS Python module (for installs without lmp).
+_MODULE_RUNNER = (
+    "import sys, lammps\n"
+    "lmp = lammps.lammps(cmdargs=['-log', sys.argv[2], '-screen', 'none', '-nocite'])\n"
+    "lmp.file(sys.argv[1])\n"
+    "lmp.close()\n")
 
 
 @dataclass(frozen=True)
@@ -131,6 +139,12 @@ class LammpsRun:
         Steps and atoms of that last ``run``.
     wall_s : float
         Wall time of the whole process, s (setup and I/O included).
+    dangerous_builds : int
+        LAMMPS's count of neighbour-list builds after which an atom could have
+        missed a contact, summed over all runs of the deck (0 for a safe skin
+        and ``neigh_modify every 1 delay 0 check yes``).
+    backend : str
+        ``"lmp"`` (executable) or ``"python"`` (the ``lammps`` module).
     """
 
     log: str
@@ -139,6 +153,8 @@ class LammpsRun:
     steps: int
     natoms: int
     wall_s: float
+    dangerous_builds: int
+    backend: str
 
     @property
     def ns_per_particle_step(self):
@@ -478,15 +494,31 @@ def find_mpirun():
     return shutil.which("mpirun")
 
 
-def run_lammps(deck, *, nprocs=1, executable=None, timeout=None):
-    """Run a deck with the LAMMPS executable, in the deck's folder.
+def lammps_module_works():
+    """Whether the ``lammps`` Python module imports and starts (in a subprocess)."""
+    code = "import lammps; lammps.lammps(cmdargs=['-log', 'none', '-screen', 'none']).close()"
+    try:
+        proc = subprocess.run([sys.executable, "-c", code], env=_lammps_env(),
+                              capture_output=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return proc.returncode == 0
+
+
+def run_lammps(deck, *, nprocs=1, backend="auto", executable=None, timeout=None):
+    """Run a deck with LAMMPS, in the deck's folder.
 
     Parameters
     ----------
     deck : LammpsDeck or str
         A deck, or the folder holding one.
     nprocs : int
-        MPI ranks; more than 1 runs under ``mpirun -np nprocs``.
+        MPI ranks; more than 1 runs ``mpirun -np nprocs lmp``.
+    backend : {"auto", "lmp", "python"}
+        ``"lmp"``: the LAMMPS executable; ``"python"``: the ``lammps`` Python
+        module in a subprocess (one rank only; its shared libraries are found
+        through ``LD_LIBRARY_PATH``, set here before the process starts);
+        ``"auto"``: the executable if there is one, else the module.
     executable : str, optional
         LAMMPS executable (default: see :func:`find_lammps`).
     timeout : float, optional
@@ -507,31 +539,50 @@ def run_lammps(deck, *, nprocs=1, executable=None, timeout=None):
     directory = Path(deck.directory if isinstance(deck, LammpsDeck) else deck)
     if not (directory / INPUT_NAME).exists():
         raise InputError(f"no LAMMPS deck ({INPUT_NAME}) in {directory}")
-    lmp = find_lammps(executable)
-    if lmp is None:
-        raise ShearjamError("LAMMPS executable 'lmp' not found (pip install 'lammps[mpi]')")
-    cmd = [lmp, "-in", INPUT_NAME, "-log", LOG_NAME, "-screen", "none", "-nocite"]
     nprocs = _count("nprocs", nprocs, minimum=1)
-    if nprocs > 1:
-        mpirun = find_mpirun()
-        if mpirun is None:
-            raise ShearjamError("mpirun not found: cannot run LAMMPS on several ranks")
-        cmd = [mpirun, "-np", str(nprocs)] + cmd
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=directory, env=_lammps_env(), capture_output=True,
-                          text=True, timeout=timeout)
-    wall = time.perf_counter() - start
+    if backend not in ("auto", "lmp", "python"):
+        raise InputError(f"backend must be 'auto', 'lmp' or 'python', got {backend!r}")
+    lmp = find_lammps(executable) if backend != "python" else None
+    if backend == "lmp" and lmp is None:
+        raise ShearjamError("LAMMPS executable 'lmp' not found (pip install 'lammps[mpi]')")
+    if lmp is not None:
+        used = "lmp"
+        cmd = [lmp, "-in", INPUT_NAME, "-log", LOG_NAME, "-screen", "none", "-nocite"]
+        if nprocs > 1:
+            mpirun = find_mpirun()
+            if mpirun is None:
+                raise ShearjamError("mpirun not found: cannot run LAMMPS on several ranks")
+            cmd = [mpirun, "-np", str(nprocs)] + cmd
+    else:
+        used = "python"
+        if nprocs > 1:
+            raise ShearjamError("several MPI ranks need the LAMMPS executable lmp "
+                                "(pip install 'lammps[mpi]')")
+        cmd = [sys.executable, "-c", _MODULE_RUNNER, INPUT_NAME, LOG_NAME]
     log = directory / LOG_NAME
+    if log.exists():
+        log.unlink()  # never read a stale log as this run's
+    start = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, cwd=directory, env=_lammps_env(), capture_output=True,
+                              text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise ShearjamError(f"LAMMPS did not finish within {timeout} s in {directory}") from None
+    wall = time.perf_counter() - start
     log_text = log.read_text() if log.exists() else ""
     if proc.returncode != 0:
         tail = "\n".join((log_text + proc.stdout + proc.stderr).strip().splitlines()[-8:])
+        if used == "python" and "No module named" in proc.stderr:
+            tail = "the lammps Python module is not installed (pip install 'lammps[mpi]')"
         raise ShearjamError(f"LAMMPS failed (exit {proc.returncode}) in {directory}:\n{tail}")
     loops = _LOOP_RE.findall(log_text)
     if not loops:
         raise ShearjamError(f"LAMMPS log {log} has no 'Loop time' line")
     loop_s, procs, steps, natoms = loops[-1]
+    dangerous = sum(int(d) for d in _DANGEROUS_RE.findall(log_text))
     return LammpsRun(log=str(log), nprocs=int(procs), loop_time_s=float(loop_s),
-                     steps=int(steps), natoms=int(natoms), wall_s=wall)
+                     steps=int(steps), natoms=int(natoms), wall_s=wall,
+                     dangerous_builds=dangerous, backend=used)
 
 
 def read_stress_series(path):
