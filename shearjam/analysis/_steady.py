@@ -1,0 +1,48 @@
+"""The strain axis of a frame stream and the steady-state cut, shared by the accumulators."""
+
+import numpy as np
+
+from ..errors import InputError
+
+
+class StrainAxis:
+    """Strain of each frame and whether it is past the transient.
+
+    ``rate * time`` when a rate is given and frames carry times, else the
+    frames' accumulated strain; the first ``discard_strain`` (relative to the
+    first frame seen) is transient.  Frames without a time get
+    ``time = index * timestep`` when ``timestep`` (t0 between frames) is given.
+    When frames carry neither, and ``discard_strain`` is 0, the strain is NaN.
+    """
+
+    def __init__(self, rate=None, discard_strain=1.0, timestep=None):
+        if rate is not None and not rate > 0:
+            raise InputError("rate must be positive")
+        self.rate = rate
+        self.discard_strain = float(discard_strain)
+        self.start = None
+        self.timestep = timestep
+        self._seen = 0
+
+    def value(self, frame):
+        time = frame.time
+        if not np.isfinite(time) and self.timestep is not None:
+            time = self._seen * self.timestep
+        self._seen += 1
+        if self.rate is not None and np.isfinite(time):
+            return self.rate * time
+        if np.isfinite(frame.strain):
+            return frame.strain
+        if self.discard_strain == 0:
+            return float("nan")
+        raise InputError("frames carry neither time (with rate=) nor accumulated strain; "
+                         "give rate= and timestep=, or discard_strain=0")
+
+    def steady(self, frame):
+        """Return ``(is_steady, strain)`` for this frame."""
+        g = self.value(frame)
+        if self.start is None:
+            self.start = g
+        if not np.isfinite(g):
+            return True, g
+        return g - self.start >= self.discard_strain - 1e-12, g

@@ -1,0 +1,145 @@
+"""Statistical errors of correlated data: time blocks in bounded memory.
+
+Two tools, both independent of what is averaged:
+
+:class:`BlockSums`
+    per-time-block sums of an array (and counts), kept in at most
+    ``max_blocks`` blocks: when full, neighbouring blocks are merged and the
+    block length doubles.  Memory stays bounded whatever the run length, and
+    block means over any coarser block length can be recovered at the end.
+:func:`blocking_error`
+    the error of the mean of a correlated time series by the automated
+    blocking method of Jonsson, Phys. Rev. E 98, 043304 (2018) (repeated
+    pairwise averaging of Flyvbjerg and Petersen, J. Chem. Phys. 91, 461
+    (1989), with the block level chosen by a chi-squared test).
+"""
+
+import numpy as np
+from scipy import stats
+
+
+class BlockSums:
+    """Sums and counts of an array per block of consecutive frame indices.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Shape of one contribution.
+    block_length : int
+        Initial block length, frames.
+    max_blocks : int
+        Blocks kept before pairs are merged (even, >= 4).
+    """
+
+    def __init__(self, shape, block_length=1, max_blocks=64):
+        if max_blocks < 4 or max_blocks % 2:
+            raise ValueError("max_blocks must be an even number >= 4")
+        self.block_length = int(block_length)
+        self.max_blocks = int(max_blocks)
+        self.sums = np.zeros((max_blocks,) + tuple(shape))
+        self.counts = np.zeros((max_blocks,) + tuple(shape))
+
+    def _fit(self, index):
+        while index // self.block_length >= self.max_blocks:
+            half = self.max_blocks // 2
+            for arr in (self.sums, self.counts):
+                arr[:half] = arr[0::2] + arr[1::2]
+                arr[half:] = 0.0
+            self.block_length *= 2
+
+    def add(self, index, values, counts=1.0, where=Ellipsis):
+        """Add ``values`` (with ``counts``) at frame ``index`` (``where`` selects entries)."""
+        self._fit(index)
+        b = index // self.block_length
+        self.sums[b][where] += values
+        self.counts[b][where] += counts
+
+    def add_many(self, indices, columns, values):
+        """Add scalar ``values[i]`` at frame ``indices[i]``, flat entry ``columns[i]``."""
+        indices = np.asarray(indices)
+        if indices.size == 0:
+            return
+        self._fit(int(indices.max()))
+        b = indices // self.block_length
+        flat_s = self.sums.reshape(self.max_blocks, -1)
+        flat_c = self.counts.reshape(self.max_blocks, -1)
+        np.add.at(flat_s, (b, columns), values)
+        np.add.at(flat_c, (b, columns), 1.0)
+
+    def coarse(self, block_length):
+        """Sums and counts over blocks of at least ``block_length`` frames.
+
+        Returns ``(sums, counts, length)`` with the leading axis over blocks.
+        """
+        sums, counts, length = self.sums, self.counts, self.block_length
+        while length < block_length and sums.shape[0] > 1:
+            n = sums.shape[0] // 2 * 2
+            sums = sums[0:n:2] + sums[1:n:2]
+            counts = counts[0:n:2] + counts[1:n:2]
+            length *= 2
+        return sums, counts, length
+
+
+def batch_means_error(values):
+    """Error of the mean of block values whose neighbours overlap in time.
+
+    ``sqrt((c0 + 2 c1) / n)`` with ``c0`` the variance and ``c1`` the lag-one
+    autocovariance of the ``n`` block values (blocks further apart are taken
+    as independent); ``c1`` is not allowed to reduce the error below the
+    independent-block value ``sqrt(c0 / n)``.  NaN for fewer than 3 blocks.
+    """
+    values = np.asarray(values, dtype=float)
+    n = values.size
+    if n < 3:
+        return float("nan")
+    d = values - values.mean()
+    c0 = float(np.dot(d, d) / (n - 1))
+    c1 = float(np.dot(d[:-1], d[1:]) / (n - 1))
+    return float(np.sqrt(max(c0 + 2.0 * c1, c0) / n))
+
+
+def blocking_error(series):
+    """Mean and error of the mean of a correlated, stationary time series.
+
+    Parameters
+    ----------
+    series : array_like, shape (n,)
+        Samples equally spaced in time (at least 16).
+
+    Returns
+    -------
+    mean : float
+        Mean over all samples.
+    error : float
+        Standard error of the mean from the automated blocking method
+        (Jonsson 2018) applied to the last ``2**floor(log2 n)`` samples.
+    n_independent : float
+        Effective number of independent samples, ``var / error**2``.
+    """
+    x = np.asarray(series, dtype=float)
+    n = x.size
+    mean = float(x.mean()) if n else float("nan")
+    if n < 16:
+        return mean, float("nan"), float("nan")
+    d = int(np.floor(np.log2(n)))
+    x = x[n - 2 ** d:].copy()
+    var0 = float(x.var())
+    if var0 == 0.0:
+        return mean, 0.0, float(n)
+    s, gamma = np.empty(d), np.empty(d)
+    for i in range(d):
+        m = x.size
+        mu = x.mean()
+        s[i] = np.mean((x - mu) ** 2)
+        gamma[i] = np.sum((x[:-1] - mu) * (x[1:] - mu)) / m
+        x = 0.5 * (x[0::2] + x[1::2])
+    sizes = 2.0 ** np.arange(d, 0, -1)
+    M = np.cumsum(((gamma / s) ** 2 * sizes)[::-1])[::-1]
+    q = stats.chi2.ppf(0.99, np.arange(1, d + 1))
+    level = d - 1
+    for k in range(d):
+        if M[k] < q[k]:
+            level = k
+            break
+    error = float(np.sqrt(s[level] / sizes[level]))
+    return mean, error, float(var0 / error ** 2) if error > 0 else float("nan")

@@ -1,0 +1,307 @@
+"""Spatial correlation of transverse non-affine velocities and the rigid-cluster size xi.
+
+Definition (paper, Sec. III B)::
+
+    C(x) = < v_y(x_i, y_i) v_y(x_i + x, y_i) >
+
+averaged over particles and steady-state frames; ``v_y`` is the transverse
+non-affine velocity (the affine flow has no y component).  ``xi`` is the
+position of the negative minimum of ``C(x)/C(0)``; it cannot exceed ``Lx/2``.
+
+"At the same y" is made concrete by a tent kernel: a pair (i, j) at separation
+``(dx, dy)`` (nearest image in the sheared cell) contributes to the bin at
+``x_k = k h_x`` with weight ``T(dy / h_y) T(dx / h_x - k)``, ``T(u) = max(0,
+1 - |u|)``; ``C(x_k)`` is the weighted mean of ``v_yi v_yj`` over pairs
+``i != j`` and ``C(0) = <v_y^2>``.  Two estimators of the same quantity:
+
+``method="pairs"``
+    the definition, summed over all pairs (O(N^2) per frame; for checks and
+    small N);
+``method="grid"``
+    (default) velocities and counts binned on a grid of cells ``h_x * h_y``
+    shifted by a random offset each frame; pairs in the same row ``c`` cells
+    apart are summed by FFTs along x, O(N + cells log cells).  Averaged over
+    offsets, a pair in the same row ``k`` cells apart has exactly the tent
+    weight above, so the grid estimator is an unbiased estimate of the pair
+    definition (tested).
+
+Error of xi: delete-one jackknife over time blocks of at least
+``block_strain`` (default 1) of strain.
+"""
+
+import numpy as np
+
+from ..errors import InputError
+from ._steady import StrainAxis
+from .blocks import BlockSums
+
+
+def _geometry(box, bin_width, strip_width):
+    lx, ly, _ = box
+    nx = max(4, int(round(lx / bin_width)))
+    ny = max(1, int(round(ly / strip_width)))
+    return nx, ny, lx / nx, ly / ny
+
+
+def grid_pair_sums(positions, values, box, bin_width, strip_width, offset=(0.0, 0.0)):
+    """Row pair sums of a binned field: ``(sum v_i v_j, number of pairs)`` per cell separation.
+
+    Returns two arrays of length ``nx // 2 + 1`` indexed by the separation
+    ``k`` in cells along x (``k`` and ``nx - k`` folded), over ordered pairs
+    ``i != j`` (each unordered pair counted twice).
+    """
+    lx, ly, xy = box
+    nx, ny, hx, hy = _geometry(box, bin_width, strip_width)
+    x, y = positions[:, 0], positions[:, 1]
+    ys = y + offset[1]
+    wraps = np.floor(ys / ly)
+    # a point wrapped across the y boundary is seen at its sheared image
+    # (x - xy, y - Ly); along a row the cell is then periodic in x with period Lx
+    xs = x - wraps * xy + offset[0]
+    col = np.floor(np.mod(xs, lx) / hx).astype(np.int64) % nx
+    row = np.floor((ys - wraps * ly) / hy).astype(np.int64) % ny
+    cell = row * nx + col
+    v = np.bincount(cell, weights=values, minlength=nx * ny).reshape(ny, nx)
+    n = np.bincount(cell, minlength=nx * ny).astype(float).reshape(ny, nx)
+    pv = np.fft.irfft(np.abs(np.fft.rfft(v, axis=1)) ** 2, n=nx, axis=1).sum(0)
+    pn = np.fft.irfft(np.abs(np.fft.rfft(n, axis=1)) ** 2, n=nx, axis=1).sum(0)
+    pv[0] -= np.dot(values, values)
+    pn[0] -= values.shape[0]
+    return _fold(pv, nx), _fold(pn, nx)
+
+
+def _fold(p, nx):
+    half = nx // 2
+    out = p[:half + 1].copy()
+    out[1:(nx + 1) // 2] += p[nx - 1:nx - (nx + 1) // 2:-1]
+    return out
+
+
+def exact_pair_sums(positions, values, box, bin_width, strip_width, chunk=512):
+    """The pair definition (tent kernels), summed over all pairs: O(N^2).
+
+    Same output layout as :func:`grid_pair_sums`.
+    """
+    lx, ly, xy = box
+    nx, ny, hx, hy = _geometry(box, bin_width, strip_width)
+    half = nx // 2
+    sv = np.zeros(half + 1)
+    sn = np.zeros(half + 1)
+    x, y = positions[:, 0], positions[:, 1]
+    n = x.shape[0]
+    for start in range(0, n, chunk):
+        sl = slice(start, min(n, start + chunk))
+        dy = y[None, :] - y[sl, None]
+        shift = np.round(dy / ly)
+        dy = dy - shift * ly
+        dx = x[None, :] - x[sl, None] - shift * xy
+        dx -= np.round(dx / lx) * lx
+        wy = np.clip(1.0 - np.abs(dy) / hy, 0.0, None)
+        idx = np.arange(sl.start, sl.stop)
+        wy[idx - sl.start, idx] = 0.0            # no self pairs
+        prod = values[sl, None] * values[None, :]
+        u = np.abs(dx) / hx
+        k0 = np.floor(u).astype(np.int64)
+        frac = u - k0
+        for k, w in ((k0, 1.0 - frac), (k0 + 1, frac)):
+            k = np.where(k > half, nx - k, k)     # fold as the circular grid does
+            ok = wy > 0
+            kk = k[ok]
+            ww = (w * wy)[ok]
+            sv += np.bincount(kk, weights=ww * prod[ok], minlength=half + 1)[:half + 1]
+            sn += np.bincount(kk, weights=ww, minlength=half + 1)[:half + 1]
+    return sv, sn
+
+
+class VelocityCorrelation:
+    """Accumulator of C(x) of the transverse non-affine velocity.
+
+    Parameters
+    ----------
+    bin_width : float
+        ``h_x``, bin width along x (d0), default 0.5.
+    strip_width : float
+        ``h_y``, half-width of the tent kernel in y (d0), default 1.
+    method : {"grid", "pairs"}
+        Estimator (see module notes).
+    rate, discard_strain :
+        Strain axis and transient cut (see :class:`TransverseMSD`).
+    block_strain : float
+        Minimum strain per block of the jackknife error, default 1.
+    seed : int
+        Seed of the random grid offsets.
+    """
+
+    requires = frozenset({"velocities"})
+
+    def __init__(self, *, bin_width=0.5, strip_width=1.0, method="grid", rate=None,
+                 discard_strain=1.0, block_strain=1.0, seed=0, max_blocks=64):
+        if method not in ("grid", "pairs"):
+            raise InputError("method must be 'grid' or 'pairs'")
+        if not (bin_width > 0 and strip_width > 0):
+            raise InputError("bin_width and strip_width must be positive")
+        self.bin_width, self.strip_width, self.method = float(bin_width), float(strip_width), method
+        self.block_strain = float(block_strain)
+        self._axis = StrainAxis(rate, discard_strain)
+        self._rng = np.random.default_rng(seed)
+        self._max_blocks = max_blocks
+        self._geom = None
+        self._blocks = None
+        self._k = 0
+        self._g = [None, None]
+
+    def update(self, frame):
+        """Consume one frame."""
+        steady, g = self._axis.steady(frame)
+        if not steady:
+            return
+        if frame.velocities is None:
+            raise InputError("VelocityCorrelation needs frame velocities")
+        vy = np.asarray(frame.velocities[:, 1], dtype=float)
+        geom = _geometry(frame.box, self.bin_width, self.strip_width) + (frame.box[0],)
+        if self._geom is None:
+            self._geom = geom
+            self._blocks = BlockSums((3, geom[0] // 2 + 1), max_blocks=self._max_blocks)
+        elif abs(geom[4] - self._geom[4]) > 1e-9 * geom[4]:
+            raise InputError("the box length Lx changed during the trajectory")
+        if self.method == "grid":
+            off = self._rng.uniform(0.0, 1.0, 2) * np.array(geom[2:4])
+            sv, sn = grid_pair_sums(frame.positions, vy, frame.box, self.bin_width,
+                                    self.strip_width, offset=off)
+        else:
+            sv, sn = exact_pair_sums(frame.positions, vy, frame.box, self.bin_width, self.strip_width)
+        self_term = np.zeros_like(sv)
+        self_term[0] = np.dot(vy, vy) / vy.size
+        self._blocks.add(self._k, np.stack([sv, sn, self_term]), counts=1.0)
+        if self._g[0] is None:
+            self._g[0] = g
+        self._g[1] = g
+        self._k += 1
+
+    def result(self):
+        """Return a :class:`VelocityCorrelationResult`."""
+        if self._blocks is None:
+            raise InputError("no steady-state frames accumulated")
+        nx, ny, hx, hy, lx = self._geom
+        per_frame = ((self._g[1] - self._g[0]) / (self._k - 1)) if self._k > 1 else float("nan")
+        frames_per_block = (int(np.ceil(self.block_strain / per_frame))
+                            if np.isfinite(per_frame) and per_frame > 0 else 1)
+        sums, counts, _ = self._blocks.coarse(max(1, frames_per_block))
+        used = counts[:, 2, 0] > 0
+        sums, counts = sums[used], counts[used]
+        x = np.arange(nx // 2 + 1) * hx
+        total = sums.sum(0)
+        nframes = counts[:, 2, 0].sum()
+        c, xi = _curve(total, nframes, x)
+        n_b = sums.shape[0]
+        xi_err = float("nan")
+        c_err = np.full_like(c, np.nan)
+        if n_b >= 4:
+            jk_c, jk_xi = [], []
+            for b in range(n_b):
+                cb, xib = _curve(total - sums[b], nframes - counts[b, 2, 0], x)
+                jk_c.append(cb)
+                jk_xi.append(xib)
+            jk_c, jk_xi = np.array(jk_c), np.array(jk_xi)
+            fac = (n_b - 1) / n_b
+            c_err = np.sqrt(fac * np.sum((jk_c - jk_c.mean(0)) ** 2, axis=0))
+            if np.all(np.isfinite(jk_xi)):
+                xi_err = float(np.sqrt(fac * np.sum((jk_xi - jk_xi.mean()) ** 2)))
+        import pandas as pd
+        table = pd.DataFrame({"x": x, "C": c * total[2, 0] / nframes, "C_norm": c, "C_norm_err": c_err})
+        return VelocityCorrelationResult(table, xi=xi, xi_err=xi_err, half_box=lx / 2,
+                                         n_frames=int(nframes), n_blocks=n_b)
+
+
+def _curve(total, nframes, x):
+    """Normalised C(x)/C(0) and xi (parabolic minimum) from pooled sums."""
+    sv, sn, self_sum = total
+    c0 = self_sum[0] / nframes
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.where(sn > 0, sv / np.where(sn > 0, sn, 1.0), np.nan) / c0
+    c[0] = 1.0
+    return c, _minimum(c, x)
+
+
+def _minimum(c, x):
+    """Position of the negative minimum of c over x > 0, refined by a parabola."""
+    inner = np.where(np.isfinite(c[1:]), c[1:], np.inf)
+    k = int(np.argmin(inner)) + 1
+    if not c[k] < 0:
+        return float("nan")
+    if k + 1 >= c.size or not np.isfinite(c[k + 1]):
+        return float(x[k])
+    a, b, d = c[k - 1], c[k], c[k + 1]
+    denom = a - 2 * b + d
+    shift = 0.5 * (a - d) / denom if denom > 0 else 0.0
+    return float(x[k] + np.clip(shift, -0.5, 0.5) * (x[1] - x[0]))
+
+
+class VelocityCorrelationResult:
+    """C(x), its normalised form and the rigid-cluster size xi.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        Columns ``x`` (d0), ``C`` (d0^2/t0^2), ``C_norm`` = C(x)/C(0),
+        ``C_norm_err`` (jackknife).
+    xi, xi_err : float
+        Position of the negative minimum of C(x) (d0) and its jackknife error;
+        NaN when C(x) never goes negative.
+    xi_at_half_box : bool
+        True when the minimum sits at the largest separation ``Lx/2``: xi is
+        then limited by the box, not measured.
+    """
+
+    def __init__(self, table, *, xi, xi_err, half_box, n_frames, n_blocks):
+        self.table = table
+        self.xi = xi
+        self.xi_err = xi_err
+        self.half_box = half_box
+        self.n_frames = n_frames
+        self.n_blocks = n_blocks
+        dx = float(table["x"].iloc[1] - table["x"].iloc[0])
+        self.xi_at_half_box = bool(np.isfinite(xi) and xi >= table["x"].iloc[-1] - 0.5 * dx)
+
+    def scalars(self):
+        """Per-scene scalars: ``xi``, ``xi_err``, ``xi_at_half_box``."""
+        return {"xi": self.xi, "xi_err": self.xi_err, "xi_at_half_box": self.xi_at_half_box}
+
+    def to_frame(self):
+        """The result's tidy table."""
+        return self.table
+
+    def to_dict(self):
+        """Scalars and the table as plain Python types."""
+        return {**self.scalars(), "half_box": self.half_box, "n_frames_steady": self.n_frames,
+                "n_blocks": self.n_blocks, "correlation": {k: v.tolist() for k, v in self.table.items()}}
+
+    def plot(self, ax=None, label=None):
+        """C(x)/C(0) versus x (the paper's Fig. 4), with xi marked."""
+        from ._plotting import axes
+        ax = axes(ax)
+        t = self.table
+        ax.plot(t["x"], t["C_norm"], "o-", ms=3, label=label)
+        ax.axhline(0.0, color="0.5", lw=0.5)
+        if np.isfinite(self.xi):
+            ax.axvline(self.xi, color="0.5", ls=":")
+        ax.set_xlabel(r"$x$ [$d_0$]")
+        ax.set_ylabel(r"$C(x)/C(0)$")
+        return ax
+
+    def __repr__(self):
+        return (f"VelocityCorrelationResult(xi={self.xi:.4g} +/- {self.xi_err:.2g}, "
+                f"xi_at_half_box={self.xi_at_half_box})")
+
+
+def velocity_correlation(traj, *, rate=None, timestep=None, format=None, velocities=None, **options):
+    """C(x) and xi of a stored trajectory (any source :func:`read_trajectory` accepts).
+
+    ``**options`` go to :class:`VelocityCorrelation`.
+    """
+    from .trajectory import read_trajectory
+    acc = VelocityCorrelation(rate=rate, **options)
+    for frame in read_trajectory(traj, timestep=timestep, rate=rate, format=format,
+                                 velocities=velocities):
+        acc.update(frame)
+    return acc.result()

@@ -1,0 +1,127 @@
+"""Flow curves: pressure and shear stress time series with their block-averaged errors.
+
+Each steady-state frame contributes ``p`` and ``sigma`` (paper, Eq. A1):
+taken from the frame when it carries them (our driver), otherwise computed
+from positions and radii by :func:`~shearjam.analysis.contacts.virial_stress`
+for the harmonic contact law (say ``stress="frame"`` to refuse that and
+require the fields).  Means come with the error of the automated blocking
+method (:func:`~shearjam.analysis.blocks.blocking_error`), which accounts for
+the time correlation of the series.  Units: k (2D: force per length).
+"""
+
+import numpy as np
+
+from ..errors import InputError
+from ._steady import StrainAxis
+from .blocks import blocking_error
+from .contacts import virial_stress
+
+
+class FlowCurve:
+    """Accumulator of the pressure and shear stress series of one scene.
+
+    Parameters
+    ----------
+    rate, discard_strain :
+        Strain axis and transient cut (default: first strain of 1 discarded).
+    stress : {"auto", "frame", "virial"}
+        Where the stresses come from (see module notes).
+    stiffness : float
+        Contact stiffness k for the virial, default 1.
+    """
+
+    def __init__(self, *, rate=None, discard_strain=1.0, stress="auto", stiffness=1.0):
+        if stress not in ("auto", "frame", "virial"):
+            raise InputError("stress must be 'auto', 'frame' or 'virial'")
+        self.stress = stress
+        self.stiffness = float(stiffness)
+        self.rate = rate
+        self._axis = StrainAxis(rate, discard_strain)
+        self.requires = (frozenset({"radii", "contacts"}) if stress == "virial"
+                         else frozenset({"pressure", "shear_stress"}))
+        self._rows = []
+
+    def update(self, frame):
+        """Consume one frame."""
+        steady, g = self._axis.steady(frame)
+        if not steady:
+            return
+        if self.stress != "virial" and frame.pressure is not None and frame.shear_stress is not None:
+            p, s = float(frame.pressure), float(frame.shear_stress)
+        elif self.stress == "frame":
+            raise InputError("frames carry no pressure/shear_stress (stress='frame' was asked)")
+        elif frame.radii is None:
+            raise InputError("frames carry neither pressure/shear_stress nor radii: cannot compute "
+                             "the virial (add a radius column or give stresses)")
+        else:
+            p, s = virial_stress(frame.positions, frame.radii, frame.box, frame.contacts,
+                                 self.stiffness)
+        self._rows.append((g, frame.time, p, s))
+
+    def result(self):
+        """Return a :class:`FlowCurveResult`."""
+        if not self._rows:
+            raise InputError("no steady-state frames accumulated")
+        import pandas as pd
+        table = pd.DataFrame(self._rows, columns=["strain", "time", "pressure", "shear_stress"])
+        return FlowCurveResult(table, rate=self.rate)
+
+
+class FlowCurveResult:
+    """Pressure and shear stress of one scene: series, means, errors.
+
+    Attributes
+    ----------
+    series : pandas.DataFrame
+        Columns ``strain``, ``time`` (t0), ``pressure``, ``shear_stress`` (k).
+    pressure, pressure_err, shear_stress, shear_stress_err : float
+        Means and blocking errors.
+    """
+
+    def __init__(self, series, rate=None):
+        self.series = series
+        self.rate = rate
+        self.pressure, self.pressure_err, self.pressure_n_independent = blocking_error(series["pressure"])
+        self.shear_stress, self.shear_stress_err, self.shear_stress_n_independent = blocking_error(
+            series["shear_stress"])
+
+    def scalars(self):
+        """Per-scene scalars: pressure, pressure_err, shear_stress, shear_stress_err."""
+        return {"pressure": self.pressure, "pressure_err": self.pressure_err,
+                "shear_stress": self.shear_stress, "shear_stress_err": self.shear_stress_err}
+
+    def to_frame(self):
+        """The result's tidy table."""
+        return self.series
+
+    def to_dict(self):
+        """Scalars plus the number of frames and effective independent samples."""
+        return {**self.scalars(), "n_frames_steady": int(len(self.series)),
+                "pressure_n_independent": self.pressure_n_independent,
+                "shear_stress_n_independent": self.shear_stress_n_independent}
+
+    def plot(self, ax=None):
+        """Time series of p and sigma versus strain, means as lines."""
+        from ._plotting import axes
+        ax = axes(ax)
+        t = self.series
+        for name, mean in (("pressure", self.pressure), ("shear_stress", self.shear_stress)):
+            line, = ax.plot(t["strain"], t[name], lw=0.8, label=name.replace("_", " "))
+            ax.axhline(mean, color=line.get_color(), ls="--", lw=0.8)
+        ax.set_xlabel(r"$\gamma$")
+        ax.set_ylabel(r"stress [$k$]")
+        ax.legend()
+        return ax
+
+    def __repr__(self):
+        return (f"FlowCurveResult(pressure={self.pressure:.4g} +/- {self.pressure_err:.2g}, "
+                f"shear_stress={self.shear_stress:.4g} +/- {self.shear_stress_err:.2g})")
+
+
+def flow_curve(traj, *, rate=None, timestep=None, format=None, **options):
+    """Pressure and shear stress of a stored trajectory; ``**options`` go to :class:`FlowCurve`."""
+    from .trajectory import read_trajectory
+    acc = FlowCurve(rate=rate, **options)
+    for frame in read_trajectory(traj, timestep=timestep, rate=rate, format=format):
+        acc.update(frame)
+    return acc.result()
