@@ -9,9 +9,12 @@ every trial of the scaling parameters).
    windows and branch assignment follow the trial phi_J.  chi2 / dof rather
    than chi2, because a trial phi_J that pushes points out of the |dphi|
    window would otherwise be rewarded for having fewer points.
-2. Local refinement with lmfit (Levenberg-Marquardt on the residual vector),
-   with the set of points and their branches frozen, so that the objective
-   is smooth; repeated until the frozen set agrees with the refined phi_J.
+2. Local refinement with lmfit (method 'least_squares', scipy's bounded
+   trust-region solver, on the residual vector; MINPACK's 'leastsq' maps
+   bounds through a sine and was seen to stall at the mid-point of a bound
+   interval), with the set of points and their branches frozen, so that the
+   objective is smooth; repeated until the frozen set agrees with the
+   refined phi_J.
 3. Errors from the curvature: cov = (J^T J)^-1 of the residual vector of the
    profiled (variable-projection) problem.  When the table had errors,
    cov is multiplied by max(1, chi2/dof): an excess chi2 means the errors or
@@ -31,6 +34,7 @@ import lmfit
 import numpy as np
 import pandas as pd
 from scipy import optimize
+from scipy.stats import qmc
 
 from .data import prepare_data
 from .errors import CollapseInputError
@@ -152,7 +156,7 @@ class _Problem:
         """lmfit refinement with a frozen selection, repeated until it is self-consistent."""
         frozen = self.selection(self.values(params))
         for _ in range(max_rounds):
-            out = lmfit.minimize(self.residual, params, args=(frozen,), method="leastsq",
+            out = lmfit.minimize(self.residual, params, args=(frozen,), method="least_squares",
                                  scale_covar=False, nan_policy="raise")
             new = self.selection(self.values(out.params))
             if all(np.array_equal(a[0][a[1]], b[0][b[1]]) and np.array_equal(a[1], b[1])
@@ -270,7 +274,7 @@ def _global_search(problem, search, rng, n_starts, maxiter):
         best = res.x if res.fun < problem.cost(x0) else x0
         return np.asarray(best)
     if search == "multistart":
-        sampler = optimize.qmc.Sobol(len(bounds), seed=seed)
+        sampler = qmc.Sobol(len(bounds), seed=seed)
         lo, hi = np.array(bounds).T
         starts = np.vstack([x0, lo + (hi - lo) * sampler.random(n_starts)])
         best, best_cost = x0, problem.cost(x0)

@@ -100,6 +100,10 @@ class ScalingForm:
         """Inverse map: the measured quantity (ln y or y) whose ordinate is v."""
         raise NotImplementedError
 
+    def plot_x(self, p, data, u):
+        """The scaling variable X shown on plots, from the fit abscissa u."""
+        return np.exp(u) if self.log_x else u
+
     def derived(self, p):
         """Derived exponents, name -> value (errors are propagated by the fit)."""
         return {}
@@ -164,7 +168,12 @@ class BranchFreeForm(ScalingForm):
     """The branch-free equivalent of a :class:`TwoBranchForm`: y = x^(a/b) H(dphi / x^(1/b)).
 
     Same parameters (and values) as the two-branch form it is built from;
-    the master curve ln H is a single function of the signed variable z.
+    the master curve ln H is one function of the signed variable
+    z = dphi / x^(1/b).  H has power-law tails for |z| -> infinity (the
+    small-X regimes of both branches) and is smooth through z = 0 (plastic
+    flow), so ln H is fitted as a polynomial of w = asinh(z / z0), which is
+    ~ +-ln|z| in the tails and linear near 0; z0 = exp(mean ln|z|), a smooth
+    function of the parameters, sets the scale.
     """
 
     n_branches = 1
@@ -175,14 +184,28 @@ class BranchFreeForm(ScalingForm):
         self.name = f"{two_branch.name} (branch-free)"
         self.param_names = two_branch.param_names
         self.defaults = two_branch.defaults
-        self.x_label = "z = dphi / x^(1/b)"
-        self.y_label = "y x^(-a/b)"
+        a_name, b_name = two_branch.a_name, two_branch.b_name
+        self.x_label = f"dphi / rate^(1/{b_name})"
+        self.y_label = f"y rate^({'+' if two_branch.a_sign < 0 else '-'}{a_name}/{b_name})"
+
+    def scaling_variable(self, p, data):
+        """(z, z0): z = dphi / x^(1/b) and its scale z0 = exp(mean ln|z|)."""
+        _, b = self.two_branch.exponents(p)
+        z = (data.phi - p[self.center]) * np.exp(-data.log_x / b)
+        with np.errstate(divide="ignore"):
+            log_abs = np.log(np.abs(z))
+        finite = np.isfinite(log_abs)
+        z0 = float(np.exp(log_abs[finite].mean())) if finite.any() else 1.0
+        return z, z0
 
     def coordinates(self, p, data):
         a, b = self.two_branch.exponents(p)
-        dphi = data.phi - p[self.center]
-        z = dphi * np.exp(-data.log_x / b)
-        return z, data.obs - (a / b) * data.log_x, data.sigma, np.zeros(len(z), np.int8)
+        z, z0 = self.scaling_variable(p, data)
+        return (np.arcsinh(z / z0), data.obs - (a / b) * data.log_x, data.sigma,
+                np.zeros(len(z), np.int8))
+
+    def plot_x(self, p, data, u):
+        return self.scaling_variable(p, data)[1] * np.sinh(u)
 
     def observed(self, p, data, v):
         a, b = self.two_branch.exponents(p)

@@ -104,13 +104,13 @@ class CollapseResult:
                 vv = curve(grid)
                 curves.append(pd.DataFrame({
                     "observable": comp.key, "branch": names[b], "u": grid, "v": vv,
-                    "X": np.exp(grid) if comp.form.log_x else grid,
+                    "X": comp.form.plot_x(p, comp.data, grid),
                     "Y": np.exp(vv) if comp.form.log_y else vv}))
             collapsed.append(pd.DataFrame({
                 "observable": comp.key, "row": comp.data.rows, "phi": comp.data.phi,
                 "rate": np.exp(comp.data.log_x),
                 "value": np.exp(comp.data.obs) if comp.form.log_y else comp.data.obs,
-                "X": np.exp(u) if comp.form.log_x else u,
+                "X": comp.form.plot_x(p, comp.data, u),
                 "Y": np.exp(v) if comp.form.log_y else v,
                 "Y_err": sigma, "branch": [names[b] for b in branch], "included": inc}))
         settings = {**settings, "degrees": {c.key: c.degree for c in problem.components}}
@@ -278,11 +278,12 @@ class CollapseResult:
                 xlabel, ylabel = form.x_label, form.y_label
             except ValueError:
                 xlabel, ylabel = "X", "Y"
-            log = (d.X > 0).all() and (d.Y > 0).all() and self.forms[key].find("finite") < 0 \
-                and "branch-free" not in self.forms[key]
-            if log:
-                axis.set_xscale("log")
+            if (d.Y > 0).all() and "finite" not in self.forms[key]:
                 axis.set_yscale("log")
+                if (d.X > 0).all():
+                    axis.set_xscale("log")
+                else:  # branch-free: the signed variable z
+                    axis.set_xscale("symlog", linthresh=float(np.percentile(np.abs(d.X), 10)))
             axis.set_xlabel(xlabel)
             axis.set_ylabel(ylabel)
             cen = "phi_J" if "phi_J" in self.values else next(iter(self.values))

@@ -1,0 +1,142 @@
+"""``shearjam collapse DATA.csv``: fit a two-branch scaling collapse to a table.
+
+Examples
+--------
+::
+
+    shearjam collapse flow.csv --observable pressure --value-col pressure \\
+        --error-col pressure_err --rate-max 0.05 --bootstrap 200 --seed 1 \\
+        --plot pressure_collapse.png --json
+
+With ``--json`` the last line of stdout is one JSON object: each parameter as
+``{"value": v, "stderr": e}`` under its name (phi_J, nu, lambda, or phi_J,
+kappa, mu), plus ``quality`` and ``n_points`` (and ``derived``).
+"""
+
+import json
+import os
+import sys
+import tempfile
+
+from .errors import CollapseInputError
+from .forms import FORMS
+
+#: column names used by shearjam's own sweep tables, tried when --value-col is not given
+_SWEEP_VALUE_COLUMNS = {"diffusion": "D_over_rate", "length": "xi", "pressure": "pressure",
+                        "stress": "shear_stress"}
+
+
+def add_arguments(parser):
+    """Add the ``collapse`` options to an argparse parser."""
+    parser.add_argument("data", metavar="DATA.csv", help="table: one row per (phi, rate) point")
+    parser.add_argument("--observable", required=True, choices=sorted(FORMS),
+                        help="scaling form: diffusion/length (phi_J, nu, lambda), "
+                             "pressure/stress (phi_J, kappa, mu), two-branch (phi_J, a, b), "
+                             "finite-size (rho_c, nu, zeta)")
+    parser.add_argument("--form", default="two-branch", choices=["two-branch", "branch-free"],
+                        help="two-branch form or its equivalent branch-free form (default two-branch)")
+    parser.add_argument("--phi-col", default="phi", help="packing-fraction column (default phi)")
+    parser.add_argument("--rate-col", default="rate", help="shear-rate column, 1/t0 (default rate)")
+    parser.add_argument("--value-col", default=None,
+                        help="value column (default: 'value', else the sweep table's name: "
+                             "D_over_rate, xi, pressure, shear_stress)")
+    parser.add_argument("--error-col", default=None,
+                        help="one-sigma error column (default: VALUE_COL_err if present, else none)")
+    parser.add_argument("--fix", nargs="+", action="extend", default=[], metavar="NAME=VALUE",
+                        help="hold parameters fixed, e.g. --fix nu=1.0 lambda=4.0")
+    parser.add_argument("--rate-max", type=float, default=None, help="largest rate used (inclusive)")
+    parser.add_argument("--rate-min", type=float, default=None, help="smallest rate used (inclusive)")
+    parser.add_argument("--dphi-min", type=float, default=None,
+                        help="drop points with |phi - phi_J| below this (default 1e-3 for two-branch forms)")
+    parser.add_argument("--dphi-max", type=float, default=None, help="drop points with |phi - phi_J| above this")
+    parser.add_argument("--degree", default="auto", help="master-polynomial degree per branch (default auto)")
+    parser.add_argument("--meet", action="store_true", help="demand that the branches meet at large X")
+    parser.add_argument("--bootstrap", type=int, default=0, metavar="N", help="parametric-bootstrap refits")
+    parser.add_argument("--seed", type=int, default=None, help="seed of the global search and bootstrap")
+    parser.add_argument("--plot", metavar="OUT.png", default=None, help="write the collapse figure")
+    parser.add_argument("--json", action="store_true", help="last stdout line: a JSON object of the results")
+
+
+def _parse_fix(items):
+    fix = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise CollapseInputError(f"--fix expects NAME=VALUE, got {item!r}")
+        try:
+            fix[name.strip()] = float(value)
+        except ValueError:
+            raise CollapseInputError(f"--fix {name}: {value!r} is not a number") from None
+    return fix
+
+
+def _columns(path, args):
+    import pandas as pd
+    if not os.path.exists(path):
+        raise CollapseInputError(f"no such file: {path}")
+    try:
+        table = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise CollapseInputError(f"cannot read {path} as CSV: {str(exc).splitlines()[0]}") from None
+    value_col = args.value_col
+    if value_col is None:
+        candidates = ["value", _SWEEP_VALUE_COLUMNS.get(args.observable)]
+        value_col = next((c for c in candidates if c in table.columns), "value")
+    error_col = args.error_col
+    if error_col is None and f"{value_col}_err" in table.columns:
+        error_col = f"{value_col}_err"
+    return table, value_col, error_col
+
+
+def _save_plot(result, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    ax = result.plot()
+    fig = (ax[0] if isinstance(ax, list) else ax).figure
+    fig.tight_layout()
+    folder = os.path.dirname(os.path.abspath(path))
+    suffix = os.path.splitext(path)[1] or ".png"
+    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=folder)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=150)
+        os.replace(tmp, path)  # never a half-written figure
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        plt.close(fig)
+
+
+def run(args):
+    """Run the fit described by parsed arguments; returns the exit status."""
+    from .fit import fit_collapse
+    try:
+        table, value_col, error_col = _columns(args.data, args)
+        degree = args.degree if args.degree == "auto" else int(args.degree)
+        dphi_window = "auto" if args.dphi_min is None and args.dphi_max is None else (
+            args.dphi_min, args.dphi_max)
+        if args.bootstrap < 0:
+            raise CollapseInputError("--bootstrap must be >= 0")
+        result = fit_collapse(table, args.observable, phi_col=args.phi_col, rate_col=args.rate_col,
+                              value_col=value_col, error_col=error_col, fix=_parse_fix(args.fix),
+                              rate_min=args.rate_min, rate_max=args.rate_max,
+                              dphi_window=dphi_window, form=args.form, degree=degree,
+                              meet=args.meet, bootstrap=args.bootstrap, seed=args.seed)
+        if args.plot:
+            _save_plot(result, args.plot)
+    except (CollapseInputError, ValueError, OSError) as exc:
+        print(f"shearjam collapse: error: {exc}", file=sys.stderr)
+        return 2
+    errors = repr(error_col) if error_col else "none (floor; errors scaled by the reduced chi2)"
+    print(f"table {args.data}: value {value_col!r}, error {errors}")
+    print(result.report())
+    if args.plot:
+        print(f"figure written to {args.plot}")
+    if args.json:
+        d = result.to_dict()
+        out = {name: {k: v for k, v in entry.items() if k != "vary"} for name, entry in d["params"].items()}
+        out.update(quality=d["quality"], n_points=d["n_points"], derived=d["derived"],
+                   observable=args.observable, form=args.form)
+        print(json.dumps(out))
+    return 0
