@@ -1,0 +1,139 @@
+"""Transverse MSD and D/rate: known diffusion, MDAnalysis, error calibration, streaming."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from shearjam.analysis import TransverseMSD, read_trajectory, transverse_msd, write_lammps_dump
+from shearjam.analysis.synthetic import sheared_random_walks
+from shearjam.errors import InputError
+from shearjam.frame import Frame
+
+
+def _walk_frames(y, dg=1.0, L=1e9):
+    n = y.shape[1]
+    for k in range(y.shape[0]):
+        yield Frame(positions=np.zeros((n, 2)), box=(L, L, 0.0), time=k * dg,
+                    nonaffine_displacement=np.column_stack([np.zeros(n), y[k]]))
+
+
+def test_sheared_lammps_dump_gives_the_known_diffusivity(tmp_path):
+    rate, D, frame_time = 0.02, 0.01, 2.5          # D/rate = 0.5 d0^2, strain 0.05 per frame
+    frames = sheared_random_walks(100, 2000, box_length=12.0, rate=rate, frame_time=frame_time,
+                                  diffusivity=D, seed=11)
+    path = tmp_path / "walk.dump"
+    write_lammps_dump(path, frames)
+    res = transverse_msd(path, rate=rate, timestep=frame_time, window=(1.0, 100.0))
+    assert res.n_blocks >= 4
+    assert res.window_used[0] >= 1.0 and res.window_used[1] <= 100.0
+    assert np.isfinite(res.D_over_rate_err) and res.D_over_rate_err > 0
+    assert abs(res.D_over_rate - D / rate) < 3 * res.D_over_rate_err
+    # the MSD is diffusive at every lag: Delta^2 = 2 D tau
+    t = res.msd
+    np.testing.assert_allclose(t["msd"], 2 * D * t["lag_time"], rtol=0.2)
+
+
+def test_msd_equals_mdanalysis_einstein_msd():
+    mda = pytest.importorskip("MDAnalysis")
+    from MDAnalysis.analysis.msd import EinsteinMSD
+    from MDAnalysis.coordinates.memory import MemoryReader
+    try:
+        import tidynamics  # noqa: F401
+        fft = True
+    except ImportError:
+        fft = False     # the windowed algorithm computes the same all-origins average
+    rng = np.random.default_rng(5)
+    T, N, L, m = 700, 30, 7.0, 8
+    # MDAnalysis holds float32 coordinates: use values it represents exactly
+    y = np.cumsum(rng.normal(0, 0.3, size=(T, N)), axis=0).astype(np.float32).astype(float)
+    x = rng.uniform(0, L, size=(T, N))
+    pos = np.stack([x, np.mod(y, L)], axis=2)   # wrapped: our reader unwraps it
+    acc = TransverseMSD(rate=1.0, discard_strain=0.0, lags_per_level=m)
+    for frame in read_trajectory(pos, box=(L, L, 0.0), timestep=1.0):
+        acc.update(frame)
+    table = acc.result().msd
+
+    def mdanalysis_msd(stride):
+        u = mda.Universe.empty(N, trajectory=True)
+        coords = np.zeros((T, N, 3), dtype=np.float32)
+        coords[:, :, 1] = y
+        u.load_new(coords[::stride], format=MemoryReader)
+        return EinsteinMSD(u, select="all", msd_type="y", fft=fft).run().results.timeseries
+
+    # level l of the multiple-tau scheme is the all-origins MSD of the trajectory strided by m**l
+    for level in range(3):
+        stride = m ** level
+        rows = table[(table.lag_frames >= stride) & (table.lag_frames < stride * m)]
+        assert len(rows) == m - 1
+        ref = mdanalysis_msd(stride)[rows.lag_frames.to_numpy() // stride]
+        np.testing.assert_allclose(rows.msd.to_numpy(), ref, rtol=0, atol=1e-10)
+
+
+def _one_run(seed, T=1200, N=64, sd=0.2, dg=0.05):
+    rng = np.random.default_rng(seed)
+    y = np.cumsum(rng.normal(0, sd, size=(T, N)), axis=0)
+    acc = TransverseMSD(rate=1.0, discard_strain=1.0)
+    for frame in _walk_frames(y, dg):
+        acc.update(frame)
+    return acc.result()
+
+
+def test_error_of_d_matches_the_scatter_of_independent_runs():
+    results = [_one_run(seed) for seed in range(40)]
+    d = np.array([r.D_over_rate for r in results])
+    err = np.array([r.D_over_rate_err for r in results])
+    naive = np.array([r.D_over_rate_err_naive for r in results])
+    truth = 0.2 ** 2 / 2 / 0.05
+    scatter = d.std(ddof=1)
+    # with 40 runs the scatter is known to ~11 %: the reported error must match it
+    assert 0.75 < scatter / err.mean() < 1.35, (scatter, err.mean())
+    # a naive error over lags is several times too small (so this test can fail)
+    assert scatter / naive.mean() > 3
+    assert abs(d.mean() - truth) < 3 * scatter / np.sqrt(len(d))
+    # the window was clipped to the data: 4 complete blocks of a 59-strain run
+    assert results[0].n_blocks >= 4 and results[0].window_used[1] < 59 / 4
+
+
+def test_streaming_equals_stored_and_pickles(tmp_path):
+    frames = list(sheared_random_walks(30, 400, box_length=9.0, rate=0.05, frame_time=1.0,
+                                       diffusivity=0.02, seed=2))
+    path = tmp_path / "w.dump"
+    write_lammps_dump(path, frames)
+    stored = transverse_msd(path, rate=0.05, timestep=1.0, window=(1.0, 5.0))
+    acc = TransverseMSD(rate=0.05, window=(1.0, 5.0))
+    for k, frame in enumerate(read_trajectory(frames)):
+        acc.update(frame)
+        if k == 200:                      # a checkpoint in the middle of the run
+            acc = pickle.loads(pickle.dumps(acc))
+    live = acc.result()
+    np.testing.assert_allclose(live.msd["msd"], stored.msd["msd"], rtol=1e-8)
+    assert live.D_over_rate == pytest.approx(stored.D_over_rate, rel=1e-8)
+    assert live.D_over_rate_err == pytest.approx(stored.D_over_rate_err, rel=1e-6)
+
+
+def test_memory_does_not_grow_with_the_run():
+    def size(T):
+        rng = np.random.default_rng(0)
+        acc = TransverseMSD(rate=1.0, discard_strain=0.0)
+        for frame in _walk_frames(np.cumsum(rng.normal(size=(T, 10)), axis=0), 0.01):
+            acc.update(frame)
+        return len(pickle.dumps(acc)), acc.result()
+    small, _ = size(300)
+    large, res = size(6000)
+    assert large == small
+    assert res.msd["lag_frames"].max() >= 4096   # long lags are still there
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(InputError, match="window"):
+        TransverseMSD(window=(5, 1))
+    acc = TransverseMSD(rate=1.0, discard_strain=0.0)
+    frames = list(_walk_frames(np.zeros((4, 3))))
+    acc.update(frames[0])
+    acc.update(frames[1])
+    frames[2].time = 2.5
+    with pytest.raises(InputError, match="equally spaced"):
+        acc.update(frames[2])
+    with pytest.raises(InputError, match="no steady-state"):
+        TransverseMSD(rate=1.0).result()
