@@ -80,8 +80,12 @@ def _columns(path, args):
         raise CollapseInputError(f"cannot read {path} as CSV: {str(exc).splitlines()[0]}") from None
     value_col = args.value_col
     if value_col is None:
-        candidates = ["value", _SWEEP_VALUE_COLUMNS.get(args.observable)]
-        value_col = next((c for c in candidates if c in table.columns), "value")
+        candidates = [c for c in ("value", _SWEEP_VALUE_COLUMNS.get(args.observable)) if c]
+        value_col = next((c for c in candidates if c in table.columns), None)
+        if value_col is None:
+            raise CollapseInputError(
+                f"no value column (tried {', '.join(map(repr, candidates))}); give --value-col "
+                f"(columns: {', '.join(map(str, table.columns))})")
     error_col = args.error_col
     if error_col is None and f"{value_col}_err" in table.columns:
         error_col = f"{value_col}_err"
