@@ -2,10 +2,10 @@
 
 Geometry
 --------
-Positions are Cartesian ``(x, y)``; the lattice is spanned by a = (L, 0) and
-b = (xy, L).  A pair entry ``(i, j, ox, nb, sr)`` stands for the separation
+Positions are Cartesian ``(x, y)``; the lattice is spanned by a = (Lx, 0) and
+b = (xy, Ly).  A pair entry ``(i, j, ox, nb, sr)`` stands for the separation
 
-    d_ij = r_i - r_j + ox * e_x + nb * b(xy) ,   ox = na * L ,
+    d_ij = r_i - r_j + ox * e_x + nb * b ,   b = (xy, Ly),   ox = na * Lx ,
 
 so the stored integers stay valid while the tilt xy changes (the affine shear
 of the cell) as long as positions are not re-wrapped: the driver wraps only
@@ -34,50 +34,51 @@ XY, STRAIN, STRAIN_REF, TIME = 0, 1, 2, 3
 NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reduce_tilt(xy, L):
-    """Lattice-equivalent tilt in [-L/2, L/2)."""
-    while xy >= 0.5 * L:
+    """Lattice-equivalent tilt in [-L/2, L/2) (L: the length Lx of row a)."""
+    xy -= L * math.floor(xy / L + 0.5)
+    if xy >= 0.5 * L:
         xy -= L
-    while xy < -0.5 * L:
+    elif xy < -0.5 * L:
         xy += L
     return xy
 
 
-@njit(cache=True)
-def wrap_positions(pos, L, xy):
-    """Wrap Cartesian positions in place into the cell a=(L,0), b=(xy,L)."""
+@njit(cache=True, error_model="numpy")
+def wrap_positions(pos, Lx, Ly, xy):
+    """Wrap Cartesian positions in place into the cell a=(Lx,0), b=(xy,Ly)."""
     for i in range(pos.shape[0]):
-        ny = math.floor(pos[i, 1] / L)
-        y = pos[i, 1] - ny * L
+        ny = math.floor(pos[i, 1] / Ly)
+        y = pos[i, 1] - ny * Ly
         x = pos[i, 0] - ny * xy
-        if y >= L:      # rounding of a tiny negative y
-            y -= L
+        if y >= Ly:      # rounding of a tiny negative y
+            y -= Ly
             x -= xy
-        nx = math.floor((x - y / L * xy) / L)
-        x -= nx * L
+        nx = math.floor((x - y / Ly * xy) / Lx)
+        x -= nx * Lx
         pos[i, 0] = x
         pos[i, 1] = y
 
 
-def cell_grid(L, xy, rcut):
+def cell_grid(Lx, Ly, xy, rcut):
     """Number of cell columns and rows (fractional coordinates) for cut-off rcut.
 
-    A point within rcut of another differs by at most rcut/L in fractional y
-    and rcut (1 + |xy|/L) / L in fractional x, so cells that wide guarantee
+    A point within rcut of another differs by at most rcut/Ly in fractional y
+    and rcut (1 + |xy|/Ly) / Lx in fractional x, so cells that wide guarantee
     that every neighbour lies in the 3 x 3 block.  Fewer than 3 cells in a
     direction means the box is too small for a cell list (brute force).
     """
-    ncy = int(math.floor(L / rcut))
-    ncx = int(math.floor(L / (rcut * (1.0 + abs(xy) / L))))
+    ncy = int(math.floor(Ly / rcut))
+    ncx = int(math.floor(Lx / (rcut * (1.0 + abs(xy) / Ly))))
     return max(ncx, 1), max(ncy, 1)
 
 
-_cell_grid_jit = njit(cache=True)(cell_grid)
+_cell_grid_jit = njit(cache=True, error_model="numpy")(cell_grid)
 
 
-@njit(cache=True)
-def cell_sort(pos, L, xy, ncx, ncy, key, order, cell_start):
+@njit(cache=True, error_model="numpy")
+def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
     """Counting sort of particles by cell; ties ordered by ``key`` (unique ints).
 
     Fills ``order`` (N,) and ``cell_start`` (ncx*ncy + 1,).  The result
@@ -90,8 +91,8 @@ def cell_sort(pos, L, xy, ncx, ncy, key, order, cell_start):
     for c in range(ncell + 1):
         cell_start[c] = 0
     for i in range(n):
-        sy = pos[i, 1] / L
-        sx = (pos[i, 0] - sy * xy) / L
+        sy = pos[i, 1] / Ly
+        sx = (pos[i, 0] - sy * xy) / Lx
         cy = int(math.floor(sy * ncy))
         cx = int(math.floor(sx * ncx))
         cy = min(max(cy, 0), ncy - 1)
@@ -118,7 +119,7 @@ def cell_sort(pos, L, xy, ncx, ncy, key, order, cell_start):
             order[b + 1] = v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _try_add(p, cap, i, j, dx, dy, cut2, sr, ox, nb, pi, pj, pox, pnb, psr):
     if dx * dx + dy * dy < cut2:
         if p < cap:
@@ -131,8 +132,8 @@ def _try_add(p, cap, i, j, dx, dy, cut2, sr, ox, nb, pi, pj, pox, pnb, psr):
     return p
 
 
-@njit(cache=True)
-def build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin,
+@njit(cache=True, error_model="numpy")
+def build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, Lx, Ly, xy, skin,
                       pi, pj, pox, pnb, psr):
     """Half list of pairs closer than R_i + R_j + skin, cell-list search.
 
@@ -181,9 +182,9 @@ def build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin,
                     if ny >= ncy:
                         ny -= ncy
                         nb = -1.0
-                    ox = na * L
+                    ox = na * Lx
                     sx = ox + nb * xy
-                    sy = nb * L
+                    sy = nb * Ly
                     c2 = ny * ncx + nx
                     for b in range(cell_start[c2], cell_start[c2 + 1]):
                         j = order[b]
@@ -194,13 +195,13 @@ def build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin,
     return p
 
 
-@njit(cache=True)
-def build_pairs_brute(pos, radii, L, xy, skin, pi, pj, pox, pnb, psr):
+@njit(cache=True, error_model="numpy")
+def build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
     """Half list by brute force over all pairs and all relevant images.
 
     For boxes too small for a cell list (L below about three cut-offs); it
     also finds a pair's contacts through several images and a disk's contact
-    with its own image.  ``xy`` must be reduced to [-L/2, L/2).
+    with its own image.  ``xy`` must be reduced to [-Lx/2, Lx/2).
     """
     n = pos.shape[0]
     cap = pi.shape[0]
@@ -208,8 +209,8 @@ def build_pairs_brute(pos, radii, L, xy, skin, pi, pj, pox, pnb, psr):
     for i in range(n):
         rmax = max(rmax, radii[i])
     rcut = 2.0 * rmax + skin
-    kb = int(math.ceil(rcut / L)) + 1
-    ka = kb + (kb + 1) // 2 + 1
+    kb = int(math.ceil(rcut / Ly)) + 1
+    ka = int(math.ceil(rcut / Lx)) + (kb + 1) // 2 + 2
     p = 0
     for i in range(n):
         for j in range(i, n):
@@ -222,15 +223,15 @@ def build_pairs_brute(pos, radii, L, xy, skin, pi, pj, pox, pnb, psr):
                 for ia in range(-ka, ka + 1):
                     if i == j and (ib < 0 or (ib == 0 and ia <= 0)):
                         continue
-                    ox = ia * L
+                    ox = ia * Lx
                     nb = float(ib)
-                    p = _try_add(p, cap, i, j, dx0 + ox + nb * xy, dy0 + nb * L,
+                    p = _try_add(p, cap, i, j, dx0 + ox + nb * xy, dy0 + nb * Ly,
                                  cut2, sr, ox, nb, pi, pj, pox, pnb, psr)
     return p
 
 
-@njit(cache=True)
-def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
+@njit(cache=True, error_model="numpy")
+def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
     """Add the contact forces of the listed pairs to ``forces`` (N, 2).
 
     Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.
@@ -241,7 +242,7 @@ def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
             j = pj[p]
             nb = pnb[p]
             dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-            dy = pos[i, 1] - pos[j, 1] + nb * L
+            dy = pos[i, 1] - pos[j, 1] + nb * Ly
             r = math.sqrt(dx * dx + dy * dy)
             fr = k * max(psr[p] - r, 0.0) / r
             fx = fr * dx
@@ -257,7 +258,7 @@ def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
             j = pj[p]
             nb = pnb[p]
             dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-            dy = pos[i, 1] - pos[j, 1] + nb * L
+            dy = pos[i, 1] - pos[j, 1] + nb * Ly
             r = math.sqrt(dx * dx + dy * dy)
             fr = k * max(psr[p] - r, 0.0) ** am1 / r
             fx = fr * dx
@@ -268,8 +269,8 @@ def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
             forces[j, 1] -= fy
 
 
-@njit(cache=True, parallel=True)
-def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha):
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
     """Threaded :func:`pair_forces`: chunks of pairs into per-chunk force buffers.
 
     ``scratch`` has shape (nchunk, N, 2); chunks and their summation order are
@@ -291,7 +292,7 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, L, 
             j = pj[p]
             nb = pnb[p]
             dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-            dy = pos[i, 1] - pos[j, 1] + nb * L
+            dy = pos[i, 1] - pos[j, 1] + nb * Ly
             r = math.sqrt(dx * dx + dy * dy)
             d = max(psr[p] - r, 0.0)
             if harmonic:
@@ -314,8 +315,8 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, L, 
         forces[i, 1] += sy
 
 
-@njit(cache=True)
-def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha,
+@njit(cache=True, error_model="numpy")
+def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
                      forces, contact_numbers, contacts):
     """Energy, forces, virial and contacts of the listed pairs.
 
@@ -340,7 +341,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha,
         j = pj[p]
         nb = pnb[p]
         dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-        dy = pos[i, 1] - pos[j, 1] + nb * L
+        dy = pos[i, 1] - pos[j, 1] + nb * Ly
         r = math.sqrt(dx * dx + dy * dy)
         d = psr[p] - r
         if d > 0.0:
@@ -365,8 +366,8 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha,
     return energy, txx, tyy, txy, m
 
 
-@njit(cache=True)
-def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha, v, out):
+@njit(cache=True, error_model="numpy")
+def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
     """out = H v, H the Hessian of the contact energy (2N x 2N, as (N, 2))."""
     n = pos.shape[0]
     for i in range(n):
@@ -378,7 +379,7 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha, v, out):
         j = pj[p]
         nb = pnb[p]
         dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-        dy = pos[i, 1] - pos[j, 1] + nb * L
+        dy = pos[i, 1] - pos[j, 1] + nb * Ly
         r = math.sqrt(dx * dx + dy * dy)
         d = psr[p] - r
         if d > 0.0 and i != j:
@@ -397,8 +398,8 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha, v, out):
             out[j, 1] -= hy
 
 
-@njit(cache=True)
-def _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, L, xys, skin, rmax,
+@njit(cache=True, error_model="numpy")
+def _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xys, skin, rmax,
              pi, pj, pox, pnb, psr):
     """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
 
@@ -406,22 +407,22 @@ def _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, L, xys, ski
     ref is set to nad.  Returns (npairs, xy_reduced).
     """
     n = pos.shape[0]
-    xy = reduce_tilt(xys, L)
-    wrap_positions(pos, L, xy)
+    xy = reduce_tilt(xys, Lx)
+    wrap_positions(pos, Lx, Ly, xy)
     rcut = 2.0 * rmax + skin
-    ncx, ncy = _cell_grid_jit(L, xy, rcut)
+    ncx, ncy = _cell_grid_jit(Lx, Ly, xy, rcut)
     if ncx < 3 or ncy < 3:
         for i in range(n):
             ref[i, 0] = nad[i, 0]
             ref[i, 1] = nad[i, 1]
-        return build_pairs_brute(pos, radii, L, xy, skin, pi, pj, pox, pnb, psr), xy
+        return build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr), xy
     ncell = ncx * ncy
     if cell_start_buf.shape[0] < ncell + 1:
         cell_start = np.empty(ncell + 1, np.int64)
     else:
         cell_start = cell_start_buf[:ncell + 1]
     order = iscr[:n]
-    cell_sort(pos, L, xy, ncx, ncy, perm, order, cell_start)
+    cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
     # gather into cell order
     for col in range(2):
         for a in range(n):
@@ -440,20 +441,20 @@ def _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, L, xys, ski
         radii[a] = fscr[a, 0]
         perm[a] = np.int64(fscr[a, 1])
         order[a] = a
-    np_ = build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin,
+    np_ = build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, Lx, Ly, xy, skin,
                             pi, pj, pox, pnb, psr)
     return np_, xy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf, scratch,
               pi, pj, pox, pnb, psr, fstate, istate,
-              L, k, alpha, dt, eta, rate, skin, rmax, srmax, threads):
+              Lx, Ly, k, alpha, dt, eta, rate, skin, rmax, srmax, threads):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
 
     One step (forward Euler, forces at the start of the step):
 
-        r_i += dt * (rate * y_i e_x + F_i / eta);   xy += rate * dt * L
+        r_i += dt * (rate * y_i e_x + F_i / eta);   xy += rate * dt * Ly
 
     with the pair list rebuilt before the force evaluation whenever the
     Verlet criterion 2 max|du| + |d gamma| (srmax + skin) >= skin failed
@@ -468,7 +469,7 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     xy = fstate[XY]
     strain = fstate[STRAIN]
     dstrain = rate * dt
-    dxy = rate * dt * L
+    dxy = rate * dt * Ly
     c = dt / eta
     rmin = 1e300
     for i in range(n):
@@ -476,7 +477,7 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     lim2 = rmin * rmin
     for step in range(nsteps):
         if istate[NEED_REBUILD] != 0:
-            npairs, xy = _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, L, xy,
+            npairs, xy = _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy,
                                   skin, rmax, pi, pj, pox, pnb, psr)
             fstate[XY] = xy
             if npairs > cap:
@@ -488,9 +489,9 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
             fstate[STRAIN_REF] = strain
         npairs = istate[NPAIRS]
         if threads > 1:
-            pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha)
+            pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
         else:
-            pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, L, xy, k, alpha)
+            pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
         # fused update: move, accumulate non-affine displacement, check, clear forces
         umax2 = 0.0
         bad = -1

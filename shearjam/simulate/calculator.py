@@ -37,13 +37,13 @@ class SoftDisks(Calculator):
     alpha = 2 harmonic (U = k delta^2 / 2), 2.5 Hertzian.  Radii come from
     :func:`shearjam.system.get_radii` (species table or per-atom ``'radius'``
     array); the cell must follow :func:`shearjam.system.get_box` (rows
-    a = (L, 0, 0), b = (xy, L, 0), c = (0, 0, Lz)); z is ignored.
+    a = (Lx, 0, 0), b = (xy, Ly, 0), c = (0, 0, Lz), any tilt); z is ignored.
 
     Units: lengths d0, energies k d0^2 (alpha = 2), forces k d0, stress k
-    (force per length: with Lz = 1 ASE's "volume" is the area L^2).
+    (force per length: with Lz = 1 ASE's "volume" is the area Lx Ly).
 
     Stress convention.  The virial of the paper is
-    tau_ab = (1/L^2) sum_{pairs} f_ij,a d_ij,b, with p = (tau_xx + tau_yy)/2
+    tau_ab = (1/(Lx Ly)) sum_{pairs} f_ij,a d_ij,b, with p = (tau_xx + tau_yy)/2
     and sigma = -tau_xy (both positive for repulsive contacts under positive
     shear rate).  ASE's stress is the derivative of the energy with respect to
     strain per volume (tension positive), s = -tau, hence
@@ -108,10 +108,8 @@ class SoftDisks(Calculator):
         super().calculate(atoms, properties, system_changes)
         atoms = self.atoms
         L, Ly, xy = get_box(atoms)
-        if abs(L - Ly) > 1e-12 * L:
-            raise InputError(f"SoftDisks needs a square cell (Lx = Ly), got {L} x {Ly}")
         radii = get_radii(atoms)
-        plist = pair_list(atoms.positions[:, :2], radii, L, xy)
+        plist = pair_list(atoms.positions[:, :2], radii, L, Ly, xy)
         res = evaluate_contacts(plist, self.k, self.alpha)
         area = L * Ly
         txx, tyy, txy = (t / area for t in res["virial"])

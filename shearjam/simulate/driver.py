@@ -12,7 +12,7 @@ from ..frame import OPTIONAL_FIELDS, Frame
 from ..system import RADIUS_ARRAY_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
 from . import _kernels as K
 from .calculator import SoftDisks
-from .pairs import empty_pair_arrays, evaluate_contacts, gershgorin_bound, largest_hessian_eigenvalue, \
+from .pairs import coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, largest_hessian_eigenvalue, \
     pair_capacity, pair_list
 
 #: Frame fields this driver can fill.
@@ -85,8 +85,8 @@ class OverdampedShear(MolecularDynamics):
 
     integrated by forward Euler with time step dt: forces at the start of
     the step, then r_i += dt (rate y_i e_x + F_i/eta), and the cell row b
-    tilts by rate dt L (the Lees-Edwards shift).  The tilt is kept in
-    [-L/2, L/2) by the lattice-equivalent remap b -= a; the accumulated strain
+    tilts by rate dt Ly (the Lees-Edwards shift).  The tilt is kept in
+    [-Lx/2, Lx/2) by the lattice-equivalent remap b -= a; the accumulated strain
     gamma = rate t is unbounded and kept in ``atoms.info['shear_strain']``.
     Positions in ``atoms`` stay wrapped into the cell; the unwrapped
     non-affine displacement (time integral of F_i/eta) is
@@ -123,7 +123,7 @@ class OverdampedShear(MolecularDynamics):
     skin : float
         Verlet skin, d0.
     tilt_remap : bool
-        Keep the tilt in [-L/2, L/2) (default).  False lets it grow (the
+        Keep the tilt in [-Lx/2, Lx/2) (default).  False lets it grow (the
         physics is the same; meant for tests).
     check_stability : bool
         Estimate lambda_max before the first step and refuse an unstable dt.
@@ -167,9 +167,7 @@ class OverdampedShear(MolecularDynamics):
             raise InputError(f"threads must be a positive integer, got {threads!r}")
         if not isinstance(atoms, Atoms):
             raise InputError("OverdampedShear needs an ase.Atoms object")
-        L, Ly, _ = get_box(atoms)
-        if abs(L - Ly) > 1e-12 * L:
-            raise InputError(f"OverdampedShear needs a square cell (Lx = Ly), got {L} x {Ly}")
+        get_box(atoms)
         if not (atoms.pbc[0] and atoms.pbc[1]):
             raise InputError("OverdampedShear needs pbc in x and y (Lees-Edwards cell)")
         get_radii(atoms)
@@ -289,22 +287,22 @@ class OverdampedShear(MolecularDynamics):
         """One forward-Euler step through ``atoms.get_forces()`` (generic path)."""
         atoms = self.atoms
         forces = atoms.get_forces()[:, :2]
-        L, _, xy = get_box(atoms)
+        Lx, Ly, xy = get_box(atoms)
         pos = np.ascontiguousarray(atoms.positions[:, :2], dtype=np.float64).copy()
         u = (self.dt / self.eta) * forces
         pos[:, 0] += u[:, 0] + (self.rate * self.dt) * pos[:, 1]
         pos[:, 1] += u[:, 1]
         self._nad += u
-        xy += self.rate * self.dt * L
+        xy += self.rate * self.dt * Ly
         self._strain += self.rate * self.dt
         if self.tilt_remap:
-            xy = K.reduce_tilt(xy, L)
+            xy = K.reduce_tilt(xy, Lx)
         step = self.nsteps + 1
         s2 = np.sum(u * u, axis=1)
         radii = get_radii(atoms)
         if not np.all(np.isfinite(s2)) or not np.all(np.isfinite(pos)):
             self._raise(step, "non-finite forces or positions (NaN/inf)", int(np.argmax(~np.isfinite(s2))))
-        K.wrap_positions(pos, L, xy)
+        K.wrap_positions(pos, Lx, Ly, xy)
         cell = atoms.cell.array.copy()
         cell[1, 0] = xy
         atoms.set_cell(cell, scale_atoms=False)
@@ -333,7 +331,7 @@ class OverdampedShear(MolecularDynamics):
         atoms = self.atoms
         if self._state is not None:
             self._nad = self._state.to_original_order(self._state.nad)
-        L, _, xy = get_box(atoms)
+        Lx, Ly, xy = get_box(atoms)
         self._strain = get_shear_strain(atoms)
         radii = get_radii(atoms)
         self._state = _FastState(atoms.positions[:, :2], self._nad, radii, xy, self._strain,
@@ -344,7 +342,7 @@ class OverdampedShear(MolecularDynamics):
     def _advance_fast(self, steps):
         st = self._state
         k, alpha = self._contact_law()
-        L = float(self.atoms.cell[0, 0])
+        Lx, Ly, _ = get_box(self.atoms)
         rmax = float(st.radii.max())
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
         previous = K.set_threads(self.threads) if self.threads > 1 else None
@@ -354,7 +352,7 @@ class OverdampedShear(MolecularDynamics):
                 status, done, worst = K.run_steps(
                     todo, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm, st.fscr, st.iscr,
                     st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate,
-                    L, k, alpha, self.dt, self.eta, self.rate, self.skin, rmax, 2.0 * rmax,
+                    Lx, Ly, k, alpha, self.dt, self.eta, self.rate, self.skin, rmax, 2.0 * rmax,
                     self.threads)
                 self.nsteps += done
                 steps -= done
@@ -377,22 +375,22 @@ class OverdampedShear(MolecularDynamics):
         self._sync_atoms()
 
     def _display_tilt(self):
-        L = float(self.atoms.cell[0, 0])
+        Lx, Ly, _ = get_box(self.atoms)
         xy = float(self._state.fstate[K.XY])
         if self.tilt_remap:
-            return float(K.reduce_tilt(xy, L))
+            return float(K.reduce_tilt(xy, Lx))
         xy0, strain0 = self._xy_ref
-        estimate = xy0 + (self._strain - strain0) * L
-        return xy + L * round((estimate - xy) / L)
+        estimate = xy0 + (self._strain - strain0) * Ly
+        return xy + Lx * round((estimate - xy) / Lx)
 
     def _sync_atoms(self):
         """Write the compiled state (wrapped, original order) into ``atoms``."""
         atoms = self.atoms
         st = self._state
         xy = self._display_tilt()
-        L = float(atoms.cell[0, 0])
+        Lx, Ly, _ = get_box(atoms)
         pos = st.to_original_order(st.pos)
-        K.wrap_positions(pos, L, xy)
+        K.wrap_positions(pos, Lx, Ly, xy)
         cell = atoms.cell.array.copy()
         cell[1, 0] = xy
         atoms.set_cell(cell, scale_atoms=False)
@@ -419,11 +417,16 @@ class OverdampedShear(MolecularDynamics):
             self._stability_checked = True
             return
         atoms = self.atoms
-        L, _, xy = get_box(atoms)
+        Lx, Ly, xy = get_box(atoms)
         k, alpha = self._contact_law()
-        plist = pair_list(atoms.positions[:, :2], get_radii(atoms), L, xy)
+        plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
         bound = gershgorin_bound(plist, k, alpha)
         self._stability_checked = True
+        same = coincident_pairs(plist)
+        if len(same):
+            i, j = same[0]
+            self._raise(self.nsteps, f"disks {i} and {j} have coincident centres (the contact force "
+                        "direction is undefined); displace one of them")
         if self.dt * bound / self.eta < 2.0:     # cheap sufficient condition
             self._lambda_max = bound
             return
@@ -454,7 +457,7 @@ class OverdampedShear(MolecularDynamics):
             raise InputError(f"frame fields {sorted(unknown)} are not available; "
                              f"choose from {sorted(FRAME_FIELDS)}")
         atoms = self.atoms
-        L, Ly, xy = get_box(atoms)
+        Lx, Ly, xy = get_box(atoms)
         kw = {}
         if "ids" in fields:
             kw["ids"] = np.arange(len(atoms))
@@ -465,10 +468,10 @@ class OverdampedShear(MolecularDynamics):
         if fields & {"velocities", "forces", "pressure", "shear_stress", "contacts"}:
             if isinstance(atoms.calc, SoftDisks):
                 k, alpha = self._contact_law()
-                res = evaluate_contacts(pair_list(atoms.positions[:, :2], get_radii(atoms), L, xy),
-                                        k, alpha)
+                plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
+                res = evaluate_contacts(plist, k, alpha)
                 forces = res["forces"]
-                txx, tyy, txy = (t / (L * Ly) for t in res["virial"])
+                txx, tyy, txy = (t / (Lx * Ly) for t in res["virial"])
                 pressure, shear = 0.5 * (txx + tyy), -txy
                 contacts = res["contacts"]
             else:
@@ -490,7 +493,7 @@ class OverdampedShear(MolecularDynamics):
                 kw["shear_stress"] = float(shear)
             if "contacts" in fields:
                 kw["contacts"] = contacts
-        return Frame(positions=atoms.positions[:, :2].copy(), box=(L, Ly, xy), time=self.time,
+        return Frame(positions=atoms.positions[:, :2].copy(), box=(Lx, Ly, xy), time=self.time,
                      strain=self._strain, step=self.nsteps, **kw)
 
     def observe(self, accumulator, interval=1):

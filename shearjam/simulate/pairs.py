@@ -25,7 +25,8 @@ class PairList:
     """
 
     pos: np.ndarray
-    L: float
+    Lx: float
+    Ly: float
     xy: float
     i: np.ndarray
     j: np.ndarray
@@ -38,8 +39,8 @@ class PairList:
         return int(self.i.shape[0])
 
     def arrays(self):
-        """Positional arguments ``pos, pi, pj, pox, pnb, psr, npairs, L, xy`` of the kernels."""
-        return (self.pos, self.i, self.j, self.ox, self.nb, self.sr, self.n_pairs, self.L, self.xy)
+        """Positional arguments ``pos, pi, pj, pox, pnb, psr, npairs, Ly, xy`` of the kernels."""
+        return (self.pos, self.i, self.j, self.ox, self.nb, self.sr, self.n_pairs, self.Ly, self.xy)
 
 
 def empty_pair_arrays(capacity):
@@ -55,7 +56,7 @@ def pair_capacity(n, skin):
     return int(16 + n * (4.0 + 8.0 * skin))
 
 
-def pair_list(positions, radii, L, xy, skin=0.0):
+def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
     """All pairs of disk images closer than R_i + R_j + skin.
 
     Parameters
@@ -64,35 +65,37 @@ def pair_list(positions, radii, L, xy, skin=0.0):
         Cartesian positions (any image), d0.
     radii : ndarray, shape (N,)
         Disk radii, d0.
-    L : float
-        Box side, d0.
+    Lx, Ly : float
+        Cell rows a = (Lx, 0) and b = (xy, Ly), d0.
     xy : float
-        Tilt of the cell row b = (xy, L), d0 (any value: it is reduced).
+        Tilt, d0 (any value: it is reduced to [-Lx/2, Lx/2)).
     skin : float
         Extra distance beyond contact, d0.
     """
     pos = np.array(positions, dtype=np.float64, order="C")[:, :2].copy()
     radii = np.ascontiguousarray(radii, dtype=np.float64)
     n = pos.shape[0]
-    xy = float(K.reduce_tilt(float(xy), float(L)))
-    K.wrap_positions(pos, L, xy)
+    Lx, Ly = float(Lx), float(Ly)
+    xy = float(K.reduce_tilt(float(xy), Lx))
+    K.wrap_positions(pos, Lx, Ly, xy)
     rcut = 2.0 * float(radii.max()) + skin
-    ncx, ncy = K.cell_grid(L, xy, rcut)
+    ncx, ncy = K.cell_grid(Lx, Ly, xy, rcut)
     cap = pair_capacity(n, skin)
     if ncx >= 3 and ncy >= 3:
         order = np.empty(n, np.int64)
         cell_start = np.empty(ncx * ncy + 1, np.int64)
-        K.cell_sort(pos, L, xy, ncx, ncy, np.arange(n, dtype=np.int64), order, cell_start)
+        K.cell_sort(pos, Lx, Ly, xy, ncx, ncy, np.arange(n, dtype=np.int64), order, cell_start)
     while True:
         arrays = empty_pair_arrays(cap)
         if ncx >= 3 and ncy >= 3:
-            m = K.build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, L, xy, skin, *arrays)
+            m = K.build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, Lx, Ly, xy, skin,
+                                    *arrays)
         else:
-            m = K.build_pairs_brute(pos, radii, L, xy, skin, *arrays)
+            m = K.build_pairs_brute(pos, radii, Lx, Ly, xy, skin, *arrays)
         if m <= cap:
             break
         cap = m
-    return PairList(pos, float(L), xy, *(a[:m] for a in arrays))
+    return PairList(pos, Lx, Ly, xy, *(a[:m] for a in arrays))
 
 
 def evaluate_contacts(plist, k, alpha):
@@ -148,21 +151,32 @@ def largest_hessian_eigenvalue(plist, k, alpha):
     return max(float(lam), 0.0)
 
 
+def coincident_pairs(plist):
+    """Pairs (i, j) whose centres coincide (some image at distance exactly 0)."""
+    pos, i, j, ox, nb, sr, m, Ly, xy = plist.arrays()
+    dx = pos[i, 0] - pos[j, 0] + ox + nb * xy
+    dy = pos[i, 1] - pos[j, 1] + nb * Ly
+    same = (dx == 0.0) & (dy == 0.0)
+    return np.column_stack([i[same], j[same]])
+
+
 def gershgorin_bound(plist, k, alpha):
-    """Cheap upper bound of the largest Hessian eigenvalue, k / d0^2.
+    """Cheap upper bound of the largest Hessian eigenvalue, k / d0^2 (inf if centres coincide).
 
     Block Gershgorin: lambda_max <= max_i 2 sum_{contacts c of i} ||K_c||,
     with ||K_c|| = max(kn, |kt|), kn = (alpha-1) k delta^(alpha-2) the normal
     and kt = -k delta^(alpha-1)/r the tangential stiffness of the contact.
     """
-    pos, i, j, ox, nb, sr, m, L, xy = plist.arrays()
-    d = np.column_stack([pos[i, 0] - pos[j, 0] + ox + nb * xy, pos[i, 1] - pos[j, 1] + nb * L])
+    pos, i, j, ox, nb, sr, m, Ly, xy = plist.arrays()
+    d = np.column_stack([pos[i, 0] - pos[j, 0] + ox + nb * xy, pos[i, 1] - pos[j, 1] + nb * Ly])
     r = np.sqrt(np.sum(d * d, axis=1))
     delta = sr - r
     on = (delta > 0) & (i != j)
     if not np.any(on):
         return 0.0
     delta, r = delta[on], r[on]
+    if np.any(r == 0.0):
+        return float("inf")      # coincident centres: the contact direction is undefined
     norm = np.maximum((alpha - 1.0) * k * delta ** (alpha - 2.0), k * delta ** (alpha - 1.0) / r)
     row = np.bincount(i[on], weights=norm, minlength=pos.shape[0]) + \
         np.bincount(j[on], weights=norm, minlength=pos.shape[0])
