@@ -27,24 +27,26 @@ import numpy as np
 
 from shearjam.collapse import fit_collapse, synthetic_table
 
-#: name -> (observable, n_points, relative noise, fixed exponents?)
+#: name -> (observable, n_points, relative noise, fixed exponents?, correction to scaling)
 CONFIGS = {
-    "diffusion-400-3%": ("diffusion", 400, 0.03, False),
-    "pressure-400-3%": ("pressure", 400, 0.03, False),
-    "length-130-5%": ("length", 130, 0.05, False),
-    "stress-130-1%": ("stress", 130, 0.01, False),
-    "diffusion-130-3%-fixed-exponents": ("diffusion", 130, 0.03, True),
+    "diffusion-400-3%": ("diffusion", 400, 0.03, False, None),
+    "pressure-400-3%": ("pressure", 400, 0.03, False, None),
+    "length-130-5%": ("length", 130, 0.05, False, None),
+    "stress-130-1%": ("stress", 130, 0.01, False, None),
+    "diffusion-130-3%-fixed-exponents": ("diffusion", 130, 0.03, True, None),
+    # misspecified on purpose: y (1 + 2 |dphi|), a correction the form ignores
+    "pressure-400-3%-correction-to-scaling": ("pressure", 400, 0.03, False, (2.0, 1.0)),
 }
 
 
 def run_config(name, draws, bootstrap, grid_seed=11):
-    observable, n_points, noise, fixed = CONFIGS[name]
+    observable, n_points, noise, fixed, correction = CONFIGS[name]
     truth = synthetic_table(observable, n_points=n_points, noise=noise, seed=grid_seed).attrs["truth"]
     fix = {k: v for k, v in truth.items() if k != "phi_J"} if fixed else None
     est, err, berr, redchi, t0 = [], [], [], [], time.perf_counter()
     for draw in range(draws):
         df = synthetic_table(observable, n_points=n_points, noise=noise, seed=grid_seed,
-                             noise_seed=1000 + draw)
+                             noise_seed=1000 + draw, correction=correction)
         res = fit_collapse(df, observable, error_col="value_err", fix=fix, seed=draw,
                            bootstrap=bootstrap)
         names = [k for k in res.values if res.vary[k]]
@@ -70,6 +72,7 @@ def run_config(name, draws, bootstrap, grid_seed=11):
                        boot_cover2=float(np.mean(np.abs(est[:, j] - truth[k]) <= 2 * b)))
         rows[k] = row
     return {"observable": observable, "n_points": n_points, "noise": noise, "fixed_exponents": fixed,
+            "correction": correction,
             "draws": draws, "bootstrap": bootstrap, "mean_redchi": float(np.mean(redchi)),
             "seconds": seconds, "params": rows}
 

@@ -65,7 +65,7 @@ def scaling_function(X, branch, *, z, slopes, crossover=100.0, amplitude=1.0):
 def synthetic_table(observable="diffusion", *, phi_J=0.8433, exponents=None,
                     phis=DEFAULT_PHIS, n_points=130, rate_range=(1e-7, 1e-2),
                     noise=0.03, slopes=None, crossover=100.0, amplitude=1.0,
-                    ragged=True, seed=None, noise_seed=None):
+                    ragged=True, correction=None, seed=None, noise_seed=None):
     """A table of a scaling observable on a (ragged) phi x rate grid.
 
     Parameters
@@ -92,6 +92,9 @@ def synthetic_table(observable="diffusion", *, phi_J=0.8433, exponents=None,
         X0 and A of :func:`scaling_function`.
     ragged : bool
         Draw different rates for each curve.
+    correction : (float, float), optional
+        (c, omega): multiply y by a correction to scaling (1 + c |dphi|^omega),
+        which the scaling form does not describe (tests of misspecification).
     seed : int or numpy.random.Generator, optional
         Makes the table reproducible.
     noise_seed : int, optional
@@ -137,6 +140,8 @@ def synthetic_table(observable="diffusion", *, phi_J=0.8433, exponents=None,
     Y = scaling_function(X, dphi > 0, z=a / b, slopes=slopes,
                          crossover=crossover, amplitude=amplitude)
     y_true = Y * np.abs(dphi) ** a
+    if correction is not None:
+        y_true = y_true * (1.0 + correction[0] * np.abs(dphi) ** correction[1])
     noise_rng = rng if noise_seed is None else np.random.default_rng(noise_seed)
     value = y_true * np.exp(noise * noise_rng.standard_normal(len(phi)))
     df = pd.DataFrame({"phi": phi, "rate": rate, "value": value,
