@@ -21,6 +21,7 @@ interrupted and resumed run follows exactly the same sequence of driver calls
 as an uninterrupted one and gives the same numbers.
 """
 
+import io
 import os
 import platform
 import sys
@@ -72,7 +73,6 @@ def run_scene(scene, out_dir, progress=True):
         return done
     if not os.path.exists(os.path.join(out_dir, SCENE_FILE)):
         atomic_write_text(os.path.join(out_dir, SCENE_FILE), scene.to_toml())
-    check_stability(scene)
 
     ckpt_path = os.path.join(out_dir, CHECKPOINT_FILE)
     state = load_checkpoint(ckpt_path)
@@ -140,23 +140,20 @@ def load_result(out_dir):
 
 
 def check_stability(scene):
-    """Reject a time step the simulator's stability check deems unstable for (k, alpha, eta, phi).
+    """Reject a time step the simulator deems unstable for the scene's (k, alpha, eta, phi).
+
+    Runs the driver's own explicit-Euler check (the largest eigenvalue of the
+    contact Hessian of the scene's initial packing) without taking a step.
 
     Raises
     ------
-    InputError
-        Naming dt and a stable value.
+    shearjam.errors.NumericalInstabilityError
+        Naming dt, the limit and a stable value.
     """
     sim = _sim()
-    check = getattr(sim, "check_time_step", None)
-    if check is None:
-        return
-    try:
-        check(dt=scene.dt, k=scene.k, alpha=scene.alpha, eta=scene.eta, phi=scene.phi)
-    except InputError:
-        raise
-    except Exception as exc:  # the simulator's own exception type: keep its message
-        raise InputError(f"dt={scene.dt} is unstable: {exc}") from None
+    atoms = sim.random_packing(scene.n, scene.phi, seed=scene.seed)
+    atoms.calc = sim.SoftDisks(k=scene.k, alpha=scene.alpha)
+    sim.OverdampedShear(atoms, scene.rate, dt=scene.dt, eta=scene.eta).run(0)
 
 
 def _sim():
@@ -226,38 +223,47 @@ def _block_steps(scene):
 
 
 def make_accumulators(scene):
-    """The on-the-fly accumulators of the scene's observables, keyed by observable name."""
+    """The on-the-fly accumulators of the scene's observables, keyed by observable name.
+
+    The warm-up has already been run and discarded, so no accumulator
+    discards anything more (``discard_strain=0``).
+    """
     import shearjam.analysis as ana
     accs = {}
-    window_max = min(scene.max_msd_strain, scene.production_strain)
     if "msd" in scene.observables:
-        accs["msd"] = ana.TransverseMSD(rate=scene.rate, timestep=scene.dt * scene.interval_steps("msd"),
-                                        max_strain=window_max)
+        accs["msd"] = ana.TransverseMSD(rate=scene.rate, discard_strain=0.0,
+                                        window=(1.0, scene.max_msd_strain))
     if "corr" in scene.observables:
-        accs["corr"] = ana.VelocityCorrelation()
+        accs["corr"] = ana.VelocityCorrelation(rate=scene.rate, discard_strain=0.0, seed=scene.seed)
     if "stress" in scene.observables:
-        accs["stress"] = ana.FlowCurve()
+        accs["stress"] = ana.FlowCurve(rate=scene.rate, discard_strain=0.0, stiffness=scene.k)
     if "mobile" in scene.observables:
-        accs["mobile"] = ana.MobileParticles(rate=scene.rate)
+        accs["mobile"] = ana.MobileClusters(rate=scene.rate, discard_strain=0.0,
+                                            threshold=scene.mobile_threshold)
     return accs
 
 
 def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     from .._version import __version__
-    from .atomic import atomic_write_csv
-    observables = {}
+    from .atomic import atomic_write_bytes, atomic_write_csv
+    L = float(driver.atoms.cell[0, 0])
+    observables = {"L": L}
     series_files = []
     for name, acc in (accumulators or {}).items():
-        res = acc.result() if hasattr(acc, "result") else acc
-        for key in _SCALARS[name]:
-            value = getattr(res, key, None)
-            if value is not None:
-                observables[key] = float(value)
-        table = _series(name, res)
-        if table is not None:
-            fname = f"{name}.csv"
-            atomic_write_csv(os.path.join(out_dir, fname), table)
-            series_files.append(fname)
+        res = acc.result()
+        for key, value in res.scalars().items():
+            observables[key] = bool(value) if isinstance(value, (bool, np.bool_)) else float(value)
+        table = _SERIES[name](res)
+        atomic_write_csv(os.path.join(out_dir, f"{name}.csv"), table)
+        series_files.append(f"{name}.csv")
+        if name == "mobile" and res.snapshot is not None:
+            snap = res.snapshot
+            buf = io.BytesIO()
+            np.savez_compressed(buf, positions=snap["positions"], box=np.asarray(snap["box"], float),
+                                mobile=snap["mobile"], labels=snap["labels"], radii=snap["radii"],
+                                strain=snap["strain"], rate=scene.rate)
+            atomic_write_bytes(os.path.join(out_dir, "snapshot.npz"), buf.getvalue())
+            series_files.append("snapshot.npz")
     provenance = {
         "shearjam_version": __version__, "python": sys.version.split()[0],
         "host": platform.node(), "seed": scene.seed,
@@ -272,21 +278,13 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     return result
 
 
-#: Scalars copied from each observable's result into the result row.
-_SCALARS = {
-    "msd": ("D_over_rate", "D_over_rate_err"),
-    "corr": ("xi", "xi_err"),
-    "stress": ("pressure", "pressure_err", "shear_stress", "shear_stress_err"),
-    "mobile": ("mobile_fraction",),
+#: Observable -> the time series / table written as ``<observable>.csv``.
+_SERIES = {
+    "msd": lambda res: res.msd,              # strain, lag_time, lag_frames, msd, n_origins
+    "corr": lambda res: res.table,           # x, C, C_norm (= C(x)/C(0)), C_norm_err
+    "stress": lambda res: res.series,        # strain, time, pressure, shear_stress
+    "mobile": lambda res: res.sizes,         # cluster size histogram: size, count
 }
-
-
-def _series(name, res):
-    for attr in ("to_frame", "table", "to_dataframe"):
-        fn = getattr(res, attr, None)
-        if callable(fn):
-            return fn()
-    return None
 
 
 class _NoBar:

@@ -76,8 +76,13 @@ class Scene:
     relax_force_tol : float
         The relaxation stops once the largest force is below this, k d0.
     max_msd_strain : float
-        Largest lag of the MSD, strain (clipped to the production strain);
-        D/rate is averaged over 1 < gamma < this (paper: 100).
+        D/rate is averaged over lags 1 < gamma < this (paper: 100), clipped
+        to what the production strain supports: the error needs at least 4
+        independent blocks as long as the lag, so D/rate needs a production
+        strain of about 6 or more (NaN otherwise).
+    mobile_threshold : float
+        A disk is mobile when its non-affine speed exceeds this times
+        d0 rate (paper: 10).
     """
 
     n: int
@@ -91,7 +96,7 @@ class Scene:
     warmup_strain: float = 1.0
     production_strain: float = 10.0
     observables: tuple = ("msd", "corr", "stress")
-    msd_interval: float = 0.01
+    msd_interval: float = 0.016
     corr_interval: float = 0.1
     stress_interval: float = 0.01
     mobile_interval: float = 0.1
@@ -99,6 +104,7 @@ class Scene:
     relax_steps: int = 20000
     relax_force_tol: float = 1e-6
     max_msd_strain: float = 100.0
+    mobile_threshold: float = 10.0
 
     def __post_init__(self):
         obs = self.observables
@@ -230,6 +236,8 @@ class Scene:
                f"relax_steps must be a non-negative integer, got {self.relax_steps!r}")
         _check(_finite(self.relax_force_tol) and self.relax_force_tol > 0,
                f"relax_force_tol must be > 0, got {self.relax_force_tol!r}")
+        _check(_finite(self.mobile_threshold) and self.mobile_threshold > 0,
+               f"mobile_threshold must be > 0, got {self.mobile_threshold!r}")
         _check(_finite(self.max_msd_strain) and self.max_msd_strain > 1,
                f"max_msd_strain must be > 1, got {self.max_msd_strain!r}")
         _check(self.production_steps >= 1,

@@ -256,7 +256,8 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
             _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs or {}, done)
         elif workers == 1:
             for scene in todo:
-                runner(scene, os.path.join(out_dir, scene.name), progress=progress)
+                # one bar (the sweep's) is readable; per-scene bars would interleave with it
+                runner(scene, os.path.join(out_dir, scene.name), progress=False)
                 done(scene)
         else:
             _run_pool(todo, out_dir, runner, workers, done)
