@@ -76,4 +76,4 @@ def test_cost_model():
     s = Scene(n=512, phi=0.84, rate=1e-4, dt=0.1, warmup_strain=1.0, production_strain=2.0)
     assert s.total_steps == 300000  # (1 + 2) / (1e-4 * 0.1)
     assert s.cost == 512 * 300000
-    assert s.interval_steps("msd") == 1000  # 0.01 strain = 1e-2 / (1e-4 * 0.1) steps
+    assert s.interval_steps("msd") == 1600  # default 0.016 strain = 0.016 / (1e-4 * 0.1) steps
