@@ -249,3 +249,22 @@ def test_result_outputs(tmp_path):
     dphi = np.abs(c.phi - res.values["phi_J"])
     np.testing.assert_allclose(c.Y, dphi ** res.values["nu"] * c.value, rtol=1e-12)
     np.testing.assert_allclose(c.X, c.rate / dphi ** res.values["lambda"], rtol=1e-12)
+
+
+def test_all_fixed_and_rate_window_bookkeeping():
+    df = synthetic_table("length", n_points=100, noise=0.03, seed=37)
+    res = fit_collapse(df, "length", error_col="value_err", rate_max=1e-3, fix=df.attrs["truth"])
+    assert res.n_rows == 100
+    assert res.n_points == int((df.rate <= 1e-3).sum()) < 100
+    assert res.derived["nu/lambda"] == (0.25, 0.0)
+    assert res.values == df.attrs["truth"]
+
+
+def test_points_at_phi_J_are_dropped_by_the_dphi_window():
+    phis = (0.80, 0.81, 0.82, 0.83, 0.8437, 0.85, 0.86, 0.87, 0.88, 0.90)
+    df = synthetic_table("pressure", phis=phis, n_points=120, noise=0.03, seed=38)
+    res = fit_collapse(df, "pressure", error_col="value_err", seed=0)
+    near = res.collapsed.phi == 0.8437
+    assert not res.collapsed.included[near].any()  # |dphi| = 4e-4 < 1e-3
+    assert res.collapsed.included[~near].all() and res.n_points == int((~near).sum())
+    assert max(_within(res, df.attrs["truth"]).values()) < 2.0

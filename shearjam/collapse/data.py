@@ -26,6 +26,8 @@ class CollapseData:
         False when the table had no error column and ``sigma`` is a floor.
     rows : ndarray
         Index labels of the used rows in the original table.
+    n_table_rows : int
+        Rows of the original table, before the rate window.
     """
 
     phi: np.ndarray
@@ -34,6 +36,7 @@ class CollapseData:
     sigma: np.ndarray
     errors_given: bool
     rows: np.ndarray
+    n_table_rows: int = 0
 
     def __len__(self):
         return len(self.phi)
@@ -41,7 +44,7 @@ class CollapseData:
     def with_obs(self, obs):
         """A copy with other observations (same points): used by the bootstrap."""
         return CollapseData(self.phi, self.log_x, np.asarray(obs, float), self.sigma,
-                            self.errors_given, self.rows)
+                            self.errors_given, self.rows, self.n_table_rows)
 
 
 def _column(table, name, role):
@@ -124,4 +127,5 @@ def prepare_data(table, form, *, phi_col="phi", rate_col="rate", value_col="valu
                 f"error column {error_col!r} has {int((err <= 0).sum())} non-positive value(s)")
         sigma = err / value if form.log_y else err
     return CollapseData(phi=phi, log_x=log_x, obs=obs, sigma=np.abs(sigma),
-                        errors_given=err is not None, rows=table.index.to_numpy()[keep])
+                        errors_given=err is not None, rows=table.index.to_numpy()[keep],
+                        n_table_rows=len(table))

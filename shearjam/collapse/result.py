@@ -138,7 +138,7 @@ class CollapseResult:
             expressions={public_name(n): p.expr for n, p in params.items() if p.expr},
             correlations=correlations, covariance=covariance, quality=quality,
             component_quality=comp_quality, n_points=int(sum(q["n_points"] for q in comp_quality.values())),
-            n_rows=int(sum(len(c.data) for c in problem.components)),
+            n_rows=int(sum(c.data.n_table_rows for c in problem.components)),
             derived=derived, master_curves=pd.concat(curves, ignore_index=True),
             collapsed=pd.concat(collapsed, ignore_index=True), bootstrap=samples,
             n_bootstrap_failed=(settings.get("bootstrap", 0) - (0 if samples is None else len(samples))),
@@ -177,7 +177,7 @@ class CollapseResult:
         """A fit report in the style of lmfit's ``fit_report``."""
         q = self.quality
         lines = [f"[[Collapse fit: {', '.join(self.forms.values())}]]",
-                 f"    n_points           = {self.n_points} (of {self.n_rows} rows; the rest outside the windows)",
+                 f"    n_points           = {self.n_points} (of {self.n_rows} table rows; the rest outside the windows)",
                  f"    objective          = {q['objective']}",
                  f"    chi-square         = {q['chi2']:.6g}",
                  f"    degrees of freedom = {q['dof']}",
