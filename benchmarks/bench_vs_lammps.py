@@ -77,9 +77,10 @@ def main(argv=None):
     parser.add_argument("--n", type=int, nargs="+", default=[1024, 8192], help="system sizes")
     parser.add_argument("--steps", type=int, default=None,
                         help="timed steps (default: about 2e7 particle-steps per timing)")
-    parser.add_argument("--relax-steps", type=int, default=500, help="relaxation steps at rate 0")
+    parser.add_argument("--relax-steps", type=int, default=200,
+                        help="relaxation steps at rate 0 (bench_step.measure's default)")
     parser.add_argument("--reps", type=int, default=3, help="alternating repetitions (min reported)")
-    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="packing seed (same for both codes)")
     parser.add_argument("--no-shearjam", action="store_true", help="time LAMMPS only")
     args = parser.parse_args(argv)
 
@@ -107,7 +108,7 @@ def main(argv=None):
                     run = run_lammps(decks[r], nprocs=r)
                     times[("lammps", r)].append(run.ns_per_particle_step)
                 for t in threads:
-                    result = measure(n, steps, t)
+                    result = measure(n, steps, t, seed=args.seed, relax_steps=args.relax_steps)
                     times[("shearjam", t)].append(float(result["ns_per_particle_step"]))
             for (code, width), values in times.items():
                 rows.append({"code": code, "n": n, "steps": steps,
