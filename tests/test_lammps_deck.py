@@ -50,30 +50,33 @@ def disks(positions, radii_by_species, numbers, box):
     return atoms
 
 
-def random_disks(n, phi, seed, tilt_fraction=0.0):
-    """Bidisperse disks at random positions (not relaxed), box tilt xy = tilt_fraction L."""
+def random_disks(n, phi, seed, tilt_fraction=0.0, aspect=1.0):
+    """Bidisperse disks at random positions (not relaxed) in an Lx x (aspect Lx) box,
+    tilt xy = tilt_fraction Lx."""
     rng = np.random.default_rng(seed)
-    L = math.sqrt(n / 2 * math.pi * (R_SMALL**2 + R_LARGE**2) / phi)
-    atoms = disks(rng.random((n, 2)) * L, {1: R_SMALL, 2: R_LARGE}, [1] * (n // 2) + [2] * (n // 2),
-                  (L, L, tilt_fraction * L))
+    L = math.sqrt(n / 2 * math.pi * (R_SMALL**2 + R_LARGE**2) / (phi * aspect))
+    atoms = disks(rng.random((n, 2)) * [L, aspect * L], {1: R_SMALL, 2: R_LARGE},
+                  [1] * (n // 2) + [2] * (n // 2), (L, aspect * L, tilt_fraction * L))
     atoms.wrap()
-    atoms.info["shear_strain"] = tilt_fraction
+    atoms.info["shear_strain"] = tilt_fraction / aspect  # xy / Ly
     return atoms
 
 
-def min_image(d, L, xy):
-    """Lees-Edwards minimum image of 2D separations d in the cell a=(L,0), b=(xy,L)."""
+def min_image(d, L, xy, Ly=None):
+    """Lees-Edwards minimum image of 2D separations d in the cell a=(L,0), b=(xy,Ly)."""
+    Ly = L if Ly is None else Ly
     d = np.array(d, dtype=float)
-    iy = np.round(d[..., 1] / L)
+    iy = np.round(d[..., 1] / Ly)
     d[..., 0] -= iy * xy
-    d[..., 1] -= iy * L
+    d[..., 1] -= iy * Ly
     d[..., 0] -= np.round(d[..., 0] / L) * L
     return d
 
 
-def reference_forces(x, radii, L, xy, k=1.0, alpha=2.0):
-    """Brute-force contact forces and virial tau_ab = (1/L^2) sum_{i<j} f_ij,a r_ij,b."""
-    r_vec = min_image(x[:, None, :] - x[None, :, :], L, xy)
+def reference_forces(x, radii, L, xy, k=1.0, alpha=2.0, Ly=None):
+    """Brute-force contact forces and virial tau_ab = (1/(Lx Ly)) sum_{i<j} f_ij,a r_ij,b."""
+    Ly = L if Ly is None else Ly
+    r_vec = min_image(x[:, None, :] - x[None, :, :], L, xy, Ly)
     r = np.sqrt((r_vec**2).sum(-1))
     np.fill_diagonal(r, np.inf)
     overlap = radii[:, None] + radii[None, :] - r
@@ -81,7 +84,7 @@ def reference_forces(x, radii, L, xy, k=1.0, alpha=2.0):
     # f_ij = k delta^(alpha-1) r_ij / |r_ij|
     f_over_r = np.where(touching, k * np.where(touching, overlap, 0.0) ** (alpha - 1) / np.where(touching, r, 1.0), 0.0)
     forces = (f_over_r[..., None] * r_vec).sum(axis=1)
-    tau = 0.5 * np.einsum("ij,ija,ijb->ab", f_over_r, r_vec, r_vec) / L**2
+    tau = 0.5 * np.einsum("ij,ija,ijb->ab", f_over_r, r_vec, r_vec) / (L * Ly)
     return forces, tau
 
 
@@ -93,20 +96,19 @@ def reference_run(atoms, rate, steps, *, dt=0.1, k=1.0, eta=1.0, alpha=2.0, affi
     ``affine_first_step=False`` the first step has rate 0 (what a LAMMPS run does).
     """
     radii = get_radii(atoms)
-    L = atoms.cell[0, 0]
-    xy = atoms.cell[1, 0]
+    L, Ly, xy = atoms.cell[0, 0], atoms.cell[1, 1], atoms.cell[1, 0]
     x = atoms.get_positions()[:, :2].copy()
     for step in range(steps):
-        f, _ = reference_forces(x, radii, L, xy, k, alpha)
+        f, _ = reference_forces(x, radii, L, xy, k, alpha, Ly)
         reference_run.previous_forces = f
         r = rate if (step > 0 or affine_first_step) else 0.0
         x[:, 0] += dt * r * x[:, 1]
         x += dt * f / eta
-        xy += r * dt * L
-        iy = np.floor(x[:, 1] / L)
+        xy += r * dt * Ly
+        iy = np.floor(x[:, 1] / Ly)
         x[:, 0] -= iy * xy
-        x[:, 1] -= iy * L
-    f, tau = reference_forces(x, radii, L, xy, k, alpha)
+        x[:, 1] -= iy * Ly
+    f, tau = reference_forces(x, radii, L, xy, k, alpha, Ly)
     return x, xy, f, tau
 
 
@@ -235,11 +237,12 @@ def test_two_disk_relaxation_follows_exact_euler_recursion(tmp_path):
 
 
 @needs_lammps
-@pytest.mark.parametrize("rate, tilt_fraction", [(0.1, 0.45), (-0.05, -0.4), (0.0, 0.2)])
-def test_lammps_matches_brute_force_euler_across_box_flips(tmp_path, rate, tilt_fraction):
+@pytest.mark.parametrize("rate, tilt_fraction, aspect", [
+    (0.1, 0.45, 1.0), (-0.05, -0.4, 1.0), (0.0, 0.2, 1.0), (0.08, 0.3, 1.6)])
+def test_lammps_matches_brute_force_euler_across_box_flips(tmp_path, rate, tilt_fraction, aspect):
     # rate 0.1 over 100 steps from tilt 0.45 L flips the box twice over
     steps, dt = 100, 0.1
-    atoms = random_disks(64, 0.85, seed=7, tilt_fraction=tilt_fraction)
+    atoms = random_disks(64, 0.85, seed=7, tilt_fraction=tilt_fraction, aspect=aspect)
     eta = 1.5
     deck = ld.write_lammps_deck(atoms, tmp_path, rate=rate, dt=dt, eta=eta, steps=steps,
                                 dump_every=steps)
@@ -247,8 +250,8 @@ def test_lammps_matches_brute_force_euler_across_box_flips(tmp_path, rate, tilt_
     x_ref, xy_ref, f_ref, tau = reference_run(atoms, rate, steps, dt=dt, eta=eta,
                                               affine_first_step=False)
     x, f, row, v = lammps_state(deck, rate, dt, velocities=True)
-    L = atoms.cell[0, 0]
-    assert np.abs(min_image(x - x_ref, L, xy_ref)).max() < 1e-9
+    L, Ly = atoms.cell[0, 0], atoms.cell[1, 1]
+    assert np.abs(min_image(x - x_ref, L, xy_ref, Ly)).max() < 1e-9
     assert np.abs(f - f_ref).max() < 1e-10
     # dumped velocities: non-affine, F/eta of the step before the dump
     assert np.abs(v - reference_run.previous_forces / eta).max() < 1e-10
@@ -258,7 +261,7 @@ def test_lammps_matches_brute_force_euler_across_box_flips(tmp_path, rate, tilt_
     assert row["pressure"] == pytest.approx(p, abs=1e-10)
     assert row["shear_stress"] == pytest.approx(sigma, abs=1e-10)
     assert row["tau_xy"] == pytest.approx(tau[0, 1], abs=1e-10)
-    assert row["strain"] == pytest.approx(tilt_fraction + rate * dt * steps, abs=1e-12)
+    assert row["strain"] == pytest.approx(tilt_fraction / aspect + rate * dt * steps, abs=1e-12)
     if rate > 0:
         assert sigma > 0 and p > 0  # paper signs: positive for repulsion and positive rate
 
