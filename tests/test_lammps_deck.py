@@ -334,3 +334,26 @@ def test_python_module_backend_runs_the_same_deck(tmp_path):
     (x1, f1, r1), (x2, f2, r2) = (lammps_state(d, rate, dt) for d in decks)
     assert np.abs(x1 - x2).max() < 1e-12 and np.abs(f1 - f2).max() < 1e-12
     assert r1["pressure"] == pytest.approx(r2["pressure"], abs=1e-14)
+
+
+@needs_lammps
+def test_relaxation_run_before_the_sheared_run(tmp_path):
+    # relax_steps at rate 0, then a run whose first step is again non-affine:
+    # relax + 1 steps at rate 0, then steps - 1 sheared steps; output from step 0
+    relax, steps, dt, rate = 30, 40, 0.1, 0.05
+    atoms = random_disks(48, 0.85, seed=9, tilt_fraction=0.1)
+    deck = ld.write_lammps_deck(atoms, tmp_path, rate=rate, dt=dt, steps=steps, dump_every=steps,
+                                thermo_every=10, relax_steps=relax)
+    ld.run_lammps(deck, timeout=60)
+    relaxed = atoms.copy()
+    x_relaxed, _, _, _ = reference_run(atoms, 0.0, relax, dt=dt)
+    relaxed.positions[:, :2] = x_relaxed
+    x_ref, xy_ref, f_ref, tau = reference_run(relaxed, rate, steps, dt=dt, affine_first_step=False)
+    x, f, row = lammps_state(deck, rate, dt)
+    assert np.abs(min_image(x - x_ref, atoms.cell[0, 0], xy_ref)).max() < 1e-9
+    assert np.abs(f - f_ref).max() < 1e-10
+    stress = ld.read_stress_series(deck.stress)
+    assert stress["step"].tolist() == [0, 10, 20, 30, 40]
+    assert stress["strain"].tolist() == pytest.approx([0.1 + rate * dt * s for s in (0, 10, 20, 30, 40)],
+                                                      abs=1e-12)
+    assert row["shear_stress"] == pytest.approx(-tau[0, 1], abs=1e-10)

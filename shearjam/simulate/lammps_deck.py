@@ -326,9 +326,11 @@ def format_lammps_input(type_radii, *, rate, dt, k, eta, alpha, steps, dump_ever
         f"thermo          {int(thermo_every)}",
     ]
     if relax_steps:
-        L += ["", "# relaxation at rate 0", f"run             {int(relax_steps)}", ""]
+        # the sheared run, its dump and stress series count steps from 0
+        L += ["", "# relaxation at rate 0", f"run             {int(relax_steps)}",
+              "reset_timestep  0", ""]
     # strain of the box at each output step (the tilt alone loses it at flips)
-    L.append(f"variable        strain equal {_fmt(strain0)}+{_fmt(rate * dt)}*(step-{int(relax_steps)})")
+    L.append(f"variable        strain equal {_fmt(strain0)}+{_fmt(rate * dt)}*step")
     if rate != 0.0:
         L.append(f"fix             shear all deform 1 xy erate {_fmt(rate)} remap x flip yes")
     L += [
@@ -378,7 +380,8 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         (``stress.dat``: step, strain, p, sigma, tau_xx, tau_yy, tau_xy);
         defaults to ``dump_every`` or ``steps``.
     relax_steps : int
-        Steps at rate 0 run before the sheared run (0: none).
+        Steps at rate 0 run before the sheared run (0: none); the step count
+        is then reset, so the sheared run's output counts steps from 0.
     dump_name : str
         File name of the dump, relative to ``out_dir``.
     image : array_like of int, shape (N, 2), optional
