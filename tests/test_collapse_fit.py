@@ -268,3 +268,16 @@ def test_points_at_phi_J_are_dropped_by_the_dphi_window():
     assert not res.collapsed.included[near].any()  # |dphi| = 4e-4 < 1e-3
     assert res.collapsed.included[~near].all() and res.n_points == int((~near).sum())
     assert max(_within(res, df.attrs["truth"]).values()) < 2.0
+
+
+def test_generic_two_branch_form_equals_named_form():
+    """'two-branch' with a = -nu, b = lambda is the diffusion form with other names."""
+    df = synthetic_table("diffusion", n_points=130, noise=0.03, seed=39)
+    named = fit_collapse(df, "diffusion", error_col="value_err", seed=0)
+    generic = fit_collapse(df, "two-branch", error_col="value_err", seed=0,
+                           params={"a": {"value": -1.0, "min": -3.0, "max": -0.2},
+                                   "b": {"value": 4.0, "min": 1.0, "max": 8.0}})
+    assert generic.values["a"] == pytest.approx(-named.values["nu"], abs=0.05 * named.stderr["nu"])
+    assert generic.values["b"] == pytest.approx(named.values["lambda"], abs=0.05 * named.stderr["lambda"])
+    assert generic.stderr["b"] == pytest.approx(named.stderr["lambda"], rel=0.02)
+    assert generic.derived["a/b"][0] == pytest.approx(-named.derived["nu/lambda"][0], rel=1e-3)

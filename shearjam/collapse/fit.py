@@ -212,7 +212,12 @@ def _build_params(components, params, fix, share):
             par.set(value=spec.get("value"), min=spec.get("min", par.min),
                     max=spec.get("max", par.max), vary=spec.get("vary"), expr=expr)
         else:
-            par.set(value=float(spec))
+            try:
+                par.set(value=float(spec))
+            except (TypeError, ValueError):
+                raise CollapseInputError(
+                    f"parameter {name!r}: give a number or a dict of value/min/max/vary/expr, "
+                    f"not {spec!r}") from None
     for name, value in (fix or {}).items():
         if internal_name(name) not in out:
             raise CollapseInputError(f"cannot fix unknown parameter {name!r}; parameters are {known}")
