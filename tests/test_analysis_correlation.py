@@ -70,7 +70,7 @@ def test_xi_of_a_field_with_a_known_minimum():
     expected = 3.5 + 0.25 * (c[0] - c[2]) / (c[0] - 2 * c[1] + c[2])
     assert abs(res.xi - expected) < 3 * res.xi_err
     assert 0 < res.xi_err < 0.2 and res.n_blocks >= 4
-    assert not res.xi_at_half_box
+    assert not res.xi_at_half_box and res.xi_significant
     t = res.table
     x = t["x"].to_numpy()
     expect = _hat(x, s)
@@ -98,6 +98,7 @@ def test_uncorrelated_field_has_no_negative_minimum_or_a_tiny_one():
                     velocities=rng.normal(size=(300, 2))) for k in range(20)]
     res = velocity_correlation(frames, discard_strain=0.0)
     assert np.all(np.abs(res.table["C_norm"][1:]) < 0.05)
+    assert not res.xi_significant
 
 
 def test_accumulator_needs_velocities():

@@ -125,6 +125,12 @@ def test_corrupt_dump_names_the_frame(tmp_path):
     bad.write_text(bad_text)
     with pytest.raises(TrajectoryError, match="frame 2 .*corrupt"):
         list(read_trajectory(bad))
+    # one number too many on a line
+    extra = text[:line_start] + text[line_start:text.index("\n", line_start)] + " 7" + \
+        text[text.index("\n", line_start):]
+    bad.write_text(extra)
+    with pytest.raises(TrajectoryError, match="frame 2 .*corrupt"):
+        list(read_trajectory(bad))
     # garbage where a frame should start
     bad.write_text(text + "hello\n")
     with pytest.raises(TrajectoryError, match="frame 5"):

@@ -251,6 +251,9 @@ class VelocityCorrelationResult:
     xi_at_half_box : bool
         True when the minimum sits at the largest separation ``Lx/2``: xi is
         then limited by the box, not measured.
+    xi_significant : bool
+        True when C(xi)/C(0) is below zero by more than three times its error (an
+        uncorrelated field also has a lowest point, and one bin in ~20 is 2 sigma low).
     """
 
     def __init__(self, table, *, xi, xi_err, half_box, n_frames, n_blocks):
@@ -262,10 +265,16 @@ class VelocityCorrelationResult:
         self.n_blocks = n_blocks
         dx = float(table["x"].iloc[1] - table["x"].iloc[0])
         self.xi_at_half_box = bool(np.isfinite(xi) and xi >= table["x"].iloc[-1] - 0.5 * dx)
+        self.xi_significant = False
+        if np.isfinite(xi):
+            k = int(np.argmin(np.abs(table["x"].to_numpy() - xi)))
+            depth, err = table["C_norm"].iloc[k], table["C_norm_err"].iloc[k]
+            self.xi_significant = bool(np.isfinite(err) and depth < -3.0 * err)
 
     def scalars(self):
-        """Per-scene scalars: ``xi``, ``xi_err``, ``xi_at_half_box``."""
-        return {"xi": self.xi, "xi_err": self.xi_err, "xi_at_half_box": self.xi_at_half_box}
+        """Per-scene scalars: ``xi``, ``xi_err``, ``xi_at_half_box``, ``xi_significant``."""
+        return {"xi": self.xi, "xi_err": self.xi_err, "xi_at_half_box": self.xi_at_half_box,
+                "xi_significant": self.xi_significant}
 
     def to_frame(self):
         """The result's tidy table."""
@@ -291,7 +300,7 @@ class VelocityCorrelationResult:
 
     def __repr__(self):
         return (f"VelocityCorrelationResult(xi={self.xi:.4g} +/- {self.xi_err:.2g}, "
-                f"xi_at_half_box={self.xi_at_half_box})")
+                f"xi_at_half_box={self.xi_at_half_box}, xi_significant={self.xi_significant})")
 
 
 def velocity_correlation(traj, *, rate=None, timestep=None, format=None, velocities=None, **options):

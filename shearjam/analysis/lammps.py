@@ -28,6 +28,7 @@ Image flags need no such care: LAMMPS updates them at a flip so that
 ``x + ix Lx + iy xy`` stays continuous.
 """
 
+import io
 import itertools
 import os
 import warnings
@@ -155,12 +156,7 @@ def _iter_frames(handle, path, timestep, rate, velocities):
         if len(lines) < natoms:
             raise TrajectoryError(f"{path}: frame {frame} (timestep {step}) is truncated: "
                                   f"{len(lines)} of {natoms} atom lines", frame=frame)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                data = np.fromstring(b"".join(lines), dtype=float, sep=" ")
-        except ValueError:
-            data = np.zeros(0)
+        data = _parse_block(b"".join(lines), len(columns))
         if data.size != natoms * len(columns) or not np.all(np.isfinite(data)):
             raise TrajectoryError(f"{path}: frame {frame} (timestep {step}) is corrupt: atom lines "
                                   f"do not hold {len(columns)} numbers each", frame=frame)
@@ -206,6 +202,31 @@ def _iter_frames(handle, path, timestep, rate, velocities):
                     strain=strain, step=step, ids=ids, image=image, velocities=vel,
                     radii=radii, info=info)
         frame += 1
+
+
+def _parse_block(block, ncol):
+    """Numbers of an atom block as a flat array (empty or short if malformed).
+
+    The C parser of pandas on single-space separated columns (what LAMMPS
+    writes, often with a trailing space) is about twice as fast as numpy's
+    text parser, which is the fallback for any other layout.
+    """
+    try:
+        import pandas as pd
+        table = pd.read_csv(io.BytesIO(block), sep=" ", header=None, dtype=float,
+                            engine="c").to_numpy()
+        if table.shape[1] == ncol + 1 and np.all(np.isnan(table[:, -1])):
+            table = table[:, :-1]                    # the trailing space of every line
+        if table.shape[1] == ncol and np.all(np.isfinite(table)):
+            return np.ascontiguousarray(table).reshape(-1)
+    except (ValueError, IndexError, pd.errors.ParserError, pd.errors.EmptyDataError):
+        pass
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return np.fromstring(block, dtype=float, sep=" ")
+    except ValueError:
+        return np.zeros(0)
 
 
 def _positions(data, col, xlo, ylo, lx, ly, xy, frame, path):
