@@ -31,8 +31,8 @@ dt = 0.1
 warmup_strain = 1.0
 observables = ["msd", "corr", "stress", "mobile"]
 msd_interval = 0.016
-corr_interval = 0.1
-stress_interval = 0.02
+corr_interval = 0.2
+stress_interval = 0.05
 mobile_interval = 0.5
 checkpoint_strain = 1.0
 
@@ -43,12 +43,12 @@ seed = [1]
 
 [production_strain]
 default = 30.0
-"1e-4" = 5.0
+"1e-4" = 8.0
 "3e-4" = 10.0
 "1e-3" = 20.0
 """
 
-#: A tiny version for tests (< 60 s): N = 64, three rates.
+#: A tiny version for tests (< 60 s): N = 64, 6 phi, three rates.
 QUICK_SWEEP = """\
 # shearjam demo --quick: a tiny sweep that exercises every step of the demo.
 [scene]
@@ -57,19 +57,19 @@ dt = 0.1
 warmup_strain = 0.5
 observables = ["msd", "corr", "stress", "mobile"]
 msd_interval = 0.016
-corr_interval = 0.1
-stress_interval = 0.02
+corr_interval = 0.2
+stress_interval = 0.05
 mobile_interval = 0.5
 checkpoint_strain = 2.0
 relax_steps = 2000
 
 [grid]
-phi = [0.80, 0.82, 0.86, 0.88]
+phi = [0.80, 0.82, 0.83, 0.86, 0.87, 0.88]
 rate = [1e-2, 3e-2, 1e-1]
 seed = [1]
 
 [production_strain]
-default = 4.0
+default = 7.0
 """
 
 #: Observable -> (collapse form, value column, error column, paper parameter names, rate_max).
@@ -168,15 +168,10 @@ def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0)
 
 
 def _param(fit, name):
-    """(value, stderr) of a fitted parameter from a CollapseResult."""
-    d = fit.to_dict()
-    params = d.get("params", d.get("parameters", d))
-    p = params.get(name)
-    if p is None:
+    """(value, stderr) of a fitted parameter of a CollapseResult (None if it has no such parameter)."""
+    if name not in fit.values:
         return None, None
-    if isinstance(p, dict):
-        return p.get("value"), p.get("stderr")
-    return float(p), None
+    return float(fit.values[name]), fit.stderr.get(name)
 
 
 def comparison_lines(fits, paper):
@@ -193,5 +188,6 @@ def comparison_lines(fits, paper):
             if value is None:
                 continue
             err_text = f"{err:.2g}" if err is not None and err == err else "?"
-            lines.append(f"{obs:10s} {theirs:12s} {value:8.4f} +- {err_text:8s}  {paper[theirs]:.4g}")
+            flag = "  (at a bound)" if ours in getattr(fit, "at_bound", ()) else ""
+            lines.append(f"{obs:10s} {theirs:12s} {value:8.4f} +- {err_text:8s}  {paper[theirs]:.4g}{flag}")
     return lines

@@ -150,6 +150,24 @@ def _nearest(values, target):
     return float(values[np.argmin(np.abs(values - target))])
 
 
+def _positive(table, *columns):
+    """Rows where every column is finite and > 0 (log axes)."""
+    keep = np.ones(len(table), dtype=bool)
+    for col in columns:
+        if col not in table:
+            return table.iloc[0:0]
+        v = table[col].to_numpy(float)
+        keep &= np.isfinite(v) & (v > 0)
+    return table[keep]
+
+
+def _has_data(ax, table, what="no finite positive values"):
+    if len(table):
+        return True
+    ax.text(0.5, 0.5, what, ha="center", va="center", transform=ax.transAxes)
+    return False
+
+
 def _one_seed(table):
     # series plots use one scene per (phi, rate): the smallest seed
     return table.sort_values("seed").drop_duplicates(["phi", "rate"])
@@ -219,10 +237,12 @@ def _series_panels(sweep_dir, table, fname, xcol, ycol, xlabel, ylabel, logx, lo
         if s is not None:
             ax2.plot(s[xcol], s[ycol], "-", color=rcolors[np.log10(row.rate)], label=f"{row.rate:g}")
     for ax, title in ((ax1, f"(a) rate = {rate0:g}"), (ax2, f"(b) phi = {phi0:.3f}")):
+        if not ax.lines:
+            ax.text(0.5, 0.5, f"no {fname}", ha="center", va="center", transform=ax.transAxes)
         if logx:
-            ax.set_xscale("log")
+            ax.set_xscale("log", nonpositive="mask")
         if logy:
-            ax.set_yscale("log")
+            ax.set_yscale("log", nonpositive="mask")
         if guide is not None:
             guide(ax)
         ax.set_xlabel(xlabel)
@@ -247,7 +267,7 @@ def correlation_figure(sweep_dir, table):
     """Fig. 4: normalised velocity correlation C(x)/C(0), (a) by phi, (b) by rate."""
     def guide(ax):
         ax.axhline(0, color="0.6", lw=0.6)
-    fig = _series_panels(sweep_dir, table, "corr.csv", "x", "C_over_C0", "x (d0)", "C(x)/C(0)",
+    fig = _series_panels(sweep_dir, table, "corr.csv", "x", "C_norm", "x (d0)", "C(x)/C(0)",
                          False, False, guide=guide)
     return fig
 
@@ -275,6 +295,9 @@ def diffusion_figure(sweep_dir, table, fit=None):
 
 def _by_phi(ax, table, value, err):
     colors = _colors(table.phi)
+    table = _positive(table, value)
+    if not _has_data(ax, table):
+        return
     for phi, g in table.groupby("phi"):
         g = g.sort_values("rate")
         ax.errorbar(g.rate, g[value], yerr=g[err] if err in g else None, fmt="o-", ms=3, lw=0.8,
@@ -291,20 +314,23 @@ def xi_figure(sweep_dir, table, fit=None, slope=None):
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
     _collapse_panel(ax1, fit, "(a) collapse of xi")
     colors = _colors(table.phi)
+    table = _positive(table, "xi", "D_over_rate")
     for phi, g in table.groupby("phi"):
         ax2.errorbar(g.xi, g.D_over_rate, xerr=g.get("xi_err"), yerr=g.get("D_over_rate_err"), fmt="o",
                      ms=3, color=colors[phi], label=f"{phi:.3f}", capsize=1.5)
-    ax2.set_xscale("log")
-    ax2.set_yscale("log")
+    if _has_data(ax2, table):
+        ax2.set_xscale("log")
+        ax2.set_yscale("log")
     ax2.set_xlabel("xi (d0)")
     ax2.set_ylabel("D / rate (d0^2)")
-    if slope is not None:
+    if slope is not None and len(table):
         xs = np.logspace(np.log10(table.xi.min()), np.log10(table.xi.max()), 20)
         ax2.plot(xs, slope["c"] * xs, "k:", label=f"D/rate = {slope['c']:.3g} xi")
         ax2.plot(xs, np.exp(slope["log_prefactor"]) * xs ** slope["slope"], "k-", lw=0.8,
                  label=f"fit: slope {slope['slope']:.2f} +- {slope['slope_err']:.2f}")
-    if "L" in table:
-        ax2.axvspan(table.L.max() / 2, ax2.get_xlim()[1], color="0.9", zorder=0)
+    if "L" in table and len(table):
+        # the paper's shaded region: xi beyond half the box is not measured
+        ax2.axvspan(table.L.max() / 2, max(table.L.max(), ax2.get_xlim()[1]), color="0.9", zorder=0)
     ax2.legend(fontsize=6, ncol=2)
     ax2.set_title("(b) D/rate against xi", fontsize=9)
     fig.tight_layout()

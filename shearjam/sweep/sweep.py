@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-from ..errors import InputError
+from ..errors import InputError, ShearjamError
 from .atomic import atomic_write_csv, atomic_write_text
 from .scene import Scene, load_toml
 
@@ -222,6 +222,13 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
     -------
     pandas.DataFrame
         One row per finished scene (also written to ``OUT/results.csv``).
+
+    Raises
+    ------
+    ShearjamError
+        After all other scenes have run, if any scene failed (naming the
+        first failure); finished scenes are kept, so a rerun retries only the
+        failed ones.
     """
     if not isinstance(sweep, Sweep):
         sweep = Sweep.from_toml(sweep)
@@ -249,24 +256,30 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
         bar.set_postfix_str(f"last {scene.name}", refresh=False)
         collect_results(out_dir, scenes, write=True)
 
+    failed = {}
     try:
         if not todo:
             pass
         elif scheduler is not None:
-            _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs or {}, done)
+            _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs or {}, done, failed)
         elif workers == 1:
             for scene in todo:
                 # one bar (the sweep's) is readable; per-scene bars would interleave with it
-                runner(scene, os.path.join(out_dir, scene.name), progress=False)
-                done(scene)
+                _settle(scene, lambda: runner(scene, os.path.join(out_dir, scene.name), progress=False),
+                        done, failed)
         else:
-            _run_pool(todo, out_dir, runner, workers, done)
+            _run_pool(todo, out_dir, runner, workers, done, failed)
     finally:
         bar.close()
-    return collect_results(out_dir, scenes, write=True)
+    table = collect_results(out_dir, scenes, write=True)
+    if failed:
+        first, why = next(iter(failed.items()))
+        raise ShearjamError(f"{len(failed)} of {len(todo)} scenes failed (the others are in "
+                            f"{os.path.join(out_dir, RESULTS_FILE)}); first: {first}: {why}")
+    return table
 
 
-def _run_pool(todo, out_dir, runner, workers, done):
+def _run_pool(todo, out_dir, runner, workers, done, failed):
     # Spawned (not forked) workers: numba, threads and Dask do not survive fork.
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     ctx = multiprocessing.get_context(method)
@@ -274,11 +287,22 @@ def _run_pool(todo, out_dir, runner, workers, done):
         futures = {pool.submit(runner, scene, os.path.join(out_dir, scene.name), progress=False): scene
                    for scene in todo}
         for future in cf.as_completed(futures):
-            future.result()  # re-raises a scene's error here, naming it below
-            done(futures[future])
+            _settle(futures[future], future.result, done, failed)
 
 
-def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, done):
+def _settle(scene, get_result, done, failed):
+    """Record one finished task: done(scene), or its error in ``failed`` (other scenes go on)."""
+    try:
+        get_result()
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except Exception as exc:  # noqa: BLE001 - reported for every failed scene at the end
+        failed[scene.name] = f"{type(exc).__name__}: {exc}"
+    else:
+        done(scene)
+
+
+def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, done, failed):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -306,8 +330,7 @@ def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, done):
             futures.append(fut)
             scene_of[fut.key] = scene
         for fut in as_completed(futures):
-            fut.result()  # re-raises a scene's error here
-            done(scene_of[fut.key])
+            _settle(scene_of[fut.key], fut.result, done, failed)
     finally:
         if own_client:
             client.close()
