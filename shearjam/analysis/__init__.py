@@ -21,10 +21,10 @@ from .lammps import iter_lammps_dump, write_lammps_dump
 from .mobile import MobileClusters, MobileClustersResult, mobile_clusters
 from .msd import TransverseMSD, TransverseMSDResult, transverse_msd
 from .stress import FlowCurve, FlowCurveResult, flow_curve
-from .trajectory import Trajectory, Unwrapper, frame_from_atoms, read_trajectory
+from .trajectory import Trajectory, Unwrapper, accumulate, frame_from_atoms, read_trajectory
 
 __all__ = [
-    "read_trajectory", "Trajectory", "Unwrapper", "frame_from_atoms",
+    "read_trajectory", "accumulate", "Trajectory", "Unwrapper", "frame_from_atoms",
     "iter_lammps_dump", "write_lammps_dump",
     "TransverseMSD", "TransverseMSDResult", "transverse_msd",
     "VelocityCorrelation", "VelocityCorrelationResult", "velocity_correlation",

@@ -57,7 +57,7 @@ def _accumulators(args, names):
 
 def run(args):
     """Run ``shearjam analyze``; returns the exit status."""
-    from .trajectory import read_trajectory
+    from .trajectory import accumulate, read_trajectory
     names = [n.strip() for n in args.observables.split(",") if n.strip()]
     unknown = sorted(set(names) - set(_OBSERVABLES))
     if unknown or not names:
@@ -67,12 +67,8 @@ def run(args):
     accs = _accumulators(args, names)
     traj = read_trajectory(args.file, format=args.format, timestep=args.timestep, rate=args.rate,
                            velocities=args.velocities)
-    n_frames, n_particles = 0, 0
-    for frame in traj:
-        for acc in accs.values():
-            acc.update(frame)
-        n_frames += 1
-        n_particles = frame.n_particles
+    n_frames = accumulate(traj, *accs.values())
+    n_particles = traj.n_particles
     if n_frames == 0:
         raise InputError(f"{args.file}: no frames")
     out = {"file": args.file, "rate": args.rate, "n_frames": n_frames, "n_particles": n_particles}

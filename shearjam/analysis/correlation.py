@@ -308,9 +308,8 @@ def velocity_correlation(traj, *, rate=None, timestep=None, format=None, velocit
 
     ``**options`` go to :class:`VelocityCorrelation`.
     """
-    from .trajectory import read_trajectory
+    from .trajectory import accumulate
     acc = VelocityCorrelation(rate=rate, **options)
-    for frame in read_trajectory(traj, timestep=timestep, rate=rate, format=format,
-                                 velocities=velocities):
-        acc.update(frame)
+    accumulate(traj, acc, timestep=timestep, rate=rate, format=format,
+               velocities=velocities)
     return acc.result()

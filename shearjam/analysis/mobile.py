@@ -172,9 +172,8 @@ class MobileClustersResult:
 
 def mobile_clusters(traj, *, rate, timestep=None, format=None, velocities=None, **options):
     """Mobile particles and clusters of a stored trajectory; ``**options`` go to :class:`MobileClusters`."""
-    from .trajectory import read_trajectory
+    from .trajectory import accumulate
     acc = MobileClusters(rate, **options)
-    for frame in read_trajectory(traj, timestep=timestep, rate=rate, format=format,
-                                 velocities=velocities):
-        acc.update(frame)
+    accumulate(traj, acc, timestep=timestep, rate=rate, format=format,
+               velocities=velocities)
     return acc.result()

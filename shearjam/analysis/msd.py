@@ -339,8 +339,7 @@ def transverse_msd(traj, rate=None, *, timestep=None, format=None, **options):
     -------
     TransverseMSDResult
     """
-    from .trajectory import read_trajectory
+    from .trajectory import accumulate
     acc = TransverseMSD(rate=rate, **options)
-    for frame in read_trajectory(traj, timestep=timestep, rate=rate, format=format):
-        acc.update(frame)
+    accumulate(traj, acc, timestep=timestep, rate=rate, format=format)
     return acc.result()

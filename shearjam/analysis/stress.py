@@ -120,8 +120,7 @@ class FlowCurveResult:
 
 def flow_curve(traj, *, rate=None, timestep=None, format=None, **options):
     """Pressure and shear stress of a stored trajectory; ``**options`` go to :class:`FlowCurve`."""
-    from .trajectory import read_trajectory
+    from .trajectory import accumulate
     acc = FlowCurve(rate=rate, **options)
-    for frame in read_trajectory(traj, timestep=timestep, rate=rate, format=format):
-        acc.update(frame)
+    accumulate(traj, acc, timestep=timestep, rate=rate, format=format)
     return acc.result()

@@ -330,3 +330,18 @@ def read_trajectory(source, *, format=None, timestep=None, rate=None, velocities
                 raise InputError(f"trajectory item {k} is a {type(item).__name__}: "
                                  "expected a Frame or an ase.Atoms")
     return Trajectory(make, rate=rate, once=once, name=type(source).__name__)
+
+
+def accumulate(source, *accumulators, **read_options):
+    """Feed every frame of ``source`` to each accumulator, in one pass.
+
+    ``read_options`` go to :func:`read_trajectory`.  Returns the number of
+    frames read; call each accumulator's ``result()`` afterwards.  One pass
+    serves several observables, so a long file is read once.
+    """
+    count = 0
+    for frame in read_trajectory(source, **read_options):
+        for acc in accumulators:
+            acc.update(frame)
+        count += 1
+    return count
