@@ -5,11 +5,14 @@ Geometry
 Positions are Cartesian ``(x, y)``; the lattice is spanned by a = (Lx, 0) and
 b = (xy, Ly).  A pair entry ``(i, j, ox, nb, sr)`` stands for the separation
 
-    d_ij = r_i - r_j + ox * e_x + nb * b ,   b = (xy, Ly),   ox = na * Lx ,
+    d_ij = r_i - r_j + ox e_x + nb b ,   b = (xy, Ly),   ox = na Lx ,
 
-so the stored integers stay valid while the tilt xy changes (the affine shear
+so the stored image stays valid while the tilt xy changes (the affine shear
 of the cell) as long as positions are not re-wrapped: the driver wraps only
-when it rebuilds the list.  ``sr`` is the radius sum R_i + R_j.
+when it rebuilds the list.  ``sr`` is the radius sum R_i + R_j, stored so the
+pair loop needs no radius gather and no branch.  The compiled driver sorts
+particles by cell at every build, so pairs come ordered by i and partners j
+are close in memory.
 
 Each unordered pair of disk images is listed once per periodic cell; a disk's
 contact with its own image (possible only in tiny boxes) appears with i == j
@@ -30,8 +33,9 @@ STATUS_NONFINITE = 2      # NaN or inf in forces/positions
 STATUS_RUNAWAY = 3        # a disk moved more than the smallest radius in one step
 
 # indices into the float and int state arrays of run_steps
-XY, STRAIN, STRAIN_REF, TIME = 0, 1, 2, 3
+XY, STRAIN, STRAIN_REF = 0, 1, 2
 NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED = 0, 1, 2, 3
+ISTATE_SIZE = 4
 
 
 @njit(cache=True, error_model="numpy")
@@ -119,80 +123,81 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
             order[b + 1] = v
 
 
-@njit(cache=True, error_model="numpy")
-def _try_add(p, cap, i, j, dx, dy, cut2, sr, ox, nb, pi, pj, pox, pnb, psr):
-    if dx * dx + dy * dy < cut2:
-        if p < cap:
-            pi[p] = i
-            pj[p] = j
-            pox[p] = ox
-            pnb[p] = nb
-            psr[p] = sr
-        return p + 1
-    return p
-
 
 @njit(cache=True, error_model="numpy")
-def build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, Lx, Ly, xy, skin,
-                      pi, pj, pox, pnb, psr):
+def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
     """Half list of pairs closer than R_i + R_j + skin, cell-list search.
 
-    ``order`` lists particles cell by cell (see :func:`cell_sort`); pair
-    indices refer to rows of ``pos``.  Needs ncx >= 3 and ncy >= 3.
-    Returns the number of pairs found (which may exceed the capacity: then
-    nothing beyond it was written and the caller must grow the arrays).
+    Rows of ``pos`` must be sorted by cell (``cell_start`` from
+    :func:`cell_sort`); needs ncx >= 3 and ncy >= 3.  Pairs come ordered by
+    i.  Returns the number of pairs found, which may exceed the capacity:
+    then nothing beyond it was written and the caller must grow the arrays.
     """
-    cap = pi.shape[0]
+    cap = pj.shape[0]
     p = 0
+    c2 = np.empty(5, np.int64)
+    oxs = np.empty(5)
+    nbs = np.empty(5)
+    sx = np.empty(5)
+    sy = np.empty(5)
     for cy in range(ncy):
         for cx in range(ncx):
             c = cy * ncx + cx
+            # the cell itself, then the forward half stencil (+1,0) (-1,+1) (0,+1) (+1,+1)
+            for s in range(5):
+                nx = cx + (0, 1, -1, 0, 1)[s]
+                ny = cy + (0, 0, 1, 1, 1)[s]
+                na = 0.0
+                nb = 0.0
+                if nx >= ncx:
+                    nx -= ncx
+                    na = -1.0
+                elif nx < 0:
+                    nx += ncx
+                    na = 1.0
+                if ny >= ncy:
+                    ny -= ncy
+                    nb = -1.0
+                c2[s] = ny * ncx + nx
+                oxs[s] = na * Lx
+                nbs[s] = nb
+                sx[s] = na * Lx + nb * xy
+                sy[s] = nb * Ly
             for a in range(cell_start[c], cell_start[c + 1]):
-                i = order[a]
-                xi = pos[i, 0]
-                yi = pos[i, 1]
-                ri = radii[i]
-                # same cell, later particles
-                for b in range(a + 1, cell_start[c + 1]):
-                    j = order[b]
-                    sr = ri + radii[j]
-                    cut = sr + skin
-                    p = _try_add(p, cap, i, j, xi - pos[j, 0], yi - pos[j, 1],
-                                 cut * cut, sr, 0.0, 0.0, pi, pj, pox, pnb, psr)
-                # forward half stencil: (+1,0), (-1,+1), (0,+1), (+1,+1)
-                for s in range(4):
-                    if s == 0:
-                        dcx, dcy = 1, 0
-                    elif s == 1:
-                        dcx, dcy = -1, 1
-                    elif s == 2:
-                        dcx, dcy = 0, 1
-                    else:
-                        dcx, dcy = 1, 1
-                    nx = cx + dcx
-                    ny = cy + dcy
-                    na = 0.0
-                    nb = 0.0
-                    if nx >= ncx:
-                        nx -= ncx
-                        na = -1.0
-                    elif nx < 0:
-                        nx += ncx
-                        na = 1.0
-                    if ny >= ncy:
-                        ny -= ncy
-                        nb = -1.0
-                    ox = na * Lx
-                    sx = ox + nb * xy
-                    sy = nb * Ly
-                    c2 = ny * ncx + nx
-                    for b in range(cell_start[c2], cell_start[c2 + 1]):
-                        j = order[b]
-                        sr = ri + radii[j]
+                xi = pos[a, 0]
+                yi = pos[a, 1]
+                ri = radii[a]
+                for s in range(5):
+                    b0 = a + 1 if s == 0 else cell_start[c2[s]]
+                    b1 = cell_start[c2[s] + 1]
+                    ox = xi + sx[s]
+                    oy = yi + sy[s]
+                    for b in range(b0, b1):
+                        dx = ox - pos[b, 0]
+                        dy = oy - pos[b, 1]
+                        sr = ri + radii[b]
                         cut = sr + skin
-                        p = _try_add(p, cap, i, j, xi - pos[j, 0] + sx, yi - pos[j, 1] + sy,
-                                     cut * cut, sr, ox, nb, pi, pj, pox, pnb, psr)
+                        if dx * dx + dy * dy < cut * cut:
+                            if p < cap:
+                                pi[p] = a
+                                pj[p] = b
+                                pox[p] = oxs[s]
+                                pnb[p] = nbs[s]
+                                psr[p] = sr
+                            p += 1
     return p
+
+
+@njit(cache=True, error_model="numpy")
+def brute_image_range(radii, Lx, Ly, skin):
+    """Image ranges (ka, kb) that the brute-force search must scan."""
+    rmax = 0.0
+    for i in range(radii.shape[0]):
+        rmax = max(rmax, radii[i])
+    rcut = 2.0 * rmax + skin
+    kb = int(math.ceil(rcut / Ly)) + 1
+    ka = int(math.ceil(rcut / Lx)) + (kb + 1) // 2 + 2
+    return ka, kb
 
 
 @njit(cache=True, error_model="numpy")
@@ -201,32 +206,33 @@ def build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
 
     For boxes too small for a cell list (L below about three cut-offs); it
     also finds a pair's contacts through several images and a disk's contact
-    with its own image.  ``xy`` must be reduced to [-Lx/2, Lx/2).
+    with its own image.  ``xy`` must be reduced to [-Lx/2, Lx/2).  Returns
+    the number of pairs (see :func:`build_pairs_cells`).
     """
     n = pos.shape[0]
-    cap = pi.shape[0]
-    rmax = 0.0
-    for i in range(n):
-        rmax = max(rmax, radii[i])
-    rcut = 2.0 * rmax + skin
-    kb = int(math.ceil(rcut / Ly)) + 1
-    ka = int(math.ceil(rcut / Lx)) + (kb + 1) // 2 + 2
+    cap = pj.shape[0]
+    ka, kb = brute_image_range(radii, Lx, Ly, skin)
     p = 0
     for i in range(n):
         for j in range(i, n):
             sr = radii[i] + radii[j]
             cut = sr + skin
-            cut2 = cut * cut
             dx0 = pos[i, 0] - pos[j, 0]
             dy0 = pos[i, 1] - pos[j, 1]
             for ib in range(-kb, kb + 1):
                 for ia in range(-ka, ka + 1):
                     if i == j and (ib < 0 or (ib == 0 and ia <= 0)):
                         continue
-                    ox = ia * Lx
-                    nb = float(ib)
-                    p = _try_add(p, cap, i, j, dx0 + ox + nb * xy, dy0 + nb * Ly,
-                                 cut2, sr, ox, nb, pi, pj, pox, pnb, psr)
+                    dx = dx0 + ia * Lx + ib * xy
+                    dy = dy0 + ib * Ly
+                    if dx * dx + dy * dy < cut * cut:
+                        if p < cap:
+                            pi[p] = i
+                            pj[p] = j
+                            pox[p] = ia * Lx
+                            pnb[p] = ib
+                            psr[p] = sr
+                        p += 1
     return p
 
 
@@ -269,12 +275,37 @@ def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
             forces[j, 1] -= fy
 
 
+@njit(cache=True, error_model="numpy")
+def _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, umax2, bad):
+    """Move particles lo..hi-1 by their forces and clear them.
+
+    Accumulates the non-affine displacement; returns the running maximum of
+    |du|^2 since the list build and the index of a particle whose step was
+    not below sqrt(lim2) (or NaN), else ``bad`` unchanged.
+    """
+    for i in range(lo, hi):
+        ux = c * forces[i, 0]
+        uy = c * forces[i, 1]
+        forces[i, 0] = 0.0
+        forces[i, 1] = 0.0
+        pos[i, 0] += ux + dstrain * pos[i, 1]
+        pos[i, 1] += uy
+        nad[i, 0] += ux
+        nad[i, 1] += uy
+        if not ux * ux + uy * uy < lim2:
+            bad = i
+        ex = nad[i, 0] - ref[i, 0]
+        ey = nad[i, 1] - ref[i, 1]
+        umax2 = max(umax2, ex * ex + ey * ey)
+    return umax2, bad
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
-    """Threaded :func:`pair_forces`: chunks of pairs into per-chunk force buffers.
+    """Threaded :func:`pair_forces`: fixed chunks of pairs into per-chunk force buffers.
 
-    ``scratch`` has shape (nchunk, N, 2); chunks and their summation order are
-    fixed, so results do not depend on thread scheduling.
+    ``scratch`` has shape (nchunk, N, 2); the chunks and their summation
+    order are fixed, so results do not depend on thread scheduling.
     """
     nchunk = scratch.shape[0]
     n = pos.shape[0]
@@ -285,9 +316,7 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly,
         for i in range(n):
             buf[i, 0] = 0.0
             buf[i, 1] = 0.0
-        lo = npairs * t // nchunk
-        hi = npairs * (t + 1) // nchunk
-        for p in range(lo, hi):
+        for p in range(npairs * t // nchunk, npairs * (t + 1) // nchunk):
             i = pi[p]
             j = pj[p]
             nb = pnb[p]
@@ -295,10 +324,7 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly,
             dy = pos[i, 1] - pos[j, 1] + nb * Ly
             r = math.sqrt(dx * dx + dy * dy)
             d = max(psr[p] - r, 0.0)
-            if harmonic:
-                fr = k * d / r
-            else:
-                fr = k * d ** am1 / r
+            fr = k * d / r if harmonic else k * d ** am1 / r
             fx = fr * dx
             fy = fr * dy
             buf[i, 0] += fx
@@ -318,7 +344,7 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly,
 @njit(cache=True, error_model="numpy")
 def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
                      forces, contact_numbers, contacts):
-    """Energy, forces, virial and contacts of the listed pairs.
+    """Energy, forces, virial and contacts of a pair list.
 
     Fills ``forces`` (N, 2, zeroed here), ``contact_numbers`` (N,) and the
     first rows of ``contacts`` (npairs, 2) with pairs (min, max) in contact.
@@ -360,8 +386,8 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
             contact_numbers[i] += 1
             contact_numbers[j] += 1
             if i != j:
-                contacts[m, 0] = min(i, j)
-                contacts[m, 1] = max(i, j)
+                contacts[m, 0] = i
+                contacts[m, 1] = j
                 m += 1
     return energy, txx, tyy, txy, m
 
@@ -399,57 +425,62 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xys, skin, rmax,
-             pi, pj, pox, pnb, psr):
+def _gather(a, order, scratch):
+    n = order.shape[0]
+    for col in range(a.shape[1]):
+        for i in range(n):
+            scratch[i] = a[order[i], col]
+        for i in range(n):
+            a[i, col] = scratch[i]
+
+
+@njit(cache=True, error_model="numpy")
+def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
+            pi, pj, pox, pnb, psr):
     """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
 
-    Arrays pos, nad, radii, perm are permuted in place (fscr, iscr scratch);
-    ref is set to nad.  Returns (npairs, xy_reduced).
+    Arrays pos, nad, radii, perm are permuted in place into cell order (ties
+    by original id, so the order does not depend on the history; fscr, iscr
+    are scratch) and ref is set to nad.  Returns (npairs found, reduced
+    tilt); npairs > capacity means: grow the pair arrays and repeat.
     """
     n = pos.shape[0]
-    xy = reduce_tilt(xys, Lx)
+    xy = reduce_tilt(xy, Lx)
     wrap_positions(pos, Lx, Ly, xy)
-    rcut = 2.0 * rmax + skin
-    ncx, ncy = _cell_grid_jit(Lx, Ly, xy, rcut)
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, radii[i])
+    ncx, ncy = _cell_grid_jit(Lx, Ly, xy, 2.0 * rmax + skin)
     if ncx < 3 or ncy < 3:
         for i in range(n):
             ref[i, 0] = nad[i, 0]
             ref[i, 1] = nad[i, 1]
         return build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr), xy
     ncell = ncx * ncy
-    if cell_start_buf.shape[0] < ncell + 1:
-        cell_start = np.empty(ncell + 1, np.int64)
-    else:
-        cell_start = cell_start_buf[:ncell + 1]
+    cell_start = cell_start_buf[:ncell + 1] if cell_start_buf.shape[0] > ncell \
+        else np.empty(ncell + 1, np.int64)
     order = iscr[:n]
     cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
-    # gather into cell order
-    for col in range(2):
-        for a in range(n):
-            fscr[a, col] = pos[order[a], col]
-        for a in range(n):
-            pos[a, col] = fscr[a, col]
-        for a in range(n):
-            fscr[a, col] = nad[order[a], col]
-        for a in range(n):
-            nad[a, col] = fscr[a, col]
-            ref[a, col] = fscr[a, col]
-    for a in range(n):
-        fscr[a, 0] = radii[order[a]]
-        fscr[a, 1] = perm[order[a]]
-    for a in range(n):
-        radii[a] = fscr[a, 0]
-        perm[a] = np.int64(fscr[a, 1])
-        order[a] = a
-    np_ = build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, Lx, Ly, xy, skin,
-                            pi, pj, pox, pnb, psr)
-    return np_, xy
+    col = fscr[:, 0]
+    _gather(pos, order, col)
+    _gather(nad, order, col)
+    for i in range(n):
+        ref[i, 0] = nad[i, 0]
+        ref[i, 1] = nad[i, 1]
+        col[i] = radii[order[i]]
+    for i in range(n):
+        radii[i] = col[i]
+        fscr[i, 1] = perm[order[i]]
+    for i in range(n):
+        perm[i] = np.int64(fscr[i, 1])
+    return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin,
+                             pi, pj, pox, pnb, psr), xy
 
 
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf, scratch,
               pi, pj, pox, pnb, psr, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, rmax, srmax, threads):
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
 
     One step (forward Euler, forces at the start of the step):
@@ -457,15 +488,16 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
         r_i += dt * (rate * y_i e_x + F_i / eta);   xy += rate * dt * Ly
 
     with the pair list rebuilt before the force evaluation whenever the
-    Verlet criterion 2 max|du| + |d gamma| (srmax + skin) >= skin failed
+    Verlet criterion 2 max|du| + |d gamma| (srmax + skin) < skin failed
     (du: non-affine displacement since the last build; d gamma: strain since).
+    A pair out of the list was farther than R_i + R_j + skin at the build;
+    its separation has since changed by at most that bound, so it cannot touch.
 
     Returns (status, steps_done, worst_particle).  On STATUS_OVERFLOW no step
     was taken in the failing iteration and the call can simply be repeated
     with larger pair arrays.
     """
     n = pos.shape[0]
-    cap = pi.shape[0]
     xy = fstate[XY]
     strain = fstate[STRAIN]
     dstrain = rate * dt
@@ -477,10 +509,10 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     lim2 = rmin * rmin
     for step in range(nsteps):
         if istate[NEED_REBUILD] != 0:
-            npairs, xy = _rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy,
-                                  skin, rmax, pi, pj, pox, pnb, psr)
+            npairs, xy = rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf,
+                                 Lx, Ly, xy, skin, pi, pj, pox, pnb, psr)
             fstate[XY] = xy
-            if npairs > cap:
+            if npairs > pj.shape[0]:
                 istate[NEEDED] = npairs
                 return STATUS_OVERFLOW, step, -1
             istate[NPAIRS] = npairs
@@ -489,33 +521,17 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
             fstate[STRAIN_REF] = strain
         npairs = istate[NPAIRS]
         if threads > 1:
-            pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
+            pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy,
+                                k, alpha)
         else:
             pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
-        # fused update: move, accumulate non-affine displacement, check, clear forces
-        umax2 = 0.0
-        bad = -1
-        for i in range(n):
-            ux = c * forces[i, 0]
-            uy = c * forces[i, 1]
-            forces[i, 0] = 0.0
-            forces[i, 1] = 0.0
-            pos[i, 0] += ux + dstrain * pos[i, 1]
-            pos[i, 1] += uy
-            nad[i, 0] += ux
-            nad[i, 1] += uy
-            s2 = ux * ux + uy * uy
-            if not s2 < lim2:
-                bad = i
-            ex = nad[i, 0] - ref[i, 0]
-            ey = nad[i, 1] - ref[i, 1]
-            umax2 = max(umax2, ex * ex + ey * ey)
+        umax2, bad = _update_rows(0, n, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
         xy += dxy
         strain += dstrain
         fstate[XY] = xy
         fstate[STRAIN] = strain
         if bad >= 0:
-            if math.isfinite(forces[bad, 0] + pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
+            if math.isfinite(pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
                 return STATUS_RUNAWAY, step + 1, bad
             return STATUS_NONFINITE, step + 1, bad
         if 2.0 * math.sqrt(umax2) + abs(strain - fstate[STRAIN_REF]) * (srmax + skin) >= skin:

@@ -12,8 +12,8 @@ from ..frame import OPTIONAL_FIELDS, Frame
 from ..system import RADIUS_ARRAY_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
 from . import _kernels as K
 from .calculator import SoftDisks
-from .pairs import coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, largest_hessian_eigenvalue, \
-    pair_capacity, pair_list
+from .pairs import coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
+    largest_hessian_eigenvalue, pair_capacity, pair_list
 
 #: Frame fields this driver can fill.
 FRAME_FIELDS = OPTIONAL_FIELDS - {"image"}
@@ -28,7 +28,7 @@ _STATE_VERSION = 1
 class _FastState:
     """Arrays of the compiled loop (rows in cell order, ``perm`` = original ids)."""
 
-    def __init__(self, pos, nad, radii, xy, strain, threads, skin):
+    def __init__(self, pos, nad, radii, Lx, Ly, xy, strain, threads, skin):
         n = pos.shape[0]
         self.pos = np.ascontiguousarray(pos, dtype=np.float64).copy()
         self.nad = np.ascontiguousarray(nad, dtype=np.float64).copy()
@@ -38,10 +38,12 @@ class _FastState:
         self.forces = np.zeros((n, 2))
         self.fscr = np.empty((n, 2))
         self.iscr = np.empty(n, np.int64)
-        self.cell_start = np.empty(0, np.int64)
+        rcut = 2.0 * float(self.radii.max()) + skin
+        self.cell_start = np.empty(int(Lx / rcut + 2) * int(Ly / rcut + 2) + 1, np.int64)
         self.pairs = empty_pair_arrays(pair_capacity(n, skin))
-        self.fstate = np.array([xy, strain, strain, 0.0])
-        self.istate = np.array([0, 1, 0, 0], dtype=np.int64)
+        self.fstate = np.array([xy, strain, strain])
+        self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
+        self.istate[K.NEED_REBUILD] = 1
         self.set_threads(threads)
 
     def set_threads(self, threads):
@@ -61,13 +63,12 @@ class _FastState:
                 "fstate": self.fstate.copy(), "istate": self.istate.copy()}
 
     @classmethod
-    def from_dict(cls, d, threads, skin):
-        self = cls(d["pos"], d["nad"], d["radii"], 0.0, 0.0, threads, skin)
+    def from_dict(cls, d, Lx, Ly, threads, skin):
+        self = cls(d["pos"], d["nad"], d["radii"], Lx, Ly, 0.0, 0.0, threads, skin)
         self.ref = np.array(d["ref"], dtype=np.float64)
         self.perm = np.array(d["perm"], dtype=np.int64)
         m = len(d["pairs"][0])
-        cap = max(m + 16, pair_capacity(len(self.perm), skin))
-        self.pairs = empty_pair_arrays(cap)
+        self.pairs = empty_pair_arrays(max(m + 16, pair_capacity(len(self.perm), skin)))
         for dst, src in zip(self.pairs, d["pairs"]):
             dst[:m] = src
         self.fstate = np.array(d["fstate"], dtype=np.float64)
@@ -334,8 +335,8 @@ class OverdampedShear(MolecularDynamics):
         Lx, Ly, xy = get_box(atoms)
         self._strain = get_shear_strain(atoms)
         radii = get_radii(atoms)
-        self._state = _FastState(atoms.positions[:, :2], self._nad, radii, xy, self._strain,
-                                 self.threads, self.skin)
+        self._state = _FastState(atoms.positions[:, :2], self._nad, radii, Lx, Ly, xy,
+                                 self._strain, self.threads, self.skin)
         self._xy_ref = (xy, self._strain)   # to recover an unreduced tilt
         self._sync_atoms()
 
@@ -351,9 +352,8 @@ class OverdampedShear(MolecularDynamics):
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
                     todo, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm, st.fscr, st.iscr,
-                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate,
-                    Lx, Ly, k, alpha, self.dt, self.eta, self.rate, self.skin, rmax, 2.0 * rmax,
-                    self.threads)
+                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
+                    self.skin, 2.0 * rmax, self.threads)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
@@ -579,7 +579,8 @@ class OverdampedShear(MolecularDynamics):
         dyn._lambda_max = state["lambda_max"]
         dyn._stability_checked = state["stability_checked"]
         if state["fast_state"] is not None:
-            dyn._state = _FastState.from_dict(state["fast_state"], dyn.threads, dyn.skin)
+            Lx, Ly, _ = get_box(atoms)
+            dyn._state = _FastState.from_dict(state["fast_state"], Lx, Ly, dyn.threads, dyn.skin)
             dyn._xy_ref = tuple(state["xy_ref"])
             dyn._synced = (atoms.positions.copy(), atoms.cell.array.copy(), get_radii(atoms),
                            dyn._contact_law())

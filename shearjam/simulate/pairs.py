@@ -18,13 +18,14 @@ from . import _kernels as K
 
 @dataclass
 class PairList:
-    """Pairs (i, j, image) of a configuration; see :mod:`._kernels` for the geometry.
+    """Pair list of a configuration sorted by cell (see :mod:`._kernels`).
 
-    ``pos`` are the wrapped positions the list refers to, ``xy`` the reduced
-    tilt used for the images.
+    Row a of ``pos`` is particle ``order[a]`` of the input; ``xy`` is the
+    reduced tilt the images refer to.
     """
 
     pos: np.ndarray
+    order: np.ndarray
     Lx: float
     Ly: float
     xy: float
@@ -42,6 +43,12 @@ class PairList:
         """Positional arguments ``pos, pi, pj, pox, pnb, psr, npairs, Ly, xy`` of the kernels."""
         return (self.pos, self.i, self.j, self.ox, self.nb, self.sr, self.n_pairs, self.Ly, self.xy)
 
+    def separations(self):
+        """d_ij of every pair, (M, 2)."""
+        pos, i, j = self.pos, self.i, self.j
+        return np.column_stack([pos[i, 0] - pos[j, 0] + self.ox + self.nb * self.xy,
+                                pos[i, 1] - pos[j, 1] + self.nb * self.Ly])
+
 
 def empty_pair_arrays(capacity):
     """Pair arrays (i, j, ox, nb, sr) of the given capacity."""
@@ -53,7 +60,7 @@ def empty_pair_arrays(capacity):
 
 def pair_capacity(n, skin):
     """A first guess of the pair-array size (grown on demand)."""
-    return int(16 + n * (4.0 + 8.0 * skin))
+    return int(16 + n * (3.5 + 8.0 * skin))
 
 
 def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
@@ -72,30 +79,31 @@ def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
     skin : float
         Extra distance beyond contact, d0.
     """
-    pos = np.array(positions, dtype=np.float64, order="C")[:, :2].copy()
+    pos = np.array(positions, dtype=np.float64)[:, :2].copy()
     radii = np.ascontiguousarray(radii, dtype=np.float64)
     n = pos.shape[0]
     Lx, Ly = float(Lx), float(Ly)
     xy = float(K.reduce_tilt(float(xy), Lx))
     K.wrap_positions(pos, Lx, Ly, xy)
-    rcut = 2.0 * float(radii.max()) + skin
-    ncx, ncy = K.cell_grid(Lx, Ly, xy, rcut)
-    cap = pair_capacity(n, skin)
-    if ncx >= 3 and ncy >= 3:
-        order = np.empty(n, np.int64)
+    ncx, ncy = K.cell_grid(Lx, Ly, xy, 2.0 * float(radii.max()) + skin)
+    cells = ncx >= 3 and ncy >= 3
+    order = np.arange(n, dtype=np.int64)
+    if cells:
         cell_start = np.empty(ncx * ncy + 1, np.int64)
         K.cell_sort(pos, Lx, Ly, xy, ncx, ncy, np.arange(n, dtype=np.int64), order, cell_start)
+        pos = np.ascontiguousarray(pos[order])
+        radii = np.ascontiguousarray(radii[order])
+    cap = pair_capacity(n, skin)
     while True:
         arrays = empty_pair_arrays(cap)
-        if ncx >= 3 and ncy >= 3:
-            m = K.build_pairs_cells(pos, radii, order, cell_start, ncx, ncy, Lx, Ly, xy, skin,
-                                    *arrays)
+        if cells:
+            m = K.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, *arrays)
         else:
             m = K.build_pairs_brute(pos, radii, Lx, Ly, xy, skin, *arrays)
         if m <= cap:
             break
         cap = m
-    return PairList(pos, Lx, Ly, xy, *(a[:m] for a in arrays))
+    return PairList(pos, order, Lx, Ly, xy, *(a[:m] for a in arrays))
 
 
 def evaluate_contacts(plist, k, alpha):
@@ -115,8 +123,14 @@ def evaluate_contacts(plist, k, alpha):
     contacts = np.empty((plist.n_pairs, 2), np.int64)
     energy, txx, tyy, txy, m = K.pair_observables(*plist.arrays(), float(k), float(alpha),
                                                    forces, z, contacts)
-    return {"energy": energy, "forces": forces, "virial": (txx, tyy, txy),
-            "contact_numbers": z, "contacts": contacts[:m]}
+    order = plist.order
+    out_forces = np.empty_like(forces)
+    out_forces[order] = forces
+    out_z = np.empty_like(z)
+    out_z[order] = z
+    contacts = np.sort(order[contacts[:m]], axis=1)
+    return {"energy": energy, "forces": out_forces, "virial": (txx, tyy, txy),
+            "contact_numbers": out_z, "contacts": contacts}
 
 
 def largest_hessian_eigenvalue(plist, k, alpha):
@@ -153,11 +167,9 @@ def largest_hessian_eigenvalue(plist, k, alpha):
 
 def coincident_pairs(plist):
     """Pairs (i, j) whose centres coincide (some image at distance exactly 0)."""
-    pos, i, j, ox, nb, sr, m, Ly, xy = plist.arrays()
-    dx = pos[i, 0] - pos[j, 0] + ox + nb * xy
-    dy = pos[i, 1] - pos[j, 1] + nb * Ly
-    same = (dx == 0.0) & (dy == 0.0)
-    return np.column_stack([i[same], j[same]])
+    d = plist.separations()
+    same = (d[:, 0] == 0.0) & (d[:, 1] == 0.0)
+    return np.sort(plist.order[np.column_stack([plist.i[same], plist.j[same]])], axis=1)
 
 
 def gershgorin_bound(plist, k, alpha):
@@ -167,8 +179,8 @@ def gershgorin_bound(plist, k, alpha):
     with ||K_c|| = max(kn, |kt|), kn = (alpha-1) k delta^(alpha-2) the normal
     and kt = -k delta^(alpha-1)/r the tangential stiffness of the contact.
     """
-    pos, i, j, ox, nb, sr, m, Ly, xy = plist.arrays()
-    d = np.column_stack([pos[i, 0] - pos[j, 0] + ox + nb * xy, pos[i, 1] - pos[j, 1] + nb * Ly])
+    pos, i, j, sr = plist.pos, plist.i, plist.j, plist.sr
+    d = plist.separations()
     r = np.sqrt(np.sum(d * d, axis=1))
     delta = sr - r
     on = (delta > 0) & (i != j)
