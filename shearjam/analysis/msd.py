@@ -144,6 +144,9 @@ class TransverseMSD:
             return
         if not np.isfinite(g):
             raise InputError("TransverseMSD needs frame times with rate=, or accumulated strains")
+        if frame.nonaffine_displacement is None:
+            raise InputError("frame has no nonaffine_displacement: pass frames through "
+                             "read_trajectory(), which unwraps them")
         y = np.ascontiguousarray(frame.nonaffine_displacement[:, 1], dtype=float)
         if self._g0 is None:
             self._g0 = g
@@ -215,7 +218,8 @@ class TransverseMSD:
         lo, hi = self.window
         strain = frames * self._dg
         last = self._k - 1
-        cand = np.flatnonzero(keep & (strain >= lo) & (strain <= hi))
+        tol = 1e-9 * hi             # lags land on the window's ends up to rounding
+        cand = np.flatnonzero(keep & (strain >= lo - tol) & (strain <= hi + tol))
         cand = cand[np.argsort(strain[cand])]
         while cand.size:
             tau_max = frames[cand[-1]]
