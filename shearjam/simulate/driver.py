@@ -122,7 +122,8 @@ class OverdampedShear(MolecularDynamics):
     threads : int
         Threads of the compiled loop (opt-in; default 1).
     skin : float
-        Verlet skin, d0.
+        Verlet skin, d0 (0.2 is about optimal at phi = 0.84, rate 1e-4; any
+        value gives the same trajectory up to round-off).
     tilt_remap : bool
         Keep the tilt in [-Lx/2, Lx/2) (default).  False lets it grow (the
         physics is the same; meant for tests).
@@ -150,7 +151,7 @@ class OverdampedShear(MolecularDynamics):
     """
 
     def __init__(self, atoms, rate, *, dt=0.1, eta=1.0, trajectory=None, logfile=None,
-                 loginterval=1, append_trajectory=False, threads=1, skin=0.3, tilt_remap=True,
+                 loginterval=1, append_trajectory=False, threads=1, skin=0.2, tilt_remap=True,
                  check_stability=True, fast=None):
         rate = float(rate)
         dt = float(dt)

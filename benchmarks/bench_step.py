@@ -1,0 +1,111 @@
+"""Cost of one OverdampedShear step per particle (compiled fast path).
+
+Scene: random bidisperse packing at phi = 0.84, relaxed briefly at rate 0,
+then sheared at rate 1e-4 with dt = 0.1 (the paper's protocol).  Prints the
+numba compile (or cache-load) time, nanoseconds per particle-step after a
+warm-up (wall and process CPU time), the number of Verlet-list builds, peak
+memory and threads, and a JSON object as the last line of stdout.
+
+    python benchmarks/bench_step.py --n 8192 --steps 2000 --threads 1
+
+``measure(n, steps, threads, ...)`` returns the same dict (used by
+bench_vs_lammps.py).
+"""
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+
+
+def _peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def compile_kernels():
+    """Compile (or load from numba's cache) the step kernels; returns seconds."""
+    t0 = time.perf_counter()
+    from shearjam.simulate import OverdampedShear, SoftDisks, random_packing
+    atoms = random_packing(64, 0.84, seed=0)
+    atoms.calc = SoftDisks()
+    OverdampedShear(atoms, 1e-4, check_stability=False).run(2)
+    return time.perf_counter() - t0
+
+
+def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_steps=None,
+            warmup_steps=None):
+    """Time ``steps`` steps of the fast path at N = n; returns the benchmark dict.
+
+    The packing is relaxed for ``relax_steps`` at rate 0 (default 200, fewer
+    for huge n), then ``warmup_steps`` sheared steps are run untimed.
+    """
+    compile_s = compile_kernels()
+    from shearjam.simulate import OverdampedShear, SoftDisks, random_packing
+    from shearjam.simulate import _kernels
+    if threads > 1:                       # the threaded kernel compiles on first use
+        t0 = time.perf_counter()
+        atoms = random_packing(256, phi, seed=0)
+        atoms.calc = SoftDisks()
+        OverdampedShear(atoms, rate, threads=threads, check_stability=False).run(2)
+        compile_s += time.perf_counter() - t0
+    if relax_steps is None:
+        relax_steps = 200 if n <= 100_000 else 50
+    if warmup_steps is None:
+        warmup_steps = max(20, min(200, steps // 10))
+    atoms = random_packing(n, phi, seed=seed)
+    atoms.calc = SoftDisks()
+    OverdampedShear(atoms, 0.0, dt=dt).run(relax_steps)
+    dyn = OverdampedShear(atoms, rate, dt=dt, threads=threads)
+    dyn.run(warmup_steps)
+    builds0 = dyn.n_rebuilds
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    elapsed = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    return {
+        "n": int(n),
+        "steps": int(steps),
+        "threads": int(threads),
+        "ns_per_particle_step": elapsed / (n * steps) * 1e9,
+        # CPU time of this process: on a shared, loaded machine a better
+        # estimate of the cost on a free core than the wall time
+        "cpu_ns_per_particle_step": cpu / (n * steps) * 1e9,
+        "compile_s": compile_s,
+        "peak_rss_mb": _peak_rss_mb(),
+        "wall_s": elapsed,
+        "list_builds": dyn.n_rebuilds - builds0,
+        "phi": phi, "rate": rate, "dt": dt,
+        "numba_threads_available": _kernels.numba.config.NUMBA_NUM_THREADS,
+        "load_avg_1min": os.getloadavg()[0],
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=8192, help="number of disks")
+    parser.add_argument("--steps", type=int, default=2000, help="timed steps")
+    parser.add_argument("--threads", type=int, default=1, help="threads of the compiled loop")
+    parser.add_argument("--phi", type=float, default=0.84)
+    parser.add_argument("--rate", type=float, default=1e-4)
+    parser.add_argument("--dt", type=float, default=0.1)
+    args = parser.parse_args(argv)
+    if args.n < 2 or args.steps < 1 or args.threads < 1:
+        print("bench_step: error: need n >= 2, steps >= 1, threads >= 1", file=sys.stderr)
+        return 2
+    r = measure(args.n, args.steps, args.threads, args.phi, args.rate, args.dt)
+    print(f"N = {r['n']}, {r['steps']} steps, {r['threads']} thread(s), phi = {r['phi']}, "
+          f"rate = {r['rate']}, dt = {r['dt']}")
+    print(f"numba compile / cache load: {r['compile_s']:.2f} s")
+    print(f"time per particle-step:     {r['ns_per_particle_step']:.2f} ns wall, "
+          f"{r['cpu_ns_per_particle_step']:.2f} ns CPU ({r['wall_s']:.3f} s, "
+          f"{r['list_builds']} list builds)")
+    print(f"peak memory:                {r['peak_rss_mb']:.0f} MB (load average {r['load_avg_1min']:.2f})")
+    print(json.dumps(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
