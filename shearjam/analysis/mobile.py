@@ -64,7 +64,7 @@ class MobileClusters:
         self.threshold = float(threshold)
         self._axis = StrainAxis(rate, discard_strain)
         self._fraction = []
-        self._sizes = []
+        self._size_counts = None
         self._snapshot = None
 
     def update(self, frame):
@@ -84,7 +84,10 @@ class MobileClusters:
         labels = cluster_labels(mask, contacts, n)
         sizes = np.bincount(labels[labels >= 0]) if mask.any() else np.zeros(0, dtype=np.int64)
         self._fraction.append(mask.mean())
-        self._sizes.append(sizes)
+        # histogram of cluster sizes: fixed memory (N + 1 counts) however long the run
+        if self._size_counts is None:
+            self._size_counts = np.zeros(n + 1, dtype=np.int64)
+        self._size_counts += np.bincount(sizes, minlength=n + 1)[:n + 1]
         self._snapshot = dict(positions=frame.positions.copy(), box=frame.box, mobile=mask,
                               labels=labels, strain=g,
                               radii=None if frame.radii is None else frame.radii.copy())
@@ -93,7 +96,7 @@ class MobileClusters:
         """Return a :class:`MobileClustersResult`."""
         if not self._fraction:
             raise InputError("no steady-state frames accumulated")
-        return MobileClustersResult(np.array(self._fraction), self._sizes, self._snapshot,
+        return MobileClustersResult(np.array(self._fraction), self._size_counts, self._snapshot,
                                     rate=self.rate, threshold=self.threshold)
 
 
@@ -110,17 +113,17 @@ class MobileClustersResult:
         Cluster-size histogram: ``size``, ``count`` over all steady frames.
     """
 
-    def __init__(self, fraction, sizes, snapshot, *, rate, threshold):
+    def __init__(self, fraction, size_counts, snapshot, *, rate, threshold):
         import pandas as pd
         self.fraction_series = fraction
         self.mobile_fraction, self.mobile_fraction_err, _ = blocking_error(fraction)
-        if len(fraction) < 16:
-            self.mobile_fraction = float(np.mean(fraction))
-        all_sizes = np.concatenate(sizes) if sizes else np.zeros(0)
-        self.mean_cluster_size = (float((all_sizes ** 2).sum() / all_sizes.sum())
-                                  if all_sizes.size else 0.0)
-        values, counts = np.unique(all_sizes.astype(np.int64), return_counts=True)
-        self.sizes = pd.DataFrame({"size": values, "count": counts})
+        size = np.arange(size_counts.size)
+        size_counts = size_counts.copy()
+        size_counts[0] = 0
+        total = float((size * size_counts).sum())
+        self.mean_cluster_size = float((size ** 2 * size_counts).sum() / total) if total else 0.0
+        present = size_counts > 0
+        self.sizes = pd.DataFrame({"size": size[present], "count": size_counts[present]})
         self.snapshot = snapshot
         self.rate, self.threshold = rate, threshold
 
