@@ -77,3 +77,17 @@ def test_cost_model():
     assert s.total_steps == 300000  # (1 + 2) / (1e-4 * 0.1)
     assert s.cost == 512 * 300000
     assert s.interval_steps("msd") == 1600  # default 0.016 strain = 0.016 / (1e-4 * 0.1) steps
+
+
+def test_unstable_time_step_rejected_before_any_work(tmp_path, capsys):
+    path = tmp_path / "scene.toml"
+    path.write_text(GOOD.replace("phi = 0.84", "phi = 0.88") + "dt = 1.5\n")
+    status = main(["run", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1
+    assert "dt = 1.5 exceeds the explicit-Euler limit" in err and "try dt <=" in err
+    assert not (tmp_path / "out").exists()
+    # a stiffer contact law makes the default dt unstable too
+    path.write_text(GOOD.replace("phi = 0.84", "phi = 0.88") + "k = 30.0\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert "exceeds the explicit-Euler limit" in capsys.readouterr().err

@@ -6,6 +6,8 @@ systems that outgrow one machine; the dump it writes is read back by
 ``shearjam analyze``.
 """
 
+import os
+
 from .cli_run import add_scene_flags, scene_from_args
 
 
@@ -45,5 +47,9 @@ def run(args):
         path = getattr(deck, name, None)
         if path:
             print(f"  {name}: {path}")
-    print(f"run it with: cd {args.out} && lmp -in {getattr(deck, 'input', 'in.shearjam')}")
+    print(f"run it with:  cd {args.out} && lmp -in {os.path.basename(deck.input)}   "
+          f"(MPI: mpirun -np 4 lmp -in ...)")
+    if deck.dump:
+        print(f"analyse it with:  shearjam analyze {deck.dump} --format lammps-dump --rate {scene.rate:g} "
+              f"--timestep {scene.dt:g} --json")
     return 0

@@ -1,0 +1,46 @@
+"""`shearjam export-lammps`: the deck holds the scene's relaxed packing and runs its steps."""
+
+import json
+
+import pytest
+
+from shearjam.cli import main
+from shearjam.sweep.runner import relaxed_packing
+from shearjam.sweep.scene import Scene
+
+SCENE = 'n = 64\nphi = 0.86\nrate = 1e-2\nwarmup_strain = 0.5\nproduction_strain = 2.0\n' \
+        'observables = ["stress"]\nrelax_steps = 500\n'
+
+
+def test_export_writes_the_scene(tmp_path, capsys):
+    path = tmp_path / "scene.toml"
+    path.write_text(SCENE)
+    assert main(["export-lammps", str(path), "--out", str(tmp_path / "deck")]) == 0
+    assert "lmp -in in.shear" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "deck" / "shearjam_deck.json").read_text())
+    scene = Scene.from_toml(path)
+    assert meta["n"] == 64 and meta["steps"] == scene.total_steps == 2500
+    assert meta["rate"] == scene.rate and meta["dt"] == scene.dt and meta["k"] == scene.k
+    assert meta["dump_every"] == scene.interval_steps("msd")
+    atoms, _ = relaxed_packing(scene)
+    assert meta["initial_box"][0] == pytest.approx(atoms.cell[0, 0], rel=1e-15)
+
+
+def test_exported_deck_starts_from_the_relaxed_packing(tmp_path):
+    from shearjam.simulate.lammps_deck import find_lammps, read_stress_series, run_lammps
+    try:
+        find_lammps()
+    except Exception as exc:  # noqa: BLE001 - any reason LAMMPS is unavailable
+        pytest.skip(f"LAMMPS not available: {exc}")
+    path = tmp_path / "scene.toml"
+    path.write_text(SCENE)
+    assert main(["export-lammps", str(path), "--out", str(tmp_path / "deck")]) == 0
+    run = run_lammps(str(tmp_path / "deck"), timeout=120)
+    scene = Scene.from_toml(path)
+    assert run.steps == scene.total_steps and run.natoms == scene.n
+    series = read_stress_series(str(tmp_path / "deck" / "stress.dat"))
+    atoms, _ = relaxed_packing(scene)
+    # step 0 of the LAMMPS run is our relaxed packing: same pressure and shear stress
+    assert series.pressure.iloc[0] == pytest.approx(atoms.calc.get_pressure(atoms), rel=1e-10, abs=1e-14)
+    assert series.shear_stress.iloc[0] == pytest.approx(atoms.calc.get_shear_stress(atoms), rel=1e-8,
+                                                        abs=1e-12)
