@@ -80,14 +80,17 @@ def _one_run(seed, T=1200, N=64, sd=0.2, dg=0.05):
 
 
 def test_error_of_d_matches_the_scatter_of_independent_runs():
-    results = [_one_run(seed) for seed in range(40)]
+    results = [_one_run(seed) for seed in range(100)]
     d = np.array([r.D_over_rate for r in results])
     err = np.array([r.D_over_rate_err for r in results])
     naive = np.array([r.D_over_rate_err_naive for r in results])
     truth = 0.2 ** 2 / 2 / 0.05
     scatter = d.std(ddof=1)
-    # with 40 runs the scatter is known to ~11 %: the reported error must match it
-    assert 0.75 < scatter / err.mean() < 1.35, (scatter, err.mean())
+    # with 100 runs the scatter is known to ~7 %, the mean error (from 4-8 blocks
+    # per run) to a few %: the reported error must match the scatter
+    assert 0.8 < scatter / err.mean() < 1.25, (scatter, err.mean())
+    # and cover the truth about as often as a standard error should (few blocks: t-like tails)
+    assert 0.55 < np.mean(np.abs(d - truth) < err) < 0.8
     # a naive error over lags is several times too small (so this test can fail)
     assert scatter / naive.mean() > 3
     assert abs(d.mean() - truth) < 3 * scatter / np.sqrt(len(d))
