@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from ..errors import InputError
+from ._progress import progress_bar
 from .atomic import atomic_write_json, atomic_write_text, load_checkpoint, save_checkpoint
 from .scene import Scene
 
@@ -287,21 +288,7 @@ _SERIES = {
 }
 
 
-class _NoBar:
-    def update(self, n):
-        pass
-
-    def set_postfix_str(self, *args, **kwargs):
-        pass
-
-    def close(self):
-        pass
-
-
 def _bar(progress, scene, state):
-    if not progress:
-        return _NoBar()
-    from tqdm.auto import tqdm
     done = state["phase_steps_done"] + (scene.warmup_steps if state["phase"] == "production" else 0)
-    return tqdm(total=scene.total_steps, initial=done, desc=scene.name, unit="step", unit_scale=True,
-                file=sys.stderr, leave=False, smoothing=0.1)
+    return progress_bar(progress, total=scene.total_steps, initial=done, desc=scene.name, unit="step",
+                        unit_scale=True, leave=False, smoothing=0.1)

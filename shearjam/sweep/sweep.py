@@ -36,13 +36,13 @@ import concurrent.futures as cf
 import math
 import multiprocessing
 import os
-import sys
 from dataclasses import dataclass, field
 
 import pandas as pd
 
 from ..errors import InputError, ShearjamError
-from .atomic import atomic_write_csv, atomic_write_text
+from ._progress import progress_bar
+from .atomic import atomic_write_csv
 from .scene import Scene, load_toml
 
 __all__ = ["Sweep", "run_sweep", "collect_results"]
@@ -248,8 +248,8 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
             todo.append(scene)
     # Longest scenes first: the pool's tail is then short.
     todo.sort(key=lambda s: -s.cost)
-    bar = _bar(progress, total=sum(s.cost for s in todo),
-               desc=f"sweep ({len(scenes) - len(todo)}/{len(scenes)} scenes done before)")
+    bar = progress_bar(progress, total=sum(s.cost for s in todo), unit="particle-step", unit_scale=True,
+                       smoothing=0.05, desc=f"sweep ({len(scenes) - len(todo)}/{len(scenes)} scenes done before)")
 
     def done(scene):
         bar.update(scene.cost)
@@ -411,22 +411,3 @@ def flatten_result(result):
                 k2 = f"{key}.{k2}"
             row[k2] = v2
     return row
-
-
-class _NoBar:
-    def update(self, n):
-        pass
-
-    def set_postfix_str(self, *args, **kwargs):
-        pass
-
-    def close(self):
-        pass
-
-
-def _bar(progress, total, desc):
-    if not progress:
-        return _NoBar()
-    from tqdm.auto import tqdm
-    return tqdm(total=total, desc=desc, unit="particle-step", unit_scale=True, file=sys.stderr,
-                smoothing=0.05)
