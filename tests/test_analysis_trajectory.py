@@ -42,6 +42,22 @@ def test_unwrapping_recovers_the_true_nonaffine_displacement_across_flips(images
         assert read[0].image is None
 
 
+def test_image_flags_not_updated_at_flips_are_repaired():
+    # a code that keeps ix at a tilt flip: its x + ix Lx + iy xy jumps by -iy Lx there
+    frames = _walk(images=True)
+    offset = np.zeros(20, dtype=np.int64)
+    for prev, f in zip(frames[:-1], frames[1:]):
+        if abs(f.box[2] - prev.box[2]) > 4.0:
+            offset += f.image[:, 1] * int(np.round((prev.box[2] - f.box[2]) / 8.0))
+        f.image = f.image - np.column_stack([offset, np.zeros(20, dtype=np.int64)])
+    assert np.any(offset), "the walk must have flipped with particles at iy != 0"
+    read = list(read_trajectory(frames))
+    assert sum(f.info.get("image_flip_corrections", 0) for f in read) > 0
+    for mine in read:
+        np.testing.assert_allclose(mine.nonaffine_displacement, mine.info["true_nonaffine"],
+                                   atol=1e-9)
+
+
 def test_frames_in_memory_unwrap_like_the_file(tmp_path):
     frames = _walk(images=False)
     direct = list(read_trajectory(frames))

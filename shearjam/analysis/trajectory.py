@@ -9,7 +9,10 @@ that every observable reads the same field whatever the source.
 Unwrapping across sheared (Lees-Edwards) boundaries
 ---------------------------------------------------
 *From image flags* (LAMMPS convention, kept continuous by LAMMPS at tilt
-flips): ``x_u = x + ix Lx + iy xy``, ``y_u = y + iy Ly``.
+flips): ``x_u = x + ix Lx + iy xy``, ``y_u = y + iy Ly``.  Codes that do not
+update ix at a flip leave ``x_u`` jumping by ``iy Lx`` there; at frames where
+the tilt flipped, such jumps are removed against the nearest image in
+fractional coordinates (counted in ``frame.info['image_flip_corrections']``).
 
 *Without image flags*, between consecutive frames in fractional coordinates
 of the cell sheared by the **accumulated** strain gamma (tilt ``gamma Ly``,
@@ -74,6 +77,19 @@ class Unwrapper:
         self._y0 = None
         self._tilt = None      # (previous xy, flips) when strain is inferred from tilt
         self._n = None
+        self._prev_xy = None
+        self._image_offset = None
+
+    def _fractional_step(self, x, y, gamma, lx, ly):
+        """Unwrapped (x_u, y_u): nearest image of the previous frame in fractional coordinates."""
+        px, py, pgamma, _ = self._prev
+        sy, psy = y / ly, py / ly
+        sx, psx = (x - gamma * y) / lx, (px - pgamma * py) / lx
+        dsy = sy - psy
+        dsx = sx - psx
+        y_u = (psy + dsy - np.round(dsy)) * ly
+        x_u = (psx + dsx - np.round(dsx)) * lx + gamma * y_u
+        return x_u, y_u
 
     def _lattice_strain(self, frame):
         lx, ly, xy = frame.box
@@ -106,22 +122,23 @@ class Unwrapper:
             ix, iy = frame.image[:, 0], frame.image[:, 1]
             x_u = x + ix * lx + iy * xy
             y_u = y + iy * ly
+            if self._image_offset is not None:
+                x_u = x_u + self._image_offset
+            if self._prev is not None and abs(xy - self._prev_xy) > 0.5 * lx:
+                # a tilt flip: LAMMPS updates ix so that x_u stays continuous; codes
+                # that do not leave a jump of iy Lx, which the nearest image removes
+                x_f, _ = self._fractional_step(x, y, gamma, lx, ly)
+                jump = np.round((x_f - x_u) / lx) * lx
+                if np.any(jump):
+                    if self._image_offset is None:
+                        self._image_offset = np.zeros(n)
+                    self._image_offset += jump
+                    x_u = x_u + jump
+                    frame.info["image_flip_corrections"] = int(np.count_nonzero(jump))
         elif self._prev is None:
             x_u, y_u = x.copy(), y.copy()
         else:
-            px, py, pgamma, _ = self._prev
-            sy = y / ly
-            sx = (x - gamma * y) / lx
-            psy = py / ly
-            psx = (px - pgamma * py) / lx
-            dsy = sy - psy
-            dsy -= np.round(dsy)
-            sy_u = psy + dsy
-            dsx = sx - psx
-            dsx -= np.round(dsx)
-            sx_u = psx + dsx
-            y_u = sy_u * ly
-            x_u = sx_u * lx + gamma * y_u
+            x_u, y_u = self._fractional_step(x, y, gamma, lx, ly)
         if self._prev is None:
             self._x_na = np.zeros(n)
             self._y0 = y_u.copy()
@@ -129,6 +146,7 @@ class Unwrapper:
             px, py, pgamma, _ = self._prev
             self._x_na = self._x_na + (x_u - px) - 0.5 * (y_u + py) * (gamma - pgamma)
         self._prev = (x_u, y_u, gamma, frame.time)
+        self._prev_xy = xy
         frame.nonaffine_displacement = np.stack([self._x_na, y_u - self._y0], axis=1)
         return frame
 
