@@ -63,7 +63,6 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -176,14 +175,15 @@ def _fmt(x):
 def _write_atomic(path, text):
     """Write ``text`` to ``path`` through a temporary file and a rename."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # a plain open (not mkstemp) so the file gets the usual umask permissions
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
+        with open(tmp, "w") as fh:
             fh.write(text)
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        if tmp.exists():
+            tmp.unlink()
         raise
 
 
@@ -318,19 +318,24 @@ def format_lammps_input(type_radii, *, rate, dt, k, eta, alpha, steps, dump_ever
         "fix             plane all enforce2d",
         # virial only: the kinetic term of LAMMPS's pressure has no meaning here
         "compute         virial all pressure NULL virial",
-        f"variable        strain equal {_fmt(strain0)}",
         "variable        p equal c_virial",
         "variable        sigma equal -c_virial[4]",
+    ]
+    thermo = [
         "thermo_style    custom step v_strain v_p v_sigma c_virial[1] c_virial[2] c_virial[4] pe",
         "thermo_modify   norm no format float %.17g",
         f"thermo          {int(thermo_every)}",
     ]
     if relax_steps:
         # the sheared run, its dump and stress series count steps from 0
+        L += [f"variable        strain equal {_fmt(strain0)}"] + thermo
         L += ["", "# relaxation at rate 0", f"run             {int(relax_steps)}",
               "reset_timestep  0", ""]
-    # strain of the box at each output step (the tilt alone loses it at flips)
+    # strain of the box at each output step (the tilt alone loses it at flips);
+    # an equal-style variable may be redefined
     L.append(f"variable        strain equal {_fmt(strain0)}+{_fmt(rate * dt)}*step")
+    if not relax_steps:
+        L += thermo
     if rate != 0.0:
         L.append(f"fix             shear all deform 1 xy erate {_fmt(rate)} remap x flip yes")
     L += [
