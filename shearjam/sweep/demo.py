@@ -19,7 +19,7 @@ import tomllib
 from .atomic import atomic_write_json, atomic_write_text
 from .sweep import Sweep, run_sweep
 
-__all__ = ["run_demo", "DEMO_SWEEP", "QUICK_SWEEP"]
+__all__ = ["run_demo", "analyse_sweep", "DEMO_SWEEP", "QUICK_SWEEP"]
 
 #: The demo's sweep file (written to ``OUT/sweep/sweep.toml``).
 DEMO_SWEEP = """\
@@ -101,7 +101,6 @@ def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, se
     stream : file, optional
         Where the report is printed (default stdout).
     """
-    from .figures import PAPER, aggregate_seeds, fit_diffusion_vs_xi, write_figures
     stream = stream or sys.stdout
     t0 = time.perf_counter()
     text = QUICK_SWEEP if quick else DEMO_SWEEP
@@ -116,7 +115,38 @@ def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, se
           f"{len(sweep.rate)} rates) on {workers} worker(s) -> {out_dir}", file=stream, flush=True)
     table = run_sweep(sweep, sweep_dir, workers=workers, progress=progress)
     t_sweep = time.perf_counter() - t0
+    out = analyse_sweep(sweep_dir, out_dir, table=table, seed=seed, stream=stream,
+                        extra={"quick": quick, "sweep_wall_s": t_sweep}, t0=t0)
+    return out
 
+
+def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=None, t0=None):
+    """Fit the collapses and the D-xi relation of a finished sweep and draw every figure.
+
+    Works on any sweep folder (the demo's, the reference data's, yours):
+    ``shearjam demo --from-sweep DIR --out OUT``.
+
+    Parameters
+    ----------
+    sweep_dir : str
+        The sweep's output folder (``results.csv`` and the scene folders).
+    out_dir : str
+        Where ``figures/``, ``fits.json`` and ``summary.txt`` go.
+    table : pandas.DataFrame, optional
+        The per-scene table (default: ``sweep_dir/results.csv``).
+    seed : int
+        Seed of the fits' global search (same seed, same numbers).
+    """
+    import pandas as pd
+    from .figures import PAPER, aggregate_seeds, fit_diffusion_vs_xi, write_figures
+    stream = stream or sys.stdout
+    t0 = time.perf_counter() if t0 is None else t0
+    if table is None:
+        path = os.path.join(sweep_dir, "results.csv")
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"{path} not found: is {sweep_dir} a sweep folder?")
+        table = pd.read_csv(path)
+    os.makedirs(out_dir, exist_ok=True)
     agg = aggregate_seeds(table)
     fits, fit_dicts, errors = {}, {}, {}
     for obs, (form, value, err, _names, rate_max) in COLLAPSES.items():
@@ -126,13 +156,20 @@ def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, se
         except Exception as exc:  # a failed fit is reported, the other figures are still drawn
             fits[obs] = None
             errors[obs] = f"{type(exc).__name__}: {exc}"
+    joint = {}
+    for name, spec in JOINT_FITS.items():
+        try:
+            joint[name] = fit_joint_table(agg, spec, seed=seed)
+            fit_dicts[name] = joint[name].to_dict()
+        except Exception as exc:
+            errors[name] = f"{type(exc).__name__}: {exc}"
     try:
         slope = fit_diffusion_vs_xi(agg, rate_max=0.05)
     except ValueError as exc:
         slope, errors["D_vs_xi"] = None, str(exc)
     figures = write_figures(sweep_dir, os.path.join(out_dir, "figures"), table=table, fits=fits, slope=slope)
 
-    lines = comparison_lines(fits, PAPER)
+    lines = comparison_lines(fits, PAPER) + joint_lines(joint, PAPER)
     if slope is not None:
         lines.append("")
         lines.append("D/rate against xi (rate <= 0.05), log-log fit D/rate = A xi^s:")
@@ -143,25 +180,61 @@ def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, se
         lines.append(f"fit of {obs} failed: {msg}")
     wall = time.perf_counter() - t0
     lines.append("")
-    lines.append(f"{len(table)} scenes; sweep {t_sweep:.0f} s, total {wall:.0f} s wall; figures in "
-                 f"{os.path.join(out_dir, 'figures')}")
+    lines.append(f"{len(table)} scenes; total {wall:.0f} s wall; figures in {os.path.join(out_dir, 'figures')}")
     report = "\n".join(lines)
     print(report, file=stream, flush=True)
     summary = {"fits": fit_dicts, "fit_errors": errors, "D_vs_xi": slope, "paper": PAPER,
-               "wall_s": wall, "sweep_wall_s": t_sweep, "n_scenes": int(len(table)), "quick": quick,
-               "figures": [os.path.basename(f) for f in figures]}
+               "wall_s": wall, "n_scenes": int(len(table)),
+               "figures": [os.path.basename(f) for f in figures], **(extra or {})}
     atomic_write_json(os.path.join(out_dir, "fits.json"), summary)
     atomic_write_text(os.path.join(out_dir, "summary.txt"), report + "\n")
-    return {"fits": fits, "slope": slope, "figures": figures, "errors": errors, "wall_s": wall,
-            "table": table}
+    return {"fits": fits, "joint": joint, "slope": slope, "figures": figures, "errors": errors,
+            "wall_s": wall, "table": table}
+
+
+#: Joint fits: the paper uses one (nu, lambda) for D and xi, and one phi_J for everything.
+JOINT_FITS = {
+    "D+xi": {"share": ("phi_J", "nu", "lambda"), "observables": ("diffusion", "length")},
+    "p+sigma": {"share": ("phi_J",), "observables": ("pressure", "stress")},
+}
+
+
+def fit_joint_table(table, spec, seed=0):
+    """Joint collapse of several observables of an aggregated sweep table (shared parameters in ``spec``)."""
+    from ..collapse import fit_joint_collapse
+    observables = {}
+    for obs in spec["observables"]:
+        form, value, err, _names, rate_max = COLLAPSES[obs]
+        data = _clean_table(table, value, err)
+        observables[obs] = {"table": data, "observable": form, "value_col": value,
+                            "error_col": err if err in data else None, "rate_max": rate_max}
+    return fit_joint_collapse(observables, share=spec["share"], seed=seed)
+
+
+def joint_lines(joint, paper):
+    """Report lines of the joint fits, each shared parameter beside the paper's value."""
+    lines = []
+    for name, fit in joint.items():
+        lines.append(f"joint {name}: " + ", ".join(
+            f"{p} = {fit.values[p]:.4f} +- {_fmt_err(fit.stderr.get(p))} (paper {paper[p]:.4g})"
+            for p in JOINT_FITS[name]["share"] if p in fit.values))
+    return lines
+
+
+def _fmt_err(err):
+    return f"{err:.2g}" if err is not None and err == err else "?"
+
+
+def _clean_table(table, value_col, error_col):
+    cols = ["phi", "rate", value_col] + ([error_col] if error_col in table else [])
+    data = table[cols].dropna()
+    return data[data[value_col] > 0]
 
 
 def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0):
     """Fit one collapse to an aggregated sweep table (thin wrapper of :func:`shearjam.collapse.fit_collapse`)."""
     from ..collapse import fit_collapse
-    cols = ["phi", "rate", value_col] + ([error_col] if error_col in table else [])
-    data = table[cols].dropna()
-    data = data[data[value_col] > 0]
+    data = _clean_table(table, value_col, error_col)
     return fit_collapse(data, form, value_col=value_col,
                         error_col=error_col if error_col in data else None,
                         rate_max=rate_max, seed=seed)
@@ -187,7 +260,7 @@ def comparison_lines(fits, paper):
             value, err = _param(fit, ours)
             if value is None:
                 continue
-            err_text = f"{err:.2g}" if err is not None and err == err else "?"
+            err_text = _fmt_err(err)
             flag = "  (at a bound)" if ours in getattr(fit, "at_bound", ()) else ""
             lines.append(f"{obs:10s} {theirs:12s} {value:8.4f} +- {err_text:8s}  {paper[theirs]:.4g}{flag}")
     return lines
