@@ -67,6 +67,8 @@ def main():
     if expected is not None:
         z = (msd.D_over_rate - expected) / msd.D_over_rate_err
         print(f"known D/rate = {expected:.4g}: recovered within {abs(z):.1f} reported errors")
+        if abs(z) > 4:
+            raise SystemExit("the recovered D/rate is more than 4 errors off the known value")
 
     fig, ax = plt.subplots(1, 2, figsize=(8, 3.2))
     msd.plot(ax=ax[0])
