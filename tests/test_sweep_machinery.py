@@ -166,3 +166,12 @@ def test_collect_results_reads_every_finished_folder(tmp_path, sweep_file):
     run_sweep(sweep_file, out, workers=1, progress=False, runner=standin_runner)
     table = collect_results(out, write=False)
     assert len(table) == 8 and {"phi", "rate", "seed", "pressure", "steps"} <= set(table.columns)
+
+
+def test_atomic_files_get_the_ordinary_mode(tmp_path):
+    mask = os.umask(0o022)
+    os.umask(mask)
+    atomic_write_text(tmp_path / "a.txt", "x")
+    with open(tmp_path / "b.txt", "w") as fh:
+        fh.write("x")
+    assert (os.stat(tmp_path / "a.txt").st_mode & 0o777) == (os.stat(tmp_path / "b.txt").st_mode & 0o777)

@@ -13,6 +13,15 @@ import os
 import pickle
 import tempfile
 
+def _current_umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# Read once: os.umask is process-wide and not thread-safe to probe while threads write.
+_FILE_MODE = 0o666 & ~_current_umask()
+
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json",
            "atomic_write_csv", "save_checkpoint", "load_checkpoint"]
 
@@ -31,6 +40,8 @@ def atomic_write_bytes(path, data):
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
     try:
+        # mkstemp creates the file 0600; give it the mode an ordinary open() would
+        os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
