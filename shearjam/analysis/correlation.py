@@ -156,7 +156,8 @@ class VelocityCorrelation:
         if not steady:
             return
         if frame.velocities is None:
-            raise InputError("VelocityCorrelation needs frame velocities")
+            raise InputError("VelocityCorrelation needs frame velocities (a LAMMPS dump needs vx vy "
+                             "columns); leave out the corr observable otherwise")
         vy = np.asarray(frame.velocities[:, 1], dtype=float)
         geom = _geometry(frame.box, self.bin_width, self.strip_width) + (frame.box[0],)
         if self._geom is None:
