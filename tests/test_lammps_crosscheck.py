@@ -21,8 +21,10 @@ needs_simulator = pytest.mark.skipif(OverdampedShear is None or random_packing i
                                      reason="simulator not available")
 
 
-def relaxed_packing(n, phi, seed, tilt_fraction, alpha=2.0):
+def relaxed_packing(n, phi, seed, tilt_fraction, alpha=2.0, polydisperse=False):
     atoms = random_packing(n, phi, seed=seed)
+    if polydisperse:
+        atoms.set_array("radius", np.random.default_rng(seed).uniform(0.4, 0.6, n))
     atoms.calc = simulate.SoftDisks(k=1.0, alpha=alpha)
     if tilt_fraction:
         cell = atoms.cell.array.copy()
@@ -36,15 +38,17 @@ def relaxed_packing(n, phi, seed, tilt_fraction, alpha=2.0):
 
 @needs_lammps
 @needs_simulator
-@pytest.mark.parametrize("n, rate, tilt_fraction, fast, alpha", [
-    (256, 1e-2, 0.0, True, 2.0),
-    (64, 0.1, 0.45, True, 2.0),     # two tilt flips in 100 steps
-    (64, -0.05, -0.2, False, 2.0),  # generic path through atoms.get_forces()
-    (64, 0.05, 0.1, True, 2.5),     # Hertzian: LAMMPS pair_style lepton
+@pytest.mark.parametrize("n, rate, tilt_fraction, fast, alpha, polydisperse", [
+    (256, 1e-2, 0.0, True, 2.0, False),
+    (64, 0.1, 0.45, True, 2.0, False),     # two tilt flips in 100 steps
+    (64, -0.05, -0.2, False, 2.0, False),  # generic path through atoms.get_forces()
+    (64, 0.05, 0.1, True, 2.5, False),     # Hertzian: LAMMPS pair_style lepton
+    (64, 0.05, 0.1, True, 2.0, True),      # per-atom radii: LAMMPS lepton/sphere
 ])
-def test_100_steps_agree_with_lammps(tmp_path, n, rate, tilt_fraction, fast, alpha):
+def test_100_steps_agree_with_lammps(tmp_path, n, rate, tilt_fraction, fast, alpha, polydisperse):
     steps, dt = 100, 0.1
-    atoms = relaxed_packing(n, 0.85, seed=n, tilt_fraction=tilt_fraction, alpha=alpha)
+    atoms = relaxed_packing(n, 0.85, seed=n, tilt_fraction=tilt_fraction, alpha=alpha,
+                            polydisperse=polydisperse)
     strain0 = atoms.info["shear_strain"]
     deck = ld.export_scene_deck(atoms, tmp_path, rate=rate, dt=dt, k=1.0, eta=1.0, steps=steps,
                                 dump_every=steps, alpha=alpha)

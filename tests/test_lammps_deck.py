@@ -201,15 +201,24 @@ def test_bad_parameters_are_rejected(tmp_path, kwargs, match):
     assert not (tmp_path / "d" / ld.INPUT_NAME).exists()
 
 
-def test_polydisperse_and_bad_cells_are_rejected(tmp_path):
-    atoms = random_disks(40, 0.5, seed=0)
-    atoms.set_array("radius", np.linspace(0.4, 0.6, 40))
-    with pytest.raises(InputError, match="distinct disk radii"):
-        ld.write_lammps_deck(atoms, tmp_path, rate=0.0, steps=1)
+def test_bad_cells_are_rejected(tmp_path):
     atoms = random_disks(4, 0.5, seed=0)
     atoms.set_cell([[5, 1, 0], [0, 5, 0], [0, 0, 1]])
     with pytest.raises(InputError, match="cell"):
         ld.write_lammps_deck(atoms, tmp_path, rate=0.0, steps=1)
+
+
+def test_polydisperse_systems_use_per_atom_radii(tmp_path):
+    atoms = random_disks(40, 0.5, seed=0)
+    atoms.set_array("radius", np.linspace(0.4, 0.6, 40))
+    deck = ld.write_lammps_deck(atoms, tmp_path, rate=0.0, steps=1)
+    text = open(deck.input).read()
+    assert "pair_style      lepton/sphere 1.2" in text
+    assert 'pair_coeff      * * "0.5*max(0,radi+radj-r)^2.0"' in text
+    data = open(deck.data).read().splitlines()
+    assert "1 atom types" in data
+    rows = np.array([ln.split() for ln in data[data.index("Atoms # sphere") + 2:]], dtype=float)
+    np.testing.assert_array_equal(rows[:, 2], 2 * np.linspace(0.4, 0.6, 40))
 
 
 # -------------------------------------------------------------- LAMMPS runs
@@ -356,4 +365,22 @@ def test_relaxation_run_before_the_sheared_run(tmp_path):
     assert stress["step"].tolist() == [0, 10, 20, 30, 40]
     assert stress["strain"].tolist() == pytest.approx([0.1 + rate * dt * s for s in (0, 10, 20, 30, 40)],
                                                       abs=1e-12)
+    assert row["shear_stress"] == pytest.approx(-tau[0, 1], abs=1e-10)
+
+
+@needs_lammps
+@pytest.mark.parametrize("alpha", [2.0, 2.5])
+def test_polydisperse_deck_matches_brute_force(tmp_path, alpha):
+    steps, dt, rate = 50, 0.1, 0.05
+    atoms = random_disks(64, 0.85, seed=3, tilt_fraction=0.2)
+    atoms.set_array("radius", np.random.default_rng(0).uniform(0.4, 0.6, 64))
+    deck = ld.write_lammps_deck(atoms, tmp_path, rate=rate, dt=dt, alpha=alpha, steps=steps,
+                                dump_every=steps)
+    assert "lepton/sphere" in open(deck.input).read()
+    ld.run_lammps(deck, timeout=60)
+    x_ref, xy_ref, f_ref, tau = reference_run(atoms, rate, steps, dt=dt, alpha=alpha,
+                                              affine_first_step=False)
+    x, f, row = lammps_state(deck, rate, dt)
+    assert np.abs(min_image(x - x_ref, atoms.cell[0, 0], xy_ref)).max() < 1e-9
+    assert np.abs(f - f_ref).max() < 1e-10
     assert row["shear_stress"] == pytest.approx(-tau[0, 1], abs=1e-10)

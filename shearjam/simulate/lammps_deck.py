@@ -22,6 +22,8 @@ f_ij = k delta n_ij, E = k/2 delta^2         ``pair_style harmonic/cut``,
                                              cutoff for unlike pairs)
 f_ij = k delta^(alpha-1) n_ij (alpha != 2)   ``pair_style lepton``,
                                              ``k/alpha*(R_I+R_J-r)^alpha``
+polydisperse (> MAX_TYPES distinct radii)    one type, ``pair_style lepton/sphere``,
+                                             ``k/alpha*max(0,radi+radj-r)^alpha``
 v_i = F_i / eta (non-affine part)            ``fix brownian 1.0 SEED rng none
                                              gamma_t eta`` (dx = dt F / gamma_t)
 u(r) = (rate y, 0), Lees-Edwards             ``fix deform 1 xy erate rate remap x
@@ -78,7 +80,8 @@ STRESS_NAME = "stress.dat"
 LOG_NAME = "log.lammps"
 META_NAME = "shearjam_deck.json"
 
-#: More distinct radii than this would need too many pair_coeff lines.
+#: Up to this many distinct radii get one atom type each (per-type pair
+#: styles, the fastest); more use one type and per-atom radii.
 MAX_TYPES = 32
 
 # Marsaglia seed LAMMPS requires even though rng none draws no numbers.
@@ -188,7 +191,7 @@ def _write_atomic(path, text):
 
 
 def lammps_types(atoms):
-    """Assign a LAMMPS atom type to every disk, one type per distinct radius.
+    """Assign a LAMMPS atom type to every disk: one type per distinct radius.
 
     Parameters
     ----------
@@ -200,21 +203,15 @@ def lammps_types(atoms):
     types : ndarray of int, shape (N,)
         Type of each atom, 1-based, types ordered by increasing radius (for the
         bidisperse mixture: 1 = small, 2 = large, as ``atoms.numbers``).
-    type_radii : ndarray, shape (ntypes,)
-        Radius of each type, d0.
-
-    Raises
-    ------
-    InputError
-        If there are more than ``MAX_TYPES`` distinct radii (a polydisperse
-        system; ``harmonic/cut`` needs one type per radius).
+    type_radii : ndarray, shape (ntypes,), or None
+        Radius of each type, d0.  None for a polydisperse system (more than
+        ``MAX_TYPES`` distinct radii): all atoms are then type 1 and the
+        deck reads each atom's own radius (``pair_style lepton/sphere``).
     """
     radii = get_radii(atoms)
     type_radii, inverse = np.unique(radii, return_inverse=True)
     if type_radii.size > MAX_TYPES:
-        raise InputError(
-            f"{type_radii.size} distinct disk radii: a LAMMPS deck needs one atom type per "
-            f"radius and supports at most {MAX_TYPES}")
+        return np.ones(len(radii), dtype=np.int64), None
     return inverse.reshape(-1).astype(np.int64) + 1, type_radii
 
 
@@ -236,7 +233,7 @@ def format_lammps_data(atoms, *, image=None):
     """
     lx, ly, xy = get_box(atoms)
     types, type_radii = lammps_types(atoms)
-    radii = type_radii[types - 1]
+    radii = get_radii(atoms)
     pos = np.asarray(atoms.get_positions(), dtype=float)
     n = len(atoms)
     if image is None:
@@ -250,7 +247,7 @@ def format_lammps_data(atoms, *, image=None):
         "LAMMPS data file written by shearjam (2D soft disks, sheared cell)",
         "",
         f"{n} atoms",
-        f"{type_radii.size} atom types",
+        f"{1 if type_radii is None else type_radii.size} atom types",
         "",
         f"0.0 {_fmt(lx)} xlo xhi",
         f"0.0 {_fmt(ly)} ylo yhi",
@@ -268,8 +265,13 @@ def format_lammps_data(atoms, *, image=None):
     return "\n".join(lines) + "\n"
 
 
-def _pair_lines(type_radii, k, alpha):
-    """pair_style and one pair_coeff per pair of types (cutoff R_I + R_J)."""
+def _pair_lines(type_radii, k, alpha, max_radius):
+    """pair_style and its pair_coeff lines (cutoff R_I + R_J for every pair of types)."""
+    if type_radii is None:
+        # polydisperse: one type, each atom's own radius (radi, radj) in the expression
+        overlap = "max(0,radi+radj-r)"
+        return [f"pair_style      lepton/sphere {_fmt(2.0 * max_radius)}",
+                f'pair_coeff      * * "{_fmt(k / alpha)}*{overlap}^{_fmt(alpha)}"']
     nt = type_radii.size
     if alpha == 2.0:
         # harmonic/cut: E = K (rc - r)^2, so K = k/2 gives E = k/2 delta^2, F = k delta
@@ -289,7 +291,7 @@ def _pair_lines(type_radii, k, alpha):
     return lines
 
 
-def format_lammps_input(type_radii, *, rate, dt, k, eta, alpha, steps, dump_every,
+def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha, steps, dump_every,
                         thermo_every, relax_steps=0, strain0=0.0, dump_name="dump.lammpstrj",
                         data_name=DATA_NAME, stress_name=STRESS_NAME, skin=0.3):
     """Text of the LAMMPS input script (see the module docstring for the mapping)."""
@@ -305,7 +307,12 @@ def format_lammps_input(type_radii, *, rate, dt, k, eta, alpha, steps, dump_ever
         f"read_data       {data_name}",
         "",
     ]
-    L += _pair_lines(np.asarray(type_radii, dtype=float), k, alpha)
+    if type_radii is not None:
+        type_radii = np.asarray(type_radii, dtype=float)
+        max_radius = type_radii.max()
+    elif max_radius is None:
+        raise InputError("a polydisperse deck (type_radii None) needs max_radius")
+    L += _pair_lines(type_radii, k, alpha, max_radius)
     L += [
         "",
         # check every step: fix deform moves atoms (and the box) every step
@@ -375,7 +382,8 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         Drag coefficient (LAMMPS ``gamma_t``).
     alpha : float
         Exponent of the contact energy k/alpha delta^alpha; 2 maps to
-        ``pair_style harmonic/cut``, other values to ``pair_style lepton``.
+        ``pair_style harmonic/cut``, other values to ``pair_style lepton``
+        (polydisperse systems always use ``pair_style lepton/sphere``).
     steps : int
         Steps of the sheared run.
     dump_every : int, optional
@@ -400,7 +408,7 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
     Raises
     ------
     InputError
-        On impossible parameters or atoms LAMMPS cannot represent.
+        On impossible parameters or a cell not in shearjam's convention.
     """
     for name, value in (("dt", dt), ("k", k), ("eta", eta), ("alpha", alpha)):
         if not (np.isfinite(value) and value > 0):
@@ -425,7 +433,7 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
     strain0 = get_shear_strain(atoms)
     data_text = format_lammps_data(atoms, image=image)
     input_text = format_lammps_input(
-        type_radii, rate=float(rate), dt=float(dt), k=float(k), eta=float(eta),
+        type_radii, max_radius=float(get_radii(atoms).max()), rate=float(rate), dt=float(dt), k=float(k), eta=float(eta),
         alpha=float(alpha), steps=steps, dump_every=dump_every, thermo_every=thermo_every,
         relax_steps=relax_steps, strain0=strain0, dump_name=dump_name)
     from .._version import __version__
@@ -435,7 +443,9 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         "eta": float(eta), "alpha": float(alpha), "steps": steps, "relax_steps": relax_steps,
         "dump_every": dump_every, "thermo_every": thermo_every,
         "initial_strain": strain0, "initial_box": [lx, ly, xy],
-        "type_radii": {str(t + 1): float(r) for t, r in enumerate(type_radii)},
+        "type_radii": (None if type_radii is None else
+                       {str(t + 1): float(r) for t, r in enumerate(type_radii)}),
+        "per_atom_radii": type_radii is None,
         "first_step_without_affine_part": True,
     }
     _write_atomic(out / DATA_NAME, data_text)
