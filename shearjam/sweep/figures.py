@@ -187,33 +187,43 @@ def snapshots_figure(sweep_dir, table, phis=(0.80, 0.84, 0.85, 0.90)):
         phi = _nearest(at_rate.phi, target)
         if phi not in chosen:
             chosen.append(phi)
-    fig, axes = plt.subplots(1, len(chosen), figsize=(3.2 * len(chosen), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(chosen), figsize=(3.2 * len(chosen), 3.8), squeeze=False)
     for ax, phi, label in zip(axes[0], chosen, "abcdefgh"):
         row = at_rate[at_rate.phi == phi].iloc[0]
         snap = _read_series(sweep_dir, row, "snapshot.npz")
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
-        ax.set_title(f"({label}) phi = {phi:.3f}", fontsize=9)
+        ax.set_title(f"({label}) phi = {phi:.3f}", fontsize=9, pad=14)
         if snap is None:
             ax.text(0.5, 0.5, "no snapshot\n(observable 'mobile' off)", ha="center", va="center",
                     transform=ax.transAxes)
             continue
         pos, radii, mobile = snap["positions"], snap["radii"], snap["mobile"].astype(bool)
         lx, ly, xy = snap["box"]
-        # draw in the sheared cell's fractional-x frame so the box is a square
-        frac_x = (pos[:, 0] - xy * pos[:, 1] / ly) % lx
-        filled = [Circle((x, y), r) for x, y, r, m in zip(frac_x, pos[:, 1], radii, mobile) if m]
-        empty = [Circle((x, y), r) for x, y, r, m in zip(frac_x, pos[:, 1], radii, mobile) if not m]
-        ax.add_collection(PatchCollection(empty, facecolor="none", edgecolor="0.4", linewidth=0.4))
-        ax.add_collection(PatchCollection(filled, facecolor="tab:red", edgecolor="k", linewidth=0.3))
+        # The square [0, Lx) x [0, Ly) is also a unit cell of the sheared lattice
+        # a = (Lx, 0), b = (xy, Ly): map every disk into it, then draw the
+        # lattice images that overlap its edges, so contacts stay contacts.
+        shift = np.floor(pos[:, 1] / ly)
+        x = np.mod(pos[:, 0] - shift * xy, lx)
+        y = pos[:, 1] - shift * ly
+        filled, empty = [], []
+        for i in range(-1, 2):
+            for j in range(-1, 2):
+                xi, yi = x + i * lx + j * xy, y + j * ly
+                near = ((xi + radii > 0) & (xi - radii < lx) & (yi + radii > 0) & (yi - radii < ly))
+                for cx, cy, r, m in zip(xi[near], yi[near], radii[near], mobile[near]):
+                    (filled if m else empty).append(Circle((cx, cy), r))
+        ax.add_collection(PatchCollection(empty, facecolor="none", edgecolor="0.35", linewidth=0.4))
+        ax.add_collection(PatchCollection(filled, facecolor="0.15", edgecolor="k", linewidth=0.3))
         ax.set_xlim(0, lx)
         ax.set_ylim(0, ly)
-        if label == "a":
-            for y0, sign in ((ly * 1.04, 1), (-ly * 0.04, -1)):
-                ax.annotate("", xy=(lx * (0.5 + 0.25 * sign), y0), xytext=(lx * (0.5 - 0.25 * sign), y0),
-                            arrowprops=dict(arrowstyle="->", lw=1.2), annotation_clip=False)
-        ax.set_xlabel(f"mobile fraction {mobile.mean():.2f}", fontsize=8)
+        if label == "a":  # the shear: top layer to the right, bottom to the left
+            for yfrac, sign in ((1.035, 1), (-0.035, -1)):
+                ax.annotate("", xy=(0.5 + 0.3 * sign, yfrac), xytext=(0.5 - 0.3 * sign, yfrac),
+                            xycoords="axes fraction", arrowprops=dict(arrowstyle="->", lw=1.2),
+                            annotation_clip=False)
+        ax.set_xlabel(f"mobile fraction {mobile.mean():.3f}", fontsize=8, labelpad=12)
     fig.suptitle(f"mobile particles: |v - u| > 10 d0 rate, rate = {rate:g}", fontsize=9)
     fig.tight_layout()
     return fig
