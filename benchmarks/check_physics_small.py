@@ -19,8 +19,6 @@ import argparse
 import json
 import time
 
-import numpy as np
-
 from shearjam.analysis import TransverseMSD, VelocityCorrelation
 from shearjam.simulate import OverdampedShear, random_packing
 

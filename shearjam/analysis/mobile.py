@@ -73,7 +73,8 @@ class MobileClusters:
         if not steady:
             return
         if frame.velocities is None:
-            raise InputError("MobileClusters needs frame velocities (a LAMMPS dump needs vx vy columns)")
+            raise InputError("MobileClusters needs frame velocities "
+                             "(a LAMMPS dump needs vx vy columns)")
         n = frame.n_particles
         mask = mobile_mask(frame.velocities, self.rate, self.threshold)
         contacts = frame.contacts

@@ -9,8 +9,6 @@ method (:func:`~shearjam.analysis.blocks.blocking_error`), which accounts for
 the time correlation of the series.  Units: k (2D: force per length).
 """
 
-import numpy as np
-
 from ..errors import InputError
 from ._steady import StrainAxis
 from .blocks import blocking_error
