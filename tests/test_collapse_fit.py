@@ -281,3 +281,17 @@ def test_generic_two_branch_form_equals_named_form():
     assert generic.values["b"] == pytest.approx(named.values["lambda"], abs=0.05 * named.stderr["lambda"])
     assert generic.stderr["b"] == pytest.approx(named.stderr["lambda"], rel=0.02)
     assert generic.derived["a/b"][0] == pytest.approx(-named.derived["nu/lambda"][0], rel=1e-3)
+
+
+def test_correction_to_scaling_removes_the_bias_it_causes():
+    """y (1 + 2|dphi|): without a correction kappa is many errors off; with omega = 1 it is not."""
+    df = synthetic_table("pressure", n_points=400, noise=0.03, seed=11, noise_seed=1000,
+                         correction=(2.0, 1.0))
+    plain = fit_collapse(df, "pressure", error_col="value_err", seed=0)
+    assert abs(plain.values["kappa"] - 1.1) > 5 * plain.stderr["kappa"]
+    fixed = fit_collapse(df, "pressure", error_col="value_err", seed=0, correction=0,
+                         fix={"omega": 1.0})
+    assert max(_within(fixed, df.attrs["truth"]).values()) < 2.0
+    assert fixed.stderr["kappa"] > plain.stderr["kappa"]  # the correction costs precision
+    c = fixed.collapsed
+    assert not np.allclose(c.Y, c.Y_scaling) and (plain.collapsed.Y == plain.collapsed.Y_scaling).all()

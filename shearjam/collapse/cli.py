@@ -51,6 +51,9 @@ def add_arguments(parser):
     parser.add_argument("--dphi-max", type=float, default=None, help="drop points with |phi - phi_J| above this")
     parser.add_argument("--degree", default="auto", help="master-polynomial degree per branch (default auto)")
     parser.add_argument("--meet", action="store_true", help="demand that the branches meet at large X")
+    parser.add_argument("--correction", type=int, default=None, metavar="K",
+                        help="add a correction to scaling |dphi|^omega Q(ln X), Q of degree K per branch "
+                             "(new parameter omega; e.g. --fix omega=1)")
     parser.add_argument("--bootstrap", type=int, default=0, metavar="N", help="parametric-bootstrap refits")
     parser.add_argument("--seed", type=int, default=None, help="seed of the global search and bootstrap")
     parser.add_argument("--plot", metavar="OUT.png", default=None, help="write the collapse figure")
@@ -126,7 +129,8 @@ def run(args):
                               value_col=value_col, error_col=error_col, fix=_parse_fix(args.fix),
                               rate_min=args.rate_min, rate_max=args.rate_max,
                               dphi_window=dphi_window, form=args.form, degree=degree,
-                              meet=args.meet, bootstrap=args.bootstrap, seed=args.seed)
+                              meet=args.meet, correction=args.correction,
+                              bootstrap=args.bootstrap, seed=args.seed)
         if args.plot:
             _save_plot(result, args.plot)
     except (CollapseInputError, ValueError, OSError) as exc:

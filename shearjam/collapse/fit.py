@@ -25,6 +25,7 @@ every trial of the scaling parameters).
    noise with the (scaled) errors, refitted from the optimum.
 """
 
+import dataclasses
 import itertools
 import math
 import re
@@ -38,11 +39,14 @@ from scipy.stats import qmc
 
 from .data import prepare_data
 from .errors import CollapseInputError
-from .forms import TwoBranchForm, get_form, internal_name, public_name
+from .forms import BranchFreeForm, TwoBranchForm, get_form, internal_name, public_name
 from .quality import fit_master, houdayer_hartmann
 
 #: the |dphi| below which two-branch points are dropped by default (singular there)
 DEFAULT_DPHI_MIN = 1e-3
+#: correction-to-scaling exponent omega: (initial, lower, upper); small omega mimics an
+#: exponent change (|dphi|^omega ~ 1 + omega ln|dphi|), hence the lower bound
+OMEGA_DEFAULT = (1.0, 0.3, 3.0)
 #: degree='auto': global search at SEARCH_DEGREE, then the BIC picks a degree <= MAX_DEGREE
 SEARCH_DEGREE = 8
 MAX_DEGREE = 10
@@ -63,9 +67,20 @@ class _Component:
     dphi_max: float
     min_curves: int = 2
     auto_degree: bool = False
+    correction: int = None  # degree of the correction polynomial Q, None: no correction
 
     def local(self, values):
         return {name: values[g] for name, g in self.pmap.items()}
+
+    def master(self, values, u, v, sigma, branch, inc, degree=None):
+        """The linear inner solve on the included points (with the correction term if any)."""
+        corr = None
+        if self.correction is not None:
+            p = self.local(values)
+            corr = np.abs(self.data.phi[inc] - p[self.form.center]) ** p["omega"]
+        return fit_master(u[inc], v[inc], sigma[inc], branch[inc],
+                          self.degree if degree is None else degree, self.meet,
+                          corr=corr, corr_degree=self.correction or 0)
 
     def select(self, values):
         """Dynamic selection: (u, v, sigma, branch, included) at these parameter values."""
@@ -98,8 +113,7 @@ class _Component:
         if frozen is not None:
             branch, inc = frozen
             inc = inc & np.isfinite(u) & np.isfinite(v)
-        fit = fit_master(u[inc], v[inc], sigma[inc], branch[inc], self.degree, self.meet)
-        return fit, branch, inc
+        return self.master(values, u, v, sigma, branch, inc), branch, inc
 
 
 class _Problem:
@@ -130,7 +144,7 @@ class _Problem:
             u, v, sigma, branch, inc = comp.select(values)
             if comp.problem_with(branch, inc):
                 return _PENALTY
-            fit = fit_master(u[inc], v[inc], sigma[inc], branch[inc], comp.degree, comp.meet)
+            fit = comp.master(values, u, v, sigma, branch, inc)
             chi2 += fit.chi2
             n += int(inc.sum())
             n_coef += fit.n_coef
@@ -184,7 +198,7 @@ def _build_params(components, params, fix, share):
             iname = internal_name(gname)
             if iname in out:
                 continue
-            init, lo, hi = comp.form.defaults[name]
+            init, lo, hi = comp.form.defaults.get(name, OMEGA_DEFAULT if name == "omega" else None)
             if name == comp.form.center:
                 c_init, c_lo, c_hi = _default_center(all_phis)
                 init = c_init if init is None else init
@@ -231,8 +245,15 @@ def _build_params(components, params, fix, share):
 
 def _make_component(key, table, observable, *, form="two-branch", phi_col="phi", rate_col="rate",
                     value_col="value", error_col=None, rate_min=None, rate_max=None,
-                    dphi_window="auto", degree="auto", meet=False, error_floor=0.05, share=None):
+                    dphi_window="auto", degree="auto", meet=False, error_floor=0.05, share=None,
+                    correction=None):
     sform = get_form(observable, form)
+    if correction is not None:
+        if not isinstance(sform, (TwoBranchForm, BranchFreeForm)):
+            raise CollapseInputError("correction needs a two-branch or branch-free rheology form")
+        if int(correction) < 0:
+            raise CollapseInputError(f"correction must be a degree >= 0, got {correction!r}")
+        correction = int(correction)
     data = prepare_data(table, sform, phi_col=phi_col, rate_col=rate_col, value_col=value_col,
                         error_col=error_col, rate_min=rate_min, rate_max=rate_max,
                         error_floor=error_floor)
@@ -250,10 +271,10 @@ def _make_component(key, table, observable, *, form="two-branch", phi_col="phi",
         raise CollapseInputError(f"degree must be 'auto' or >= 1, got {degree!r}")
     if meet and sform.n_branches != 2:
         raise CollapseInputError("meet=True needs a two-branch form")
-    pmap = {name: (name if share is None or name in share else f"{name}_{key}")
-            for name in sform.param_names}
+    names = sform.param_names + (("omega",) if correction is not None else ())
+    pmap = {name: (name if share is None or name in share else f"{name}_{key}") for name in names}
     return _Component(key, sform, data, pmap, int(degree), bool(meet), dmin, dmax,
-                      auto_degree=auto_degree)
+                      auto_degree=auto_degree, correction=correction)
 
 
 def _largest_degree(comp, values):
@@ -314,7 +335,7 @@ def _choose_degree(comp, values, max_degree=MAX_DEGREE):
     top = min(max_degree, min(counts) - 3)
     best, best_bic = 1, np.inf
     for degree in range(1, top + 1):
-        fit = fit_master(u[inc], v[inc], sigma[inc], branch[inc], degree, comp.meet)
+        fit = comp.master(values, u, v, sigma, branch, inc, degree=degree)
         bic = fit.chi2 + fit.n_coef * np.log(inc.sum())
         if bic < best_bic:
             best, best_bic = degree, bic
@@ -384,7 +405,7 @@ def _bootstrap(problem, fit, n, rng):
     for comp, frozen in zip(problem.components, fit.frozen):
         mfit, branch, inc = comp.solve(fit.values, frozen)
         u, v, sigma, _, _ = comp.select(fit.values)
-        v_model = v.copy()
+        v_model = v.copy()  # outside the selection the data stand in for the model
         v_model[inc] = v[inc] - mfit.residuals * sigma[inc]
         models.append((v_model, sigma, inc))
     rows = []
@@ -395,9 +416,7 @@ def _bootstrap(problem, fit, n, rng):
             v_new = v_model + noise * sigma * rng.standard_normal(len(v_model))
             obs = comp.data.obs.copy()
             obs[inc] = comp.form.observed(comp.local(fit.values), comp.data, v_new)[inc]
-            comps.append(_Component(comp.key, comp.form, comp.data.with_obs(obs), comp.pmap,
-                                    comp.degree, comp.meet, comp.dphi_min, comp.dphi_max,
-                                    comp.min_curves))  # degree as chosen for the data
+            comps.append(dataclasses.replace(comp, data=comp.data.with_obs(obs), auto_degree=False))
         sub = _Problem(comps, start.copy())
         try:
             out, _ = sub.refine(sub.params)
@@ -422,8 +441,8 @@ def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, m
 def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col="value",
                  error_col=None, params=None, fix=None, rate_max=None, rate_min=None,
                  dphi_window="auto", form="two-branch", degree="auto", meet=False,
-                 search="de", bootstrap=0, seed=None, error_floor=0.05, n_starts=20,
-                 maxiter=200):
+                 correction=None, search="de", bootstrap=0, seed=None, error_floor=0.05,
+                 n_starts=20, maxiter=200):
     """Fit a scaling collapse to a table and return phi_J and the exponents with errors.
 
     Parameters
@@ -465,6 +484,10 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
     meet : bool
         Demand that the two master curves meet at the large-X end of their
         common range (plastic flow).
+    correction : int, optional
+        Add a correction to scaling, ln Y = ln F_pm(X) + |dphi|^omega Q_pm(ln X),
+        with Q a polynomial of this degree per branch (0: a constant per
+        branch) and a new parameter ``omega`` (default 1 in [0.3, 3]).
     search : {'de', 'multistart', 'local'}
         Global stage: differential evolution, multi-start Nelder-Mead, or
         none (refine from the initial values only).
@@ -499,10 +522,11 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
                            observable, form=form, phi_col=phi_col, rate_col=rate_col,
                            value_col=value_col, error_col=error_col, rate_min=rate_min,
                            rate_max=rate_max, dphi_window=dphi_window, degree=degree, meet=meet,
-                           error_floor=error_floor)
+                           error_floor=error_floor, correction=correction)
     settings = {"rate_min": rate_min, "rate_max": rate_max,
                 "dphi_window": [comp.dphi_min, comp.dphi_max], "form": form, "degree": degree,
-                "meet": meet, "search": search, "seed": seed, "bootstrap": bootstrap,
+                "meet": meet, "correction": correction, "search": search, "seed": seed,
+                "bootstrap": bootstrap,
                 "columns": {"phi": phi_col, "rate": rate_col, "value": value_col, "error": error_col}}
     return _run([comp], params=params, fix=fix, share=None, search=search, seed=seed,
                 bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
@@ -538,7 +562,7 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         raise CollapseInputError("fit_joint_collapse needs at least one observable")
     components, settings = [], {"share": list(share), "observables": {}}
     allowed = {"table", "observable", "form", "phi_col", "rate_col", "value_col", "error_col",
-               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor"}
+               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor", "correction"}
     for key, spec in observables.items():
         spec = {**common, **spec}
         unknown = set(spec) - allowed

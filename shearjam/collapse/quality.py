@@ -37,6 +37,10 @@ class BranchCurve:
     def __call__(self, u):
         return legendre.legval(self._t(u), self.coef)
 
+    def basis(self, u, degree):
+        """Legendre basis values P_0..P_degree at u (on this curve's range)."""
+        return legendre.legvander(np.atleast_1d(self._t(u)), degree)[0]
+
     def _t(self, u):
         span = self.hi - self.lo if self.hi > self.lo else 1.0
         return 2.0 * (np.asarray(u, float) - self.lo) / span - 1.0
@@ -46,9 +50,10 @@ class BranchCurve:
 class MasterFit:
     """Result of the linear inner solve for fixed scaling parameters."""
 
-    residuals: np.ndarray  # (v - P(u)) / sigma, in the input order
+    residuals: np.ndarray  # (v - P(u) - c Q(u)) / sigma, in the input order
     n_coef: int            # number of free linear coefficients
-    curves: dict           # branch label -> BranchCurve
+    curves: dict           # branch label -> BranchCurve of the scaling function P
+    corrections: dict = None  # branch label -> BranchCurve of the correction Q (or None)
 
     @property
     def chi2(self):
@@ -61,7 +66,7 @@ def _design(u, degree):
     return legendre.legvander(2.0 * (u - lo) / span - 1.0, degree), lo, hi
 
 
-def fit_master(u, v, sigma, branch, degree=4, meet=False):
+def fit_master(u, v, sigma, branch, degree=4, meet=False, corr=None, corr_degree=0):
     """Weighted least-squares master curves, one per branch.
 
     Parameters
@@ -73,50 +78,68 @@ def fit_master(u, v, sigma, branch, degree=4, meet=False):
     degree : int
         Polynomial degree per branch.
     meet : bool
-        Demand that the two branches take the same value at the upper end of
-        their common u range (plastic flow: both branches meet at large X).
+        Demand that the two master curves take the same value at the upper
+        end of their common u range (plastic flow: both branches meet at
+        large X).  The correction terms are not constrained.
+    corr : ndarray, optional
+        Correction-to-scaling variable c_i (e.g. |dphi_i|^omega): the model
+        becomes v = P_branch(u) + c Q_branch(u), with Q a polynomial of
+        degree ``corr_degree`` per branch, solved linearly like P.
+    corr_degree : int
+        Degree of Q.
 
     Returns
     -------
     MasterFit
     """
     w = 1.0 / sigma
-    labels = np.unique(branch)
-    designs = {}
+    labels = list(np.unique(branch))
+    blocks, columns, layout = [], 0, {}
     for b in labels:
         idx = np.flatnonzero(branch == b)
         V, lo, hi = _design(u[idx], degree)
-        designs[b] = (idx, V, lo, hi)
-    residuals = np.empty(len(u))
-    curves = {}
+        parts = [V]
+        if corr is not None:
+            Vc = legendre.legvander(2.0 * (u[idx] - lo) / (hi - lo if hi > lo else 1.0) - 1.0,
+                                    corr_degree)
+            parts.append(Vc * corr[idx, None])
+        block = np.hstack(parts)
+        layout[b] = (idx, lo, hi, columns, block.shape[1])
+        blocks.append(block)
+        columns += block.shape[1]
+    A = np.zeros((len(u), columns))
+    for b, block in zip(labels, blocks):
+        idx, _, _, c0, nc = layout[b]
+        A[idx, c0:c0 + nc] = block
+    Aw, rhs = A * w[:, None], v * w
+    constraint = None
     if meet and len(labels) == 2:
-        (i0, V0, lo0, hi0), (i1, V1, lo1, hi1) = designs[labels[0]], designs[labels[1]]
+        (_, lo0, hi0, c0, _), (_, lo1, hi1, c1, _) = layout[labels[0]], layout[labels[1]]
         u_meet = min(hi0, hi1)
-        p0 = BranchCurve(lo0, hi0, np.zeros(degree + 1))
-        p1 = BranchCurve(lo1, hi1, np.zeros(degree + 1))
-        e0 = legendre.legvander(np.atleast_1d(p0._t(u_meet)), degree)[0]
-        e1 = legendre.legvander(np.atleast_1d(p1._t(u_meet)), degree)[0]
-        # eliminate c1[0] (P_0 = 1): c1[0] = e0 . c0 - e1[1:] . c1[1:]
-        n0, n1 = len(i0), len(i1)
-        A = np.zeros((n0 + n1, 2 * degree + 1))
-        A[:n0, : degree + 1] = V0 * w[i0, None]
-        A[n0:, : degree + 1] = np.outer(w[i1], e0)
-        A[n0:, degree + 1:] = (V1[:, 1:] - e1[None, 1:]) * w[i1, None]
-        rhs = np.concatenate([v[i0] * w[i0], v[i1] * w[i1]])
-        sol = np.linalg.lstsq(A, rhs, rcond=None)[0]
-        c0, c1r = sol[: degree + 1], sol[degree + 1:]
-        c1 = np.concatenate([[e0 @ c0 - e1[1:] @ c1r], c1r])
-        res = rhs - A @ sol
-        residuals[i0], residuals[i1] = res[:n0], res[n0:]
-        p0.coef, p1.coef = c0, c1
-        curves = {labels[0]: p0, labels[1]: p1}
-        return MasterFit(residuals, 2 * degree + 1, curves)
-    for b, (idx, V, lo, hi) in designs.items():
-        Vw = V * w[idx, None]
-        coef = np.linalg.lstsq(Vw, v[idx] * w[idx], rcond=None)[0]
-        residuals[idx] = (v[idx] - V @ coef) * w[idx]
-        curves[b] = BranchCurve(lo, hi, coef)
-    return MasterFit(residuals, len(labels) * (degree + 1), curves)
+        constraint = np.zeros(columns)
+        constraint[c0:c0 + degree + 1] = BranchCurve(lo0, hi0, None).basis(u_meet, degree)
+        constraint[c1:c1 + degree + 1] -= BranchCurve(lo1, hi1, None).basis(u_meet, degree)
+    if constraint is None:
+        coef = np.linalg.lstsq(Aw, rhs, rcond=None)[0]
+        n_coef = columns
+    else:
+        # eliminate the constant term of the second branch (its basis value is -1 in the constraint)
+        j = layout[labels[1]][3]
+        keep = np.arange(columns) != j
+        reduced = Aw[:, keep] + np.outer(Aw[:, j], constraint[keep])
+        sub = np.linalg.lstsq(reduced, rhs, rcond=None)[0]
+        coef = np.empty(columns)
+        coef[keep] = sub
+        coef[j] = constraint[keep] @ sub
+        n_coef = columns - 1
+    residuals = rhs - Aw @ coef
+    curves, corrections = {}, ({} if corr is not None else None)
+    for b in labels:
+        _, lo, hi, c0, _ = layout[b]
+        curves[b] = BranchCurve(lo, hi, coef[c0:c0 + degree + 1])
+        if corr is not None:
+            corrections[b] = BranchCurve(lo, hi, coef[c0 + degree + 1:c0 + degree + 2 + corr_degree])
+    return MasterFit(residuals, n_coef, curves, corrections)
 
 
 def houdayer_hartmann(u, v, sigma, branch, curve):

@@ -50,7 +50,9 @@ class CollapseResult:
         on a grid over each branch's range.
     collapsed : pandas.DataFrame
         Every input row in collapse coordinates: observable, row, phi, rate,
-        value, X, Y, Y_err (one-sigma, relative on log scales), branch, included.
+        value, X, Y, Y_scaling (= Y with a fitted correction to scaling taken
+        out; = Y without correction), Y_err (one-sigma, relative on log
+        scales), branch, included.
     bootstrap : pandas.DataFrame or None
         One row per bootstrap refit.
     settings : dict
@@ -59,6 +61,12 @@ class CollapseResult:
 
     def __init__(self, **kw):
         self.__dict__.update(kw)
+
+    def __getstate__(self):
+        return dict(self.__dict__)
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
 
     # -- construction -------------------------------------------------------
     @classmethod
@@ -106,12 +114,19 @@ class CollapseResult:
                     "observable": comp.key, "branch": names[b], "u": grid, "v": vv,
                     "X": comp.form.plot_x(p, comp.data, grid),
                     "Y": np.exp(vv) if comp.form.log_y else vv}))
+            v_scaling = v.copy()
+            if mfit.corrections is not None:  # take the fitted correction out of the data
+                corr = np.abs(comp.data.phi - p[comp.form.center]) ** p["omega"]
+                for b, q in mfit.corrections.items():
+                    sel = branch == b
+                    v_scaling[sel] = v[sel] - corr[sel] * q(u[sel])
+            to_y = np.exp if comp.form.log_y else (lambda a: a)
             collapsed.append(pd.DataFrame({
                 "observable": comp.key, "row": comp.data.rows, "phi": comp.data.phi,
                 "rate": np.exp(comp.data.log_x),
-                "value": np.exp(comp.data.obs) if comp.form.log_y else comp.data.obs,
+                "value": to_y(comp.data.obs),
                 "X": comp.form.plot_x(p, comp.data, u),
-                "Y": np.exp(v) if comp.form.log_y else v,
+                "Y": to_y(v), "Y_scaling": to_y(v_scaling),
                 "Y_err": sigma, "branch": [names[b] for b in branch], "included": inc}))
         settings = {**settings, "degrees": {c.key: c.degree for c in problem.components}}
         quality = {"chi2": fit.chi2, "dof": fit.dof,
@@ -265,7 +280,7 @@ class CollapseResult:
             for phi in phis:
                 c = d[d.phi == phi].sort_values("X")
                 above = c.branch.iloc[0] == "above"
-                axis.plot(c.X, c.Y, "o-" if above else "s-", ms=4, lw=0.8,
+                axis.plot(c.X, c.Y_scaling, "o-" if above else "s-", ms=4, lw=0.8,
                           color=colormap(norm(phi)), mfc=colormap(norm(phi)) if above else "none",
                           label=f"{phi:g}")
             if show_master:
@@ -278,7 +293,7 @@ class CollapseResult:
                 xlabel, ylabel = form.x_label, form.y_label
             except ValueError:
                 xlabel, ylabel = "X", "Y"
-            if (d.Y > 0).all() and "finite" not in self.forms[key]:
+            if (d.Y_scaling > 0).all() and "finite" not in self.forms[key]:
                 axis.set_yscale("log")
                 if (d.X > 0).all():
                     axis.set_xscale("log")
