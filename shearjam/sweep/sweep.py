@@ -311,7 +311,9 @@ def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, done, fail
     own_client = False
     if isinstance(scheduler, str):
         if scheduler == "local":
-            kwargs = {"n_workers": workers, "threads_per_worker": 1, "dashboard_address": None}
+            import logging
+            kwargs = {"n_workers": workers, "threads_per_worker": 1, "dashboard_address": None,
+                      "silence_logs": logging.ERROR}
             kwargs.update(dask_kwargs)
             cluster = LocalCluster(**kwargs)
             client = Client(cluster)
