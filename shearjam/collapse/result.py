@@ -146,6 +146,7 @@ class CollapseResult:
         return cls(
             observables=[c.key for c in problem.components],
             forms={c.key: c.form.name for c in problem.components},
+            labels={c.key: (c.form.x_label, c.form.y_label) for c in problem.components},
             values=values, stderr={k: float(v) for k, v in stderr.items()},
             stderr_bootstrap=boot_err, vary={public_name(n): bool(p.vary and not p.expr)
                                               for n, p in params.items()},
@@ -272,14 +273,14 @@ class CollapseResult:
         if len(axes) != len(self.observables):
             raise ValueError(f"need {len(self.observables)} axes, got {len(axes)}")
         colormap = matplotlib.colormaps[cmap]
-        from .forms import get_form
         for axis, key in zip(axes, self.observables):
             d = self.collapsed[(self.collapsed.observable == key) & self.collapsed.included]
             phis = np.unique(d.phi)
             norm = matplotlib.colors.Normalize(phis.min(), phis.max())
+            center = self.values.get("phi_J", self.values.get("rho_c"))
             for phi in phis:
                 c = d[d.phi == phi].sort_values("X")
-                above = c.branch.iloc[0] == "above"
+                above = phi > center if center is not None else True
                 axis.plot(c.X, c.Y_scaling, "o-" if above else "s-", ms=4, lw=0.8,
                           color=colormap(norm(phi)), mfc=colormap(norm(phi)) if above else "none",
                           label=f"{phi:g}")
@@ -287,18 +288,14 @@ class CollapseResult:
                 m = self.master_curves[self.master_curves.observable == key]
                 for branch, g in m.groupby("branch"):
                     axis.plot(g.X, g.Y, "--", color="k", lw=1.2)
-            try:
-                form = get_form(self.settings.get("observables", {}).get(key, {}).get("observable", key)
-                                if len(self.observables) > 1 else key)
-                xlabel, ylabel = form.x_label, form.y_label
-            except ValueError:
-                xlabel, ylabel = "X", "Y"
+            xlabel, ylabel = self.labels.get(key, ("X", "Y"))
             if (d.Y_scaling > 0).all() and "finite" not in self.forms[key]:
                 axis.set_yscale("log")
                 if (d.X > 0).all():
                     axis.set_xscale("log")
                 else:  # branch-free: the signed variable z
-                    axis.set_xscale("symlog", linthresh=float(np.percentile(np.abs(d.X), 10)))
+                    axis.set_xscale("symlog", linthresh=float(np.percentile(np.abs(d.X), 10)),
+                                    linscale=0.3)
             axis.set_xlabel(xlabel)
             axis.set_ylabel(ylabel)
             cen = "phi_J" if "phi_J" in self.values else next(iter(self.values))
