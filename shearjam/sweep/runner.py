@@ -106,7 +106,9 @@ def run_scene(scene, out_dir, progress=True):
                 bar.update(block)
                 bar.set_postfix_str(f"strain {driver.strain:.3g}/{scene.warmup_strain + scene.production_strain:.3g}",
                                     refresh=False)
-                if state["phase_steps_done"] % scene.checkpoint_steps == 0 or state["phase_steps_done"] == phase_steps:
+                done = state["phase_steps_done"]
+                crossed = done // scene.checkpoint_steps != (done - block) // scene.checkpoint_steps
+                if crossed or done == phase_steps:
                     state.update(driver=driver.state_dict(), accumulators=accumulators,
                                  wall_s=wall_before + time.perf_counter() - t_start)
                     save_checkpoint(ckpt_path, state)
@@ -207,20 +209,13 @@ def _initial_state(scene):
 
 
 def _block_steps(scene):
-    """Steps per driver call: about half a second of work, a divisor of the checkpoint interval.
+    """Steps per driver call: about half a second of work, at most one checkpoint interval.
 
     Depends only on the scene, never on wall time, so resumed and uninterrupted
-    runs make the same sequence of calls.
+    runs make the same sequence of calls; a checkpoint is written at the end
+    of the first block that crosses each multiple of the checkpoint interval.
     """
-    target = max(1, int(2.5e7 / scene.n))
-    ck = scene.checkpoint_steps
-    if target >= ck:
-        return ck
-    # the largest divisor of ck not above target keeps checkpoints on block edges
-    for b in range(target, 0, -1):
-        if ck % b == 0:
-            return b
-    return 1
+    return max(1, min(int(2.5e7 / scene.n), scene.checkpoint_steps))
 
 
 def make_accumulators(scene):
