@@ -77,12 +77,44 @@ def run_config(name, draws, bootstrap, grid_seed=11):
             "seconds": seconds, "params": rows}
 
 
+def smin_plus_one_check(seed=1):
+    """Width of the literature's "S_min + 1" interval for phi_J against the curvature error.
+
+    S (Houdayer-Hartmann) is profiled over phi_J with the exponents held at
+    the optimum, so it is compared with the conditional curvature error (the
+    fit with the exponents fixed there).
+    """
+    from shearjam.collapse import get_form, houdayer_hartmann
+    from shearjam.collapse.data import prepare_data
+    df = synthetic_table("diffusion", n_points=130, noise=0.03, seed=seed)
+    res = fit_collapse(df, "diffusion", error_col="value_err", seed=0)
+    best = dict(res.values)
+    cond = fit_collapse(df, "diffusion", error_col="value_err", seed=0,
+                        fix={"nu": best["nu"], "lambda": best["lambda"]})
+    form = get_form("diffusion")
+    data = prepare_data(df, form, error_col="value_err")
+    grid = best["phi_J"] + np.linspace(-0.01, 0.01, 801)
+    S = []
+    for phi_J in grid:
+        u, v, s, b = form.coordinates(dict(best, phi_J=phi_J), data)
+        keep = np.abs(data.phi - phi_J) >= 1e-3
+        S.append(houdayer_hartmann(u[keep], v[keep], s[keep], b[keep], data.phi[keep])[0])
+    S = np.array(S)
+    inside = grid[S <= np.nanmin(S) + 1]
+    half_width = (inside.max() - inside.min()) / 2
+    return {"S_min": float(np.nanmin(S)), "smin_plus_one_half_width": float(half_width),
+            "conditional_curvature_stderr": cond.stderr["phi_J"],
+            "width_over_stderr": float(half_width / cond.stderr["phi_J"])}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=40, help="noise draws per configuration (>= 30 for the study)")
     ap.add_argument("--bootstrap", type=int, default=0, help="bootstrap refits per draw (0: curvature errors only)")
     ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--quick", action="store_true", help="5 draws of the first configuration (a smoke run)")
+    ap.add_argument("--smin1", action="store_true",
+                    help="also compare the 'S_min + 1' interval of phi_J with the curvature error")
     args = ap.parse_args(argv)
     if args.quick:
         args.draws, args.configs = 5, args.configs[:1]
@@ -105,7 +137,13 @@ def main(argv=None):
         print(f"<!-- {name}: {r['draws']} draws, mean reduced chi2 {r['mean_redchi']:.3f}, "
               f"{r['seconds']:.1f} s -->")
         sys.stdout.flush()
-    print(json.dumps({"calibration": out}))
+    summary = {"calibration": out}
+    if args.smin1:
+        summary["smin_plus_one"] = check = smin_plus_one_check()
+        print(f"S_min + 1 half-width of phi_J: {check['smin_plus_one_half_width']:.2g}; conditional "
+              f"curvature error {check['conditional_curvature_stderr']:.2g} "
+              f"(ratio {check['width_over_stderr']:.1f})")
+    print(json.dumps(summary))
 
 
 if __name__ == "__main__":
