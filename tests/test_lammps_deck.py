@@ -36,7 +36,8 @@ def _lmp_works():
 HAVE_LMP = _lmp_works()
 HAVE_MODULE = ld.lammps_module_works()
 HAVE_LAMMPS = HAVE_LMP or HAVE_MODULE
-needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS, reason="LAMMPS (lmp or Python module) missing or not starting")
+needs_lammps = pytest.mark.skipif(not HAVE_LAMMPS,
+                                  reason="LAMMPS (lmp or Python module) missing or not starting")
 
 
 def disks(positions, radii_by_species, numbers, box):
@@ -82,7 +83,9 @@ def reference_forces(x, radii, L, xy, k=1.0, alpha=2.0, Ly=None):
     overlap = radii[:, None] + radii[None, :] - r
     touching = overlap > 0
     # f_ij = k delta^(alpha-1) r_ij / |r_ij|
-    f_over_r = np.where(touching, k * np.where(touching, overlap, 0.0) ** (alpha - 1) / np.where(touching, r, 1.0), 0.0)
+    safe_overlap = np.where(touching, overlap, 0.0)
+    safe_r = np.where(touching, r, 1.0)
+    f_over_r = np.where(touching, k * safe_overlap ** (alpha - 1) / safe_r, 0.0)
     forces = (f_over_r[..., None] * r_vec).sum(axis=1)
     tau = 0.5 * np.einsum("ij,ija,ijb->ab", f_over_r, r_vec, r_vec) / (L * Ly)
     return forces, tau

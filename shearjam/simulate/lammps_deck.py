@@ -291,8 +291,8 @@ def _pair_lines(type_radii, k, alpha, max_radius):
     return lines
 
 
-def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha, steps, dump_every,
-                        thermo_every, relax_steps=0, strain0=0.0, dump_name="dump.lammpstrj",
+def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha, steps,
+                        dump_every, thermo_every, relax_steps=0, strain0=0.0, dump_name="dump.lammpstrj",
                         data_name=DATA_NAME, stress_name=STRESS_NAME, skin=0.3):
     """Text of the LAMMPS input script (see the module docstring for the mapping)."""
     L = []
@@ -390,8 +390,9 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         Dump interval in steps; None or 0 writes no dump.
     thermo_every : int, optional
         Interval of thermo output and of the stress time series
-        (``stress.dat``: step, strain, p, sigma, tau_xx, tau_yy, tau_xy);
-        defaults to ``dump_every`` or ``steps``.
+        (``stress.dat``: step, strain, p, sigma, tau_xx, tau_yy, tau_xy, at
+        the steps that are multiples of it, step 0 included); defaults to
+        ``dump_every`` or ``steps``.
     relax_steps : int
         Steps at rate 0 run before the sheared run (0: none); the step count
         is then reset, so the sheared run's output counts steps from 0.
@@ -416,7 +417,8 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
     if not np.isfinite(rate):
         raise InputError(f"rate must be finite, got {rate!r}")
     if alpha < 2.0:
-        raise InputError(f"alpha must be >= 2 (force ~ delta^(alpha-1) must vanish at contact), got {alpha!r}")
+        raise InputError(
+            f"alpha must be >= 2 (force ~ delta^(alpha-1) must vanish at contact), got {alpha!r}")
     steps = _count("steps", steps, minimum=0)
     relax_steps = _count("relax_steps", relax_steps, minimum=0)
     dump_every = _count("dump_every", dump_every or 0, minimum=0)
@@ -428,13 +430,14 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    types, type_radii = lammps_types(atoms)
+    _, type_radii = lammps_types(atoms)
     lx, ly, xy = get_box(atoms)
     strain0 = get_shear_strain(atoms)
     data_text = format_lammps_data(atoms, image=image)
     input_text = format_lammps_input(
-        type_radii, max_radius=float(get_radii(atoms).max()), rate=float(rate), dt=float(dt), k=float(k), eta=float(eta),
-        alpha=float(alpha), steps=steps, dump_every=dump_every, thermo_every=thermo_every,
+        type_radii, max_radius=float(get_radii(atoms).max()), rate=float(rate), dt=float(dt),
+        k=float(k), eta=float(eta), alpha=float(alpha), steps=steps, dump_every=dump_every,
+        thermo_every=thermo_every,
         relax_steps=relax_steps, strain0=strain0, dump_name=dump_name)
     from .._version import __version__
     meta = {
@@ -485,7 +488,8 @@ def _lammps_env():
     """Environment for LAMMPS: the venv's shared libraries, one OpenMP thread."""
     env = dict(os.environ)
     lib = os.path.join(sys.prefix, "lib")
-    env["LD_LIBRARY_PATH"] = lib + (os.pathsep + env["LD_LIBRARY_PATH"] if env.get("LD_LIBRARY_PATH") else "")
+    old = env.get("LD_LIBRARY_PATH")
+    env["LD_LIBRARY_PATH"] = lib + (os.pathsep + old if old else "")
     env.setdefault("OMP_NUM_THREADS", "1")
     return env
 
