@@ -175,3 +175,26 @@ def test_atomic_files_get_the_ordinary_mode(tmp_path):
     with open(tmp_path / "b.txt", "w") as fh:
         fh.write("x")
     assert (os.stat(tmp_path / "a.txt").st_mode & 0o777) == (os.stat(tmp_path / "b.txt").st_mode & 0o777)
+
+
+def failing_runner(scene, folder, progress=False):
+    """Stand-in that fails for phi = 0.86 and works otherwise."""
+    if scene.phi == 0.86:
+        raise RuntimeError("simulated instability")
+    return standin_runner(scene, folder, progress)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_failed_scene_does_not_stop_the_others(tmp_path, sweep_file, workers):
+    from shearjam.errors import ShearjamError
+    out = tmp_path / "out"
+    with pytest.raises(ShearjamError, match=r"4 of 8 scenes failed .* RuntimeError: simulated instability"):
+        run_sweep(sweep_file, out, workers=workers, progress=False, runner=failing_runner)
+    table = pd.read_csv(out / "results.csv")
+    assert sorted(table.phi.unique()) == [0.80] and len(table) == 4
+    # a rerun runs only the failed scenes
+    final = run_sweep(sweep_file, out, workers=1, progress=False, runner=standin_runner)
+    assert len(final) == 8
+    ran_twice = [d for d in os.listdir(out) if (out / d / "calls.log").exists()
+                 and (out / d / "calls.log").read_text().count("run") > 1]
+    assert ran_twice == []
