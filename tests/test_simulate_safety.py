@@ -124,3 +124,21 @@ def test_bad_calls_and_atoms():
         other = atoms.copy()
         other.calc = EMT()
         OverdampedShear(other, 0.1, fast=True)
+
+
+def test_contacts_formed_during_the_run_are_checked_at_list_builds():
+    # dilute and relaxed: no contacts, so the up-front check passes; shear
+    # then makes collisions, each with lambda = 2k = 60 > 2 eta / dt
+    atoms = random_packing(64, 0.5, seed=4)
+    atoms.calc = SoftDisks()
+    OverdampedShear(atoms, 0.0).run(300)
+    atoms.set_array("radius", 0.98 * get_radii(atoms))     # no overlap left
+    assert atoms.calc.get_contact_numbers(atoms).sum() == 0
+    atoms.calc = SoftDisks(k=30.0)
+    dyn = OverdampedShear(atoms, 0.5)
+    with pytest.raises(NumericalInstabilityError) as info:
+        dyn.run(2000)
+    err = info.value
+    assert err.step > 0 and "explicit-Euler limit" in err.cause
+    # a single contact already has lambda = 2k; more contacts only stiffen
+    assert 0 < err.stable_dt <= 1.6 / 60.0 * (1 + 1e-9)

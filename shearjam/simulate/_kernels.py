@@ -30,12 +30,13 @@ from numba import njit, prange
 STATUS_OK = 0
 STATUS_OVERFLOW = 1       # pair arrays too small: grow them and call again
 STATUS_NONFINITE = 2      # NaN or inf in forces/positions
-STATUS_RUNAWAY = 3        # a disk moved more than the smallest radius in one step
+STATUS_RUNAWAY = 3        # a disk jumped more than the largest diameter in one step
+STATUS_CHECK = 4          # Gershgorin bound says dt may be unstable: verify in Python
 
 # indices into the float and int state arrays of run_steps
 XY, STRAIN, STRAIN_REF = 0, 1, 2
-NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED = 0, 1, 2, 3
-ISTATE_SIZE = 4
+NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP = 0, 1, 2, 3, 4
+ISTATE_SIZE = 5
 
 
 @njit(cache=True, error_model="numpy")
@@ -425,6 +426,38 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
 
 
 @njit(cache=True, error_model="numpy")
+def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
+    """Upper bound of the largest Hessian eigenvalue (block Gershgorin), k / d0^2.
+
+    lambda_max <= max_i 2 sum_{contacts c of i} max(kn_c, |kt_c|), with
+    kn = (alpha-1) k delta^(alpha-2), kt = -k delta^(alpha-1) / r.
+    ``rowsum`` (N,) is scratch.  Coincident centres give inf.
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        rowsum[i] = 0.0
+    am1 = alpha - 1.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        if i == j:
+            continue
+        nb = pnb[p]
+        dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
+        dy = pos[i, 1] - pos[j, 1] + nb * Ly
+        r = math.sqrt(dx * dx + dy * dy)
+        d = psr[p] - r
+        if d > 0.0:
+            kc = max(am1 * k * d ** (alpha - 2.0), k * d ** am1 / r)
+            rowsum[i] += kc
+            rowsum[j] += kc
+    top = 0.0
+    for i in range(n):
+        top = max(top, rowsum[i])
+    return 2.0 * top
+
+
+@njit(cache=True, error_model="numpy")
 def _gather(a, order, scratch):
     n = order.shape[0]
     for col in range(a.shape[1]):
@@ -480,7 +513,7 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf, scratch,
               pi, pj, pox, pnb, psr, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads):
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads, check):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
 
     One step (forward Euler, forces at the start of the step):
@@ -493,9 +526,14 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     A pair out of the list was farther than R_i + R_j + skin at the build;
     its separation has since changed by at most that bound, so it cannot touch.
 
+    With ``check``, every list build also bounds the largest Hessian
+    eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
+    counter ``istate[CHECK_SKIP]`` is 0, the call returns STATUS_CHECK right
+    after the build, before the step, for the caller to verify.
+
     Returns (status, steps_done, worst_particle).  On STATUS_OVERFLOW no step
     was taken in the failing iteration and the call can simply be repeated
-    with larger pair arrays.
+    with larger pair arrays; after STATUS_CHECK it can simply be repeated.
     """
     n = pos.shape[0]
     xy = fstate[XY]
@@ -503,10 +541,7 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     dstrain = rate * dt
     dxy = rate * dt * Ly
     c = dt / eta
-    rmin = 1e300
-    for i in range(n):
-        rmin = min(rmin, radii[i])
-    lim2 = rmin * rmin
+    lim2 = srmax * srmax
     for step in range(nsteps):
         if istate[NEED_REBUILD] != 0:
             npairs, xy = rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf,
@@ -519,6 +554,12 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
             istate[NEED_REBUILD] = 0
             istate[NREBUILDS] += 1
             fstate[STRAIN_REF] = strain
+            if check:
+                if istate[CHECK_SKIP] > 0:
+                    istate[CHECK_SKIP] -= 1
+                elif dt * gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
+                                     fscr[:, 0]) >= 2.0 * eta:
+                    return STATUS_CHECK, step, -1
         npairs = istate[NPAIRS]
         if threads > 1:
             pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy,

@@ -12,7 +12,7 @@ from ..frame import OPTIONAL_FIELDS, Frame
 from ..system import RADIUS_ARRAY_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
 from . import _kernels as K
 from .calculator import SoftDisks
-from .pairs import coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
+from .pairs import PairList, coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
     largest_hessian_eigenvalue, pair_capacity, pair_list
 
 #: Frame fields this driver can fill.
@@ -23,6 +23,9 @@ FRAME_FIELDS = OPTIONAL_FIELDS - {"image"}
 _CHUNK_WORK = 20_000_000
 
 _STATE_VERSION = 1
+
+#: List builds between two verifications of a failed Gershgorin bound.
+_CHECK_SKIP = 20
 
 
 class _FastState:
@@ -128,7 +131,9 @@ class OverdampedShear(MolecularDynamics):
         Keep the tilt in [-Lx/2, Lx/2) (default).  False lets it grow (the
         physics is the same; meant for tests).
     check_stability : bool
-        Estimate lambda_max before the first step and refuse an unstable dt.
+        Estimate lambda_max before the first step (and, on the compiled path,
+        whenever a list build finds the cheap Gershgorin bound exceeded) and
+        refuse an unstable dt.
     fast : bool or None
         None: compiled path when the calculator is a SoftDisks; False: always
         the generic path.
@@ -136,8 +141,9 @@ class OverdampedShear(MolecularDynamics):
     Raises
     ------
     NumericalInstabilityError
-        When dt is unstable for the contacts, or a step produces NaN/inf or
-        moves a disk by more than the smallest radius (runaway overlaps).
+        When dt is unstable for the contacts (checked before the first step
+        and at list builds), or a step produces NaN/inf or moves a disk by
+        more than the largest diameter (runaway overlaps).
 
     Examples
     --------
@@ -313,9 +319,9 @@ class OverdampedShear(MolecularDynamics):
         atoms.positions = new
         atoms.info[STRAIN_KEY] = self._strain
         worst = int(np.argmax(s2))
-        if s2[worst] >= radii.min() ** 2:
-            self._raise(step, f"disk {worst} moved {math.sqrt(s2[worst]):.3g} d0 in one step "
-                        "(more than the smallest radius): runaway overlaps", worst)
+        if s2[worst] >= (2.0 * radii.max()) ** 2:
+            self._raise(step, f"disk {worst} jumped {math.sqrt(s2[worst]):.3g} d0 in one step "
+                        "(more than the largest disk diameter): runaway overlaps", worst)
 
     # ------------------------------------------------------------------ fast path
     def _atoms_changed(self):
@@ -353,13 +359,22 @@ class OverdampedShear(MolecularDynamics):
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
                     todo, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm, st.fscr, st.iscr,
-                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
-                    self.skin, 2.0 * rmax, self.threads)
+                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate, Lx, Ly, k, alpha,
+                    self.dt, self.eta, self.rate, self.skin, 2.0 * rmax, self.threads,
+                    self.check_stability)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
                 if status == K.STATUS_OVERFLOW:
                     st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
+                    continue
+                if status == K.STATUS_CHECK:
+                    m = int(st.istate[K.NPAIRS])
+                    plist = PairList(st.pos, st.perm, Lx, Ly, float(st.fstate[K.XY]),
+                                     *(a[:m] for a in st.pairs))
+                    self._verify_stability(plist, k, alpha)
+                    # stable after all: re-verify only every few builds (the bound is loose)
+                    st.istate[K.CHECK_SKIP] = _CHECK_SKIP
                     continue
                 if status != K.STATUS_OK:
                     self._sync_atoms()
@@ -367,9 +382,9 @@ class OverdampedShear(MolecularDynamics):
                     if status == K.STATUS_NONFINITE:
                         self._raise(self.nsteps, "non-finite forces or positions (NaN/inf)", wid)
                     u = st.nad[worst] - st.ref[worst]
-                    self._raise(self.nsteps, f"disk {wid} moved more than the smallest radius in one "
-                                f"step (runaway overlaps; displacement since last list build "
-                                f"{math.hypot(*u):.3g} d0)", wid)
+                    self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
+                                f"in one step (runaway overlaps; displacement since the last list "
+                                f"build {math.hypot(*u):.3g} d0)", wid)
         finally:
             if previous is not None:
                 K.set_threads(previous)
@@ -421,13 +436,17 @@ class OverdampedShear(MolecularDynamics):
         Lx, Ly, xy = get_box(atoms)
         k, alpha = self._contact_law()
         plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
-        bound = gershgorin_bound(plist, k, alpha)
         self._stability_checked = True
         same = coincident_pairs(plist)
         if len(same):
             i, j = same[0]
             self._raise(self.nsteps, f"disks {i} and {j} have coincident centres (the contact force "
                         "direction is undefined); displace one of them")
+        self._verify_stability(plist, k, alpha)
+
+    def _verify_stability(self, plist, k, alpha):
+        """Raise if dt lambda_max / eta >= 2 for the contacts of ``plist``."""
+        bound = gershgorin_bound(plist, k, alpha)
         if self.dt * bound / self.eta < 2.0:     # cheap sufficient condition
             self._lambda_max = bound
             return
@@ -435,7 +454,7 @@ class OverdampedShear(MolecularDynamics):
         self._lambda_max = lam
         if self.dt * lam / self.eta >= 2.0:
             res = evaluate_contacts(plist, k, alpha)
-            zmax = int(res["contact_numbers"].max()) if len(atoms) else 0
+            zmax = int(res["contact_numbers"].max()) if plist.pos.shape[0] else 0
             self._raise(self.nsteps, f"dt = {self.dt} exceeds the explicit-Euler limit 2 eta/lambda_max "
                         f"= {2 * self.eta / lam:.3g} (lambda_max = {lam:.3g} k/d0^2 with k = {k}, "
                         f"alpha = {alpha}, up to {zmax} contacts per disk)")

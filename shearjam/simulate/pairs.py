@@ -133,17 +133,26 @@ def evaluate_contacts(plist, k, alpha):
             "contact_numbers": out_z, "contacts": contacts}
 
 
-def largest_hessian_eigenvalue(plist, k, alpha):
+def largest_hessian_eigenvalue(plist, k, alpha, max_size=40_000):
     """Largest eigenvalue of the contact Hessian, k / d0^2 (0 without contacts).
 
     Lanczos (``scipy.sparse.linalg.eigsh``, largest algebraic) on Hessian-vector
     products, from a fixed start vector so the result is deterministic.  Deep
     overlaps give negative (tangential) eigenvalues; they do not limit the
     explicit-Euler step and are ignored.
+
+    Above ``max_size`` disks only the principal sub-matrix of the stiffest
+    region is used (the disks with the largest Gershgorin row sums and their
+    neighbours two contacts deep).  By Cauchy interlacing its largest
+    eigenvalue is a lower bound of the full one, so a dt it rejects is
+    really unstable.
     """
     from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
     n = plist.pos.shape[0]
+    if n > max_size:
+        plist = _stiffest_region(plist, k, alpha, max_size)
+        n = plist.pos.shape[0]
     args = plist.arrays() + (float(k), float(alpha))
     out = np.empty((n, 2))
 
@@ -165,6 +174,25 @@ def largest_hessian_eigenvalue(plist, k, alpha):
     return max(float(lam), 0.0)
 
 
+def _stiffest_region(plist, k, alpha, max_size):
+    """Sub-list of the pairs among the stiffest disks and their neighbourhood."""
+    n = plist.pos.shape[0]
+    rowsum = np.empty(n)
+    K.gershgorin(*plist.arrays(), float(k), float(alpha), rowsum)
+    chosen = np.zeros(n, bool)
+    chosen[np.argsort(rowsum)[-max(1, max_size // 40):]] = True
+    i, j = plist.i, plist.j
+    for _ in range(2):
+        touch = chosen[i] | chosen[j]
+        chosen[i[touch]] = True
+        chosen[j[touch]] = True
+    keep = chosen[i] & chosen[j]
+    index = np.cumsum(chosen) - 1
+    return PairList(plist.pos[chosen], plist.order[chosen], plist.Lx, plist.Ly, plist.xy,
+                    index[i[keep]].astype(np.int32), index[j[keep]].astype(np.int32),
+                    plist.ox[keep], plist.nb[keep], plist.sr[keep])
+
+
 def coincident_pairs(plist):
     """Pairs (i, j) whose centres coincide (some image at distance exactly 0)."""
     d = plist.separations()
@@ -175,21 +203,7 @@ def coincident_pairs(plist):
 def gershgorin_bound(plist, k, alpha):
     """Cheap upper bound of the largest Hessian eigenvalue, k / d0^2 (inf if centres coincide).
 
-    Block Gershgorin: lambda_max <= max_i 2 sum_{contacts c of i} ||K_c||,
-    with ||K_c|| = max(kn, |kt|), kn = (alpha-1) k delta^(alpha-2) the normal
-    and kt = -k delta^(alpha-1)/r the tangential stiffness of the contact.
+    See :func:`shearjam.simulate._kernels.gershgorin`.
     """
-    pos, i, j, sr = plist.pos, plist.i, plist.j, plist.sr
-    d = plist.separations()
-    r = np.sqrt(np.sum(d * d, axis=1))
-    delta = sr - r
-    on = (delta > 0) & (i != j)
-    if not np.any(on):
-        return 0.0
-    delta, r = delta[on], r[on]
-    if np.any(r == 0.0):
-        return float("inf")      # coincident centres: the contact direction is undefined
-    norm = np.maximum((alpha - 1.0) * k * delta ** (alpha - 2.0), k * delta ** (alpha - 1.0) / r)
-    row = np.bincount(i[on], weights=norm, minlength=pos.shape[0]) + \
-        np.bincount(j[on], weights=norm, minlength=pos.shape[0])
-    return float(2.0 * row.max())
+    return float(K.gershgorin(*plist.arrays(), float(k), float(alpha),
+                              np.empty(plist.pos.shape[0])))
