@@ -51,7 +51,7 @@ def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_s
         OverdampedShear(atoms, rate, threads=threads, check_stability=False).run(2)
         compile_s += time.perf_counter() - t0
     if relax_steps is None:
-        relax_steps = 200 if n <= 100_000 else 50
+        relax_steps = 200
     if warmup_steps is None:
         warmup_steps = max(20, min(200, steps // 10))
     atoms = random_packing(n, phi, seed=seed)

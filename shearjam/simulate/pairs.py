@@ -60,7 +60,7 @@ def empty_pair_arrays(capacity):
 
 def pair_capacity(n, skin):
     """A first guess of the pair-array size (grown on demand)."""
-    return int(16 + n * (3.5 + 8.0 * skin))
+    return int(16 + n * (2.5 + 4.0 * skin))
 
 
 def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
