@@ -402,7 +402,11 @@ def flatten_result(result):
     different values keeps its section as a prefix (``provenance.seed``).
     """
     row = {}
-    for key, value in result.items():
+    # scene parameters first, then what was measured, then how
+    order = ["scene", "observables", "provenance"]
+    keys = [k for k in order if k in result] + [k for k in result if k not in order]
+    for key in keys:
+        value = result[key]
         items = value.items() if isinstance(value, dict) else [(key, value)]
         for k2, v2 in items:
             if isinstance(v2, (list, tuple)):
@@ -412,4 +416,5 @@ def flatten_result(result):
             if k2 in row and row[k2] != v2:
                 k2 = f"{key}.{k2}"
             row[k2] = v2
-    return row
+    lead = [k for k in ("phi", "rate", "seed", "n") if k in row]
+    return {**{k: row[k] for k in lead}, **{k: v for k, v in row.items() if k not in lead}}
