@@ -125,67 +125,82 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
 
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _scan(p, cap, a, xi, yi, ri, b0, b1, ox, nb, Lx_shift, Ly_shift, pos, radii, skin,
+          pi, pj, pox, pnb, psr):
+    """Append the pairs (a, b), b0 <= b < b1, closer than R_a + R_b + skin."""
+    x0 = xi + Lx_shift
+    y0 = yi + Ly_shift
+    for b in range(b0, b1):
+        dx = x0 - pos[b, 0]
+        dy = y0 - pos[b, 1]
+        sr = ri + radii[b]
+        cut = sr + skin
+        if dx * dx + dy * dy < cut * cut:
+            if p < cap:
+                pi[p] = a
+                pj[p] = b
+                pox[p] = ox
+                pnb[p] = nb
+                psr[p] = sr
+            p += 1
+    return p
+
+
 @njit(cache=True, error_model="numpy")
 def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
     """Half list of pairs closer than R_i + R_j + skin, cell-list search.
 
     Rows of ``pos`` must be sorted by cell (``cell_start`` from
-    :func:`cell_sort`); needs ncx >= 3 and ncy >= 3.  Pairs come ordered by
-    i.  Returns the number of pairs found, which may exceed the capacity:
-    then nothing beyond it was written and the caller must grow the arrays.
+    :func:`cell_sort`); needs ncx >= 3 and ncy >= 3.  The half stencil is the
+    cell itself and (+1,0), (-1,+1), (0,+1), (+1,+1); away from the x edges
+    the cells of a stencil row are contiguous in memory and are scanned as
+    one range (fewer, longer loops).  Pairs come ordered by i.  Returns the
+    number of pairs found, which may exceed the capacity: then nothing
+    beyond it was written and the caller must grow the arrays.
     """
     cap = pj.shape[0]
     p = 0
-    c2 = np.empty(5, np.int64)
-    oxs = np.empty(5)
-    nbs = np.empty(5)
-    sx = np.empty(5)
-    sy = np.empty(5)
     for cy in range(ncy):
+        up = cy + 1
+        nb = 0.0
+        if up >= ncy:
+            up -= ncy
+            nb = -1.0
+        sx_up = nb * xy
+        sy_up = nb * Ly
         for cx in range(ncx):
             c = cy * ncx + cx
-            # the cell itself, then the forward half stencil (+1,0) (-1,+1) (0,+1) (+1,+1)
-            for s in range(5):
-                nx = cx + (0, 1, -1, 0, 1)[s]
-                ny = cy + (0, 0, 1, 1, 1)[s]
-                na = 0.0
-                nb = 0.0
-                if nx >= ncx:
-                    nx -= ncx
-                    na = -1.0
-                elif nx < 0:
-                    nx += ncx
-                    na = 1.0
-                if ny >= ncy:
-                    ny -= ncy
-                    nb = -1.0
-                c2[s] = ny * ncx + nx
-                oxs[s] = na * Lx
-                nbs[s] = nb
-                sx[s] = na * Lx + nb * xy
-                sy[s] = nb * Ly
+            cu = up * ncx + cx
+            interior = 0 < cx < ncx - 1
             for a in range(cell_start[c], cell_start[c + 1]):
                 xi = pos[a, 0]
                 yi = pos[a, 1]
                 ri = radii[a]
-                for s in range(5):
-                    b0 = a + 1 if s == 0 else cell_start[c2[s]]
-                    b1 = cell_start[c2[s] + 1]
-                    ox = xi + sx[s]
-                    oy = yi + sy[s]
-                    for b in range(b0, b1):
-                        dx = ox - pos[b, 0]
-                        dy = oy - pos[b, 1]
-                        sr = ri + radii[b]
-                        cut = sr + skin
-                        if dx * dx + dy * dy < cut * cut:
-                            if p < cap:
-                                pi[p] = a
-                                pj[p] = b
-                                pox[p] = oxs[s]
-                                pnb[p] = nbs[s]
-                                psr[p] = sr
-                            p += 1
+                if interior:
+                    # own cell (later rows) and (+1,0); then (-1..+1, +1)
+                    p = _scan(p, cap, a, xi, yi, ri, a + 1, cell_start[c + 2], 0.0, 0.0,
+                              0.0, 0.0, pos, radii, skin, pi, pj, pox, pnb, psr)
+                    p = _scan(p, cap, a, xi, yi, ri, cell_start[cu - 1], cell_start[cu + 2],
+                              0.0, nb, sx_up, sy_up, pos, radii, skin, pi, pj, pox, pnb, psr)
+                    continue
+                p = _scan(p, cap, a, xi, yi, ri, a + 1, cell_start[c + 1], 0.0, 0.0,
+                          0.0, 0.0, pos, radii, skin, pi, pj, pox, pnb, psr)
+                for s in range(4):
+                    nx = cx + (1, -1, 0, 1)[s]
+                    dy_up = s > 0
+                    na = 0.0
+                    if nx >= ncx:
+                        nx -= ncx
+                        na = -1.0
+                    elif nx < 0:
+                        nx += ncx
+                        na = 1.0
+                    c2 = (up if dy_up else cy) * ncx + nx
+                    bb = nb if dy_up else 0.0
+                    p = _scan(p, cap, a, xi, yi, ri, cell_start[c2], cell_start[c2 + 1],
+                              na * Lx, bb, na * Lx + bb * xy, bb * Ly, pos, radii, skin,
+                              pi, pj, pox, pnb, psr)
     return p
 
 
@@ -238,42 +253,39 @@ def build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
 
 
 @njit(cache=True, error_model="numpy")
+def _separation(pos, i, j, ox, nb, Ly, xy):
+    """d_ij = r_i - r_j + ox e_x + nb (xy, Ly) and its length."""
+    dx = pos[i, 0] - pos[j, 0] + ox + nb * xy
+    dy = pos[i, 1] - pos[j, 1] + nb * Ly
+    return dx, dy, math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, error_model="numpy")
 def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
     """Add the contact forces of the listed pairs to ``forces`` (N, 2).
 
     Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.
     """
-    if alpha == 2.0:
-        for p in range(npairs):
-            i = pi[p]
-            j = pj[p]
-            nb = pnb[p]
-            dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-            dy = pos[i, 1] - pos[j, 1] + nb * Ly
-            r = math.sqrt(dx * dx + dy * dy)
-            fr = k * max(psr[p] - r, 0.0) / r
-            fx = fr * dx
-            fy = fr * dy
-            forces[i, 0] += fx
-            forces[i, 1] += fy
-            forces[j, 0] -= fx
-            forces[j, 1] -= fy
-    else:
-        am1 = alpha - 1.0
-        for p in range(npairs):
-            i = pi[p]
-            j = pj[p]
-            nb = pnb[p]
-            dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-            dy = pos[i, 1] - pos[j, 1] + nb * Ly
-            r = math.sqrt(dx * dx + dy * dy)
-            fr = k * max(psr[p] - r, 0.0) ** am1 / r
-            fx = fr * dx
-            fy = fr * dy
-            forces[i, 0] += fx
-            forces[i, 1] += fy
-            forces[j, 0] -= fx
-            forces[j, 1] -= fy
+    harmonic = alpha == 2.0
+    hertzian = alpha == 2.5
+    am1 = alpha - 1.0
+    for p in range(npairs):
+        i = pi[p]
+        j = pj[p]
+        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
+        d = max(psr[p] - r, 0.0)
+        if harmonic:
+            fr = k * d / r
+        elif hertzian:                 # d**1.5 by sqrt: a pow call costs ~5x more
+            fr = k * d * math.sqrt(d) / r
+        else:
+            fr = k * d ** am1 / r
+        fx = fr * dx
+        fy = fr * dy
+        forces[i, 0] += fx
+        forces[i, 1] += fy
+        forces[j, 0] -= fx
+        forces[j, 1] -= fy
 
 
 @njit(cache=True, error_model="numpy")
@@ -310,28 +322,15 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly,
     """
     nchunk = scratch.shape[0]
     n = pos.shape[0]
-    am1 = alpha - 1.0
-    harmonic = alpha == 2.0
     for t in prange(nchunk):
         buf = scratch[t]
         for i in range(n):
             buf[i, 0] = 0.0
             buf[i, 1] = 0.0
-        for p in range(npairs * t // nchunk, npairs * (t + 1) // nchunk):
-            i = pi[p]
-            j = pj[p]
-            nb = pnb[p]
-            dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-            dy = pos[i, 1] - pos[j, 1] + nb * Ly
-            r = math.sqrt(dx * dx + dy * dy)
-            d = max(psr[p] - r, 0.0)
-            fr = k * d / r if harmonic else k * d ** am1 / r
-            fx = fr * dx
-            fy = fr * dy
-            buf[i, 0] += fx
-            buf[i, 1] += fy
-            buf[j, 0] -= fx
-            buf[j, 1] -= fy
+        lo = npairs * t // nchunk
+        hi = npairs * (t + 1) // nchunk
+        pair_forces(pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi], hi - lo,
+                    Ly, xy, k, alpha)
     for i in prange(n):
         sx = 0.0
         sy = 0.0
@@ -366,10 +365,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
     for p in range(npairs):
         i = pi[p]
         j = pj[p]
-        nb = pnb[p]
-        dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-        dy = pos[i, 1] - pos[j, 1] + nb * Ly
-        r = math.sqrt(dx * dx + dy * dy)
+        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
         d = psr[p] - r
         if d > 0.0:
             fm = k * d ** am1
@@ -404,10 +400,7 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
     for p in range(npairs):
         i = pi[p]
         j = pj[p]
-        nb = pnb[p]
-        dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-        dy = pos[i, 1] - pos[j, 1] + nb * Ly
-        r = math.sqrt(dx * dx + dy * dy)
+        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
         d = psr[p] - r
         if d > 0.0 and i != j:
             kn = k * am1 * d ** (alpha - 2.0)
@@ -442,10 +435,7 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
         j = pj[p]
         if i == j:
             continue
-        nb = pnb[p]
-        dx = pos[i, 0] - pos[j, 0] + pox[p] + nb * xy
-        dy = pos[i, 1] - pos[j, 1] + nb * Ly
-        r = math.sqrt(dx * dx + dy * dy)
+        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
         d = psr[p] - r
         if d > 0.0:
             kc = max(am1 * k * d ** (alpha - 2.0), k * d ** am1 / r)

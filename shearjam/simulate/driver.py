@@ -198,7 +198,7 @@ class OverdampedShear(MolecularDynamics):
         self._state = None
         self._synced = None
         self._lambda_max = None
-        self._stability_checked = False
+        self._stability_checked = None      # the (k, alpha) last checked
         self.accumulators = []
 
     # ------------------------------------------------------------------ properties
@@ -310,14 +310,7 @@ class OverdampedShear(MolecularDynamics):
         radii = get_radii(atoms)
         if not np.all(np.isfinite(s2)) or not np.all(np.isfinite(pos)):
             self._raise(step, "non-finite forces or positions (NaN/inf)", int(np.argmax(~np.isfinite(s2))))
-        K.wrap_positions(pos, Lx, Ly, xy)
-        cell = atoms.cell.array.copy()
-        cell[1, 0] = xy
-        atoms.set_cell(cell, scale_atoms=False)
-        new = atoms.positions.copy()
-        new[:, :2] = pos
-        atoms.positions = new
-        atoms.info[STRAIN_KEY] = self._strain
+        self._write_atoms(pos, xy)
         worst = int(np.argmax(s2))
         if s2[worst] >= (2.0 * radii.max()) ** 2:
             self._raise(step, f"disk {worst} jumped {math.sqrt(s2[worst]):.3g} d0 in one step "
@@ -399,13 +392,10 @@ class OverdampedShear(MolecularDynamics):
         estimate = xy0 + (self._strain - strain0) * Ly
         return xy + Lx * round((estimate - xy) / Lx)
 
-    def _sync_atoms(self):
-        """Write the compiled state (wrapped, original order) into ``atoms``."""
+    def _write_atoms(self, pos, xy):
+        """Set the tilt, the positions (wrapped here, in place) and the strain of ``atoms``."""
         atoms = self.atoms
-        st = self._state
-        xy = self._display_tilt()
         Lx, Ly, _ = get_box(atoms)
-        pos = st.to_original_order(st.pos)
         K.wrap_positions(pos, Lx, Ly, xy)
         cell = atoms.cell.array.copy()
         cell[1, 0] = xy
@@ -414,6 +404,13 @@ class OverdampedShear(MolecularDynamics):
         new[:, :2] = pos
         atoms.positions = new
         atoms.info[STRAIN_KEY] = self._strain
+
+    def _sync_atoms(self):
+        """Write the compiled state (wrapped, original order) into ``atoms``."""
+        atoms = self.atoms
+        st = self._state
+        xy = self._display_tilt()
+        self._write_atoms(st.to_original_order(st.pos), xy)
         self._synced = (atoms.positions.copy(), atoms.cell.array.copy(), get_radii(atoms),
                         self._contact_law())
 
@@ -427,16 +424,15 @@ class OverdampedShear(MolecularDynamics):
         raise NumericalInstabilityError(msg, step=step, cause=cause, stable_dt=stable)
 
     def _check_stability(self):
-        if self._stability_checked or not self.check_stability:
+        if not self.check_stability or not isinstance(self.atoms.calc, SoftDisks):
             return
-        if not isinstance(self.atoms.calc, SoftDisks):
-            self._stability_checked = True
+        if self._stability_checked == self._contact_law():
             return
         atoms = self.atoms
         Lx, Ly, xy = get_box(atoms)
         k, alpha = self._contact_law()
         plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
-        self._stability_checked = True
+        self._stability_checked = (k, alpha)
         same = coincident_pairs(plist)
         if len(same):
             i, j = same[0]
