@@ -60,13 +60,20 @@ def scaled(atoms, ex, ey):
     return out
 
 
-def dense(n=40, phi=0.92, seed=2, alpha=2.0, tilt=0.0):
+def tilted_packing(n, phi, seed, tilt=0.0):
+    """random_packing in a cell of tilt xy = tilt * L (positions wrapped, strain = tilt)."""
     atoms = random_packing(n, phi, seed=seed)
     if tilt:
         cell = atoms.cell.array.copy()
         cell[1, 0] = tilt * cell[0, 0]
         atoms.set_cell(cell, scale_atoms=False)
         atoms.wrap()
+        atoms.info["shear_strain"] = tilt
+    return atoms
+
+
+def dense(n=40, phi=0.92, seed=2, alpha=2.0, tilt=0.0):
+    atoms = tilted_packing(n, phi, seed, tilt)
     atoms.calc = SoftDisks(alpha=alpha)
     return atoms
 

@@ -9,7 +9,7 @@ from ase.calculators.calculator import Calculator, all_changes
 
 from shearjam import Frame, OverdampedShear, SoftDisks, random_packing
 from shearjam.system import get_box, get_radii
-from test_simulate_calculator import brute_force_contacts
+from test_simulate_calculator import brute_force_contacts, tilted_packing
 
 
 class BruteDisks(Calculator):
@@ -39,13 +39,7 @@ def lattice_difference(a, b, L, xy):
 
 
 def relaxed(n, phi, seed, steps=300, tilt=0.0):
-    atoms = random_packing(n, phi, seed=seed)
-    if tilt:
-        cell = atoms.cell.array.copy()
-        cell[1, 0] = tilt * cell[0, 0]
-        atoms.set_cell(cell, scale_atoms=False)
-        atoms.wrap()
-        atoms.info["shear_strain"] = tilt
+    atoms = tilted_packing(n, phi, seed, tilt)
     atoms.calc = SoftDisks()
     OverdampedShear(atoms, 0.0).run(steps)
     return atoms

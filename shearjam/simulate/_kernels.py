@@ -261,31 +261,36 @@ def _separation(pos, i, j, ox, nb, Ly, xy):
 
 
 @njit(cache=True, error_model="numpy")
+def _add_pair_force(forces, i, j, fx, fy):
+    """f on i from j, -f on j (Newton's third law)."""
+    forces[i, 0] += fx
+    forces[i, 1] += fy
+    forces[j, 0] -= fx
+    forces[j, 1] -= fy
+
+
+@njit(cache=True, error_model="numpy")
 def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
     """Add the contact forces of the listed pairs to ``forces`` (N, 2).
 
-    Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.
+    Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.  The
+    harmonic loop is separate because it is the hot one (a flag test inside
+    it costs ~5%).
     """
-    harmonic = alpha == 2.0
+    if alpha == 2.0:
+        for p in range(npairs):
+            dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
+            fr = k * max(psr[p] - r, 0.0) / r
+            _add_pair_force(forces, pi[p], pj[p], fr * dx, fr * dy)
+        return
     hertzian = alpha == 2.5
     am1 = alpha - 1.0
     for p in range(npairs):
-        i = pi[p]
-        j = pj[p]
-        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
+        dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
         d = max(psr[p] - r, 0.0)
-        if harmonic:
-            fr = k * d / r
-        elif hertzian:                 # d**1.5 by sqrt: a pow call costs ~5x more
-            fr = k * d * math.sqrt(d) / r
-        else:
-            fr = k * d ** am1 / r
-        fx = fr * dx
-        fy = fr * dy
-        forces[i, 0] += fx
-        forces[i, 1] += fy
-        forces[j, 0] -= fx
-        forces[j, 1] -= fy
+        # d**1.5 by sqrt: a pow call costs ~5x more
+        fr = k * d * math.sqrt(d) / r if hertzian else k * d ** am1 / r
+        _add_pair_force(forces, pi[p], pj[p], fr * dx, fr * dy)
 
 
 @njit(cache=True, error_model="numpy")
@@ -373,10 +378,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
             fr = fm / r
             fx = fr * dx
             fy = fr * dy
-            forces[i, 0] += fx
-            forces[i, 1] += fy
-            forces[j, 0] -= fx
-            forces[j, 1] -= fy
+            _add_pair_force(forces, i, j, fx, fy)
             txx += fx * dx
             tyy += fy * dy
             txy += 0.5 * (fx * dy + fy * dx)
@@ -412,10 +414,7 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
             wn = wx * ux + wy * uy
             hx = kt * wx + (kn - kt) * wn * ux
             hy = kt * wy + (kn - kt) * wn * uy
-            out[i, 0] += hx
-            out[i, 1] += hy
-            out[j, 0] -= hx
-            out[j, 1] -= hy
+            _add_pair_force(out, i, j, hx, hy)
 
 
 @njit(cache=True, error_model="numpy")
