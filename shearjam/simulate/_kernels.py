@@ -348,11 +348,12 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly,
 
 @njit(cache=True, error_model="numpy")
 def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
-                     forces, contact_numbers, contacts):
+                     forces, contact_numbers, contacts, list_contacts):
     """Energy, forces, virial and contacts of a pair list.
 
     Fills ``forces`` (N, 2, zeroed here), ``contact_numbers`` (N,) and the
-    first rows of ``contacts`` (npairs, 2) with pairs (min, max) in contact.
+    first rows of ``contacts`` (npairs, 2) with the pairs in contact (if
+    ``list_contacts``).
     Returns ``(energy, tau_xx, tau_yy, tau_xy, ncontacts)`` with
     tau_ab = sum over pairs of f_ij,a d_ij,b (not yet divided by the area).
     """
@@ -384,7 +385,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
             txy += 0.5 * (fx * dy + fy * dx)
             contact_numbers[i] += 1
             contact_numbers[j] += 1
-            if i != j:
+            if list_contacts and i != j:
                 contacts[m, 0] = i
                 contacts[m, 1] = j
                 m += 1

@@ -9,7 +9,7 @@ from ase.md.md import MolecularDynamics
 
 from ..errors import InputError, NumericalInstabilityError
 from ..frame import OPTIONAL_FIELDS, Frame
-from ..system import RADIUS_ARRAY_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
+from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
 from . import _kernels as K
 from .calculator import SoftDisks
 from .pairs import PairList, coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
@@ -26,6 +26,21 @@ _STATE_VERSION = 1
 
 #: List builds between two verifications of a failed Gershgorin bound.
 _CHECK_SKIP = 20
+
+
+def _radius_source(atoms):
+    """What the radii of ``atoms`` are made of (cheap to compare, unlike get_radii)."""
+    arr = atoms.arrays.get(RADIUS_ARRAY_KEY)
+    return (atoms.info.get(RADIUS_TABLE_KEY), None if arr is None else arr.copy(),
+            atoms.numbers.copy())
+
+
+def _same_radius_source(atoms, source):
+    table, arr, numbers = source
+    now = atoms.arrays.get(RADIUS_ARRAY_KEY)
+    return (atoms.info.get(RADIUS_TABLE_KEY) == table and np.array_equal(atoms.numbers, numbers)
+            and ((now is None and arr is None)
+                 or (now is not None and arr is not None and np.array_equal(now, arr))))
 
 
 class _FastState:
@@ -321,7 +336,7 @@ class OverdampedShear(MolecularDynamics):
         atoms = self.atoms
         pos_s, cell_s, radii_s, law_s = self._synced
         return (not np.array_equal(atoms.positions, pos_s) or not np.array_equal(atoms.cell.array, cell_s)
-                or not np.array_equal(get_radii(atoms), radii_s) or self._contact_law() != law_s
+                or not _same_radius_source(atoms, radii_s) or self._contact_law() != law_s
                 or get_shear_strain(atoms) != self._strain)
 
     def _prepare_fast(self):
@@ -411,7 +426,7 @@ class OverdampedShear(MolecularDynamics):
         st = self._state
         xy = self._display_tilt()
         self._write_atoms(st.to_original_order(st.pos), xy)
-        self._synced = (atoms.positions.copy(), atoms.cell.array.copy(), get_radii(atoms),
+        self._synced = (atoms.positions.copy(), atoms.cell.array.copy(), _radius_source(atoms),
                         self._contact_law())
 
     # ------------------------------------------------------------------ stability
@@ -484,12 +499,12 @@ class OverdampedShear(MolecularDynamics):
         if fields & {"velocities", "forces", "pressure", "shear_stress", "contacts"}:
             if isinstance(atoms.calc, SoftDisks):
                 k, alpha = self._contact_law()
-                plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
-                res = evaluate_contacts(plist, k, alpha)
+                res = evaluate_contacts(self._current_pairs(), k, alpha,
+                                        contacts="contacts" in fields)
                 forces = res["forces"]
                 txx, tyy, txy = (t / (Lx * Ly) for t in res["virial"])
                 pressure, shear = 0.5 * (txx + tyy), -txy
-                contacts = res["contacts"]
+                contacts = res.get("contacts")
             else:
                 forces = atoms.get_forces()[:, :2].copy()
                 if fields & {"pressure", "shear_stress"}:
@@ -511,6 +526,22 @@ class OverdampedShear(MolecularDynamics):
                 kw["contacts"] = contacts
         return Frame(positions=atoms.positions[:, :2].copy(), box=(Lx, Ly, xy), time=self.time,
                      strain=self._strain, step=self.nsteps, **kw)
+
+    def _current_pairs(self):
+        """A pair list valid for the current positions, without touching the trajectory.
+
+        The compiled loop's own Verlet list when it is valid (no rebuild
+        pending: its positions and images are consistent), else a fresh search.
+        """
+        st = self._state
+        atoms = self.atoms
+        Lx, Ly, xy = get_box(atoms)
+        if (self.fast and st is not None and self._synced is not None
+                and st.istate[K.NEED_REBUILD] == 0 and not self._atoms_changed()):
+            m = int(st.istate[K.NPAIRS])
+            return PairList(st.pos, st.perm, Lx, Ly, float(st.fstate[K.XY]),
+                            *(a[:m] for a in st.pairs))
+        return pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
 
     def observe(self, accumulator, interval=1):
         """Feed ``accumulator.update(self.frame(accumulator.requires))`` every ``interval`` steps.
@@ -598,6 +629,6 @@ class OverdampedShear(MolecularDynamics):
             Lx, Ly, _ = get_box(atoms)
             dyn._state = _FastState.from_dict(state["fast_state"], Lx, Ly, dyn.threads, dyn.skin)
             dyn._xy_ref = tuple(state["xy_ref"])
-            dyn._synced = (atoms.positions.copy(), atoms.cell.array.copy(), get_radii(atoms),
+            dyn._synced = (atoms.positions.copy(), atoms.cell.array.copy(), _radius_source(atoms),
                            dyn._contact_law())
         return dyn

@@ -106,7 +106,7 @@ def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
     return PairList(pos, order, Lx, Ly, xy, *(a[:m] for a in arrays))
 
 
-def evaluate_contacts(plist, k, alpha):
+def evaluate_contacts(plist, k, alpha, contacts=True):
     """Energy, forces, virial and contacts of a pair list.
 
     Returns
@@ -114,23 +114,30 @@ def evaluate_contacts(plist, k, alpha):
     dict
         ``energy`` (k d0^2), ``forces`` (N, 2), ``virial`` (tau_xx, tau_yy,
         tau_xy) summed but not divided by the area, ``contact_numbers`` (N,),
-        ``contacts`` (M, 2) with i < j (contacts of a disk with its own image
-        are counted in ``contact_numbers`` but not listed).
+        ``contacts`` (M, 2) with i < j, rows sorted (contacts of a disk with
+        its own image are counted in ``contact_numbers`` but not listed);
+        only with ``contacts=True``.
     """
+    want_contacts = contacts
     n = plist.pos.shape[0]
     forces = np.empty((n, 2))
     z = np.empty(n, np.int64)
-    contacts = np.empty((plist.n_pairs, 2), np.int64)
+    pairs = np.empty((plist.n_pairs if want_contacts else 0, 2), np.int64)
     energy, txx, tyy, txy, m = K.pair_observables(*plist.arrays(), float(k), float(alpha),
-                                                   forces, z, contacts)
+                                                   forces, z, pairs, want_contacts)
     order = plist.order
     out_forces = np.empty_like(forces)
     out_forces[order] = forces
     out_z = np.empty_like(z)
     out_z[order] = z
-    contacts = np.sort(order[contacts[:m]], axis=1)
-    return {"energy": energy, "forces": out_forces, "virial": (txx, tyy, txy),
-            "contact_numbers": out_z, "contacts": contacts}
+    result = {"energy": energy, "forces": out_forces, "virial": (txx, tyy, txy),
+              "contact_numbers": out_z}
+    if want_contacts:
+        a, b = order[pairs[:m, 0]], order[pairs[:m, 1]]
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        rank = np.argsort(lo * n + hi, kind="stable")          # canonical order
+        result["contacts"] = np.column_stack([lo[rank], hi[rank]])
+    return result
 
 
 def largest_hessian_eigenvalue(plist, k, alpha, max_size=40_000):
