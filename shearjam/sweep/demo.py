@@ -169,7 +169,9 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
         slope, errors["D_vs_xi"] = None, str(exc)
     figures = write_figures(sweep_dir, os.path.join(out_dir, "figures"), table=table, fits=fits, slope=slope)
 
+    window = phi_j_window(agg)
     lines = comparison_lines(fits, PAPER) + joint_lines(joint, PAPER)
+    lines.append(f"(phi_J searched in [{window['min']:.4g}, {window['max']:.4g}]; D and xi fits use rate <= 0.05)")
     if slope is not None:
         lines.append("")
         lines.append("D/rate against xi (rate <= 0.05), log-log fit D/rate = A xi^s:")
@@ -208,7 +210,8 @@ def fit_joint_table(table, spec, seed=0):
         data = _clean_table(table, value, err)
         observables[obs] = {"table": data, "observable": form, "value_col": value,
                             "error_col": err if err in data else None, "rate_max": rate_max}
-    return fit_joint_collapse(observables, share=spec["share"], seed=seed)
+    return fit_joint_collapse(observables, share=spec["share"], seed=seed,
+                              params={"phi_J": phi_j_window(table)})
 
 
 def joint_lines(joint, paper):
@@ -237,7 +240,24 @@ def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0)
     data = _clean_table(table, value_col, error_col)
     return fit_collapse(data, form, value_col=value_col,
                         error_col=error_col if error_col in data else None,
-                        rate_max=rate_max, seed=seed)
+                        rate_max=rate_max, seed=seed, params={"phi_J": phi_j_window(table)})
+
+
+def phi_j_window(table):
+    """Search window of phi_J: between the third-lowest and the third-highest phi of the grid.
+
+    The collapse needs at least two curves on each side of phi_J; with
+    phi_J at a window edge the curve at that edge is left out (it is too
+    close to phi_J), so the window stops one grid point short of where a
+    branch would keep only one curve.  The window depends only on the grid,
+    never on the values.
+    """
+    phis = sorted(set(float(p) for p in table["phi"]))
+    if len(phis) < 6:
+        lo, hi = phis[1], phis[-2]
+    else:
+        lo, hi = phis[2], phis[-3]
+    return {"value": 0.5 * (lo + hi), "min": lo, "max": hi}
 
 
 def _param(fit, name):
