@@ -319,11 +319,15 @@ def _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, umax2, bad):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
-    """Threaded :func:`pair_forces`: fixed chunks of pairs into per-chunk force buffers.
+def forces_and_update_threads(pos, forces, scratch, nad, ref, pi, pj, pox, pnb, psr, npairs, Ly,
+                              xy, k, alpha, c, dstrain, lim2):
+    """Threaded step: pair forces and the move, in two parallel regions.
 
-    ``scratch`` has shape (nchunk, N, 2); the chunks and their summation
-    order are fixed, so results do not depend on thread scheduling.
+    Region 1: fixed chunks of pairs into per-chunk force buffers ``scratch``
+    (nchunk, N, 2).  Region 2: fixed chunks of particles sum the buffers and
+    move (:func:`_update_rows`).  Chunks and summation order are fixed, so
+    the result does not depend on thread scheduling.  Returns what
+    :func:`_update_rows` returns, combined over chunks.
     """
     nchunk = scratch.shape[0]
     n = pos.shape[0]
@@ -336,14 +340,27 @@ def pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly,
         hi = npairs * (t + 1) // nchunk
         pair_forces(pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi], hi - lo,
                     Ly, xy, k, alpha)
-    for i in prange(n):
-        sx = 0.0
-        sy = 0.0
-        for t in range(nchunk):
-            sx += scratch[t, i, 0]
-            sy += scratch[t, i, 1]
-        forces[i, 0] += sx
-        forces[i, 1] += sy
+    umax = np.zeros(nchunk)
+    bads = np.full(nchunk, -1, np.int64)
+    for t in prange(nchunk):
+        lo = n * t // nchunk
+        hi = n * (t + 1) // nchunk
+        for i in range(lo, hi):
+            fx = 0.0
+            fy = 0.0
+            for u in range(nchunk):
+                fx += scratch[u, i, 0]
+                fy += scratch[u, i, 1]
+            forces[i, 0] = fx
+            forces[i, 1] = fy
+        umax[t], bads[t] = _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
+    umax2 = 0.0
+    bad = -1
+    for t in range(nchunk):
+        umax2 = max(umax2, umax[t])
+        if bads[t] >= 0:
+            bad = bads[t]
+    return umax2, bad
 
 
 @njit(cache=True, error_model="numpy")
@@ -552,11 +569,12 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
                     return STATUS_CHECK, step, -1
         npairs = istate[NPAIRS]
         if threads > 1:
-            pair_forces_threads(pos, forces, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy,
-                                k, alpha)
+            umax2, bad = forces_and_update_threads(pos, forces, scratch, nad, ref, pi, pj, pox,
+                                                   pnb, psr, npairs, Ly, xy, k, alpha, c,
+                                                   dstrain, lim2)
         else:
             pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
-        umax2, bad = _update_rows(0, n, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
+            umax2, bad = _update_rows(0, n, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
         xy += dxy
         strain += dstrain
         fstate[XY] = xy
