@@ -261,6 +261,15 @@ def _separation(pos, i, j, ox, nb, Ly, xy):
 
 
 @njit(cache=True, error_model="numpy")
+def _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy):
+    """Pair p: (i, j, d_x, d_y, |d|, overlap R_i + R_j - |d|) (overlap < 0: apart)."""
+    i = pi[p]
+    j = pj[p]
+    dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
+    return i, j, dx, dy, r, psr[p] - r
+
+
+@njit(cache=True, error_model="numpy")
 def _add_pair_force(forces, i, j, fx, fy):
     """f on i from j, -f on j (Newton's third law)."""
     forces[i, 0] += fx
@@ -386,10 +395,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
     m = 0
     am1 = alpha - 1.0
     for p in range(npairs):
-        i = pi[p]
-        j = pj[p]
-        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
-        d = psr[p] - r
+        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
         if d > 0.0:
             fm = k * d ** am1
             energy += fm * d / alpha
@@ -418,10 +424,7 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
         out[i, 1] = 0.0
     am1 = alpha - 1.0
     for p in range(npairs):
-        i = pi[p]
-        j = pj[p]
-        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
-        d = psr[p] - r
+        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
         if d > 0.0 and i != j:
             kn = k * am1 * d ** (alpha - 2.0)
             kt = -k * d ** am1 / r
@@ -448,13 +451,8 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
         rowsum[i] = 0.0
     am1 = alpha - 1.0
     for p in range(npairs):
-        i = pi[p]
-        j = pj[p]
-        if i == j:
-            continue
-        dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
-        d = psr[p] - r
-        if d > 0.0:
+        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        if d > 0.0 and i != j:
             kc = max(am1 * k * d ** (alpha - 2.0), k * d ** am1 / r)
             rowsum[i] += kc
             rowsum[j] += kc
