@@ -6,7 +6,7 @@ D/rate ~ xi, prints the fitted parameters beside the paper's and writes the
 figures, ``fits.json`` and ``summary.txt`` into the output folder.
 
 Cost model (``shearjam sweep --estimate``): steps = strain / (rate dt);
-at about 20 ns per particle-step, N = 512 at rate 1e-4 is 1e5 steps (about 1 s)
+at about 20 ns per particle-step, N = 1024 at rate 1e-4 is 1e5 steps (about 2 s)
 per unit strain, so the lowest rates get the least strain.
 """
 
@@ -23,10 +23,11 @@ __all__ = ["run_demo", "analyse_sweep", "DEMO_SWEEP", "QUICK_SWEEP"]
 
 #: The demo's sweep file (written to ``OUT/sweep/sweep.toml``).
 DEMO_SWEEP = """\
-# shearjam demo: N = 512 bidisperse disks, 8 packing fractions around phi_J = 0.8433,
-# 7 rates from 1e-4 to 1e-1.  Cost: steps = strain / (rate dt).
+# shearjam demo: N = 1024 bidisperse disks, 8 packing fractions around phi_J = 0.8433,
+# 7 rates from 1e-4 to 1e-1.  Cost: steps = strain / (rate dt): about 2e10 particle-steps,
+# about 4 minutes on 2 cores at 20 ns per particle-step.
 [scene]
-n = 512
+n = 1024
 dt = 0.1
 warmup_strain = 1.0
 observables = ["msd", "corr", "stress", "mobile"]
@@ -43,8 +44,8 @@ seed = [1]
 
 [production_strain]
 default = 30.0
-"1e-4" = 8.0
-"3e-4" = 10.0
+"1e-4" = 12.0
+"3e-4" = 15.0
 "1e-3" = 20.0
 """
 
