@@ -164,6 +164,19 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
             fit_dicts[name] = joint[name].to_dict()
         except Exception as exc:
             errors[name] = f"{type(exc).__name__}: {exc}"
+    # phi_J is best fixed by the flow curves: refit D and xi with it held there
+    conditional = {}
+    if "p+sigma" in joint:
+        phi_j = float(joint["p+sigma"].values["phi_J"])
+        for obs in ("diffusion", "length"):
+            form, value, err, _names, rate_max = COLLAPSES[obs]
+            key = f"{obs} | phi_J(p+sigma)"
+            try:
+                conditional[key] = fit_collapse_table(agg, form, value, err, rate_max=rate_max, seed=seed,
+                                                      fix={"phi_J": phi_j})
+                fit_dicts[key] = conditional[key].to_dict()
+            except Exception as exc:
+                errors[key] = f"{type(exc).__name__}: {exc}"
     try:
         slope = fit_diffusion_vs_xi(agg, rate_max=0.05)
     except ValueError as exc:
@@ -172,6 +185,10 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
 
     window = phi_j_window(agg)
     lines = comparison_lines(fits, PAPER) + joint_lines(joint, PAPER)
+    for key, fit in conditional.items():
+        lines.append(f"{key}: " + ", ".join(
+            f"{p} = {fit.values[p]:.4f} +- {_fmt_err(fit.stderr.get(p))} (paper {PAPER[p]:.4g})"
+            for p in ("phi_J", "nu", "lambda") if p in fit.values))
     lines.append(f"(phi_J searched in [{window['min']:.4g}, {window['max']:.4g}]; D and xi fits use rate <= 0.05)")
     if slope is not None:
         lines.append("")
@@ -235,13 +252,14 @@ def _clean_table(table, value_col, error_col):
     return data[data[value_col] > 0]
 
 
-def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0):
+def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0, fix=None):
     """Fit one collapse to an aggregated sweep table (thin wrapper of :func:`shearjam.collapse.fit_collapse`)."""
     from ..collapse import fit_collapse
     data = _clean_table(table, value_col, error_col)
+    params = None if fix and "phi_J" in fix else {"phi_J": phi_j_window(table)}
     return fit_collapse(data, form, value_col=value_col,
                         error_col=error_col if error_col in data else None,
-                        rate_max=rate_max, seed=seed, params={"phi_J": phi_j_window(table)})
+                        rate_max=rate_max, seed=seed, params=params, fix=fix)
 
 
 def phi_j_window(table):
