@@ -1,6 +1,6 @@
 """``shearjam demo [--out demo-out] [--quick]``: the main job.
 
-A small real sweep (N = 512, 8 phi around phi_J, rates 1e-4 to 1e-1), the
+A small real sweep (N = 1024, 8 phi around phi_J, rates 1e-4 to 1e-1), the
 collapse fits of D, xi, p and sigma printed beside the paper's values, the
 D/rate ~ xi slope, and every figure of the paper in ``OUT/figures``.
 Rerunning reuses finished scenes.
