@@ -1,13 +1,11 @@
 """Scene files: validation up front, one-line errors, exit status 2."""
 
-import os
 import subprocess
 import sys
 
 import pytest
 
 from shearjam.cli import main
-from shearjam.errors import InputError
 from shearjam.sweep.scene import Scene
 
 GOOD = 'n = 32\nphi = 0.84\nrate = 1e-2\nproduction_strain = 2.0\nobservables = ["stress"]\n'

@@ -10,7 +10,6 @@ at about 20 ns per particle-step, N = 1024 at rate 1e-4 is 1e5 steps (about 2 s)
 per unit strain, so the lowest rates get the least strain.
 """
 
-import json
 import os
 import sys
 import time

@@ -124,8 +124,8 @@ def fit_diffusion_vs_xi(table, rate_max=None):
 
 # ----------------------------------------------------------------------------- helpers
 def _scene_folder(sweep_dir, row):
-    from .scene import Scene
-    return os.path.join(sweep_dir, f"phi{row.phi:.4f}_rate{row.rate:.2e}_seed{int(row.seed)}")
+    from .scene import scene_name
+    return os.path.join(sweep_dir, scene_name(row.phi, row.rate, row.seed))
 
 
 def _read_series(sweep_dir, row, name):

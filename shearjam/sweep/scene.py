@@ -22,11 +22,11 @@ steps, each costing roughly N x (20 ns) on one core.
 import dataclasses
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 from ..errors import InputError
 
-__all__ = ["Scene", "OBSERVABLES", "load_toml"]
+__all__ = ["Scene", "OBSERVABLES", "load_toml", "scene_name"]
 
 #: Observables a scene can record.
 #: ``msd``: transverse mean squared displacement and D/rate;
@@ -196,7 +196,7 @@ class Scene:
     @property
     def name(self):
         """Folder name used by sweeps, e.g. ``phi0.8400_rate1.00e-03_seed1``."""
-        return f"phi{self.phi:.4f}_rate{self.rate:.2e}_seed{self.seed}"
+        return scene_name(self.phi, self.rate, self.seed)
 
     @property
     def cost(self):
@@ -247,6 +247,11 @@ class Scene:
                    "msd needs production_strain > 1 (D/rate averages Delta^2/(2 gamma) over gamma > 1), "
                    f"got {self.production_strain}")
         return self
+
+
+def scene_name(phi, rate, seed):
+    """Folder name of the scene at (phi, rate, seed) in a sweep."""
+    return f"phi{float(phi):.4f}_rate{float(rate):.2e}_seed{int(seed)}"
 
 
 def load_toml(path):
