@@ -13,9 +13,9 @@ per unit strain, so the lowest rates get the least strain.
 import os
 import sys
 import time
-import tomllib
 
 from .atomic import atomic_write_json, atomic_write_text
+from .scene import tomllib
 from .sweep import Sweep, run_sweep
 
 __all__ = ["run_demo", "analyse_sweep", "DEMO_SWEEP", "QUICK_SWEEP"]

@@ -21,10 +21,14 @@ steps, each costing roughly N x (20 ns) on one core.
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, fields
 
 from ..errors import InputError
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10: the same parser, from PyPI (a dependency there)
+    import tomli as tomllib
 
 __all__ = ["Scene", "OBSERVABLES", "load_toml", "scene_name"]
 
