@@ -6,7 +6,6 @@ machinery is tested without the simulator's cost; the real runner is tested in
 test_sweep_runner.py.
 """
 
-import json
 import os
 
 import numpy as np
@@ -14,7 +13,8 @@ import pandas as pd
 import pytest
 
 from shearjam.errors import InputError
-from shearjam.sweep.atomic import atomic_write_csv, atomic_write_text, load_checkpoint, save_checkpoint
+from shearjam.sweep.atomic import (atomic_write_csv, atomic_write_json, atomic_write_text, load_checkpoint,
+                                   save_checkpoint)
 from shearjam.sweep.scene import Scene
 from shearjam.sweep.sweep import Sweep, collect_results, run_sweep
 
@@ -46,8 +46,8 @@ def standin_runner(scene, folder, progress=False):
     result = {"scene": scene.to_dict(),
               "provenance": {"steps": scene.total_steps, "seed": scene.seed},
               "observables": {"pressure": float(rng.random()), "pressure_err": 0.01}}
-    with open(os.path.join(folder, "result.json"), "w") as fh:
-        json.dump(result, fh)
+    # atomically, as the real runner does: the sweep reads finished results while others run
+    atomic_write_json(os.path.join(folder, "result.json"), result)
     return result
 
 
