@@ -27,11 +27,10 @@ def test_export_writes_the_scene(tmp_path, capsys):
 
 
 def test_exported_deck_starts_from_the_relaxed_packing(tmp_path):
-    from shearjam.simulate.lammps_deck import find_lammps, read_stress_series, run_lammps
-    try:
-        find_lammps()
-    except Exception as exc:  # noqa: BLE001 - any reason LAMMPS is unavailable
-        pytest.skip(f"LAMMPS not available: {exc}")
+    from shearjam.simulate.lammps_deck import (find_lammps, lammps_module_works, read_stress_series,
+                                               run_lammps)
+    if find_lammps() is None and not lammps_module_works():
+        pytest.skip("LAMMPS not available (neither lmp nor the lammps Python module)")
     path = tmp_path / "scene.toml"
     path.write_text(SCENE)
     assert main(["export-lammps", str(path), "--out", str(tmp_path / "deck")]) == 0
