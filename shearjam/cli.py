@@ -23,7 +23,9 @@ _COMMANDS = {
 
 def _build_parser(command=None):
     from ._version import __version__
-    parser = argparse.ArgumentParser(prog="shearjam", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="shearjam",
+        description="Soft athermal disks under shear near jamming: simulate, analyse, fit scaling collapses.")
     parser.add_argument("--version", action="version", version=f"shearjam {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in _COMMANDS.items():
