@@ -142,3 +142,47 @@ def test_contacts_formed_during_the_run_are_checked_at_list_builds():
     assert err.step > 0 and "explicit-Euler limit" in err.cause
     # a single contact already has lambda = 2k; more contacts only stiffen
     assert 0 < err.stable_dt <= 1.6 / 60.0 * (1 + 1e-9)
+
+
+def test_check_time_step_reports_the_limit_the_driver_enforces():
+    from shearjam.simulate import check_time_step
+    atoms = packing(k=40.0)                      # k from the attached SoftDisks
+
+    def stiff_copy():
+        other = atoms.copy()
+        other.calc = SoftDisks(k=40.0)
+        return other
+
+    limit = check_time_step(atoms, 1e-3)
+    assert limit == check_time_step(atoms, 1e-3, k=40.0, alpha=2.0, eta=1.0)
+    assert 1e-3 < limit < 0.1 / 4               # k = 40 is 40 times stiffer than k = 1
+    assert check_time_step(atoms, 1e-3, eta=3.0) == pytest.approx(3 * limit, rel=1e-3)
+    # just below: the driver accepts it and a run at rate 0 relaxes
+    relaxed = stiff_copy()
+    e0 = relaxed.get_potential_energy()
+    OverdampedShear(relaxed, 0.0, dt=0.999 * limit).run(200)
+    assert relaxed.get_potential_energy() < e0
+    # just above and well above: refused by both, with the same cause and suggestion
+    for dt in (1.001 * limit, 3 * limit):
+        with pytest.raises(NumericalInstabilityError, match="explicit-Euler limit") as ours:
+            check_time_step(atoms, dt)
+        with pytest.raises(NumericalInstabilityError) as driver:
+            OverdampedShear(stiff_copy(), 1e-3, dt=dt).run(0)
+        assert ours.value.step == driver.value.step == 0 and ours.value.cause == driver.value.cause
+        assert ours.value.stable_dt == driver.value.stable_dt < limit
+        assert check_time_step(atoms, ours.value.stable_dt) == limit
+
+
+def test_check_time_step_edge_cases():
+    from shearjam.simulate import check_time_step
+    dilute = random_packing(16, 0.3, seed=0)
+    dilute.set_array("radius", 0.05 * get_radii(dilute))
+    assert check_time_step(dilute, 10.0) == float("inf")   # no contacts, no limit
+    same = random_packing(16, 0.5, seed=1)
+    same.positions[1] = same.positions[0]
+    with pytest.raises(NumericalInstabilityError, match="disks 0 and 1 have coincident"):
+        check_time_step(same, 0.1)
+    with pytest.raises(InputError, match="dt"):
+        check_time_step(dilute, 0.0)
+    with pytest.raises(InputError, match="alpha"):
+        check_time_step(dilute, 0.1, alpha=1.5)

@@ -11,7 +11,7 @@ from ..errors import InputError, NumericalInstabilityError
 from ..frame import OPTIONAL_FIELDS, Frame
 from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
 from . import _kernels as K
-from .calculator import SoftDisks
+from .calculator import SoftDisks, check_contact_law
 from .pairs import PairList, coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
     largest_hessian_eigenvalue, pair_capacity, pair_list
 
@@ -92,6 +92,124 @@ class _FastState:
         self.fstate = np.array(d["fstate"], dtype=np.float64)
         self.istate = np.array(d["istate"], dtype=np.int64)
         return self
+
+
+def _instability(step, strain, cause, dt, eta, lambda_max):
+    """The NumericalInstabilityError of ``cause``, suggesting min(dt/2, 1.6 eta/lambda_max)."""
+    stable = dt / 2.0
+    if lambda_max:
+        stable = min(stable, 1.6 * eta / lambda_max)
+    msg = (f"numerical instability at step {step} (strain {strain:.6g}): {cause}; "
+           f"try dt <= {stable:.3g} t0 (now {dt})")
+    return NumericalInstabilityError(msg, step=step, cause=cause, stable_dt=stable)
+
+
+def _contact_pairs(atoms, step, strain, dt, eta):
+    """Pair list of ``atoms``; refuses coincident centres (the force direction is undefined)."""
+    Lx, Ly, xy = get_box(atoms)
+    plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
+    same = coincident_pairs(plist)
+    if len(same):
+        i, j = same[0]
+        raise _instability(step, strain, f"disks {i} and {j} have coincident centres (the contact "
+                           "force direction is undefined); displace one of them", dt, eta, None)
+    return plist
+
+
+def _euler_limit(plist, k, alpha, dt, eta, exact=False):
+    """(lambda_max, cause): the explicit-Euler test dt lambda_max / eta < 2 for ``plist``.
+
+    The cheap Gershgorin bound is tried first and returned as lambda_max when
+    it already proves dt stable (unless ``exact``); otherwise Lanczos gives
+    lambda_max (k / d0^2).  ``cause`` is None when dt is stable, else the
+    reason it is not.
+    """
+    bound = gershgorin_bound(plist, k, alpha)
+    if bound == 0.0:                   # no contacts: nothing limits dt (and Lanczos has no start)
+        return 0.0, None
+    if not exact and dt * bound / eta < 2.0:     # cheap sufficient condition
+        return bound, None
+    lam = largest_hessian_eigenvalue(plist, k, alpha)
+    if dt * lam / eta < 2.0:
+        return lam, None
+    res = evaluate_contacts(plist, k, alpha)
+    zmax = int(res["contact_numbers"].max()) if plist.pos.shape[0] else 0
+    return lam, (f"dt = {dt} exceeds the explicit-Euler limit 2 eta/lambda_max "
+                 f"= {2 * eta / lam:.3g} (lambda_max = {lam:.3g} k/d0^2 with k = {k}, "
+                 f"alpha = {alpha}, up to {zmax} contacts per disk)")
+
+
+def check_time_step(atoms, dt, *, k=None, alpha=None, eta=1.0):
+    """Largest stable time step of explicit Euler for a configuration; refuse dt beyond it.
+
+    The same test :class:`OverdampedShear` makes before its first step
+    (``check_stability=True``), without building a driver or taking a step:
+    forward Euler of the overdamped dynamics is stable while
+    dt lambda_max / eta < 2, where lambda_max is the largest eigenvalue of the
+    contact Hessian of ``atoms`` (computed by Lanczos; about 2 k z for
+    harmonic disks with z contacts, growing with overlap for alpha > 2).
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        2D disks in the cell convention of :mod:`shearjam.system` (radii set).
+    dt : float
+        Time step to check, t0 = eta/k.
+    k : float, optional
+        Contact stiffness (the force scale of the model; t0 = eta/k).
+        Default: that of the attached :class:`SoftDisks` calculator, else 1.
+    alpha : float, optional
+        Contact-law exponent (2 harmonic, 2.5 Hertzian).  Default: that of
+        the attached SoftDisks calculator, else 2.
+    eta : float
+        Drag coefficient, as given to the driver.
+
+    Returns
+    -------
+    float
+        The explicit-Euler limit 2 eta / lambda_max, t0 (``inf`` without
+        contacts): any dt strictly below it passes the driver's up-front check.
+        It holds for this configuration; contacts formed later are checked by
+        the driver at its list builds.
+
+    Raises
+    ------
+    NumericalInstabilityError
+        If dt is not below the limit (``err.cause`` names lambda_max, k, alpha
+        and the contact numbers; ``err.stable_dt`` = min(dt/2, 1.6 eta /
+        lambda_max) is the value the driver suggests), or two disk centres
+        coincide.  ``err.step`` is 0.
+    InputError
+        Non-positive dt, eta or k, alpha < 2, or atoms without a valid cell or radii.
+
+    Examples
+    --------
+    >>> from shearjam.simulate import random_packing, check_time_step
+    >>> atoms = random_packing(64, 0.9, seed=0)
+    >>> limit = check_time_step(atoms, 0.1)
+    >>> 0.1 < limit < 1.0
+    True
+    """
+    dt, eta = float(dt), float(eta)
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise InputError(f"time step dt must be positive, got {dt}")
+    if not (eta > 0.0 and math.isfinite(eta)):
+        raise InputError(f"drag coefficient eta must be positive, got {eta}")
+    if not isinstance(atoms, Atoms):
+        raise InputError("check_time_step needs an ase.Atoms object")
+    calc = atoms.calc if isinstance(atoms.calc, SoftDisks) else None
+    if k is None:
+        k = calc.parameters["k"] if calc else 1.0
+    if alpha is None:
+        alpha = calc.parameters["alpha"] if calc else 2.0
+    k, alpha = check_contact_law(k, alpha)
+    get_box(atoms)
+    strain = get_shear_strain(atoms)
+    plist = _contact_pairs(atoms, 0, strain, dt, eta)
+    lam, cause = _euler_limit(plist, k, alpha, dt, eta, exact=True)
+    if cause:
+        raise _instability(0, strain, cause, dt, eta, lam)
+    return 2.0 * eta / lam if lam > 0.0 else math.inf
 
 
 class OverdampedShear(MolecularDynamics):
@@ -431,44 +549,23 @@ class OverdampedShear(MolecularDynamics):
 
     # ------------------------------------------------------------------ stability
     def _raise(self, step, cause, particle=None):
-        stable = self.dt / 2.0
-        if self._lambda_max:
-            stable = min(stable, 1.6 * self.eta / self._lambda_max)
-        msg = (f"numerical instability at step {step} (strain {self._strain:.6g}): {cause}; "
-               f"try dt <= {stable:.3g} t0 (now {self.dt})")
-        raise NumericalInstabilityError(msg, step=step, cause=cause, stable_dt=stable)
+        raise _instability(step, self._strain, cause, self.dt, self.eta, self._lambda_max)
 
     def _check_stability(self):
         if not self.check_stability or not isinstance(self.atoms.calc, SoftDisks):
             return
         if self._stability_checked == self._contact_law():
             return
-        atoms = self.atoms
-        Lx, Ly, xy = get_box(atoms)
         k, alpha = self._contact_law()
-        plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
         self._stability_checked = (k, alpha)
-        same = coincident_pairs(plist)
-        if len(same):
-            i, j = same[0]
-            self._raise(self.nsteps, f"disks {i} and {j} have coincident centres (the contact force "
-                        "direction is undefined); displace one of them")
+        plist = _contact_pairs(self.atoms, self.nsteps, self._strain, self.dt, self.eta)
         self._verify_stability(plist, k, alpha)
 
     def _verify_stability(self, plist, k, alpha):
         """Raise if dt lambda_max / eta >= 2 for the contacts of ``plist``."""
-        bound = gershgorin_bound(plist, k, alpha)
-        if self.dt * bound / self.eta < 2.0:     # cheap sufficient condition
-            self._lambda_max = bound
-            return
-        lam = largest_hessian_eigenvalue(plist, k, alpha)
-        self._lambda_max = lam
-        if self.dt * lam / self.eta >= 2.0:
-            res = evaluate_contacts(plist, k, alpha)
-            zmax = int(res["contact_numbers"].max()) if plist.pos.shape[0] else 0
-            self._raise(self.nsteps, f"dt = {self.dt} exceeds the explicit-Euler limit 2 eta/lambda_max "
-                        f"= {2 * self.eta / lam:.3g} (lambda_max = {lam:.3g} k/d0^2 with k = {k}, "
-                        f"alpha = {alpha}, up to {zmax} contacts per disk)")
+        self._lambda_max, cause = _euler_limit(plist, k, alpha, self.dt, self.eta)
+        if cause:
+            self._raise(self.nsteps, cause)
 
     # ------------------------------------------------------------------ frames and observers
     def frame(self, fields=()):

@@ -145,8 +145,14 @@ def load_result(out_dir):
 def check_stability(scene):
     """Reject a time step the simulator deems unstable for the scene's (k, alpha, eta, phi).
 
-    Runs the driver's own explicit-Euler check (the largest eigenvalue of the
-    contact Hessian of the scene's initial packing) without taking a step.
+    The driver's own explicit-Euler check (:func:`shearjam.simulate.check_time_step`:
+    the largest eigenvalue of the contact Hessian of the scene's initial
+    packing), without building a driver or taking a step.
+
+    Returns
+    -------
+    float
+        The largest stable time step of the initial packing, t0.
 
     Raises
     ------
@@ -155,8 +161,7 @@ def check_stability(scene):
     """
     sim = _sim()
     atoms = sim.random_packing(scene.n, scene.phi, seed=scene.seed)
-    atoms.calc = sim.SoftDisks(k=scene.k, alpha=scene.alpha)
-    sim.OverdampedShear(atoms, scene.rate, dt=scene.dt, eta=scene.eta).run(0)
+    return sim.check_time_step(atoms, scene.dt, k=scene.k, alpha=scene.alpha, eta=scene.eta)
 
 
 def _sim():
