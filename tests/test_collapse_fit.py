@@ -202,7 +202,9 @@ def test_window_scan_reports_stability():
     assert scan.n_points.iloc[1] < scan.n_points.iloc[0]
     assert scan.phi_J_shift.iloc[0] == 0.0
     assert abs(scan.phi_J_shift.iloc[1]) < 4  # same truth: the estimate moves by a few errors at most
-    bad = scan_windows(df, "pressure", rate_max=(1e-6,), error_col="value_err", seed=0)
+    # 6 points on 5 curves: too few for a collapse at any phi_J (rate_max = 1e-6 keeps 21 points on
+    # 11 curves, which is fittable: it used to fail only because the refinement crossed a branch edge)
+    bad = scan_windows(df, "pressure", rate_max=(1.3e-7,), error_col="value_err", seed=0)
     assert "error" in bad.columns and isinstance(bad.error.iloc[0], str)
 
 
@@ -295,3 +297,32 @@ def test_correction_to_scaling_removes_the_bias_it_causes():
     assert fixed.stderr["kappa"] > plain.stderr["kappa"]  # the correction costs precision
     c = fixed.collapsed
     assert not np.allclose(c.Y, c.Y_scaling) and (plain.collapsed.Y == plain.collapsed.Y_scaling).all()
+
+
+def test_trial_phi_j_leaving_one_curve_is_infeasible_not_an_error():
+    # default bounds [0.82, 0.846]: above phi_J = 0.845 only the 0.86 curve is on the upper branch
+    phis = (0.80, 0.82, 0.83, 0.84, 0.846, 0.86)
+    df = synthetic_table("diffusion", phis=phis, n_points=90, noise=0.05, seed=1)
+    with pytest.raises(CollapseInputError, match="1 curve"):
+        fit_collapse(df, "diffusion", error_col="value_err", fix={"phi_J": 0.8455})
+    res = fit_collapse(df, "diffusion", error_col="value_err", seed=0)
+    assert res.bounds["phi_J"] == (0.82, 0.846)
+    lo, hi = res.settings["admissible_range"]["phi_J"]
+    assert lo == pytest.approx(0.821) and hi == pytest.approx(0.845)   # phi_i -+ dphi_min
+    assert lo <= res.values["phi_J"] <= hi and "phi_J" not in res.at_bound
+    assert max(_within(res, df.attrs["truth"]).values()) < 2.0
+
+
+def test_no_admissible_phi_j_is_still_an_error():
+    df = synthetic_table("diffusion", n_points=130, noise=0.03, seed=38)
+    # above 0.885 only the 0.90 curve is on the upper branch, for every phi_J in the bounds
+    with pytest.raises(CollapseInputError, match="every phi_J in its bounds"):
+        fit_collapse(df, "diffusion", error_col="value_err", seed=0,
+                     params={"phi_J": {"value": 0.89, "min": 0.885, "max": 0.95}})
+    # a start that cannot be fitted is moved only by a global search
+    with pytest.raises(CollapseInputError, match="1 curve"):
+        fit_collapse(df, "diffusion", error_col="value_err", search="local",
+                     params={"phi_J": {"value": 0.885, "min": 0.81, "max": 0.89}})
+    res = fit_collapse(df, "diffusion", error_col="value_err", seed=0,
+                       params={"phi_J": {"value": 0.885, "min": 0.81, "max": 0.89}})
+    assert max(_within(res, df.attrs["truth"]).values()) < 2.0

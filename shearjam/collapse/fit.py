@@ -8,13 +8,20 @@ every trial of the scaling parameters).
    evolution, seeded; or a seeded multi-start) on chi2 / dof, where the
    windows and branch assignment follow the trial phi_J.  chi2 / dof rather
    than chi2, because a trial phi_J that pushes points out of the |dphi|
-   window would otherwise be rewarded for having fewer points.
+   window would otherwise be rewarded for having fewer points.  A trial
+   phi_J that leaves a branch with too few curves or points is infeasible,
+   not an error: it costs 1e12 (1 + distance to the nearest phi_J where the
+   collapse is defined, in units of the bound width), which leads the search
+   back.  The error stays for tables where no admissible phi_J works.
 2. Local refinement with lmfit (method 'least_squares', scipy's bounded
    trust-region solver, on the residual vector; MINPACK's 'leastsq' maps
    bounds through a sine and was seen to stall at the mid-point of a bound
    interval), with the set of points and their branches frozen, so that the
    objective is smooth; repeated until the frozen set agrees with the
-   refined phi_J.
+   refined phi_J.  phi_J is bounded here to the interval around the global
+   optimum where the collapse is defined, so the result never sits in the
+   penalised region; an optimum at that interval's edge is reported
+   ``at_bound``.
 3. Errors from the curvature: cov = (J^T J)^-1 of the residual vector of the
    profiled (variable-projection) problem.  When the table had errors,
    cov is multiplied by max(1, chi2/dof): an excess chi2 means the errors or
@@ -124,6 +131,7 @@ class _Problem:
         self.params = params
         self.free = [n for n, p in params.items() if p.vary and not p.expr]
         self.has_expr = any(p.expr for p in params.values())
+        self._admissible = {}   # (name, degrees) -> admissible intervals of a critical point
 
     def values(self, params=None):
         params = self.params if params is None else params
@@ -143,13 +151,145 @@ class _Problem:
         for comp in self.components:
             u, v, sigma, branch, inc = comp.select(values)
             if comp.problem_with(branch, inc):
-                return _PENALTY
+                return self.infeasible_cost(values)
             fit = comp.master(values, u, v, sigma, branch, inc)
             chi2 += fit.chi2
             n += int(inc.sum())
             n_coef += fit.n_coef
         dof = n - n_coef - len(self.free)
         return chi2 / dof if dof > 0 else _PENALTY
+
+    def center_names(self):
+        """Internal names of the free critical-point parameters (phi_J, rho_c) with finite bounds.
+
+        Only these decide which points and branches a trial keeps, so only
+        they can leave or re-enter the region where the collapse is defined.
+        """
+        names = []
+        for comp in self.components:
+            name = internal_name(comp.pmap[comp.form.center])
+            par = self.params[name]
+            if (name in self.free and name not in names
+                    and math.isfinite(par.min) and math.isfinite(par.max)):
+                names.append(name)
+        return names
+
+    def admissible_intervals(self, name, values):
+        """Closed intervals of the critical point ``name`` where every collapse using it is defined.
+
+        The other parameters are held at ``values``.  The selection (|dphi|
+        window, branch by the sign of dphi) changes only at phi_i,
+        phi_i +- dphi_min and phi_i +- dphi_max, so testing those points, a
+        point just either side of each and the mid-points between them finds
+        every interval (to 1e-9 of the bound width).
+        """
+        par = self.params[name]
+        lo, hi = float(par.min), float(par.max)
+        comps = [c for c in self.components if internal_name(c.pmap[c.form.center]) == name]
+        edges = []
+        for comp in comps:
+            phis = np.unique(comp.data.phi)
+            edges.append(phis)
+            for d in (comp.dphi_min, comp.dphi_max):
+                if d is not None:
+                    edges += [phis - d, phis + d]
+        edges = np.unique(np.concatenate(edges))
+        edges = edges[(edges > lo) & (edges < hi)]
+        eps = 1e-9 * (hi - lo)
+        knots = np.concatenate([[lo, hi], edges, edges - eps, edges + eps])
+        knots = np.unique(np.clip(knots, lo, hi))
+        knots = np.unique(np.concatenate([knots, 0.5 * (knots[1:] + knots[:-1])]))
+        public = public_name(name)
+        ok = []
+        for x in knots:
+            trial = dict(values, **{public: float(x)})
+            ok.append(all(c.problem_with(*c.select(trial)[3:]) is None for c in comps))
+        intervals, start = [], None
+        for i, good in enumerate(ok + [False]):
+            if good and start is None:
+                start = i
+            elif not good and start is not None:
+                intervals.append((float(knots[start]), float(knots[i - 1])))
+                start = None
+        return intervals
+
+    def _cached_intervals(self, name, values):
+        key = (name, tuple(c.degree for c in self.components))
+        if key not in self._admissible:
+            self._admissible[key] = self.admissible_intervals(name, values)
+        return self._admissible[key]
+
+    def infeasible_cost(self, values):
+        """Objective of a trial where some collapse is undefined: _PENALTY (1 + distance).
+
+        distance: how far (in units of their bound widths, summed) the
+        critical-point parameters are from the nearest value at which the
+        collapse is defined, so that the global search is led back; the
+        admissible intervals are computed once per master-curve degree.
+        """
+        distance = 0.0
+        for name in self.center_names():
+            par = self.params[name]
+            x = values[public_name(name)]
+            intervals = self._cached_intervals(name, values)
+            gaps = [max(a - x, x - b, 0.0) for a, b in intervals]
+            distance += (min(gaps) if gaps else 1.0) / (par.max - par.min)
+        return _PENALTY * (1.0 + distance)
+
+    def move_into_admissible(self, search):
+        """Check the start; move a free critical point that leaves a branch unfittable.
+
+        With a global search the start need not be fittable: a free, bounded
+        phi_J is moved to the middle of the nearest interval where the
+        collapse is defined.  Raises CollapseInputError when there is none
+        (e.g. one branch only for every admissible phi_J), or when the
+        failing collapse has a fixed critical point or ``search='local'``.
+        """
+        values = self.values()
+        movable = self.center_names() if search != "local" else []
+        for comp in self.components:
+            _, _, _, branch, inc = comp.select(values)
+            msg = comp.problem_with(branch, inc)
+            if not msg:
+                continue
+            name = internal_name(comp.pmap[comp.form.center])
+            if name not in movable:
+                raise CollapseInputError(msg)
+            intervals = self.admissible_intervals(name, values)
+            par = self.params[name]
+            if not intervals:
+                raise CollapseInputError(
+                    f"{msg} at {public_name(name)} = {par.value:.6g}, and at every "
+                    f"{public_name(name)} in its bounds [{par.min:.6g}, {par.max:.6g}]")
+            x = values[public_name(name)]
+            a, b = min(intervals, key=lambda ab: max(ab[0] - x, x - ab[1], 0.0))
+            par.value = 0.5 * (a + b)
+            if self.has_expr:
+                self.params.update_constraints()
+            values = self.values()
+        self.selection(values)
+
+    def refinement_params(self, values):
+        """Parameters for the local refinement, each free critical point bounded to its admissible interval.
+
+        The refinement freezes the selection, so on its own it could step to
+        a phi_J where a branch keeps too few curves; bounding phi_J to the
+        interval (containing the global optimum) where the collapse stays
+        defined keeps every refined point fittable.  Returns (params,
+        {public name: (min, max)} of the intervals narrower than the bounds).
+        """
+        self.selection(values)      # a clear error if the global optimum itself is undefined
+        params = self.params.copy()
+        narrowed = {}
+        for name in self.center_names():
+            x = values[public_name(name)]
+            for a, b in self.admissible_intervals(name, values):
+                if a <= x <= b:
+                    if (a, b) != (params[name].min, params[name].max):
+                        params[name].set(min=a, max=b)
+                        narrowed[public_name(name)] = (a, b)
+                    break
+        return params, narrowed
 
     def residual(self, params, frozen):
         values = self.values(params)
@@ -298,7 +438,7 @@ def _global_search(problem, search, rng, n_starts, maxiter):
             problem.cost, bounds, seed=seed, x0=x0, popsize=12, maxiter=maxiter, tol=1e-8,
             mutation=(0.5, 1.0), recombination=0.7, polish=False, init="sobol")
         best = res.x if res.fun < problem.cost(x0) else x0
-        return np.asarray(best)
+        return _fittable(problem, best)
     if search == "multistart":
         sampler = qmc.Sobol(len(bounds), seed=seed)
         lo, hi = np.array(bounds).T
@@ -309,8 +449,19 @@ def _global_search(problem, search, rng, n_starts, maxiter):
                                   bounds=bounds, options={"xatol": 1e-6, "fatol": 1e-9})
             if r.fun < best_cost:
                 best, best_cost = r.x, r.fun
-        return np.asarray(best)
+        return _fittable(problem, best)
     raise CollapseInputError(f"unknown search {search!r}; choose 'de', 'multistart' or 'local'")
+
+
+def _fittable(problem, theta):
+    """theta, after checking that the global search did not end in the penalised region."""
+    theta = np.asarray(theta, dtype=float)
+    if problem.cost(theta) >= _PENALTY:
+        values = problem.values_at(theta)
+        problem.selection(values)   # raises the reason when a branch is unfittable
+        raise CollapseInputError("the global search found no parameters with positive degrees "
+                                 "of freedom; give more points or a lower degree")
+    return theta
 
 
 @dataclass
@@ -351,7 +502,8 @@ def _optimise(problem, search, rng, n_starts=20, maxiter=200):
     values = problem.values_at(best)
     for comp in auto:
         comp.degree = _choose_degree(comp, values)
-    out, frozen = problem.refine(problem.params)
+    start, admissible = problem.refinement_params(values)
+    out, frozen = problem.refine(start)
     values = problem.values(out.params)
     for name in problem.free:
         problem.params[name].value = out.params[name].value
@@ -364,7 +516,8 @@ def _optimise(problem, search, rng, n_starts=20, maxiter=200):
     errors_given = all(c.data.errors_given for c in problem.components)
     scale = max(1.0, redchi) if errors_given else redchi
     covar = None if out.covar is None else np.asarray(out.covar) * scale
-    return _Fit(problem, out, frozen, values, covar, scale, chi2, dof, extras={"init": init})
+    return _Fit(problem, out, frozen, values, covar, scale, chi2, dof,
+                extras={"init": init, "admissible": admissible})
 
 
 def _propagate(problem, fit, func):
@@ -410,6 +563,8 @@ def _bootstrap(problem, fit, n, rng):
         models.append((v_model, sigma, inc))
     rows = []
     start = problem.params.copy()
+    for name, (lo, hi) in fit.extras.get("admissible", {}).items():
+        start[internal_name(name)].set(min=lo, max=hi)
     for _ in range(int(n)):
         comps = []
         for comp, (v_model, sigma, inc) in zip(problem.components, models):
@@ -431,7 +586,7 @@ def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, m
     rng = np.random.default_rng(seed)
     lm_params = _build_params(components, params, fix, share)
     problem = _Problem(components, lm_params)
-    problem.selection(problem.values())  # clear message when the start cannot be fitted
+    problem.move_into_admissible(search)  # clear message when no start can be fitted
     fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter)
     samples = _bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
     problem.values_at([fit.values[public_name(n)] for n in problem.free])
@@ -508,7 +663,11 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
     ------
     CollapseInputError
         Bad table (missing columns, NaN, non-positive values on a log scale,
-        one branch only, too few points per branch) or bad settings.
+        one branch only or too few points per branch for a fixed phi_J or for
+        every phi_J in its bounds) or bad settings.  A trial phi_J of the
+        search that leaves a branch short is infeasible, not an error; the
+        result's phi_J always leaves both branches fittable (an optimum at
+        the edge of that range is listed in ``at_bound``).
 
     Examples
     --------

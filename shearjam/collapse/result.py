@@ -128,7 +128,9 @@ class CollapseResult:
                 "X": comp.form.plot_x(p, comp.data, u),
                 "Y": to_y(v), "Y_scaling": to_y(v_scaling),
                 "Y_err": sigma, "branch": [names[b] for b in branch], "included": inc}))
-        settings = {**settings, "degrees": {c.key: c.degree for c in problem.components}}
+        settings = {**settings, "degrees": {c.key: c.degree for c in problem.components},
+                    # refinement bounds where narrower than the parameter bounds (see fit.py, step 2)
+                    "admissible_range": {k: list(v) for k, v in fit.extras.get("admissible", {}).items()}}
         quality = {"chi2": fit.chi2, "dof": fit.dof,
                    "redchi": fit.chi2 / fit.dof if fit.dof > 0 else float("nan"),
                    "S": s_total / s_n if s_n else float("nan"),
@@ -139,6 +141,11 @@ class CollapseResult:
         at_bound = [public_name(n) for n in problem.free
                     if np.isclose(values[public_name(n)], params[n].min, rtol=0, atol=1e-6 * (1 + abs(params[n].min)))
                     or np.isclose(values[public_name(n)], params[n].max, rtol=0, atol=1e-6 * (1 + abs(params[n].max)))]
+        # the edge of the range where the collapse is defined (a branch keeps enough curves) is a bound too
+        for name, (lo, hi) in fit.extras.get("admissible", {}).items():
+            if name not in at_bound and np.any(np.isclose(values[name], (lo, hi), rtol=0,
+                                                          atol=1e-6 * (1 + abs(values[name])))):
+                at_bound.append(name)
         boot_err = None
         if samples is not None and len(samples) > 1:
             boot_err = {k: float(samples[k].std(ddof=1)) for k in samples.columns}
