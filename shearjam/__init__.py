@@ -24,6 +24,7 @@ _EXPORTS = {
     "random_packing": "shearjam.simulate",
     "SoftDisks": "shearjam.simulate",
     "OverdampedShear": "shearjam.simulate",
+    "check_time_step": "shearjam.simulate",
     "fit_collapse": "shearjam.collapse",
     "CollapseResult": "shearjam.collapse",
     "read_trajectory": "shearjam.analysis",

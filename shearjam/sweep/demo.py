@@ -186,7 +186,7 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
     lines = comparison_lines(fits, PAPER) + joint_lines(joint, PAPER)
     for key, fit in conditional.items():
         lines.append(f"{key}: " + ", ".join(
-            f"{p} = {fit.values[p]:.4f} +- {_fmt_err(fit.stderr.get(p))} (paper {PAPER[p]:.4g})"
+            f"{p} = {_fmt_value(fit, p)} (paper {PAPER[p]:.4g})"
             for p in ("phi_J", "nu", "lambda") if p in fit.values))
     lines.append(f"(phi_J searched in [{window['min']:.4g}, {window['max']:.4g}]; D and xi fits use rate <= 0.05)")
     if slope is not None:
@@ -236,13 +236,22 @@ def joint_lines(joint, paper):
     lines = []
     for name, fit in joint.items():
         lines.append(f"joint {name}: " + ", ".join(
-            f"{p} = {fit.values[p]:.4f} +- {_fmt_err(fit.stderr.get(p))} (paper {paper[p]:.4g})"
+            f"{p} = {_fmt_value(fit, p)} (paper {paper[p]:.4g})"
             for p in JOINT_FITS[name]["share"] if p in fit.values))
     return lines
 
 
 def _fmt_err(err):
     return f"{err:.2g}" if err is not None and err == err else "?"
+
+
+def _fmt_value(fit, name):
+    """``value +- error``, or ``value (fixed)`` for a parameter the fit held fixed."""
+    if not fit.vary.get(name, True):
+        return f"{fit.values[name]:.4f} (fixed)"
+    text = f"{fit.values[name]:.4f} +- {_fmt_err(fit.stderr.get(name))}"
+    # an optimum on a bound has no meaningful curvature error: say so beside it
+    return text + " [at bound]" if name in getattr(fit, "at_bound", ()) else text
 
 
 def _clean_table(table, value_col, error_col):
