@@ -73,6 +73,12 @@ class _FastState:
         out[self.perm] = a
         return out
 
+    def pair_list(self, Lx, Ly):
+        """The current Verlet list as a :class:`PairList` (views, rows in cell order)."""
+        m = int(self.istate[K.NPAIRS])
+        return PairList(self.pos, self.perm, Lx, Ly, float(self.fstate[K.XY]),
+                        *(a[:m] for a in self.pairs))
+
     def to_dict(self):
         m = int(self.istate[K.NPAIRS])
         return {"pos": self.pos.copy(), "nad": self.nad.copy(), "ref": self.ref.copy(),
@@ -450,6 +456,12 @@ class OverdampedShear(MolecularDynamics):
                         "(more than the largest disk diameter): runaway overlaps", worst)
 
     # ------------------------------------------------------------------ fast path
+    def _remember_atoms(self):
+        """Record what ``atoms`` hold now (for :meth:`_atoms_changed`)."""
+        atoms = self.atoms
+        self._synced = (atoms.positions.copy(), atoms.cell.array.copy(), _radius_source(atoms),
+                        self._contact_law())
+
     def _atoms_changed(self):
         atoms = self.atoms
         pos_s, cell_s, radii_s, law_s = self._synced
@@ -457,8 +469,12 @@ class OverdampedShear(MolecularDynamics):
                 or not _same_radius_source(atoms, radii_s) or self._contact_law() != law_s
                 or get_shear_strain(atoms) != self._strain)
 
+    def _state_is_current(self):
+        """Whether the compiled state still describes ``atoms`` (nothing changed them since)."""
+        return self._state is not None and self._synced is not None and not self._atoms_changed()
+
     def _prepare_fast(self):
-        if self._state is not None and self._synced is not None and not self._atoms_changed():
+        if self._state_is_current():
             if self._state.scratch.shape[0] != (self.threads if self.threads > 1 else 1):
                 self._state.set_threads(self.threads)
             return
@@ -495,10 +511,7 @@ class OverdampedShear(MolecularDynamics):
                     st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
                     continue
                 if status == K.STATUS_CHECK:
-                    m = int(st.istate[K.NPAIRS])
-                    plist = PairList(st.pos, st.perm, Lx, Ly, float(st.fstate[K.XY]),
-                                     *(a[:m] for a in st.pairs))
-                    self._verify_stability(plist, k, alpha)
+                    self._verify_stability(st.pair_list(Lx, Ly), k, alpha)
                     # stable after all: re-verify only every few builds (the bound is loose)
                     st.istate[K.CHECK_SKIP] = _CHECK_SKIP
                     continue
@@ -540,12 +553,9 @@ class OverdampedShear(MolecularDynamics):
 
     def _sync_atoms(self):
         """Write the compiled state (wrapped, original order) into ``atoms``."""
-        atoms = self.atoms
         st = self._state
-        xy = self._display_tilt()
-        self._write_atoms(st.to_original_order(st.pos), xy)
-        self._synced = (atoms.positions.copy(), atoms.cell.array.copy(), _radius_source(atoms),
-                        self._contact_law())
+        self._write_atoms(st.to_original_order(st.pos), self._display_tilt())
+        self._remember_atoms()
 
     # ------------------------------------------------------------------ stability
     def _raise(self, step, cause, particle=None):
@@ -630,14 +640,10 @@ class OverdampedShear(MolecularDynamics):
         The compiled loop's own Verlet list when it is valid (no rebuild
         pending: its positions and images are consistent), else a fresh search.
         """
-        st = self._state
         atoms = self.atoms
         Lx, Ly, xy = get_box(atoms)
-        if (self.fast and st is not None and self._synced is not None
-                and st.istate[K.NEED_REBUILD] == 0 and not self._atoms_changed()):
-            m = int(st.istate[K.NPAIRS])
-            return PairList(st.pos, st.perm, Lx, Ly, float(st.fstate[K.XY]),
-                            *(a[:m] for a in st.pairs))
+        if self.fast and self._state_is_current() and self._state.istate[K.NEED_REBUILD] == 0:
+            return self._state.pair_list(Lx, Ly)
         return pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
 
     def observe(self, accumulator, interval=1):
@@ -687,7 +693,7 @@ class OverdampedShear(MolecularDynamics):
             "stability_checked": self._stability_checked,
             "fast_state": None,
         }
-        if self.fast and self._state is not None and self._synced is not None and not self._atoms_changed():
+        if self.fast and self._state_is_current():
             d["fast_state"] = self._state.to_dict()
             d["xy_ref"] = self._xy_ref
         return d
@@ -726,6 +732,5 @@ class OverdampedShear(MolecularDynamics):
             Lx, Ly, _ = get_box(atoms)
             dyn._state = _FastState.from_dict(state["fast_state"], Lx, Ly, dyn.threads, dyn.skin)
             dyn._xy_ref = tuple(state["xy_ref"])
-            dyn._synced = (atoms.positions.copy(), atoms.cell.array.copy(), _radius_source(atoms),
-                           dyn._contact_law())
+            dyn._remember_atoms()
         return dyn
