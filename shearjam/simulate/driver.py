@@ -448,12 +448,12 @@ class OverdampedShear(MolecularDynamics):
         s2 = np.sum(u * u, axis=1)
         radii = get_radii(atoms)
         if not np.all(np.isfinite(s2)) or not np.all(np.isfinite(pos)):
-            self._raise(step, "non-finite forces or positions (NaN/inf)", int(np.argmax(~np.isfinite(s2))))
+            self._raise(step, "non-finite forces or positions (NaN/inf)")
         self._write_atoms(pos, xy)
         worst = int(np.argmax(s2))
         if s2[worst] >= (2.0 * radii.max()) ** 2:
             self._raise(step, f"disk {worst} jumped {math.sqrt(s2[worst]):.3g} d0 in one step "
-                        "(more than the largest disk diameter): runaway overlaps", worst)
+                        "(more than the largest disk diameter): runaway overlaps")
 
     # ------------------------------------------------------------------ fast path
     def _remember_atoms(self):
@@ -519,11 +519,11 @@ class OverdampedShear(MolecularDynamics):
                     self._sync_atoms()
                     wid = int(st.perm[worst])
                     if status == K.STATUS_NONFINITE:
-                        self._raise(self.nsteps, "non-finite forces or positions (NaN/inf)", wid)
+                        self._raise(self.nsteps, "non-finite forces or positions (NaN/inf)")
                     u = st.nad[worst] - st.ref[worst]
                     self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
                                 f"in one step (runaway overlaps; displacement since the last list "
-                                f"build {math.hypot(*u):.3g} d0)", wid)
+                                f"build {math.hypot(*u):.3g} d0)")
         finally:
             if previous is not None:
                 K.set_threads(previous)
@@ -558,7 +558,7 @@ class OverdampedShear(MolecularDynamics):
         self._remember_atoms()
 
     # ------------------------------------------------------------------ stability
-    def _raise(self, step, cause, particle=None):
+    def _raise(self, step, cause):
         raise _instability(step, self._strain, cause, self.dt, self.eta, self._lambda_max)
 
     def _check_stability(self):
