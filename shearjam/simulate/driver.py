@@ -138,7 +138,7 @@ def _euler_limit(plist, k, alpha, dt, eta, exact=False):
     lam = largest_hessian_eigenvalue(plist, k, alpha)
     if dt * lam / eta < 2.0:
         return lam, None
-    res = evaluate_contacts(plist, k, alpha)
+    res = evaluate_contacts(plist, k, alpha, contacts=False)
     zmax = int(res["contact_numbers"].max()) if plist.pos.shape[0] else 0
     return lam, (f"dt = {dt} exceeds the explicit-Euler limit 2 eta/lambda_max "
                  f"= {2 * eta / lam:.3g} (lambda_max = {lam:.3g} k/d0^2 with k = {k}, "

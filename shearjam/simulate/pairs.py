@@ -118,13 +118,12 @@ def evaluate_contacts(plist, k, alpha, contacts=True):
         its own image are counted in ``contact_numbers`` but not listed);
         only with ``contacts=True``.
     """
-    want_contacts = contacts
     n = plist.pos.shape[0]
     forces = np.empty((n, 2))
     z = np.empty(n, np.int64)
-    pairs = np.empty((plist.n_pairs if want_contacts else 0, 2), np.int64)
+    pairs = np.empty((plist.n_pairs if contacts else 0, 2), np.int64)
     energy, txx, tyy, txy, m = K.pair_observables(*plist.arrays(), float(k), float(alpha),
-                                                   forces, z, pairs, want_contacts)
+                                                   forces, z, pairs, contacts)
     order = plist.order
     out_forces = np.empty_like(forces)
     out_forces[order] = forces
@@ -132,7 +131,7 @@ def evaluate_contacts(plist, k, alpha, contacts=True):
     out_z[order] = z
     result = {"energy": energy, "forces": out_forces, "virial": (txx, tyy, txy),
               "contact_numbers": out_z}
-    if want_contacts:
+    if contacts:
         a, b = order[pairs[:m, 0]], order[pairs[:m, 1]]
         lo, hi = np.minimum(a, b), np.maximum(a, b)
         rank = np.argsort(lo * n + hi, kind="stable")          # canonical order
