@@ -135,7 +135,6 @@ class TransverseMSD:
         self._filled = np.zeros(_MAX_LEVELS, dtype=np.int64)
         self._blocks = None
         self._n = None
-        self._last_g = None
 
     def update(self, frame):
         """Consume one frame (frames in increasing time, equally spaced)."""
@@ -183,7 +182,6 @@ class TransverseMSD:
             level += 1
             stride *= m
         self._k += 1
-        self._last_g = g
 
     # ------------------------------------------------------------------ results
     def _lags(self):
@@ -210,11 +208,11 @@ class TransverseMSD:
         import pandas as pd
         table = pd.DataFrame({"strain": strain, "lag_time": tau, "lag_frames": lag_frames.astype(np.int64),
                               "msd": msd, "n_origins": cnt.astype(np.int64)})
-        est = self._estimate(frames, keep)
+        est = self._estimate(frames, keep, tot_s, tot_c)
         return TransverseMSDResult(table, rate=self.rate, n_particles=self._n, n_frames=self._k,
                                    total_strain=self._k * self._dg, **est)
 
-    def _estimate(self, frames, keep):
+    def _estimate(self, frames, keep, tot_s, tot_c):
         lo, hi = self.window
         strain = frames * self._dg
         last = self._k - 1
@@ -243,9 +241,7 @@ class TransverseMSD:
             edges = np.concatenate([[logg[0]], 0.5 * (logg[1:] + logg[:-1]), [logg[-1]]])
             w = np.diff(edges)
             w /= w.sum()
-        tot_s = self._blocks.sums.reshape(self._blocks.max_blocks, -1)[:, cand].sum(0)
-        tot_c = self._blocks.counts.reshape(self._blocks.max_blocks, -1)[:, cand].sum(0)
-        ratio = tot_s / tot_c / (2.0 * g)
+        ratio = tot_s[cand] / tot_c[cand] / (2.0 * g)
         value = float(np.dot(w, ratio))
         per_block = (bs[:n_complete] / bc[:n_complete]) / (2.0 * g)
         block_values = per_block @ w
