@@ -273,22 +273,16 @@ def _pair_lines(type_radii, k, alpha, max_radius):
         return [f"pair_style      lepton/sphere {_fmt(2.0 * max_radius)}",
                 f'pair_coeff      * * "{_fmt(k / alpha)}*{overlap}^{_fmt(alpha)}"']
     nt = type_radii.size
+    pairs = [(i + 1, j + 1, _fmt(type_radii[i] + type_radii[j]))
+             for i in range(nt) for j in range(i, nt)]
     if alpha == 2.0:
         # harmonic/cut: E = K (rc - r)^2, so K = k/2 gives E = k/2 delta^2, F = k delta
-        lines = ["pair_style      harmonic/cut"]
-        for i in range(nt):
-            for j in range(i, nt):
-                rc = type_radii[i] + type_radii[j]
-                lines.append(f"pair_coeff      {i + 1} {j + 1} {_fmt(k / 2.0)} {_fmt(rc)}")
-        return lines
+        return ["pair_style      harmonic/cut"] + [
+            f"pair_coeff      {i} {j} {_fmt(k / 2.0)} {rc}" for i, j, rc in pairs]
     # general power law: LAMMPS differentiates the expression analytically
-    lines = [f"pair_style      lepton {_fmt(2.0 * type_radii.max())}"]
-    for i in range(nt):
-        for j in range(i, nt):
-            rc = type_radii[i] + type_radii[j]
-            expr = f"{_fmt(k / alpha)}*({_fmt(rc)}-r)^{_fmt(alpha)}"
-            lines.append(f'pair_coeff      {i + 1} {j + 1} "{expr}" {_fmt(rc)}')
-    return lines
+    return [f"pair_style      lepton {_fmt(2.0 * type_radii.max())}"] + [
+        f'pair_coeff      {i} {j} "{_fmt(k / alpha)}*({rc}-r)^{_fmt(alpha)}" {rc}'
+        for i, j, rc in pairs]
 
 
 def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha, steps,
