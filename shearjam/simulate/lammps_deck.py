@@ -72,6 +72,7 @@ import numpy as np
 
 from ..errors import InputError, ShearjamError
 from ..system import get_box, get_radii, get_shear_strain
+from .calculator import check_contact_law
 
 #: Names of the files of a deck inside its folder.
 DATA_NAME = "data.disks"
@@ -405,14 +406,12 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
     InputError
         On impossible parameters or a cell not in shearjam's convention.
     """
-    for name, value in (("dt", dt), ("k", k), ("eta", eta), ("alpha", alpha)):
+    for name, value in (("dt", dt), ("eta", eta)):
         if not (np.isfinite(value) and value > 0):
             raise InputError(f"{name} must be positive and finite, got {value!r}")
     if not np.isfinite(rate):
         raise InputError(f"rate must be finite, got {rate!r}")
-    if alpha < 2.0:
-        raise InputError(
-            f"alpha must be >= 2 (force ~ delta^(alpha-1) must vanish at contact), got {alpha!r}")
+    k, alpha = check_contact_law(k, alpha)     # the simulator's own rule for the contact law
     steps = _count("steps", steps, minimum=0)
     relax_steps = _count("relax_steps", relax_steps, minimum=0)
     dump_every = _count("dump_every", dump_every or 0, minimum=0)
