@@ -5,39 +5,30 @@ The same relaxed packing is stepped 100 steps by LAMMPS and by
 the sheared cell) and to 1e-10 in forces, pressure and shear stress.  A LAMMPS
 run begins with one step without the affine part (see
 ``shearjam.simulate.lammps_deck``), so shearjam takes one step at rate 0 and
-then 99 at the rate.  Skipped without a working ``lmp``.
+then 99 at the rate.  Skipped without a working LAMMPS (``lmp`` or its Python
+module).
 """
 
 import numpy as np
 import pytest
 
+from shearjam.analysis import read_trajectory
+from shearjam.simulate import OverdampedShear, SoftDisks
 from shearjam.simulate import lammps_deck as ld
 from test_lammps_deck import lammps_state, min_image, needs_lammps
-
-simulate = pytest.importorskip("shearjam.simulate")
-OverdampedShear = getattr(simulate, "OverdampedShear", None)
-random_packing = getattr(simulate, "random_packing", None)
-needs_simulator = pytest.mark.skipif(OverdampedShear is None or random_packing is None,
-                                     reason="simulator not available")
+from test_simulate_calculator import tilted_packing
 
 
 def relaxed_packing(n, phi, seed, tilt_fraction, alpha=2.0, polydisperse=False):
-    atoms = random_packing(n, phi, seed=seed)
+    atoms = tilted_packing(n, phi, seed, tilt_fraction)
     if polydisperse:
         atoms.set_array("radius", np.random.default_rng(seed).uniform(0.4, 0.6, n))
-    atoms.calc = simulate.SoftDisks(k=1.0, alpha=alpha)
-    if tilt_fraction:
-        cell = atoms.cell.array.copy()
-        cell[1, 0] = tilt_fraction * cell[0, 0]
-        atoms.set_cell(cell, scale_atoms=False)
-        atoms.wrap()
-        atoms.info["shear_strain"] = tilt_fraction
+    atoms.calc = SoftDisks(k=1.0, alpha=alpha)
     OverdampedShear(atoms, 0.0).run(60)  # relaxed a little: overlaps still large
     return atoms
 
 
 @needs_lammps
-@needs_simulator
 @pytest.mark.parametrize("n, rate, tilt_fraction, fast, alpha, polydisperse", [
     (256, 1e-2, 0.0, True, 2.0, False),
     (64, 0.1, 0.45, True, 2.0, False),     # two tilt flips in 100 steps
@@ -71,12 +62,7 @@ def test_100_steps_agree_with_lammps(tmp_path, n, rate, tilt_fraction, fast, alp
 
 
 @needs_lammps
-@needs_simulator
 def test_analysis_reads_the_dump_of_an_exported_deck(tmp_path):
-    analysis = pytest.importorskip("shearjam.analysis")
-    read_trajectory = getattr(analysis, "read_trajectory", None)
-    if read_trajectory is None:
-        pytest.skip("shearjam.analysis.read_trajectory not available")
     steps, dt, rate, every = 60, 0.1, 0.1, 10
     atoms = relaxed_packing(64, 0.85, seed=3, tilt_fraction=0.4)  # flips at steps ~10 and ~110
     deck = ld.export_scene_deck(atoms, tmp_path, rate=rate, dt=dt, k=1.0, eta=1.0, steps=steps,
