@@ -18,6 +18,9 @@ cost per frame ``O(m N)``, independent of the run length.  On level 0 (lags
 below ``m`` frames) every frame is an origin, so those lags equal the
 all-origins average (MDAnalysis's EinsteinMSD); level ``l`` equals it on the
 trajectory strided by ``m**l``.
+Positions are sampled, not averaged, so every level is unbiased; the lags of
+one level share its origins and fluctuate together, which shows as small steps
+where a level begins in the curve of one run (noise, not bias).
 
 Error of D/rate: contributions are summed per block of *origin* times
 (:class:`~shearjam.analysis.blocks.BlockSums`).  Blocks are coarsened until
