@@ -34,12 +34,13 @@ def compile_kernels():
     return time.perf_counter() - t0
 
 
-def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_steps=None,
+def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_steps=200,
             warmup_steps=None):
     """Time ``steps`` steps of the fast path at N = n; returns the benchmark dict.
 
-    The packing is relaxed for ``relax_steps`` at rate 0 (default 200, fewer
-    for huge n), then ``warmup_steps`` sheared steps are run untimed.
+    The packing is relaxed for ``relax_steps`` at rate 0, then
+    ``warmup_steps`` sheared steps (default steps/10, within 20..200) are run
+    untimed.
     """
     compile_s = compile_kernels()
     from shearjam.simulate import OverdampedShear, SoftDisks, random_packing
@@ -50,8 +51,6 @@ def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_s
         atoms.calc = SoftDisks()
         OverdampedShear(atoms, rate, threads=threads, check_stability=False).run(2)
         compile_s += time.perf_counter() - t0
-    if relax_steps is None:
-        relax_steps = 200
     if warmup_steps is None:
         warmup_steps = max(20, min(200, steps // 10))
     atoms = random_packing(n, phi, seed=seed)

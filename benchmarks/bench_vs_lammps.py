@@ -21,7 +21,6 @@ average, and a JSON object as the last line.
 """
 
 import argparse
-import importlib.util
 import json
 import os
 import sys
@@ -29,32 +28,18 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+sys.path[:0] = [str(HERE.parent), str(HERE)]     # this checkout's shearjam; bench_step beside
 
+from bench_step import measure  # noqa: E402
+from shearjam import random_packing  # noqa: E402
 from shearjam.simulate.lammps_deck import (find_lammps, find_mpirun, run_lammps,  # noqa: E402
                                            write_lammps_deck)
 
 PHI, RATE, DT = 0.84, 1e-4, 0.1
 
 
-def load_measure():
-    """``measure`` from benchmarks/bench_step.py, or None if it is not there."""
-    path = HERE / "bench_step.py"
-    if not path.exists():
-        return None
-    spec = importlib.util.spec_from_file_location("bench_step", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return getattr(module, "measure", None)
-
-
 def lammps_deck_for(n, steps, relax_steps, seed, directory):
     """Write the benchmark deck for n disks (a random packing relaxed by LAMMPS)."""
-    try:
-        from shearjam import random_packing
-    except ImportError:  # before the simulator's exports land
-        from shearjam.simulate.packing import random_packing
-
     atoms = random_packing(n, PHI, seed=seed)
     return write_lammps_deck(atoms, directory, rate=RATE, dt=DT, steps=steps, dump_every=0,
                              thermo_every=steps, relax_steps=relax_steps)
@@ -88,11 +73,7 @@ def main(argv=None):
         print("LAMMPS executable lmp not found (pip install 'lammps[mpi]')", file=sys.stderr)
         return 2
     ranks = [1, 2] if find_mpirun() is not None else [1]
-    measure = None if args.no_shearjam else load_measure()
-    if measure is None and not args.no_shearjam:
-        print("benchmarks/bench_step.py with measure() not found: timing LAMMPS only",
-              file=sys.stderr)
-    threads = [1, 2] if measure is not None else []
+    threads = [] if args.no_shearjam else [1, 2]
 
     load_before = load_average()
     rows = []
