@@ -20,7 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from shearjam.analysis import (TransverseMSD, VelocityCorrelation, read_trajectory,  # noqa: E402
+from shearjam.analysis import (TransverseMSD, VelocityCorrelation, accumulate,  # noqa: E402
                                write_lammps_dump)
 from shearjam.analysis.synthetic import sheared_random_walks  # noqa: E402
 
@@ -57,10 +57,8 @@ def main():
     # one streaming pass, several observables
     msd = TransverseMSD(rate=args.rate)
     corr = VelocityCorrelation(rate=args.rate)
-    for frame in read_trajectory(args.file, timestep=args.timestep, rate=args.rate,
-                                 velocities=velocities):
-        msd.update(frame)
-        corr.update(frame)
+    accumulate(args.file, msd, corr, timestep=args.timestep, rate=args.rate,
+               velocities=velocities)
     msd, corr = msd.result(), corr.result()
     print(msd)
     print(corr)
