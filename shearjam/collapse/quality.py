@@ -60,12 +60,6 @@ class MasterFit:
         return float(self.residuals @ self.residuals)
 
 
-def _design(u, degree):
-    lo, hi = float(u.min()), float(u.max())
-    span = hi - lo if hi > lo else 1.0
-    return legendre.legvander(2.0 * (u - lo) / span - 1.0, degree), lo, hi
-
-
 def fit_master(u, v, sigma, branch, degree=4, meet=False, corr=None, corr_degree=0):
     """Weighted least-squares master curves, one per branch.
 
@@ -97,12 +91,12 @@ def fit_master(u, v, sigma, branch, degree=4, meet=False, corr=None, corr_degree
     blocks, columns, layout = [], 0, {}
     for b in labels:
         idx = np.flatnonzero(branch == b)
-        V, lo, hi = _design(u[idx], degree)
-        parts = [V]
+        lo, hi = float(u[idx].min()), float(u[idx].max())
+        # the same map onto [-1, 1] as the BranchCurve that evaluates the result
+        t = BranchCurve(lo, hi, None)._t(u[idx])
+        parts = [legendre.legvander(t, degree)]
         if corr is not None:
-            Vc = legendre.legvander(2.0 * (u[idx] - lo) / (hi - lo if hi > lo else 1.0) - 1.0,
-                                    corr_degree)
-            parts.append(Vc * corr[idx, None])
+            parts.append(legendre.legvander(t, corr_degree) * corr[idx, None])
         block = np.hstack(parts)
         layout[b] = (idx, lo, hi, columns, block.shape[1])
         blocks.append(block)
