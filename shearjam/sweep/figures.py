@@ -267,7 +267,6 @@ def msd_figure(sweep_dir, table):
     """Fig. 2: transverse MSD against strain gamma = rate tau, (a) by phi, (b) by rate."""
     def guide(ax):
         g = np.logspace(0, 2, 10)
-        lo = ax.get_ylim()[0] if ax.lines else 1e-2
         ax.plot(g, g * 0.1, "k--", lw=0.8, label="~ gamma")
     return _series_panels(sweep_dir, table, "msd.csv", "strain", "msd", "strain gamma",
                           "transverse MSD Delta^2 (d0^2)", True, True, guide=guide)
@@ -277,9 +276,8 @@ def correlation_figure(sweep_dir, table):
     """Fig. 4: normalised velocity correlation C(x)/C(0), (a) by phi, (b) by rate."""
     def guide(ax):
         ax.axhline(0, color="0.6", lw=0.6)
-    fig = _series_panels(sweep_dir, table, "corr.csv", "x", "C_norm", "x (d0)", "C(x)/C(0)",
-                         False, False, guide=guide)
-    return fig
+    return _series_panels(sweep_dir, table, "corr.csv", "x", "C_norm", "x (d0)", "C(x)/C(0)",
+                          False, False, guide=guide)
 
 
 def _collapse_panel(ax, fit, title):
