@@ -273,11 +273,16 @@ def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0,
 def phi_j_window(table):
     """Search window of phi_J: between the third-lowest and the third-highest phi of the grid.
 
-    The collapse needs at least two curves on each side of phi_J; with
-    phi_J at a window edge the curve at that edge is left out (it is too
-    close to phi_J), so the window stops one grid point short of where a
-    branch would keep only one curve.  The window depends only on the grid,
-    never on the values.
+    (Second-lowest to second-highest, the library's default, for fewer than
+    6 phi.)  A trial phi_J that leaves a branch with fewer than two curves
+    is already infeasible in :func:`shearjam.collapse.fit_collapse`, so the
+    default bounds would never fail; the narrower window is a choice of the
+    demo: phi_J stays at least one grid point inside the range where both
+    branches keep two curves.  It matters for the free D/rate fit of the
+    reference data, which in the default bounds runs to phi_J = 0.879,
+    nu = 1.85 (the edge of that range) instead of 0.860, nu = 1.34; the p
+    and sigma fits are the same either way.  The window depends only on
+    the grid, never on the values.
     """
     phis = sorted(set(float(p) for p in table["phi"]))
     if len(phis) < 6:
