@@ -62,12 +62,6 @@ class CollapseResult:
     def __init__(self, **kw):
         self.__dict__.update(kw)
 
-    def __getstate__(self):
-        return dict(self.__dict__)
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-
     # -- construction -------------------------------------------------------
     @classmethod
     def _from_fit(cls, problem, fit, samples, settings):
