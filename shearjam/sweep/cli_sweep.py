@@ -37,9 +37,10 @@ def run(args):
               f"at {args.ns_per_particle_step} ns per particle-step")
         return 0
     from .runner import check_stability
-    for scene in sweep.scenes():
+    scenes = sweep.scenes()
+    for scene in scenes:
         check_stability(scene)
     table = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.no_progress)
-    print(f"{len(table)} of {len(sweep.scenes())} scenes finished -> {os.path.join(args.out, 'results.csv')}")
+    print(f"{len(table)} of {len(scenes)} scenes finished -> {os.path.join(args.out, 'results.csv')}")
     return 0
