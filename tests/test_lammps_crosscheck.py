@@ -15,7 +15,7 @@ import pytest
 from shearjam.analysis import read_trajectory
 from shearjam.simulate import OverdampedShear, SoftDisks
 from shearjam.simulate import lammps_deck as ld
-from test_lammps_deck import lammps_state, min_image, needs_lammps
+from test_lammps_deck import dump_frames, lammps_state, min_image, needs_lammps
 from test_simulate_calculator import tilted_packing
 
 
@@ -72,7 +72,7 @@ def test_analysis_reads_the_dump_of_an_exported_deck(tmp_path):
                                   velocities="nonaffine"))
     assert [fr.step for fr in frames] == list(range(0, steps + 1, every))
 
-    raw = _dump_frames(deck.dump)
+    raw = dump_frames(deck.dump)
     L = atoms.cell[0, 0]
     for fr, (step, xy, cols) in zip(frames, raw):
         assert fr.box == pytest.approx((L, L, xy), abs=1e-12)
@@ -92,17 +92,3 @@ def test_analysis_reads_the_dump_of_an_exported_deck(tmp_path):
     dy = frames[-1].nonaffine_displacement[:, 1] - frames[0].nonaffine_displacement[:, 1]
     y_unwrapped = [cols["y"] + cols["iy"] * L for _, _, cols in (raw[0], raw[-1])]
     np.testing.assert_allclose(dy, y_unwrapped[1] - y_unwrapped[0], rtol=0, atol=1e-9)
-
-
-def _dump_frames(path):
-    """All frames of a custom dump as (step, tilt xy, {column: array}), rows by id."""
-    frames = []
-    for block in open(path).read().split("ITEM: TIMESTEP")[1:]:
-        head, body = block.split("ITEM: ATOMS")
-        step = int(head.split()[0])
-        xy = float(head.split("ITEM: BOX BOUNDS")[1].splitlines()[1].split()[2])
-        lines = body.strip().splitlines()
-        table = np.array([ln.split() for ln in lines[1:]], dtype=float)
-        table = table[np.argsort(table[:, 0])]
-        frames.append((step, xy, {c: table[:, i] for i, c in enumerate(lines[0].split())}))
-    return frames

@@ -115,13 +115,24 @@ def reference_run(atoms, rate, steps, *, dt=0.1, k=1.0, eta=1.0, alpha=2.0, affi
     return x, xy, f, tau
 
 
+def dump_frames(path):
+    """All frames of a custom dump as (step, tilt xy, {column: array}), rows by id."""
+    frames = []
+    for block in open(path).read().split("ITEM: TIMESTEP")[1:]:
+        head, body = block.split("ITEM: ATOMS")
+        step = int(head.split()[0])
+        xy = float(head.split("ITEM: BOX BOUNDS")[1].splitlines()[1].split()[2])
+        lines = body.strip().splitlines()
+        table = np.array([ln.split() for ln in lines[1:]], dtype=float)
+        table = table[np.argsort(table[:, 0])]
+        frames.append((step, xy, {c: table[:, i] for i, c in enumerate(lines[0].split())}))
+    return frames
+
+
 def read_last_dump_frame(path):
-    """Last frame of a custom dump as (timestep, {column: array})."""
-    frame = open(path).read().split("ITEM: TIMESTEP")[-1]
-    head, atoms = frame.split("ITEM: ATOMS")
-    lines = atoms.strip().splitlines()
-    table = np.array([ln.split() for ln in lines[1:]], dtype=float)
-    return int(head.split()[0]), {c: table[:, i] for i, c in enumerate(lines[0].split())}
+    """Last frame of a custom dump as (timestep, {column: array}), rows by id."""
+    step, _, cols = dump_frames(path)[-1]
+    return step, cols
 
 
 def lammps_state(deck, rate, dt, velocities=False):
