@@ -43,6 +43,26 @@ _POSITION_COLUMNS = (("x", "y", "wrapped"), ("xu", "yu", "unwrapped"),
                      ("xs", "ys", "scaled"), ("xsu", "ysu", "scaled-unwrapped"))
 
 
+class TiltStrain:
+    """Accumulated strain ``(xy + n Lx) / Ly`` of a tilt that is flipped by ``Lx``.
+
+    Call it with each frame's ``(xy, Lx, Ly)`` in time order; ``n`` counts the
+    flips, found as the integer change of the tilt by ``Lx`` between frames (so
+    the tilt must change by less than ``Lx/2`` between them); the first
+    frame's ``n`` is 0.
+    """
+
+    def __init__(self):
+        self._xy = None
+        self._flips = 0
+
+    def __call__(self, xy, lx, ly):
+        if self._xy is not None:
+            self._flips += int(np.round((self._xy - xy) / lx))
+        self._xy = xy
+        return (xy + self._flips * lx) / ly
+
+
 def _box_from_bounds(lines, header, frame, path):
     """Return ``(xlo, ylo, Lx, Ly, xy)`` from the three BOX BOUNDS lines."""
     tokens = header.split()[3:]
@@ -126,7 +146,7 @@ def iter_lammps_dump(path, *, timestep=None, rate=None, velocities="total"):
 def _iter_frames(handle, path, timestep, rate, velocities):
     frame = 0
     ids_first = None
-    xy_prev, flips = None, 0
+    tilt_strain = TiltStrain()
     while True:
         line = handle.readline()
         if not line:
@@ -174,11 +194,7 @@ def _iter_frames(handle, path, timestep, rate, velocities):
         elif ids.shape != ids_first.shape or np.any(ids != ids_first):
             raise TrajectoryError(f"{path}: frame {frame}: the set of atom ids changed", frame=frame)
 
-        # strain: follow the tilt across flips (LAMMPS flips by Lx)
-        if xy_prev is not None:
-            flips += int(np.round((xy_prev - xy) / lx))
-        xy_prev = xy
-        strain = (xy + flips * lx) / ly
+        strain = tilt_strain(xy, lx, ly)      # LAMMPS flips the tilt by Lx
 
         positions, image = _positions(data, col, xlo, ylo, lx, ly, xy, frame, path)
         vel = None

@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import InputError, TrajectoryError
 from ..frame import Frame
 from ..system import STRAIN_KEY, get_box, get_radii
-from .lammps import iter_lammps_dump
+from .lammps import TiltStrain, iter_lammps_dump
 
 _FORMATS = {"lammps-dump": "lammps-dump", "lammpstrj": "lammps-dump", "dump": "lammps-dump",
             "extxyz": "extxyz", "xyz": "extxyz", "traj": "traj"}
@@ -75,7 +75,7 @@ class Unwrapper:
         self._prev = None      # (x_u, y_u, gamma) of the previous frame
         self._x_na = None
         self._y0 = None
-        self._tilt = None      # (previous xy, flips) when strain is inferred from tilt
+        self._tilt_strain = TiltStrain()   # used when strain is inferred from the tilt
         self._n = None
         self._prev_xy = None
         self._image_offset = None
@@ -99,13 +99,7 @@ class Unwrapper:
         if self.rate is not None and np.isfinite(frame.time) and self._prev is not None:
             guess = self._prev[2] + self.rate * (frame.time - self._prev[3])
             return (xy + np.round((guess * ly - xy) / lx) * lx) / ly
-        # follow the tilt across remaps
-        if self._tilt is None:
-            self._tilt = [xy, 0]
-        else:
-            self._tilt[1] += int(np.round((self._tilt[0] - xy) / lx))
-            self._tilt[0] = xy
-        return (xy + self._tilt[1] * lx) / ly
+        return self._tilt_strain(xy, lx, ly)
 
     def __call__(self, frame):
         n = frame.n_particles
