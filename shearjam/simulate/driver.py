@@ -564,9 +564,9 @@ class OverdampedShear(MolecularDynamics):
     def _check_stability(self):
         if not self.check_stability or not isinstance(self.atoms.calc, SoftDisks):
             return
-        if self._stability_checked == self._contact_law():
-            return
         k, alpha = self._contact_law()
+        if self._stability_checked == (k, alpha):
+            return
         self._stability_checked = (k, alpha)
         plist = _contact_pairs(self.atoms, self.nsteps, self._strain, self.dt, self.eta)
         self._verify_stability(plist, k, alpha)
@@ -669,6 +669,7 @@ class OverdampedShear(MolecularDynamics):
         """
         atoms = self.atoms
         calc = atoms.calc
+        k, alpha = self._contact_law() if isinstance(calc, SoftDisks) else (None, None)
         d = {
             "version": _STATE_VERSION,
             "numbers": atoms.numbers.copy(),
@@ -687,8 +688,7 @@ class OverdampedShear(MolecularDynamics):
             "threads": self.threads, "tilt_remap": self.tilt_remap,
             "check_stability": self.check_stability, "fast": self.fast,
             "calculator": type(calc).__name__,
-            "k": float(calc.parameters.get("k", float("nan"))) if isinstance(calc, SoftDisks) else None,
-            "alpha": float(calc.parameters.get("alpha", float("nan"))) if isinstance(calc, SoftDisks) else None,
+            "k": k, "alpha": alpha,
             "lambda_max": self._lambda_max,
             "stability_checked": self._stability_checked,
             "fast_state": None,
