@@ -47,12 +47,12 @@ class BlockSums:
                 arr[half:] = 0.0
             self.block_length *= 2
 
-    def add(self, index, values, counts=1.0, where=Ellipsis):
-        """Add ``values`` (with ``counts``) at frame ``index`` (``where`` selects entries)."""
+    def add(self, index, values, counts=1.0):
+        """Add ``values`` (with ``counts``) at frame ``index``."""
         self._fit(index)
         b = index // self.block_length
-        self.sums[b][where] += values
-        self.counts[b][where] += counts
+        self.sums[b] += values
+        self.counts[b] += counts
 
     def add_many(self, indices, columns, values):
         """Add scalar ``values[i]`` at frame ``indices[i]``, flat entry ``columns[i]``."""
