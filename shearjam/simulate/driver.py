@@ -62,11 +62,14 @@ class _FastState:
         self.fstate = np.array([xy, strain, strain])
         self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         self.istate[K.NEED_REBUILD] = 1
+        self.scratch = None
         self.set_threads(threads)
 
     def set_threads(self, threads):
-        n = self.pos.shape[0]
-        self.scratch = np.zeros((threads, n, 2)) if threads > 1 else np.zeros((1, 1, 2))
+        """Per-thread force buffers of the threaded step (a dummy for one thread), if not there."""
+        shape = (threads, self.pos.shape[0], 2) if threads > 1 else (1, 1, 2)
+        if self.scratch is None or self.scratch.shape != shape:
+            self.scratch = np.zeros(shape)
 
     def to_original_order(self, a):
         out = np.empty_like(a)
@@ -475,8 +478,7 @@ class OverdampedShear(MolecularDynamics):
 
     def _prepare_fast(self):
         if self._state_is_current():
-            if self._state.scratch.shape[0] != (self.threads if self.threads > 1 else 1):
-                self._state.set_threads(self.threads)
+            self._state.set_threads(self.threads)     # dyn.threads may have changed
             return
         atoms = self.atoms
         if self._state is not None:
