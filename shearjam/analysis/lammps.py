@@ -63,6 +63,21 @@ class TiltStrain:
         return (xy + self._flips * lx) / ly
 
 
+def nonaffine_velocities(vel, positions, rate, velocities):
+    """Non-affine velocities from a file's ``vel`` (in place, returned).
+
+    ``velocities="total"``: the affine flow ``u = rate * y`` is taken from
+    ``v_x`` (NaN without a rate); ``v_y`` is untouched.  ``"nonaffine"``:
+    returned as they are.
+    """
+    if velocities == "total":
+        if rate is None:
+            vel[:, 0] = np.nan
+        else:
+            vel[:, 0] -= rate * positions[:, 1]
+    return vel
+
+
 def _box_from_bounds(lines, header, frame, path):
     """Return ``(xlo, ylo, Lx, Ly, xy)`` from the three BOX BOUNDS lines."""
     tokens = header.split()[3:]
@@ -199,12 +214,7 @@ def _iter_frames(handle, path, timestep, rate, velocities):
         positions, image = _positions(data, col, xlo, ylo, lx, ly, xy, frame, path)
         vel = None
         if "vx" in col and "vy" in col:
-            vel = data[:, [col["vx"], col["vy"]]].copy()
-            if velocities == "total":
-                if rate is None:
-                    vel[:, 0] = np.nan
-                else:
-                    vel[:, 0] -= rate * positions[:, 1]
+            vel = nonaffine_velocities(data[:, [col["vx"], col["vy"]]], positions, rate, velocities)
         radii = None
         if "radius" in col:
             radii = data[:, col["radius"]].copy()

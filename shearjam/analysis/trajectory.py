@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import InputError, TrajectoryError
 from ..frame import Frame
 from ..system import STRAIN_KEY, get_box, get_radii
-from .lammps import TiltStrain, iter_lammps_dump
+from .lammps import TiltStrain, iter_lammps_dump, nonaffine_velocities
 
 _FORMATS = {"lammps-dump": "lammps-dump", "lammpstrj": "lammps-dump", "dump": "lammps-dump",
             "extxyz": "extxyz", "xyz": "extxyz", "traj": "traj"}
@@ -165,12 +165,8 @@ def frame_from_atoms(atoms, *, index=0, timestep=None, rate=None, velocities="to
     time = info.get("time", index * timestep if timestep is not None else float("nan"))
     vel = None
     if atoms.has("momenta"):
-        vel = np.array(atoms.get_velocities()[:, :2], dtype=float)
-        if velocities == "total":
-            if rate is None:
-                vel[:, 0] = np.nan
-            else:
-                vel[:, 0] -= rate * positions[:, 1]
+        vel = nonaffine_velocities(np.array(atoms.get_velocities()[:, :2], dtype=float),
+                                   positions, rate, velocities)
     ids = np.asarray(atoms.arrays["id"], dtype=np.int64) if "id" in atoms.arrays else None
     image = None
     if "image" in atoms.arrays:
