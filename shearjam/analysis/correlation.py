@@ -130,6 +130,9 @@ class VelocityCorrelation:
         Minimum strain per block of the jackknife error, default 1.
     seed : int
         Seed of the random grid offsets.
+    max_blocks : int
+        Time blocks kept in memory (default 64), merged pairwise as the run
+        grows; the jackknife uses blocks of at least ``block_strain``.
     """
 
     requires = frozenset({"velocities"})

@@ -13,8 +13,9 @@ Algorithm: multiple-level ring buffers (the "order-n" scheme of Frenkel and
 Smit, Dubbeldam et al., Mol. Sim. 35, 1084 (2009)).  Level ``l`` keeps the last
 ``m`` transverse positions sampled every ``m**l`` frames and contributes lags
 ``j m**l`` (``j = 1 .. m-1``), each averaged over *every* origin on its level's
-grid.  Lags are therefore quasi-logarithmic, memory is ``O(m N log T)`` and the
-cost per frame ``O(m N)``, independent of the run length.  On level 0 (lags
+grid.  Lags are therefore quasi-logarithmic, memory is fixed (``16 m N``
+positions: up to 16 levels, lags to ``m**16`` frames) and the cost per frame
+``O(m N)``, independent of the run length.  On level 0 (lags
 below ``m`` frames) every frame is an origin, so those lags equal the
 all-origins average (MDAnalysis's EinsteinMSD); level ``l`` equals it on the
 trajectory strided by ``m**l``.
