@@ -100,7 +100,8 @@ def test_flow_curve_from_frame_fields_and_from_the_virial():
     p0, s0 = virial_stress(frames[5].positions, radii, box)
     assert res.series["pressure"].iloc[5] == pytest.approx(p0)
     assert res.series["shear_stress"].iloc[5] == pytest.approx(s0)
-    assert set(res.scalars()) == {"pressure", "pressure_err", "shear_stress", "shear_stress_err"}
+    assert set(res.scalars()) == {f"{name}{suffix}" for name in ("pressure", "shear_stress")
+                                  for suffix in ("", "_err", "_ci95", "_n_eff", "_n_blocks")}
     # frame fields win when present; stress="frame" refuses to compute
     for f in frames:
         f.pressure, f.shear_stress = 2.0, 1.0

@@ -25,8 +25,11 @@ position of the negative minimum of ``C(x)/C(0)``; it cannot exceed ``Lx/2``.
     weight above, so the grid estimator is an unbiased estimate of the pair
     definition (tested).
 
-Error of xi: delete-one jackknife over time blocks of at least
-``block_strain`` (default 1) of strain.
+Error of xi: delete-one jackknife over time blocks (single frames by default,
+at most ``max_blocks`` of them); the pseudo-values form a time series whose
+correlations are handled by the blocking analysis of
+:func:`~shearjam.analysis.uncertainty.series_error`, so a run of 30 frames has
+a finite error with its degrees of freedom (Student-t intervals).
 """
 
 import numpy as np
@@ -34,6 +37,7 @@ import numpy as np
 from ..errors import InputError
 from ._steady import StrainAxis
 from .blocks import BlockSums
+from .uncertainty import MeanError, series_error, t_factor
 
 
 def _geometry(box, bin_width, strip_width):
@@ -126,8 +130,10 @@ class VelocityCorrelation:
         Estimator (see module notes).
     rate, discard_strain :
         Strain axis and transient cut (see :class:`TransverseMSD`).
-    block_strain : float
-        Minimum strain per block of the jackknife error, default 1.
+    block_strain : float, optional
+        Minimum strain per block of the jackknife error; default None: the
+        finest blocks kept (time correlation is handled by blocking the
+        pseudo-values).
     seed : int
         Seed of the random grid offsets.
     max_blocks : int
@@ -138,13 +144,13 @@ class VelocityCorrelation:
     requires = frozenset({"velocities"})
 
     def __init__(self, *, bin_width=0.5, strip_width=1.0, method="grid", rate=None,
-                 discard_strain=1.0, block_strain=1.0, seed=0, max_blocks=64):
+                 discard_strain=1.0, block_strain=None, seed=0, max_blocks=64):
         if method not in ("grid", "pairs"):
             raise InputError("method must be 'grid' or 'pairs'")
         if not (bin_width > 0 and strip_width > 0):
             raise InputError("bin_width and strip_width must be positive")
         self.bin_width, self.strip_width, self.method = float(bin_width), float(strip_width), method
-        self.block_strain = float(block_strain)
+        self.block_strain = None if block_strain is None else float(block_strain)
         self._axis = StrainAxis(rate, discard_strain)
         self._rng = np.random.default_rng(seed)
         self._max_blocks = max_blocks
@@ -187,9 +193,11 @@ class VelocityCorrelation:
         if self._blocks is None:
             raise InputError("no steady-state frames accumulated")
         nx, ny, hx, hy, lx = self._geom
-        per_frame = ((self._g[1] - self._g[0]) / (self._k - 1)) if self._k > 1 else float("nan")
-        frames_per_block = (int(np.ceil(self.block_strain / per_frame))
-                            if np.isfinite(per_frame) and per_frame > 0 else 1)
+        frames_per_block = 1
+        if self.block_strain is not None and self._k > 1:
+            per_frame = (self._g[1] - self._g[0]) / (self._k - 1)
+            if np.isfinite(per_frame) and per_frame > 0:
+                frames_per_block = int(np.ceil(self.block_strain / per_frame))
         sums, counts, _ = self._blocks.coarse(max(1, frames_per_block))
         used = counts[:, 2, 0] > 0
         sums, counts = sums[used], counts[used]
@@ -197,24 +205,43 @@ class VelocityCorrelation:
         total = sums.sum(0)
         nframes = counts[:, 2, 0].sum()
         c, xi = _curve(total, nframes, x)
-        n_b = sums.shape[0]
-        xi_err = float("nan")
-        c_err = np.full_like(c, np.nan)
-        if n_b >= 4:
-            jk_c, jk_xi = [], []
-            for b in range(n_b):
-                cb, xib = _curve(total - sums[b], nframes - counts[b, 2, 0], x)
-                jk_c.append(cb)
-                jk_xi.append(xib)
-            jk_c, jk_xi = np.array(jk_c), np.array(jk_xi)
-            fac = (n_b - 1) / n_b
-            c_err = np.sqrt(fac * np.sum((jk_c - jk_c.mean(0)) ** 2, axis=0))
-            if np.all(np.isfinite(jk_xi)):
-                xi_err = float(np.sqrt(fac * np.sum((jk_xi - jk_xi.mean()) ** 2)))
+        c_err, xi_stats = _jackknife_errors(sums, counts[:, 2, 0], total, nframes, x)
         import pandas as pd
         table = pd.DataFrame({"x": x, "C": c * total[2, 0] / nframes, "C_norm": c, "C_norm_err": c_err})
-        return VelocityCorrelationResult(table, xi=xi, xi_err=xi_err, half_box=lx / 2,
-                                         n_frames=int(nframes), n_blocks=n_b)
+        return VelocityCorrelationResult(table, xi=xi, xi_err=xi_stats.err, half_box=lx / 2,
+                                         n_frames=int(nframes), n_blocks=xi_stats.n_blocks,
+                                         xi_n_eff=xi_stats.n_eff, xi_dof=xi_stats.dof)
+
+
+def _jackknife_errors(sums, frame_counts, total, nframes, x):
+    """Errors of C(x)/C(0) and xi from delete-one-block jackknife pseudo-values.
+
+    The pseudo-values ``n theta - (n - 1) theta_(-b)`` of time-ordered blocks
+    are a time series whose mean is the jackknife estimate; their error is
+    :func:`~shearjam.analysis.uncertainty.series_error`'s, so blocks shorter
+    than the correlation time (e.g. one frame each in a short run) still give
+    a calibrated error, with its degrees of freedom.
+    """
+    n_b = sums.shape[0]
+    nan = float("nan")
+    no_xi = MeanError(nan, nan, nan, nan, int(n_b))
+    if n_b < 4:
+        return np.full(x.size, nan), no_xi
+    jk_c, jk_xi = [], []
+    for b in range(n_b):
+        cb, xib = _curve(total - sums[b], nframes - frame_counts[b], x)
+        jk_c.append(cb)
+        jk_xi.append(xib)
+    jk_c, jk_xi = np.array(jk_c), np.array(jk_xi)
+    c_full, xi_full = _curve(total, nframes, x)
+    c_err = np.full(x.size, nan)
+    for k in range(1, x.size):
+        if np.all(np.isfinite(jk_c[:, k])):
+            c_err[k] = series_error(n_b * c_full[k] - (n_b - 1) * jk_c[:, k]).err
+    c_err[0] = 0.0
+    if not (np.isfinite(xi_full) and np.all(np.isfinite(jk_xi))):
+        return c_err, no_xi
+    return c_err, series_error(n_b * xi_full - (n_b - 1) * jk_xi)
 
 
 def _curve(total, nframes, x):
@@ -227,18 +254,34 @@ def _curve(total, nframes, x):
     return c, _minimum(c, x)
 
 
+#: half-width of the parabola that locates xi, as a fraction of the lowest bin's position
+FIT_FRACTION = 0.2
+
+
 def _minimum(c, x):
-    """Position of the negative minimum of c over x > 0, refined by a parabola."""
+    """Position of the negative minimum of c over x > 0, refined by a parabola.
+
+    The parabola is a least-squares fit to the lowest bin ``k`` and
+    ``max(1, round(0.2 k))`` bins either side (fewer at the ends): near the
+    bottom of the well, where C is parabolic, but over more than three bins,
+    whose noise made the three-point vertex jump between bins (4x the scatter
+    on a standing wave of xi = 10, and errors a jackknife could not follow;
+    benchmarks/calibrate_errors.py).
+    """
     inner = np.where(np.isfinite(c[1:]), c[1:], np.inf)
     k = int(np.argmin(inner)) + 1
     if not c[k] < 0:
         return float("nan")
-    if k + 1 >= c.size or not np.isfinite(c[k + 1]):
+    half_width = max(1, int(round(FIT_FRACTION * k)))
+    sel = np.arange(max(1, k - half_width), min(c.size, k + half_width + 1))
+    sel = sel[np.isfinite(c[sel])]
+    if sel.size < 3:
         return float(x[k])
-    a, b, d = c[k - 1], c[k], c[k + 1]
-    denom = a - 2 * b + d
-    shift = 0.5 * (a - d) / denom if denom > 0 else 0.0
-    return float(x[k] + np.clip(shift, -0.5, 0.5) * (x[1] - x[0]))
+    h = x[1] - x[0]
+    u = (x[sel] - x[k]) / h
+    a2, a1, _ = np.polyfit(u, c[sel], 2)
+    shift = -0.5 * a1 / a2 if a2 > 0 else 0.0
+    return float(x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h)
 
 
 class VelocityCorrelationResult:
@@ -258,12 +301,21 @@ class VelocityCorrelationResult:
     xi_significant : bool
         True when C(xi)/C(0) is below zero by more than three times its error (an
         uncorrelated field also has a lowest point, and one bin in ~20 is 2 sigma low).
+    xi_n_eff, xi_dof, xi_ci95 : float
+        Effective number of independent blocks, degrees of freedom of
+        ``xi_err`` and the 95 % Student-t half-width.
+    n_blocks : int
+        Blocks behind ``xi_err`` (after the blocking analysis).
     """
 
-    def __init__(self, table, *, xi, xi_err, half_box, n_frames, n_blocks):
+    def __init__(self, table, *, xi, xi_err, half_box, n_frames, n_blocks, xi_n_eff=float("nan"),
+                 xi_dof=float("nan")):
         self.table = table
         self.xi = xi
         self.xi_err = xi_err
+        self.xi_n_eff = xi_n_eff
+        self.xi_dof = xi_dof
+        self.xi_ci95 = t_factor(xi_dof) * xi_err
         self.half_box = half_box
         self.n_frames = n_frames
         self.n_blocks = n_blocks
@@ -276,8 +328,9 @@ class VelocityCorrelationResult:
             self.xi_significant = bool(np.isfinite(err) and depth < -3.0 * err)
 
     def scalars(self):
-        """Per-scene scalars: ``xi``, ``xi_err``, ``xi_at_half_box``, ``xi_significant``."""
-        return {"xi": self.xi, "xi_err": self.xi_err, "xi_at_half_box": self.xi_at_half_box,
+        """Per-scene scalars: ``xi``, ``xi_err``, ``xi_ci95``, ``xi_n_eff``, ``xi_n_blocks``, flags."""
+        return {"xi": self.xi, "xi_err": self.xi_err, "xi_ci95": self.xi_ci95, "xi_n_eff": self.xi_n_eff,
+                "xi_n_blocks": float(self.n_blocks), "xi_at_half_box": self.xi_at_half_box,
                 "xi_significant": self.xi_significant}
 
     def to_frame(self):

@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
 from ._steady import StrainAxis
-from .blocks import blocking_error
+from .uncertainty import series_error
 from .contacts import find_contacts
 
 
@@ -108,6 +108,8 @@ class MobileClustersResult:
     ----------
     mobile_fraction, mobile_fraction_err : float
         Mean fraction of mobile particles and its blocking error.
+    mobile_fraction_stats : MeanError
+        With effective independent samples, dof and the 95 % half-width.
     mean_cluster_size : float
         Particle-weighted mean cluster size ``sum s^2 / sum s`` (particles).
     sizes : pandas.DataFrame
@@ -117,7 +119,9 @@ class MobileClustersResult:
     def __init__(self, fraction, size_counts, snapshot, *, rate, threshold):
         import pandas as pd
         self.fraction_series = fraction
-        self.mobile_fraction, self.mobile_fraction_err, _ = blocking_error(fraction)
+        self.mobile_fraction_stats = series_error(fraction)
+        self.mobile_fraction = self.mobile_fraction_stats.mean
+        self.mobile_fraction_err = self.mobile_fraction_stats.err
         size = np.arange(size_counts.size)
         size_counts = size_counts.copy()
         size_counts[0] = 0
@@ -130,8 +134,11 @@ class MobileClustersResult:
 
     def scalars(self):
         """Per-scene scalars: ``mobile_fraction`` (and its error, mean cluster size)."""
+        est = self.mobile_fraction_stats
         return {"mobile_fraction": self.mobile_fraction,
                 "mobile_fraction_err": self.mobile_fraction_err,
+                "mobile_fraction_ci95": est.half_width(), "mobile_fraction_n_eff": est.n_eff,
+                "mobile_fraction_n_blocks": float(est.n_blocks),
                 "mean_cluster_size": self.mean_cluster_size}
 
     def to_frame(self):

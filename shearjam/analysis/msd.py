@@ -23,22 +23,31 @@ Positions are sampled, not averaged, so every level is unbiased; the lags of
 one level share its origins and fluctuate together, which shows as small steps
 where a level begins in the curve of one run (noise, not bias).
 
-Error of D/rate: contributions are summed per block of *origin* times
-(:class:`~shearjam.analysis.blocks.BlockSums`).  Blocks are coarsened until
-each is at least as long as the longest lag in the window, so the displacement
-intervals of blocks two apart never overlap; D/rate is computed per block and
-the error of the mean uses the block variance plus the neighbour covariance
-(:func:`~shearjam.analysis.blocks.batch_means_error`).  This accounts for the
-correlation between overlapping origins and between lags; the naive scatter
-over lags (``D_over_rate_err_naive``) is far too small.  The window's upper end
-is clipped to the data so that at least ``min_blocks`` complete blocks remain.
+Error of D/rate (the whole window asked for, up to what the run supports):
+D/rate is a weighted sum of the MSD at the window's lags, which share time
+origins and overlap, so their errors are strongly correlated.  Its variance is
+``J C J`` with ``C`` the exact covariance, between the lags and for these
+origin grids, of the MSD of independent Brownian walkers with the measured
+D/rate (:func:`~shearjam.analysis.uncertainty.diffusive_msd_covariance`; the
+kinisi / Bullerjahn et al. 2020 idea).  Real particles move collectively and
+their displacements are not Gaussian, which multiplies ``C`` by a factor that
+in the diffusive regime does not depend on the lag: it is measured as the
+ratio of the observed to the predicted variance of time blocks (of
+:class:`~shearjam.analysis.blocks.BlockSums`) at the window's first lag,
+where the run has the most blocks (``error_amplitude``; 1 for independent
+walkers).  The error has ``n_blocks - 1`` degrees of freedom (Student-t
+interval ``D_over_rate_ci95``).  The window's upper end is capped at
+1/``min_blocks`` of the steady run (every particle then has ``min_blocks``
+non-overlapping displacements at the longest lag); ``window_capped`` says so.
+The naive scatter over lags (``D_over_rate_err_naive``) is far too small.
 """
 
 import numpy as np
 
 from ..errors import InputError
 from ._steady import StrainAxis
-from .blocks import BlockSums, batch_means_error
+from .blocks import BlockSums
+from .uncertainty import diffusive_msd_covariance, t_factor
 
 try:
     from numba import njit
@@ -82,7 +91,7 @@ class TransverseMSD:
         transient, default 1.
     window : (float, float)
         Strain window of the D/rate average, default (1, 100); its upper end
-        is clipped to the data (see module notes).
+        is capped at what the run supports (see module notes).
     max_strain : float, optional
         Shorthand to lower the window's upper end.
     lags_per_level : int
@@ -90,7 +99,8 @@ class TransverseMSD:
     max_blocks : int
         Origin-time blocks kept for the error (default 64).
     min_blocks : int
-        Complete blocks required for an error (default 4).
+        The window's longest lag is at most 1/``min_blocks`` of the steady
+        run (default 4).
     timestep : float, optional
         Time between frames (t0), used only for frames that carry no time.
 
@@ -217,25 +227,23 @@ class TransverseMSD:
                                    total_strain=self._k * self._dg, **est)
 
     def _estimate(self, frames, keep, tot_s, tot_c):
+        nan = float("nan")
         lo, hi = self.window
         strain = frames * self._dg
-        last = self._k - 1
+        n_frames = self._k
         tol = 1e-9 * hi             # lags land on the window's ends up to rounding
-        cand = np.flatnonzero(keep & (strain >= lo - tol) & (strain <= hi + tol))
+        # the run supports lags up to 1/min_blocks of its length: every particle
+        # then has min_blocks non-overlapping displacements at the longest lag
+        cap = (n_frames - 1) / self.min_blocks
+        in_window = keep & (strain >= lo - tol) & (strain <= hi + tol)
+        cand = np.flatnonzero(in_window & (frames <= cap))
         cand = cand[np.argsort(strain[cand])]
-        while cand.size:
-            tau_max = frames[cand[-1]]
-            bs, bc, length = self._blocks.coarse(tau_max)
-            bs = bs.reshape(bs.shape[0], -1)[:, cand]
-            bc = bc.reshape(bc.shape[0], -1)[:, cand]
-            n_complete = int(max(0, np.floor((last - tau_max + 1) / length)))
-            if n_complete >= self.min_blocks:
-                break
-            cand = cand[:-1]
-        else:
-            return dict(D_over_rate=float("nan"), D_over_rate_err=float("nan"),
-                        D_over_rate_err_naive=float("nan"), window_used=(float("nan"),) * 2,
-                        n_blocks=0)
+        capped = bool(np.any(in_window & (frames > cap)) or cap * self._dg < hi - tol)
+        empty = dict(D_over_rate=nan, D_over_rate_err=nan, D_over_rate_err_naive=nan,
+                     window_used=(nan, nan), window_capped=capped, n_blocks=0, n_eff=nan,
+                     dof=nan, error_amplitude=nan)
+        if not cand.size:
+            return empty
         g = strain[cand]
         # equal weight per unit log strain (the paper averages log-spaced samples)
         logg = np.log(g)
@@ -247,12 +255,56 @@ class TransverseMSD:
             w /= w.sum()
         ratio = tot_s[cand] / tot_c[cand] / (2.0 * g)
         value = float(np.dot(w, ratio))
-        per_block = (bs[:n_complete] / bc[:n_complete]) / (2.0 * g)
-        block_values = per_block @ w
-        naive = float(np.std(ratio, ddof=1) / np.sqrt(ratio.size)) if ratio.size > 1 else float("nan")
-        return dict(D_over_rate=value, D_over_rate_err=batch_means_error(block_values),
-                    D_over_rate_err_naive=naive, window_used=(float(g[0]), float(g[-1])),
-                    n_blocks=n_complete)
+        naive = float(np.std(ratio, ddof=1) / np.sqrt(ratio.size)) if ratio.size > 1 else nan
+        out = dict(empty, D_over_rate=value, D_over_rate_err_naive=naive,
+                   window_used=(float(g[0]), float(g[-1])))
+        if not value > 0:
+            return out
+        lags = np.rint(frames[cand]).astype(np.int64)
+        strides = np.rint(self._strides()[cand]).astype(np.int64)
+        step_var = 2.0 * value * self._dg      # diffusive model: Delta^2 = step_var * lag
+        jac = w / (2.0 * g)
+        cov = diffusive_msd_covariance(lags, strides, n_frames - 1 - lags, step_var, self._n)
+        var_model = float(jac @ cov @ jac)
+        amp, n_b = self._amplitude(cand, g, lags, strides, step_var)
+        if not np.isfinite(amp):
+            return dict(out, n_blocks=n_b)
+        err = float(np.sqrt(amp * var_model))
+        return dict(out, D_over_rate_err=err, n_blocks=n_b, dof=float(n_b - 1),
+                    n_eff=float(2.0 * value ** 2 / err ** 2), error_amplitude=float(amp))
+
+    def _strides(self):
+        """Origin spacing of every lag slot, frames (float: high levels overflow int64)."""
+        return np.repeat(float(self.m) ** np.arange(_MAX_LEVELS), self.m)
+
+    def _amplitude(self, cand, g, lags, strides, step_var):
+        """Observed / independent-walker variance of D/rate over time blocks at the first lag.
+
+        Correlated particles (collective motion) or non-Gaussian displacements
+        make the MSD noisier than the independent-walker covariance says, by a
+        factor that, in the diffusive regime, does not depend on the lag: it is
+        measured where the run has the most independent blocks (the window's
+        first lag, blocks at least that long).  Neighbouring blocks overlap in
+        time, which lowers the sample variance of the blocks by ``2 C_1 / n``;
+        the model's ``C_1`` is taken off the prediction.  Returns the factor and
+        the number of blocks (NaN below 3 blocks).
+        """
+        a0, s0 = int(lags[0]), int(strides[0])
+        bs, bc, length = self._blocks.coarse(a0)
+        n_b = int(max(0, (self._k - a0) // length))
+        if n_b < 3:
+            return float("nan"), n_b
+        col = cand[0]
+        bs = bs.reshape(bs.shape[0], -1)[:n_b, col]
+        bc = bc.reshape(bc.shape[0], -1)[:n_b, col]
+        block_values = bs / bc / (2.0 * g[0])
+        # variance of one block's mean and of the mean of two neighbouring blocks
+        one, two = (float(diffusive_msd_covariance([a0], [s0], [span - 1], step_var, self._n)[0, 0])
+                    for span in (length, 2 * length))
+        var_one = one / (2.0 * g[0]) ** 2
+        c_adj = 2.0 * two / (2.0 * g[0]) ** 2 - var_one
+        expected = var_one - 2.0 * c_adj / n_b
+        return float(np.var(block_values, ddof=1) / expected), n_b
 
 
 class TransverseMSDResult:
@@ -270,12 +322,28 @@ class TransverseMSDResult:
         it ignores correlations and is too small.
     window_used : (float, float)
         Strains of the first and last lag averaged.
+    window_capped : bool
+        True when the run was too short for the window asked for: its upper
+        end was lowered to ``window_used[1]`` (lags of at most
+        1/``min_blocks`` of the steady run).
     n_blocks : int
-        Independent time blocks behind the error.
+        Time blocks behind the error's amplitude (at the window's shortest lags).
+    dof : float
+        Degrees of freedom of the error (``n_blocks - 1``): intervals are Student-t.
+    n_eff : float
+        Equivalent number of independent Gaussian squared displacements,
+        ``2 (D/rate)^2 / err^2``.
+    error_amplitude : float
+        Observed block variance over the independent-walker prediction (1 for
+        independent Gaussian walkers; larger for collective motion).
+    D_over_rate_ci95 : float
+        Half-width of the 95 % Student-t interval.
     """
 
     def __init__(self, msd, *, rate, n_particles, n_frames, total_strain, D_over_rate,
-                 D_over_rate_err, D_over_rate_err_naive, window_used, n_blocks):
+                 D_over_rate_err, D_over_rate_err_naive, window_used, n_blocks,
+                 window_capped=False, n_eff=float("nan"), dof=float("nan"),
+                 error_amplitude=float("nan")):
         self.msd = msd
         self.rate = rate
         self.n_particles = n_particles
@@ -285,7 +353,12 @@ class TransverseMSDResult:
         self.D_over_rate_err = D_over_rate_err
         self.D_over_rate_err_naive = D_over_rate_err_naive
         self.window_used = window_used
+        self.window_capped = bool(window_capped)
         self.n_blocks = n_blocks
+        self.n_eff = n_eff
+        self.dof = dof
+        self.error_amplitude = error_amplitude
+        self.D_over_rate_ci95 = t_factor(dof) * D_over_rate_err
 
     @property
     def D(self):
@@ -293,8 +366,13 @@ class TransverseMSDResult:
         return self.D_over_rate * self.rate if self.rate else float("nan")
 
     def scalars(self):
-        """The per-scene scalars: ``D_over_rate``, ``D_over_rate_err``."""
-        return {"D_over_rate": self.D_over_rate, "D_over_rate_err": self.D_over_rate_err}
+        """The per-scene scalars: D/rate, its error, interval, samples and window (flat, float/bool)."""
+        return {"D_over_rate": self.D_over_rate, "D_over_rate_err": self.D_over_rate_err,
+                "D_over_rate_ci95": self.D_over_rate_ci95, "D_over_rate_n_eff": self.n_eff,
+                "D_over_rate_n_blocks": float(self.n_blocks),
+                "D_over_rate_window_lo": float(self.window_used[0]),
+                "D_over_rate_window_hi": float(self.window_used[1]),
+                "D_over_rate_window_capped": self.window_capped}
 
     def to_frame(self):
         """The MSD table (tidy: one row per lag)."""
@@ -304,6 +382,7 @@ class TransverseMSDResult:
         """All scalars and the MSD table as plain Python types (JSON-ready)."""
         return {**self.scalars(), "D_over_rate_err_naive": self.D_over_rate_err_naive,
                 "window_used": list(self.window_used), "n_blocks": self.n_blocks,
+                "dof": self.dof, "error_amplitude": self.error_amplitude,
                 "n_particles": self.n_particles, "n_frames_steady": self.n_frames,
                 "steady_strain": self.total_strain, "rate": self.rate,
                 "msd": {k: v.tolist() for k, v in self.msd.items()}}
@@ -323,7 +402,8 @@ class TransverseMSDResult:
 
     def __repr__(self):
         return (f"TransverseMSDResult(D_over_rate={self.D_over_rate:.4g} +/- "
-                f"{self.D_over_rate_err:.2g}, window={self.window_used}, n_blocks={self.n_blocks})")
+                f"{self.D_over_rate_err:.2g}, window={self.window_used}, n_blocks={self.n_blocks}, "
+                f"n_eff={self.n_eff:.3g})")
 
 
 def transverse_msd(traj, rate=None, *, timestep=None, format=None, **options):

@@ -5,13 +5,14 @@ taken from the frame when it carries them (our driver), otherwise computed
 from positions and radii by :func:`~shearjam.analysis.contacts.virial_stress`
 for the harmonic contact law (say ``stress="frame"`` to refuse that and
 require the fields).  Means come with the error of the automated blocking
-method (:func:`~shearjam.analysis.blocks.blocking_error`), which accounts for
-the time correlation of the series.  Units: k (2D: force per length).
+method (:func:`~shearjam.analysis.uncertainty.series_error`), which accounts
+for the time correlation of the series, with its effective number of
+independent samples and a Student-t 95 % interval.  Units: k (2D: force per length).
 """
 
 from ..errors import InputError
 from ._steady import StrainAxis
-from .blocks import blocking_error
+from .uncertainty import series_error
 from .contacts import virial_stress
 
 
@@ -74,19 +75,33 @@ class FlowCurveResult:
         Columns ``strain``, ``time`` (t0), ``pressure``, ``shear_stress`` (k).
     pressure, pressure_err, shear_stress, shear_stress_err : float
         Means and blocking errors.
+    pressure_n_independent, shear_stress_n_independent : float
+        Effective numbers of independent samples, ``variance / err**2``.
+    pressure_ci95, shear_stress_ci95 : float
+        Half-widths of the 95 % Student-t intervals.
+    pressure_stats, shear_stress_stats : MeanError
+        Everything above plus degrees of freedom and blocks.
     """
 
     def __init__(self, series, rate=None):
         self.series = series
         self.rate = rate
-        self.pressure, self.pressure_err, self.pressure_n_independent = blocking_error(series["pressure"])
-        self.shear_stress, self.shear_stress_err, self.shear_stress_n_independent = blocking_error(
-            series["shear_stress"])
+        for name in ("pressure", "shear_stress"):
+            est = series_error(series[name].to_numpy(float))
+            setattr(self, f"{name}_stats", est)
+            setattr(self, name, est.mean)
+            setattr(self, f"{name}_err", est.err)
+            setattr(self, f"{name}_n_independent", est.n_eff)
+            setattr(self, f"{name}_ci95", est.half_width())
 
     def scalars(self):
-        """Per-scene scalars: pressure, pressure_err, shear_stress, shear_stress_err."""
-        return {"pressure": self.pressure, "pressure_err": self.pressure_err,
-                "shear_stress": self.shear_stress, "shear_stress_err": self.shear_stress_err}
+        """Per-scene scalars: p and sigma with errors, 95 % half-widths, independent samples, blocks."""
+        out = {}
+        for name in ("pressure", "shear_stress"):
+            est = getattr(self, f"{name}_stats")
+            out.update({name: est.mean, f"{name}_err": est.err, f"{name}_ci95": est.half_width(),
+                        f"{name}_n_eff": est.n_eff, f"{name}_n_blocks": float(est.n_blocks)})
+        return out
 
     def to_frame(self):
         """The result's tidy table."""

@@ -1,0 +1,189 @@
+"""Per-run statistical errors: correlated series, Student-t intervals, the MSD of a diffusive process.
+
+Three tools, shared by the accumulators:
+
+:func:`series_error`
+    mean, error of the mean, effective number of independent samples and the
+    degrees of freedom of that error for a correlated stationary series
+    (automated blocking, Jonsson, Phys. Rev. E 98, 043304 (2018), applied to
+    every sample rather than the last power of two, with the unbiased block
+    variance);
+:func:`t_factor`
+    the Student-t half-width factor of a two-sided interval: an error with
+    ``dof`` degrees of freedom covers the truth 95 % of the time at
+    ``t_factor(dof) * err``, not ``1.96 * err``;
+:func:`diffusive_msd_covariance`
+    the covariance, between lags, of the time-origin- and particle-averaged
+    squared displacement of independent Brownian walkers, for the origin grids
+    of :class:`~shearjam.analysis.TransverseMSD` (as in Bullerjahn et al., J.
+    Chem. Phys. 152, 234113 (2020) and kinisi, whose idea, not code, is used).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency
+    njit = None
+
+
+@dataclass(frozen=True)
+class MeanError:
+    """A mean with its error.
+
+    Attributes
+    ----------
+    mean, err : float
+        Estimate and its one-sigma error (units of the data).
+    n_eff : float
+        Effective number of independent samples, ``variance / err**2``.
+    dof : float
+        Degrees of freedom of ``err`` (number of blocks behind it, minus 1).
+    n_blocks : int
+        Blocks at the level the error was read from.
+    """
+
+    mean: float
+    err: float
+    n_eff: float
+    dof: float
+    n_blocks: int
+
+    def half_width(self, level=0.95):
+        """Half-width of the two-sided Student-t interval at ``level``."""
+        return t_factor(self.dof, level) * self.err
+
+
+def t_factor(dof, level=0.95):
+    """Student-t factor of a two-sided ``level`` interval (``inf`` for no dof)."""
+    dof = float(dof)
+    if not dof > 0:
+        return float("inf")
+    return float(stats.t.ppf(0.5 + 0.5 * level, dof))
+
+
+def series_error(series, min_blocks=4):
+    """Mean and error of the mean of a correlated stationary series.
+
+    Parameters
+    ----------
+    series : array_like, shape (n,)
+        Samples equally spaced in time.
+    min_blocks : int
+        Fewest blocks the error may rest on (default 4, so dof >= 3).
+
+    Returns
+    -------
+    MeanError
+        NaN error for fewer than ``min_blocks`` samples.
+
+    Notes
+    -----
+    Samples are averaged pairwise (a leftover first sample is dropped at each
+    level); the level is the first from which the lag-one correlations of all
+    coarser levels are consistent with zero (Jonsson's chi-squared test at 99 %),
+    plus one: the error is read one level coarser, from the unbiased block
+    variance times ``1 + 2 rho_1`` (the remaining neighbour correlation), with
+    ``blocks - 1`` degrees of freedom.  Calibrated on AR(1) series by
+    ``benchmarks/calibrate_errors.py`` (see docs/errors.md).
+    """
+    x = np.asarray(series, dtype=float)
+    n = x.size
+    mean = float(x.mean()) if n else float("nan")
+    nan = float("nan")
+    if n < max(2, min_blocks):
+        return MeanError(mean, nan, nan, nan, int(n))
+    var0 = float(x.var(ddof=1))
+    if var0 == 0.0:
+        return MeanError(mean, 0.0, float(n), float(n - 1), int(n))
+    s, gamma, sizes = [], [], []
+    while x.size >= min_blocks:
+        mu = x.mean()
+        d = x - mu
+        s.append(float(np.dot(d, d) / x.size))
+        gamma.append(float(np.dot(d[:-1], d[1:]) / x.size))
+        sizes.append(x.size)
+        x = x[x.size % 2:]
+        x = 0.5 * (x[0::2] + x[1::2])
+    s, gamma, sizes = np.array(s), np.array(gamma), np.array(sizes, dtype=float)
+    levels = s.size
+    with np.errstate(invalid="ignore", divide="ignore"):
+        terms = np.where(s > 0, sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
+    tail = np.cumsum(terms[::-1])[::-1]
+    q = stats.chi2.ppf(0.99, np.arange(levels, 0, -1))
+    passing = np.flatnonzero(tail < q)
+    # Jonsson's level still leaves a lag-one correlation the test cannot see in
+    # few blocks (errors 10-35 % low on AR(1) series 16-50 correlation times
+    # long): go one level coarser and correct for the remaining neighbour
+    # correlation, 1 + 2 rho_1 (rho_1 from the data, its -1/n bias removed)
+    level = min(int(passing[0]) + 1 if passing.size else levels - 1, levels - 1)
+    nb = sizes[level]
+    rho1 = max(0.0, gamma[level] / s[level] + 1.0 / nb) if s[level] > 0 else 0.0
+    err = float(np.sqrt(s[level] * (1.0 + 2.0 * rho1) / (nb - 1)))
+    n_eff = var0 / err ** 2 if err > 0 else float(n)
+    return MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
+
+
+def _msd_cov_numpy(lags, strides, last, out):
+    for p in range(lags.size):
+        for q in range(p, lags.size):
+            out[p, q] = out[q, p] = _pair_sum(lags[p], strides[p], last[p], lags[q], strides[q], last[q])
+
+
+def _pair_sum(a, sa, la, b, sb, lb):
+    """Sum over origins t1 (grid sa, <= la) and t2 (grid sb, <= lb) of overlap^2 / (n_a n_b)."""
+    total = 0.0
+    t1 = 0
+    while t1 <= la:
+        lo = t1 - b + 1
+        t2 = 0 if lo <= 0 else ((lo + sb - 1) // sb) * sb
+        hi = min(t1 + a - 1, lb)
+        while t2 <= hi:
+            ov = min(t1 + a, t2 + b) - max(t1, t2)
+            if ov > 0:
+                total += ov * ov
+            t2 += sb
+        t1 += sa
+    return total / ((la // sa + 1) * (lb // sb + 1))
+
+
+if njit is not None:
+    _pair_sum = njit(cache=True, nogil=True)(_pair_sum)
+    _msd_cov = njit(cache=True, nogil=True)(_msd_cov_numpy)
+else:  # pragma: no cover
+    _msd_cov = _msd_cov_numpy
+
+
+def diffusive_msd_covariance(lags, strides, last_origin, step_variance=1.0, n_particles=1):
+    """Covariance between lags of the MSD of independent Brownian walkers (one component).
+
+    Parameters
+    ----------
+    lags, strides : array_like of int
+        Lag of each MSD point and the spacing of its time origins (frames);
+        origins are ``0, s, 2 s, ...``.
+    last_origin : array_like of int
+        Last origin of each lag (frames): ``frames - 1 - lag`` for a full run.
+    step_variance : float
+        Variance of one frame's displacement, ``2 D dt`` (length^2).
+    n_particles : int
+        Independent walkers averaged.
+
+    Returns
+    -------
+    ndarray, shape (n_lags, n_lags)
+        ``Cov(M_a, M_b) = 2 step_variance^2 / N * mean over origin pairs of overlap^2``
+        (overlap of the two displacement intervals, frames): a squared
+        Gaussian displacement has ``Cov(d1^2, d2^2) = 2 Cov(d1, d2)^2``.
+    """
+    lags = np.asarray(lags, dtype=np.int64)
+    strides = np.asarray(strides, dtype=np.int64)
+    last = np.asarray(last_origin, dtype=np.int64) // strides * strides
+    if np.any(last < 0) or np.any(strides < 1):
+        raise ValueError("every lag needs at least one origin and a positive stride")
+    out = np.empty((lags.size, lags.size))
+    _msd_cov(lags, strides, last, out)
+    return 2.0 * step_variance ** 2 / n_particles * out
