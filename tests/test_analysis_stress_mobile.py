@@ -175,4 +175,4 @@ def test_analyze_cli_errors_are_one_line(tmp_path, capsys):
     assert "frame 0" in err and len(err.splitlines()) == 1
     assert main(["analyze", str(tmp_path / "none.dump"), "--rate", "0.1"]) == 2
     assert main(["analyze", str(bad), "--rate", "0.1", "--observables", "foo"]) == 2
-    assert "unknown observables" in capsys.readouterr().err
+    assert "unknown observable" in capsys.readouterr().err

@@ -1,6 +1,7 @@
 """`shearjam export-lammps`: the deck holds the scene's relaxed packing and runs its steps."""
 
 import json
+import os
 
 import pytest
 
@@ -21,7 +22,10 @@ def test_export_writes_the_scene(tmp_path, capsys):
     scene = Scene.from_toml(path)
     assert meta["n"] == 64 and meta["steps"] == scene.total_steps == 2500
     assert meta["rate"] == scene.rate and meta["dt"] == scene.dt and meta["k"] == scene.k
-    assert meta["dump_every"] == scene.interval_steps("msd")
+    # a stress-only scene needs the stress series at its interval, and no dump
+    assert meta["dumps"] == [] and meta["dump_every"] == 0
+    assert meta["stress_every"] == meta["thermo_every"] == scene.interval_steps("stress")
+    assert "dump " not in (tmp_path / "deck" / "in.shear").read_text()
     atoms, _ = relaxed_packing(scene)
     assert meta["initial_box"][0] == pytest.approx(atoms.cell[0, 0], rel=1e-15)
 
@@ -43,3 +47,21 @@ def test_exported_deck_starts_from_the_relaxed_packing(tmp_path):
     assert series.pressure.iloc[0] == pytest.approx(atoms.calc.get_pressure(atoms), rel=1e-10, abs=1e-14)
     assert series.shear_stress.iloc[0] == pytest.approx(atoms.calc.get_shear_stress(atoms), rel=1e-8,
                                                         abs=1e-12)
+
+
+def test_export_writes_one_dump_per_interval_with_the_columns_read(tmp_path):
+    from shearjam.sweep.cli_export import export_scene
+    scene = Scene.from_dict({"n": 64, "phi": 0.86, "rate": 1e-2, "warmup_strain": 0.5,
+                             "production_strain": 2.0, "relax_steps": 10,
+                             "observables": ["msd", "corr", "mobile"], "msd_interval": 0.01,
+                             "corr_interval": 0.05, "mobile_interval": 0.05})
+    deck = export_scene(scene, tmp_path / "deck")
+    meta = json.loads((tmp_path / "deck" / "shearjam_deck.json").read_text())
+    dumps = {d["every"]: d for d in meta["dumps"]}
+    assert sorted(dumps) == [scene.interval_steps("msd"), scene.interval_steps("corr")] == [10, 50]
+    assert dumps[10]["columns"] == ["id", "x", "y", "ix", "iy"]
+    assert dumps[50]["columns"] == ["id", "type", "radius", "x", "y", "vx", "vy"]
+    assert meta["stress_every"] is None and deck.stress is None
+    text = (tmp_path / "deck" / "in.shear").read_text()
+    assert "ave/time" not in text and text.count("dump_modify") == 2
+    assert [os.path.basename(p) for p in deck.dumps] == [dumps[10]["file"], dumps[50]["file"]]

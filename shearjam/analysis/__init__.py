@@ -10,6 +10,11 @@ over a stored trajectory with the same classes:
 - :class:`FlowCurve` / :func:`flow_curve` -- pressure and shear stress;
 - :class:`MobileClusters` / :func:`mobile_clusters` -- mobile particles, clusters, snapshot.
 
+:mod:`shearjam.analysis.observables` is the registry of these observables
+(name, accumulator, frame fields, sampling interval, series file, scalars)
+that scenes, ``shearjam analyze``, the figures and the LAMMPS export read;
+:class:`Accumulator` is the base class of the accumulators.
+
 Units: lengths d0, times t0 = eta/k, stresses k (2D, force per length).
 This package never imports :mod:`shearjam.simulate`.
 """
@@ -22,6 +27,9 @@ from .mobile import MobileClusters, MobileClustersResult, mobile_clusters
 from .msd import TransverseMSD, TransverseMSDResult, transverse_msd
 from .stress import FlowCurve, FlowCurveResult, flow_curve
 from .trajectory import Trajectory, Unwrapper, accumulate, frame_from_atoms, read_trajectory
+from . import observables
+from .base import Accumulator
+from .observables import Observable, Settings
 
 __all__ = [
     "read_trajectory", "accumulate", "Trajectory", "Unwrapper", "frame_from_atoms",
@@ -32,4 +40,5 @@ __all__ = [
     "MobileClusters", "MobileClustersResult", "mobile_clusters",
     "find_contacts", "nearest_image", "virial_stress",
     "BlockSums", "batch_means_error", "blocking_error",
+    "observables", "Observable", "Settings", "Accumulator",
 ]

@@ -8,9 +8,10 @@ from ..errors import InputError
 class StrainAxis:
     """Strain of each frame and whether it is past the transient.
 
-    ``rate * time`` when a rate is given and frames carry times, else the
-    frames' accumulated strain; the first ``discard_strain`` (relative to the
-    first frame seen) is transient.  Frames without a time get
+    The frame's own accumulated strain when it carries one (our driver, LAMMPS
+    dumps through the tilt history); otherwise ``rate * time`` when a rate is
+    given and frames carry times.  The first ``discard_strain`` (relative to
+    the first frame seen) is transient.  Frames without a time get
     ``time = index * timestep`` when ``timestep`` (t0 between frames) is given.
     When frames carry neither, and ``discard_strain`` is 0, the strain is NaN.
     """
@@ -25,14 +26,17 @@ class StrainAxis:
         self._seen = 0
 
     def value(self, frame):
-        time = frame.time
+        """Strain of ``frame`` (counts it as seen)."""
+        return self._value(frame.strain, frame.time)
+
+    def _value(self, strain, time):
         if not np.isfinite(time) and self.timestep is not None:
             time = self._seen * self.timestep
         self._seen += 1
+        if np.isfinite(strain):
+            return float(strain)
         if self.rate is not None and np.isfinite(time):
             return self.rate * time
-        if np.isfinite(frame.strain):
-            return frame.strain
         if self.discard_strain == 0:
             return float("nan")
         raise InputError("frames carry neither time (with rate=) nor accumulated strain; "
@@ -40,9 +44,32 @@ class StrainAxis:
 
     def steady(self, frame):
         """Return ``(is_steady, strain)`` for this frame."""
-        g = self.value(frame)
+        return self._steady(self.value(frame))
+
+    def _steady(self, g):
         if self.start is None:
             self.start = g
         if not np.isfinite(g):
             return True, g
         return g - self.start >= self.discard_strain - 1e-12, g
+
+    def steady_many(self, strain, time):
+        """Vectorised :meth:`steady` over samples: ``(mask, strain)`` arrays.
+
+        ``strain`` and ``time`` are one value per sample (a batch recorded by
+        the driver), in time order.
+        """
+        strain = np.asarray(strain, dtype=float)
+        time = np.asarray(time, dtype=float)
+        if strain.size == 0:
+            return np.zeros(0, bool), strain
+        if np.all(np.isfinite(strain)):
+            self._seen += strain.size
+            g = strain.copy()
+        else:
+            g = np.array([self._value(s, t) for s, t in zip(strain, time)])
+        if self.start is None:
+            self.start = float(g[0])
+        with np.errstate(invalid="ignore"):
+            mask = ~np.isfinite(g) | (g - self.start >= self.discard_strain - 1e-12)
+        return mask, g

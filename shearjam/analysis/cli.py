@@ -13,8 +13,7 @@ import json
 import math
 
 from ..errors import InputError
-
-_OBSERVABLES = ("msd", "corr", "stress", "mobile")
+from . import observables as registry
 
 
 def add_arguments(parser):
@@ -26,42 +25,38 @@ def add_arguments(parser):
     parser.add_argument("--format", choices=("lammps-dump", "extxyz", "traj"), default=None,
                         help="file format (default: from the file name)")
     parser.add_argument("--observables", default="msd,corr",
-                        help=f"comma-separated subset of {','.join(_OBSERVABLES)} (default msd,corr)")
+                        help="comma-separated registered observables, built in msd,corr,stress,mobile "
+                             "(default msd,corr)")
     parser.add_argument("--velocities", choices=("total", "nonaffine"), default="total",
                         help="what the velocity columns hold (default total: u = rate*y is subtracted)")
     parser.add_argument("--discard-strain", type=float, default=1.0,
                         help="transient strain left out at the start (default 1)")
     parser.add_argument("--window", default="1,100",
                         help="strain window of the D/rate average, 'low,high' (default 1,100)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the C(x) grid offsets (default 0)")
+    parser.add_argument("--stiffness", type=float, default=1.0,
+                        help="contact stiffness k for stresses computed from positions (default 1)")
+    parser.add_argument("--threshold", type=float, default=10.0,
+                        help="mobile above threshold * d0 * rate (default 10)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 def _accumulators(args, names):
-    from .correlation import VelocityCorrelation
-    from .mobile import MobileClusters
-    from .msd import TransverseMSD
-    from .stress import FlowCurve
+    from .observables import Settings
     try:
         lo, hi = (float(v) for v in args.window.split(","))
     except ValueError:
         raise InputError(f"--window must be 'low,high', got {args.window!r}") from None
-    common = dict(rate=args.rate, discard_strain=args.discard_strain)
-    makers = {
-        "msd": lambda: TransverseMSD(window=(lo, hi), **common),
-        "corr": lambda: VelocityCorrelation(**common),
-        "stress": lambda: FlowCurve(**common),
-        "mobile": lambda: MobileClusters(**common),
-    }
-    return {name: makers[name]() for name in names}
+    settings = Settings(rate=args.rate, discard_strain=args.discard_strain, seed=args.seed,
+                        stiffness=args.stiffness, mobile_threshold=args.threshold, msd_window=(lo, hi))
+    return registry.make_accumulators(names, settings)
 
 
 def run(args):
     """Run ``shearjam analyze``; returns the exit status."""
     from .trajectory import accumulate, read_trajectory
-    names = [n.strip() for n in args.observables.split(",") if n.strip()]
-    unknown = sorted(set(names) - set(_OBSERVABLES))
-    if unknown or not names:
-        raise InputError(f"unknown observables {unknown}; choose from {','.join(_OBSERVABLES)}")
+    names = registry.check_names([n.strip() for n in args.observables.split(",") if n.strip()],
+                                 "--observables")
     if not args.rate > 0:
         raise InputError("--rate must be positive")
     accs = _accumulators(args, names)

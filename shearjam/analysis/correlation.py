@@ -32,7 +32,7 @@ Error of xi: delete-one jackknife over time blocks of at least
 import numpy as np
 
 from ..errors import InputError
-from ._steady import StrainAxis
+from .base import Accumulator
 from .blocks import BlockSums
 
 
@@ -113,7 +113,7 @@ def exact_pair_sums(positions, values, box, bin_width, strip_width, chunk=512):
     return sv, sn
 
 
-class VelocityCorrelation:
+class VelocityCorrelation(Accumulator):
     """Accumulator of C(x) of the transverse non-affine velocity.
 
     Parameters
@@ -144,8 +144,8 @@ class VelocityCorrelation:
         if not (bin_width > 0 and strip_width > 0):
             raise InputError("bin_width and strip_width must be positive")
         self.bin_width, self.strip_width, self.method = float(bin_width), float(strip_width), method
+        super().__init__(rate, discard_strain=discard_strain)
         self.block_strain = float(block_strain)
-        self._axis = StrainAxis(rate, discard_strain)
         self._rng = np.random.default_rng(seed)
         self._max_blocks = max_blocks
         self._geom = None
@@ -153,14 +153,10 @@ class VelocityCorrelation:
         self._k = 0
         self._g = [None, None]
 
-    def update(self, frame):
-        """Consume one frame."""
-        steady, g = self._axis.steady(frame)
-        if not steady:
-            return
-        if frame.velocities is None:
-            raise InputError("VelocityCorrelation needs frame velocities (a LAMMPS dump needs vx vy "
-                             "columns); leave out the corr observable otherwise")
+    def _missing_hint(self, name):
+        return "a LAMMPS dump needs vx vy columns; leave out the corr observable otherwise"
+
+    def _consume(self, frame, g):
         vy = np.asarray(frame.velocities[:, 1], dtype=float)
         geom = _geometry(frame.box, self.bin_width, self.strip_width) + (frame.box[0],)
         if self._geom is None:

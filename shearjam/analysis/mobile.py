@@ -13,7 +13,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
-from ._steady import StrainAxis
+from .base import Accumulator
 from .blocks import blocking_error
 from .contacts import find_contacts
 
@@ -42,7 +42,7 @@ def cluster_labels(mask, contacts, n):
     return out
 
 
-class MobileClusters:
+class MobileClusters(Accumulator):
     """Accumulator of mobile particles and their clusters.
 
     Parameters
@@ -60,27 +60,24 @@ class MobileClusters:
     def __init__(self, rate, *, threshold=10.0, discard_strain=1.0):
         if rate is None or not rate > 0:
             raise InputError("MobileClusters needs a positive rate")
-        self.rate = float(rate)
+        super().__init__(float(rate), discard_strain=discard_strain)
         self.threshold = float(threshold)
-        self._axis = StrainAxis(rate, discard_strain)
         self._fraction = []
         self._size_counts = None
         self._snapshot = None
 
-    def update(self, frame):
-        """Consume one frame."""
-        steady, g = self._axis.steady(frame)
-        if not steady:
-            return
+    def _check_fields(self, frame):
         if frame.velocities is None:
             raise InputError("MobileClusters needs frame velocities "
                              "(a LAMMPS dump needs vx vy columns)")
+        if frame.contacts is None and frame.radii is None:
+            raise InputError("MobileClusters needs contacts or radii")
+
+    def _consume(self, frame, g):
         n = frame.n_particles
         mask = mobile_mask(frame.velocities, self.rate, self.threshold)
         contacts = frame.contacts
         if contacts is None:
-            if frame.radii is None:
-                raise InputError("MobileClusters needs contacts or radii")
             contacts = find_contacts(frame.positions, frame.radii, frame.box)
         labels = cluster_labels(mask, contacts, n)
         sizes = np.bincount(labels[labels >= 0]) if mask.any() else np.zeros(0, dtype=np.int64)

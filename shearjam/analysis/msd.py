@@ -37,7 +37,7 @@ is clipped to the data so that at least ``min_blocks`` complete blocks remain.
 import numpy as np
 
 from ..errors import InputError
-from ._steady import StrainAxis
+from .base import Accumulator
 from .blocks import BlockSums, batch_means_error
 
 try:
@@ -46,30 +46,53 @@ except ImportError:  # pragma: no cover - numba is a dependency
     njit = None
 
 
-def _sq_disp_numpy(buf, slots, y, out):
-    for k, s in enumerate(slots):
-        d = buf[s] - y
-        out[k] = np.dot(d, d)
+def _ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
+    """Feed samples ``k0, k0+1, ...`` (rows of ``ys``) into the multiple-level ring buffers.
+
+    For every sample and every level whose stride divides its index, the
+    squared displacements (per particle) against the up to ``m - 1`` earlier
+    positions of that level are written to ``values`` with their origin
+    index and flat lag column ``level * m + j``; the sample then enters the
+    level's ring.  Returns the number of entries written.
+    """
+    count = 0
+    n_levels = buffers.shape[0]
+    nb, n = ys.shape
+    for b in range(nb):
+        k = k0 + b
+        y = ys[b]
+        level, stride = 0, 1
+        while level < n_levels and (k == 0 or (stride <= k and k % stride == 0)):
+            c = k // stride if k else 0
+            buf = buffers[level]
+            nvalid = min(filled[level], m - 1)
+            for j in range(1, nvalid + 1):
+                row = buf[(c - j) % m]
+                acc = 0.0
+                for i in range(n):
+                    d = row[i] - y[i]
+                    acc += d * d
+                origins[count] = k - j * stride
+                columns[count] = level * m + j
+                values[count] = acc / n
+                count += 1
+            buf[c % m, :] = y
+            filled[level] += 1
+            level += 1
+            # strides beyond k never divide it again; never let them overflow
+            stride = stride * m if stride <= k // m else k + 1
+    return count
 
 
 if njit is not None:
-    @njit(cache=True, nogil=True)
-    def _sq_disp(buf, slots, y, out):  # pragma: no cover - compiled
-        n = y.shape[0]
-        for k in range(slots.shape[0]):
-            row = buf[slots[k]]
-            acc = 0.0
-            for i in range(n):
-                d = row[i] - y[i]
-                acc += d * d
-            out[k] = acc
+    _ring_update = njit(cache=True, nogil=True)(_ring_update_py)
 else:  # pragma: no cover
-    _sq_disp = _sq_disp_numpy
+    _ring_update = _ring_update_py
 
 _MAX_LEVELS = 16
 
 
-class TransverseMSD:
+class TransverseMSD(Accumulator):
     """Accumulator of the transverse MSD versus strain (on the fly or stored).
 
     Parameters
@@ -116,6 +139,7 @@ class TransverseMSD:
     """
 
     requires = frozenset({"nonaffine_displacement"})
+    record_kind = "nonaffine_displacement"
 
     def __init__(self, rate=None, *, discard_strain=1.0, window=(1.0, 100.0), max_strain=None,
                  lags_per_level=16, max_blocks=64, min_blocks=4, timestep=None):
@@ -126,8 +150,7 @@ class TransverseMSD:
             hi = min(hi, float(max_strain))
         if not 0 < lo < hi:
             raise InputError("window must be (low, high) strains with 0 < low < high")
-        self.rate = rate
-        self._axis = StrainAxis(rate, discard_strain, timestep)
+        super().__init__(rate, discard_strain=discard_strain, timestep=timestep)
         self.window = (float(lo), float(hi))
         self.m = int(lags_per_level)
         self.min_blocks = int(min_blocks)
@@ -140,52 +163,51 @@ class TransverseMSD:
         self._blocks = None
         self._n = None
 
-    def update(self, frame):
-        """Consume one frame (frames in increasing time, equally spaced)."""
-        steady, g = self._axis.steady(frame)
-        if not steady:
-            return
+    def _missing_hint(self, name):
+        return "pass frames through read_trajectory(), which unwraps them"
+
+    def _consume(self, frame, g):
         if not np.isfinite(g):
             raise InputError("TransverseMSD needs frame times with rate=, or accumulated strains")
-        if frame.nonaffine_displacement is None:
-            raise InputError("frame has no nonaffine_displacement: pass frames through "
-                             "read_trajectory(), which unwraps them")
         y = np.ascontiguousarray(frame.nonaffine_displacement[:, 1], dtype=float)
+        self._feed(np.array([g]), y[None, :])
+
+    def _consume_batch(self, batch, mask, g):
+        values = np.asarray(batch.values)
+        self._feed(g[mask], np.ascontiguousarray(values[mask, :, 1], dtype=float))
+
+    def _feed(self, g, ys):
+        """Samples at strains ``g`` with transverse displacements ``ys`` (one row each)."""
         if self._g0 is None:
-            self._g0 = g
-            self._n = y.shape[0]
+            self._g0 = float(g[0])
+            self._n = ys.shape[1]
             self._buffers = np.zeros((_MAX_LEVELS, self.m, self._n))
             self._blocks = BlockSums((_MAX_LEVELS, self.m), block_length=self.m,
                                      max_blocks=self._max_blocks)
-        elif y.shape[0] != self._n:
-            raise InputError(f"frame with {y.shape[0]} particles; the trajectory has {self._n}")
-        else:
+        elif ys.shape[1] != self._n:
+            raise InputError(f"frame with {ys.shape[1]} particles; the trajectory has {self._n}")
+        k = self._k + np.arange(g.size)
+        later = k > 0
+        if later.any():
             if self._dg is None:
-                self._dg = g - self._g0
+                self._dg = float(g[later][0] - self._g0)
                 if not self._dg > 0:
                     raise InputError("frames must advance in strain (time)")
-            expected = self._g0 + self._k * self._dg
-            if abs(g - expected) > 1e-6 * max(self._dg, abs(expected) * 1e-6):
-                raise InputError(f"frames are not equally spaced in strain: frame {self._k} at "
-                                 f"{g - self._g0:.6g}, expected {self._k * self._dg:.6g}")
-        k = self._k
-        m = self.m
-        out = np.empty(m - 1)
-        level, stride = 0, 1
-        while level < _MAX_LEVELS and k % stride == 0:
-            c = k // stride                      # coarse index on this level
-            nvalid = int(min(self._filled[level], m - 1))
-            if nvalid:
-                j = np.arange(1, nvalid + 1)
-                slots = ((c - j) % m).astype(np.int64)
-                _sq_disp(self._buffers[level], slots, y, out[:nvalid])
-                origins = k - j * stride
-                self._blocks.add_many(origins, level * m + j, out[:nvalid] / self._n)
-            self._buffers[level, c % m] = y
-            self._filled[level] += 1
-            level += 1
-            stride *= m
-        self._k += 1
+            expected = self._g0 + k * self._dg
+            off = np.abs(g - expected) > 1e-6 * np.maximum(self._dg, np.abs(expected) * 1e-6)
+            off &= later
+            if off.any():
+                bad = int(np.argmax(off))
+                raise InputError(f"frames are not equally spaced in strain: frame {k[bad]} at "
+                                 f"{g[bad] - self._g0:.6g}, expected {k[bad] * self._dg:.6g}")
+        # at most m - 1 lags per level, and levels above 0 are reached ever more rarely
+        size = g.size * (self.m - 1) * 2 + (self.m - 1) * _MAX_LEVELS
+        origins = np.empty(size, np.int64)
+        columns = np.empty(size, np.int64)
+        values = np.empty(size)
+        count = _ring_update(self._buffers, self._filled, self._k, ys, self.m, origins, columns, values)
+        self._blocks.add_many(origins[:count], columns[:count], values[:count])
+        self._k += g.size
 
     # ------------------------------------------------------------------ results
     def _lags(self):

@@ -9,13 +9,15 @@ method (:func:`~shearjam.analysis.blocks.blocking_error`), which accounts for
 the time correlation of the series.  Units: k (2D: force per length).
 """
 
+import numpy as np
+
 from ..errors import InputError
-from ._steady import StrainAxis
+from .base import Accumulator
 from .blocks import blocking_error
 from .contacts import virial_stress
 
 
-class FlowCurve:
+class FlowCurve(Accumulator):
     """Accumulator of the pressure and shear stress series of one scene.
 
     Parameters
@@ -26,35 +28,49 @@ class FlowCurve:
         Where the stresses come from (see module notes).
     stiffness : float
         Contact stiffness k for the virial, default 1.
+
+    Notes
+    -----
+    On our driver the stresses can be summed inside the compiled loop
+    (``record_kind = "stress"``): :meth:`update_batch` takes those batches
+    and gives the same series as :meth:`update` on the frames.
     """
+
+    #: What the default ``stress="auto"`` reads (``"virial"``: radii and contacts instead).
+    requires = frozenset({"pressure", "shear_stress"})
+    record_kind = "stress"
 
     def __init__(self, *, rate=None, discard_strain=1.0, stress="auto", stiffness=1.0):
         if stress not in ("auto", "frame", "virial"):
             raise InputError("stress must be 'auto', 'frame' or 'virial'")
+        super().__init__(rate, discard_strain=discard_strain)
         self.stress = stress
         self.stiffness = float(stiffness)
-        self.rate = rate
-        self._axis = StrainAxis(rate, discard_strain)
         self.requires = (frozenset({"radii", "contacts"}) if stress == "virial"
                          else frozenset({"pressure", "shear_stress"}))
+        self.record_kind = None if stress == "virial" else "stress"
         self._rows = []
 
-    def update(self, frame):
-        """Consume one frame."""
-        steady, g = self._axis.steady(frame)
-        if not steady:
-            return
-        if self.stress != "virial" and frame.pressure is not None and frame.shear_stress is not None:
-            p, s = float(frame.pressure), float(frame.shear_stress)
-        elif self.stress == "frame":
+    def _check_fields(self, frame):
+        has_stress = frame.pressure is not None and frame.shear_stress is not None
+        if self.stress == "frame" and not has_stress:
             raise InputError("frames carry no pressure/shear_stress (stress='frame' was asked)")
-        elif frame.radii is None:
+        if (self.stress == "virial" or not has_stress) and frame.radii is None:
             raise InputError("frames carry neither pressure/shear_stress nor radii: cannot compute "
                              "the virial (add a radius column or give stresses)")
+
+    def _consume(self, frame, g):
+        if self.stress != "virial" and frame.pressure is not None and frame.shear_stress is not None:
+            p, s = float(frame.pressure), float(frame.shear_stress)
         else:
             p, s = virial_stress(frame.positions, frame.radii, frame.box, frame.contacts,
                                  self.stiffness)
         self._rows.append((g, frame.time, p, s))
+
+    def _consume_batch(self, batch, mask, g):
+        cols = (g[mask], np.asarray(batch.time, float)[mask], np.asarray(batch.pressure, float)[mask],
+                np.asarray(batch.shear_stress, float)[mask])
+        self._rows.extend(zip(*(c.tolist() for c in cols)))
 
     def result(self):
         """Return a :class:`FlowCurveResult`."""

@@ -96,9 +96,8 @@ def _columns(path, args):
 
 
 def _save_plot(result, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .._plotting import pyplot
+    plt = pyplot(files_only=True)
     ax = result.plot()
     fig = (ax[0] if isinstance(ax, list) else ax).figure
     fig.tight_layout()

@@ -85,6 +85,25 @@ META_NAME = "shearjam_deck.json"
 #: styles, the fastest); more use one type and per-atom radii.
 MAX_TYPES = 32
 
+#: The columns of a full dump, in the order they are written.
+DUMP_COLUMNS = ("id", "type", "radius", "x", "y", "vx", "vy", "fx", "fy", "ix", "iy")
+
+#: Frame field (:class:`shearjam.frame.Frame`) -> the dump columns the
+#: analysis reader rebuilds it from (``id`` is always written; positions come
+#: with every field that is read off a configuration).
+FIELD_COLUMNS = {
+    "ids": (),
+    "nonaffine_displacement": ("x", "y", "ix", "iy"),    # unwrapped by the reader
+    "image": ("x", "y", "ix", "iy"),
+    "velocities": ("x", "y", "vx", "vy"),
+    "forces": ("x", "y", "fx", "fy"),
+    "radii": ("x", "y", "type", "radius"),
+    "contacts": ("x", "y", "type", "radius"),            # found again from the radii
+}
+
+#: Frame fields LAMMPS gives as the stress series (``stress.dat``), not as a dump.
+STRESS_FIELDS = frozenset({"pressure", "shear_stress"})
+
 # Marsaglia seed LAMMPS requires even though rng none draws no numbers.
 _UNUSED_SEED = 12345
 
@@ -107,10 +126,14 @@ class LammpsDeck:
     Attributes
     ----------
     directory, data, input, dump, stress, log, meta : str
-        Folder of the deck and paths of its data file, input script, dump
-        (None when no dump is written), stress time series, LAMMPS log and
-        JSON side file with the parameters (rate, dt, k, eta, alpha, initial
-        strain, radius of each type, step counts).
+        Folder of the deck and paths of its data file, input script, first
+        dump (None when no dump is written), stress time series (None when
+        it is not written), LAMMPS log and JSON side file with the parameters
+        (rate, dt, k, eta, alpha, initial strain, radius of each type, step
+        counts).
+    dumps : tuple of str
+        Paths of every dump (several when observables sample at different
+        intervals).
     """
 
     directory: str
@@ -120,6 +143,7 @@ class LammpsDeck:
     stress: str
     log: str
     meta: str
+    dumps: tuple = ()
 
     def to_dict(self):
         """Paths as a plain dict."""
@@ -286,10 +310,59 @@ def _pair_lines(type_radii, k, alpha, max_radius):
         for i, j, rc in pairs]
 
 
+def plan_outputs(requests, dump_name="dump.lammpstrj"):
+    """The dumps and the stress series that a set of observables needs.
+
+    Parameters
+    ----------
+    requests : iterable of (str, iterable of str, int)
+        ``(observable name, frame fields it reads, sampling interval in steps)``.
+    dump_name : str
+        File name of the dump when one suffices; with several intervals each
+        dump is named ``dump.<observables>.lammpstrj``.
+
+    Returns
+    -------
+    dumps : list of (str, int, tuple of str)
+        ``(file name, interval, columns)``, one dump per distinct interval of
+        the observables that read a configuration, with only the columns
+        they need.
+    stress_every : int or None
+        Interval of the stress series (the smallest among the observables
+        reading pressure or shear stress), None when none does.
+    """
+    by_interval = {}
+    stress_every = None
+    for name, fields, every in requests:
+        fields = frozenset(fields)
+        unknown = fields - STRESS_FIELDS - set(FIELD_COLUMNS)
+        if unknown:
+            raise InputError(f"observable {name!r} reads frame fields {sorted(unknown)} that a "
+                             "LAMMPS deck cannot write")
+        if fields & STRESS_FIELDS:
+            stress_every = int(every) if stress_every is None else min(stress_every, int(every))
+        columns = {c for f in fields - STRESS_FIELDS for c in FIELD_COLUMNS[f]}
+        if columns or not fields:
+            names, cols = by_interval.setdefault(int(every), ([], {"id", "x", "y"}))
+            names.append(name)
+            cols.update(columns)
+    dumps = []
+    for every, (names, cols) in sorted(by_interval.items()):
+        fname = dump_name if len(by_interval) == 1 else f"dump.{'_'.join(names)}.lammpstrj"
+        dumps.append((fname, every, tuple(c for c in DUMP_COLUMNS if c in cols)))
+    return dumps, stress_every
+
+
 def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha, steps,
                         dump_every, thermo_every, relax_steps=0, strain0=0.0, dump_name="dump.lammpstrj",
-                        data_name=DATA_NAME, stress_name=STRESS_NAME, skin=0.3):
-    """Text of the LAMMPS input script (see the module docstring for the mapping)."""
+                        data_name=DATA_NAME, stress_name=STRESS_NAME, skin=0.3, dumps=None,
+                        stress_every="thermo"):
+    """Text of the LAMMPS input script (see the module docstring for the mapping).
+
+    ``dumps`` (``(file, interval, columns)`` each, see :func:`plan_outputs`)
+    replaces the single full dump of ``dump_every``; ``stress_every`` is the
+    interval of the stress series (``"thermo"``: ``thermo_every``; None: none).
+    """
     L = []
     L += [
         "# shearjam model on LAMMPS: overdamped soft disks in simple shear (Lees-Edwards as a",
@@ -340,16 +413,21 @@ def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha,
         L += thermo
     if rate != 0.0:
         L.append(f"fix             shear all deform 1 xy erate {_fmt(rate)} remap x flip yes")
-    L += [
-        f"fix             stress all ave/time {int(thermo_every)} 1 {int(thermo_every)} "
-        f"v_strain v_p v_sigma c_virial[1] c_virial[2] c_virial[4] "
-        f"file {stress_name} format \" %.17g\"",
-    ]
-    if dump_every:
+    if stress_every == "thermo":
+        stress_every = thermo_every
+    if stress_every:
         L += [
-            f"dump            traj all custom {int(dump_every)} {dump_name} "
-            "id type radius x y vx vy fx fy ix iy",
-            "dump_modify     traj sort id format float %.17g",
+            f"fix             stress all ave/time {int(stress_every)} 1 {int(stress_every)} "
+            f"v_strain v_p v_sigma c_virial[1] c_virial[2] c_virial[4] "
+            f"file {stress_name} format \" %.17g\"",
+        ]
+    if dumps is None:
+        dumps = [(dump_name, int(dump_every), DUMP_COLUMNS)] if dump_every else []
+    for k, (fname, every, columns) in enumerate(dumps):
+        tag = "traj" if k == 0 else f"traj{k}"
+        L += [
+            f"dump            {tag} all custom {int(every)} {fname} {' '.join(columns)}",
+            f"dump_modify     {tag} sort id format float %.17g",
         ]
     L += [f"run             {int(steps)}", ""]
     return "\n".join(L)
@@ -357,7 +435,7 @@ def format_lammps_input(type_radii, *, max_radius=None, rate, dt, k, eta, alpha,
 
 def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0, steps,
                       dump_every=None, thermo_every=None, relax_steps=0,
-                      dump_name="dump.lammpstrj", image=None):
+                      dump_name="dump.lammpstrj", image=None, dumps=None, stress_every="thermo"):
     """Write a LAMMPS deck that runs shearjam's overdamped shear dynamics.
 
     Parameters
@@ -395,6 +473,12 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         File name of the dump, relative to ``out_dir``.
     image : array_like of int, shape (N, 2), optional
         Initial image flags.
+    dumps : list of (str, int, tuple of str), optional
+        ``(file name, interval, columns)`` of each dump (:func:`plan_outputs`),
+        instead of the single full dump of ``dump_every``.
+    stress_every : int, None or "thermo"
+        Interval of the stress series ``stress.dat``; ``"thermo"`` (default):
+        ``thermo_every``; None: no stress series.
 
     Returns
     -------
@@ -415,8 +499,21 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
     steps = _count("steps", steps, minimum=0)
     relax_steps = _count("relax_steps", relax_steps, minimum=0)
     dump_every = _count("dump_every", dump_every or 0, minimum=0)
+    if dumps is None:
+        dumps = [(dump_name, dump_every, DUMP_COLUMNS)] if dump_every else []
+    dumps = [(fname, _count("dump interval", every, minimum=1), tuple(columns))
+             for fname, every, columns in dumps]
+    for fname, _, columns in dumps:
+        if os.path.basename(fname) != fname or not fname:
+            raise InputError(f"dump_name must be a plain file name, got {fname!r}")
+        unknown = sorted(set(columns) - set(DUMP_COLUMNS))
+        if unknown:
+            raise InputError(f"unknown dump columns {unknown}; choose from {', '.join(DUMP_COLUMNS)}")
+    if stress_every not in (None, "thermo"):
+        stress_every = _count("stress_every", stress_every, minimum=1)
     if thermo_every is None:
-        thermo_every = dump_every or max(steps, 1)
+        thermo_every = (stress_every if isinstance(stress_every, int) else None) or \
+            (min(every for _, every, _ in dumps) if dumps else max(steps, 1))
     thermo_every = _count("thermo_every", thermo_every, minimum=1)
     if os.path.basename(dump_name) != dump_name or not dump_name:
         raise InputError(f"dump_name must be a plain file name, got {dump_name!r}")
@@ -431,13 +528,17 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         type_radii, max_radius=float(get_radii(atoms).max()), rate=float(rate), dt=float(dt),
         k=float(k), eta=float(eta), alpha=float(alpha), steps=steps, dump_every=dump_every,
         thermo_every=thermo_every,
-        relax_steps=relax_steps, strain0=strain0, dump_name=dump_name)
+        relax_steps=relax_steps, strain0=strain0, dump_name=dump_name, dumps=dumps,
+        stress_every=stress_every)
+    stress_every = thermo_every if stress_every == "thermo" else stress_every
     from .._version import __version__
     meta = {
         "shearjam_version": __version__,
         "n": len(atoms), "rate": float(rate), "dt": float(dt), "k": float(k),
         "eta": float(eta), "alpha": float(alpha), "steps": steps, "relax_steps": relax_steps,
-        "dump_every": dump_every, "thermo_every": thermo_every,
+        "dump_every": dumps[0][1] if dumps else 0, "thermo_every": thermo_every,
+        "stress_every": stress_every,
+        "dumps": [{"file": f, "every": e, "columns": list(c)} for f, e, c in dumps],
         "initial_strain": strain0, "initial_box": [lx, ly, xy],
         "type_radii": (None if type_radii is None else
                        {str(t + 1): float(r) for t, r in enumerate(type_radii)}),
@@ -449,21 +550,34 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
     _write_atomic(out / META_NAME, json.dumps(meta, indent=1) + "\n")
     return LammpsDeck(
         directory=str(out), data=str(out / DATA_NAME), input=str(out / INPUT_NAME),
-        dump=str(out / dump_name) if dump_every else None, stress=str(out / STRESS_NAME),
-        log=str(out / LOG_NAME), meta=str(out / META_NAME))
+        dump=str(out / dumps[0][0]) if dumps else None,
+        stress=str(out / STRESS_NAME) if stress_every else None,
+        log=str(out / LOG_NAME), meta=str(out / META_NAME), dumps=tuple(str(out / f) for f, _, _ in dumps))
 
 
-def export_scene_deck(atoms, out_dir, *, rate, dt, k, eta, steps, dump_every, alpha=2.0,
-                      thermo_every=None, relax_steps=0):
+def export_scene_deck(atoms, out_dir, *, rate, dt, k, eta, steps, dump_every=None, alpha=2.0,
+                      thermo_every=None, relax_steps=0, requests=None):
     """Write the LAMMPS deck of a scene (used by ``shearjam export-lammps``).
 
     Same as :func:`write_lammps_deck`; kept as the stable entry point for the
     scene exporter.  ``alpha = 2`` (harmonic, the paper) runs on
     ``pair_style harmonic/cut``; other exponents use ``pair_style lepton``.
+    ``requests`` (``(observable, frame fields, interval)`` each, see
+    :func:`plan_outputs`) writes only the dumps and the stress series those
+    observables need, at their intervals; ``dump_every`` then overrides the
+    interval of every dump.  Without ``requests``: one full dump every
+    ``dump_every`` steps and the stress series at ``thermo_every``.
     """
+    if requests is None:
+        return write_lammps_deck(
+            atoms, out_dir, rate=rate, dt=dt, k=k, eta=eta, alpha=alpha, steps=steps,
+            dump_every=dump_every, thermo_every=thermo_every, relax_steps=relax_steps)
+    dumps, stress_every = plan_outputs(requests)
+    if dump_every:
+        dumps = [(f, dump_every, c) for f, _, c in dumps]
     return write_lammps_deck(
         atoms, out_dir, rate=rate, dt=dt, k=k, eta=eta, alpha=alpha, steps=steps,
-        dump_every=dump_every, thermo_every=thermo_every, relax_steps=relax_steps)
+        thermo_every=thermo_every, relax_steps=relax_steps, dumps=dumps, stress_every=stress_every)
 
 
 def _count(name, value, minimum):

@@ -26,7 +26,7 @@ def add_scene_flags(parser):
         flag = "--" + f.name.replace("_", "-")
         if f.name == "observables":
             group.add_argument(flag, dest=f"scene_{f.name}", metavar="LIST",
-                               help="comma-separated subset of msd,corr,stress,mobile")
+                               help="comma-separated registered observables (built in: msd,corr,stress,mobile)")
         else:
             kind = f.type if f.type in (int, float) else float
             group.add_argument(flag, dest=f"scene_{f.name}", type=kind, metavar=kind.__name__.upper())

@@ -33,11 +33,15 @@ _VALUE_ERR = [("D_over_rate", "D_over_rate_err"), ("xi", "xi_err"),
 
 
 def _plt():
-    import matplotlib
-    if not os.environ.get("DISPLAY"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+    from .._plotting import pyplot
+    return pyplot()
+
+
+def _file(observable, extra=False):
+    """The file an observable writes in a scene folder (from the observable registry)."""
+    from ..analysis import observables
+    entry = observables.get(observable)
+    return entry.extra_names[0] if extra else entry.series
 
 
 def aggregate_seeds(table):
@@ -190,7 +194,7 @@ def snapshots_figure(sweep_dir, table, phis=(0.80, 0.84, 0.85, 0.90)):
     fig, axes = plt.subplots(1, len(chosen), figsize=(3.2 * len(chosen), 3.8), squeeze=False)
     for ax, phi, label in zip(axes[0], chosen, "abcdefgh"):
         row = at_rate[at_rate.phi == phi].iloc[0]
-        snap = _read_series(sweep_dir, row, "snapshot.npz")
+        snap = _read_series(sweep_dir, row, _file("mobile", extra=True))
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
@@ -268,7 +272,7 @@ def msd_figure(sweep_dir, table):
     def guide(ax):
         g = np.logspace(0, 2, 10)
         ax.plot(g, g * 0.1, "k--", lw=0.8, label="~ gamma")
-    return _series_panels(sweep_dir, table, "msd.csv", "strain", "msd", "strain gamma",
+    return _series_panels(sweep_dir, table, _file("msd"), "strain", "msd", "strain gamma",
                           "transverse MSD Delta^2 (d0^2)", True, True, guide=guide)
 
 
@@ -276,7 +280,7 @@ def correlation_figure(sweep_dir, table):
     """Fig. 4: normalised velocity correlation C(x)/C(0), (a) by phi, (b) by rate."""
     def guide(ax):
         ax.axhline(0, color="0.6", lw=0.6)
-    return _series_panels(sweep_dir, table, "corr.csv", "x", "C_norm", "x (d0)", "C(x)/C(0)",
+    return _series_panels(sweep_dir, table, _file("corr"), "x", "C_norm", "x (d0)", "C(x)/C(0)",
                           False, False, guide=guide)
 
 

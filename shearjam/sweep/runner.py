@@ -12,7 +12,8 @@
     written last: the one-row result with provenance (parameters, shearjam
     version, seed, steps, wall time, strain) and the scalar observables;
 ``msd.csv``, ``corr.csv``, ``stress.csv``, ``mobile.csv``, ``snapshot.npz``
-    the requested time series only.
+    the requested observables' series only (the file names come from the
+    observable registry, :mod:`shearjam.analysis.observables`).
 
 A ``kill -9`` at any moment loses at most the work since the last
 checkpoint; rerunning resumes from it.  The run is split into blocks of a fixed
@@ -21,7 +22,6 @@ interrupted and resumed run follows exactly the same sequence of driver calls
 as an uninterrupted one and gives the same numbers.
 """
 
-import io
 import os
 import platform
 import sys
@@ -97,8 +97,7 @@ def run_scene(scene, out_dir, progress=True):
             if phase == "production" and accumulators is None:
                 accumulators = make_accumulators(scene)
             if phase == "production":
-                for name, acc in accumulators.items():
-                    driver.observe(acc, scene.interval_steps(name))
+                _sample(driver, scene, accumulators)
             while state["phase_steps_done"] < phase_steps:
                 block = min(_block_steps(scene), phase_steps - state["phase_steps_done"])
                 driver.run(block)
@@ -226,45 +225,47 @@ def _block_steps(scene):
 def make_accumulators(scene):
     """The on-the-fly accumulators of the scene's observables, keyed by observable name.
 
-    The warm-up has already been run and discarded, so no accumulator
-    discards anything more (``discard_strain=0``).
+    Built by the observable registry (:mod:`shearjam.analysis.observables`)
+    from the scene's parameters.  The warm-up has already been run and
+    discarded, so no accumulator discards anything more (``discard_strain=0``).
     """
-    import shearjam.analysis as ana
-    accs = {}
-    if "msd" in scene.observables:
-        accs["msd"] = ana.TransverseMSD(rate=scene.rate, discard_strain=0.0,
-                                        window=(1.0, scene.max_msd_strain))
-    if "corr" in scene.observables:
-        accs["corr"] = ana.VelocityCorrelation(rate=scene.rate, discard_strain=0.0, seed=scene.seed)
-    if "stress" in scene.observables:
-        accs["stress"] = ana.FlowCurve(rate=scene.rate, discard_strain=0.0, stiffness=scene.k)
-    if "mobile" in scene.observables:
-        accs["mobile"] = ana.MobileClusters(rate=scene.rate, discard_strain=0.0,
-                                            threshold=scene.mobile_threshold)
-    return accs
+    from ..analysis import observables as reg
+    return reg.make_accumulators(scene.observables, scene_settings(scene))
+
+
+def scene_settings(scene):
+    """The :class:`~shearjam.analysis.observables.Settings` of a scene's accumulators."""
+    from ..analysis.observables import Settings
+    return Settings(rate=scene.rate, discard_strain=0.0, seed=scene.seed, stiffness=scene.k,
+                    mobile_threshold=scene.mobile_threshold, msd_window=(1.0, scene.max_msd_strain))
+
+
+def _sample(driver, scene, accumulators, compiled=True):
+    """Attach the accumulators to the driver at the scene's intervals (compiled records where offered)."""
+    from ..analysis.sampling import attach
+    return attach(driver, accumulators, {name: scene.interval_steps(name) for name in accumulators},
+                  compiled=compiled)
 
 
 def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     from .._version import __version__
+    from ..analysis import observables as reg
     from .atomic import atomic_write_bytes, atomic_write_csv
     L = float(driver.atoms.cell[0, 0])
     observables = {"L": L}
     series_files = []
+    settings = scene_settings(scene)
     for name, acc in (accumulators or {}).items():
+        entry = reg.get(name)
         res = acc.result()
         for key, value in res.scalars().items():
             observables[key] = bool(value) if isinstance(value, (bool, np.bool_)) else float(value)
-        table = _SERIES[name](res)
-        atomic_write_csv(os.path.join(out_dir, f"{name}.csv"), table)
-        series_files.append(f"{name}.csv")
-        if name == "mobile" and res.snapshot is not None:
-            snap = res.snapshot
-            buf = io.BytesIO()
-            np.savez_compressed(buf, positions=snap["positions"], box=np.asarray(snap["box"], float),
-                                mobile=snap["mobile"], labels=snap["labels"], radii=snap["radii"],
-                                strain=snap["strain"], rate=scene.rate)
-            atomic_write_bytes(os.path.join(out_dir, "snapshot.npz"), buf.getvalue())
-            series_files.append("snapshot.npz")
+        if entry.series:
+            atomic_write_csv(os.path.join(out_dir, entry.series), entry.table(res))
+            series_files.append(entry.series)
+        for fname, data in (entry.extra_files(res, settings) if entry.extra_files else {}).items():
+            atomic_write_bytes(os.path.join(out_dir, fname), data)
+            series_files.append(fname)
     provenance = {
         "shearjam_version": __version__, "python": sys.version.split()[0],
         "host": platform.node(), "seed": scene.seed,
@@ -277,15 +278,6 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     result = {"scene": scene.to_dict(), "provenance": provenance, "observables": observables}
     atomic_write_json(os.path.join(out_dir, RESULT_FILE), result)
     return result
-
-
-#: Observable -> the time series / table written as ``<observable>.csv``.
-_SERIES = {
-    "msd": lambda res: res.msd,              # strain, lag_time, lag_frames, msd, n_origins
-    "corr": lambda res: res.table,           # x, C, C_norm (= C(x)/C(0)), C_norm_err
-    "stress": lambda res: res.series,        # strain, time, pressure, shear_stress
-    "mobile": lambda res: res.sizes,         # cluster size histogram: size, count
-}
 
 
 def _bar(progress, scene, state):

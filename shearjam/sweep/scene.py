@@ -23,6 +23,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, fields
 
+from ..analysis import observables as _registry
 from ..errors import InputError
 
 try:
@@ -32,7 +33,8 @@ except ImportError:  # Python 3.10: the same parser, from PyPI (a dependency the
 
 __all__ = ["Scene", "OBSERVABLES", "load_toml", "scene_name"]
 
-#: Observables a scene can record.
+#: The built-in observables a scene can record (the registry,
+#: :mod:`shearjam.analysis.observables`, is the full and current list).
 #: ``msd``: transverse mean squared displacement and D/rate;
 #: ``corr``: velocity correlation C(x) and xi; ``stress``: pressure and shear
 #: stress time series and means; ``mobile``: mobile-particle fraction and the
@@ -69,10 +71,13 @@ class Scene:
     production_strain : float
         Strain over which observables are measured.
     observables : tuple of str
-        Subset of :data:`OBSERVABLES`; only these are computed and stored.
+        Registered observable names (:mod:`shearjam.analysis.observables`;
+        built in: :data:`OBSERVABLES`), at least one; only these are
+        computed and stored.
     msd_interval, corr_interval, stress_interval, mobile_interval : float
         Sampling interval of each observable, in strain units (converted to
-        steps: ``max(1, round(interval / (rate dt)))``).
+        steps: ``max(1, round(interval / (rate dt)))``).  A registered
+        observable names the parameter it uses (or has its own default).
     checkpoint_strain : float
         Strain between checkpoints (a killed run loses at most this much).
     relax_steps : int
@@ -189,8 +194,8 @@ class Scene:
         return self.warmup_steps + self.production_steps
 
     def interval_steps(self, observable):
-        """Sampling interval of ``observable`` in steps (at least 1)."""
-        return max(1, self.steps_for_strain(getattr(self, f"{observable}_interval")))
+        """Sampling interval of ``observable`` in steps (at least 1), as the registry defines it."""
+        return max(1, self.steps_for_strain(_registry.get(observable).interval_strain(self)))
 
     @property
     def checkpoint_steps(self):
@@ -226,14 +231,11 @@ class Scene:
                f"warmup_strain must be >= 0, got {self.warmup_strain!r}")
         _check(_finite(self.production_strain) and self.production_strain > 0,
                f"production_strain must be > 0, got {self.production_strain!r}")
-        bad = [o for o in self.observables if o not in OBSERVABLES]
-        _check(not bad, f"unknown observable(s) {', '.join(map(repr, bad))}; "
-                        f"choose from {', '.join(OBSERVABLES)}")
-        _check(len(set(self.observables)) == len(self.observables),
-               f"observables listed twice: {list(self.observables)}")
-        for obs in OBSERVABLES:
-            value = getattr(self, f"{obs}_interval")
-            _check(_finite(value) and value > 0, f"{obs}_interval must be > 0 (strain), got {value!r}")
+        _registry.check_names(self.observables)
+        for f in fields(self):
+            if f.name.endswith("_interval"):
+                value = getattr(self, f.name)
+                _check(_finite(value) and value > 0, f"{f.name} must be > 0 (strain), got {value!r}")
         _check(_finite(self.checkpoint_strain) and self.checkpoint_strain > 0,
                f"checkpoint_strain must be > 0, got {self.checkpoint_strain!r}")
         _check(isinstance(self.relax_steps, int) and self.relax_steps >= 0,

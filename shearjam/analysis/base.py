@@ -1,0 +1,95 @@
+"""The base class of the on-the-fly accumulators (in the spirit of MDAnalysis's AnalysisBase).
+
+Every accumulator of :mod:`shearjam.analysis` consumes :class:`~shearjam.frame.Frame`
+objects one at a time (``update``) and, when the observable is cheap and
+frequent, batches of samples recorded inside the driver's compiled loop
+(``update_batch``).  What they all repeat lives here:
+
+- the strain of each frame, taken from the frame (``frame.strain``) and only
+  when it has none from ``rate * time`` (:class:`~shearjam.analysis._steady.StrainAxis`);
+- the steady-state cut (the first ``discard_strain`` is left out);
+- the check that the frame carries the fields the observable reads
+  (``requires``), with a one-line error naming the missing field.
+
+A subclass sets ``requires`` (frame field names), implements
+``_consume(frame, strain)`` and ``result()``, and, to take driver-recorded
+batches, sets ``record_kind`` and implements ``_consume_batch(batch, mask, strain)``.
+"""
+
+import numpy as np
+
+from ..errors import InputError
+from ._steady import StrainAxis
+
+__all__ = ["Accumulator"]
+
+
+class Accumulator:
+    """Base of the accumulators: strain axis, steady-state cut, field checks.
+
+    Parameters
+    ----------
+    rate : float, optional
+        Shear rate, 1/t0 (used for the strain only when frames carry none).
+    discard_strain : float
+        Strain at the start (relative to the first frame seen) left out as
+        transient, default 1.
+    timestep : float, optional
+        Time between frames (t0), for frames that carry no time.
+
+    Attributes
+    ----------
+    requires : frozenset of str
+        The optional frame fields :meth:`update` reads; a source fills only these.
+    record_kind : str or None
+        The driver's compiled record (``OverdampedShear.record(kind, ...)``)
+        whose batches :meth:`update_batch` takes, or None when the observable
+        needs whole frames.
+    """
+
+    requires = frozenset()
+    record_kind = None
+
+    def __init__(self, rate=None, *, discard_strain=1.0, timestep=None):
+        self.rate = rate
+        self._axis = StrainAxis(rate, discard_strain, timestep)
+
+    def update(self, frame):
+        """Consume one frame (frames in increasing time)."""
+        steady, g = self._axis.steady(frame)
+        if not steady:
+            return
+        self._check_fields(frame)
+        self._consume(frame, g)
+
+    def update_batch(self, batch):
+        """Consume a batch of samples recorded by the driver (``batch.steps``, ``.strain``, ``.time``, ...).
+
+        Equivalent to :meth:`update` on the frames at those steps, without
+        building them.
+        """
+        if self.record_kind is None:
+            raise InputError(f"{type(self).__name__} takes whole frames, not recorded batches")
+        mask, g = self._axis.steady_many(batch.strain, batch.time)
+        if mask.any():
+            self._consume_batch(batch, mask, g)
+
+    def _check_fields(self, frame):
+        for name in sorted(self.requires):
+            if getattr(frame, name) is None:
+                raise InputError(f"{type(self).__name__} needs frame {name}: {self._missing_hint(name)}")
+
+    def _missing_hint(self, name):
+        """How to get the missing field ``name`` (one clause, for the error)."""
+        return "pass frames through read_trajectory() or a driver that fills it"
+
+    def _consume(self, frame, strain):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _consume_batch(self, batch, mask, strain):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def selected(batch, mask, name):
+    """Rows ``mask`` of the batch array ``name`` as a float array."""
+    return np.asarray(getattr(batch, name))[mask]
