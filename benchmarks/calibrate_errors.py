@@ -131,12 +131,12 @@ def summarise(values, errs, halfs, truth):
     return out
 
 
-def calibrate(rows, runs):
+def calibrate(rows, runs, first_seed=0):
     results = {}
     for name in rows:
         obs, truth, runner, n_frames, label = ROWS[name]
         t0 = time.perf_counter()
-        draws = [runner(seed, n_frames) for seed in range(runs)]
+        draws = [runner(seed, n_frames) for seed in range(first_seed, first_seed + runs)]
         if obs == "stress":
             for i, sub in enumerate(("pressure", "shear_stress")):
                 v, e, h = zip(*[d[i] for d in draws])
@@ -152,12 +152,13 @@ def calibrate(rows, runs):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=60, help="independent runs per row (default 60)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seed of the first run (default 0)")
     ap.add_argument("--only", nargs="*", default=None,
                     help="observables to run (D_over_rate, xi, stress); default all")
     args = ap.parse_args(argv)
     rows = [r for r in ROWS if args.only is None or ROWS[r][0] in args.only]
     t0 = time.perf_counter()
-    results = calibrate(rows, args.runs)
+    results = calibrate(rows, args.runs, args.first_seed)
     print(f"shearjam from {shearjam.__file__}")
     print("| row | length | truth | mean | scatter | mean err / scatter | err in [0.5,2] x scatter "
           "| within ci95 | within 2 err | runs with error |")
@@ -166,7 +167,7 @@ def main(argv=None):
         print(f"| {name} | {r['length']} | {r['truth']:.4g} | {r['mean']:.4g} | {r['scatter']:.3g} | "
               f"{r['ratio']:.2f} | {r['in_0.5_2']:.2f} | {r['cover_ci95']:.2f} | {r['cover_2err']:.2f} "
               f"| {r['finite']:.2f} |")
-    print(json.dumps({"benchmark": "calibrate_errors", "runs": args.runs,
+    print(json.dumps({"benchmark": "calibrate_errors", "runs": args.runs, "first_seed": args.first_seed,
                       "shearjam": shearjam.__file__, "wall_s": round(time.perf_counter() - t0, 1),
                       "rows": results}))
 

@@ -54,7 +54,7 @@ def test_small_scene_outputs(tmp_path):
     result = run_scene(scene, tmp_path / "s", progress=False)
     files = sorted(os.listdir(tmp_path / "s"))
     # only the requested observables are written; the checkpoint is gone
-    assert files == ["msd.csv", "result.json", "scene.toml", "stress.csv"]
+    assert files == ["convergence.csv", "msd.csv", "result.json", "scene.toml", "stress.csv"]
     obs = result["observables"]
     assert {"D_over_rate", "D_over_rate_err", "pressure", "pressure_err", "shear_stress",
             "shear_stress_err"} <= set(obs)

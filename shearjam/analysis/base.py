@@ -19,6 +19,7 @@ batches, sets ``record_kind`` and implements ``_consume_batch(batch, mask, strai
 import numpy as np
 
 from ..errors import InputError
+from . import convergence
 from ._steady import StrainAxis
 
 __all__ = ["Accumulator"]
@@ -53,6 +54,7 @@ class Accumulator:
     def __init__(self, rate=None, *, discard_strain=1.0, timestep=None):
         self.rate = rate
         self._axis = StrainAxis(rate, discard_strain, timestep)
+        self._convergence = convergence.new_log()
 
     def update(self, frame):
         """Consume one frame (frames in increasing time)."""
@@ -61,6 +63,7 @@ class Accumulator:
             return
         self._check_fields(frame)
         self._consume(frame, g)
+        self._log_convergence(g)
 
     def update_batch(self, batch):
         """Consume a batch of samples recorded by the driver (``batch.steps``, ``.strain``, ``.time``, ...).
@@ -73,6 +76,22 @@ class Accumulator:
         mask, g = self._axis.steady_many(batch.strain, batch.time)
         if mask.any():
             self._consume_batch(batch, mask, g)
+            self._log_convergence(float(np.max(np.asarray(g, dtype=float)[mask])))
+
+    def _log_convergence(self, strain):
+        """Record (strain, wall seconds, estimates, errors, n_eff) at doubling steady strains."""
+        log = self.__dict__.setdefault("_convergence", convergence.new_log())
+        if convergence.tick(log, strain):
+            try:
+                scalars = self.result().scalars()
+            except InputError:          # too early for a result (e.g. one frame)
+                return
+            convergence.record(log, strain, scalars)
+
+    def _with_convergence(self, res):
+        """Attach the convergence table (records plus the current result) to ``res``."""
+        res.convergence = convergence.table(self.__dict__.get("_convergence"), res.scalars())
+        return res
 
     def _check_fields(self, frame):
         for name in sorted(self.requires):

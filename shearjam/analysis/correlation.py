@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import InputError
 from .base import Accumulator
+from .convergence import ConvergenceMixin
 from .blocks import BlockSums
 from .uncertainty import MeanError, series_error, t_factor
 
@@ -204,9 +205,10 @@ class VelocityCorrelation(Accumulator):
         c_err, xi_stats = _jackknife_errors(sums, counts[:, 2, 0], total, nframes, x)
         import pandas as pd
         table = pd.DataFrame({"x": x, "C": c * total[2, 0] / nframes, "C_norm": c, "C_norm_err": c_err})
-        return VelocityCorrelationResult(table, xi=xi, xi_err=xi_stats.err, half_box=lx / 2,
-                                         n_frames=int(nframes), n_blocks=xi_stats.n_blocks,
-                                         xi_n_eff=xi_stats.n_eff, xi_dof=xi_stats.dof)
+        res = VelocityCorrelationResult(table, xi=xi, xi_err=xi_stats.err, half_box=lx / 2,
+                                        n_frames=int(nframes), n_blocks=xi_stats.n_blocks,
+                                        xi_n_eff=xi_stats.n_eff, xi_dof=xi_stats.dof)
+        return self._with_convergence(res)
 
 
 def _jackknife_errors(sums, frame_counts, total, nframes, x):
@@ -280,7 +282,7 @@ def _minimum(c, x):
     return float(x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h)
 
 
-class VelocityCorrelationResult:
+class VelocityCorrelationResult(ConvergenceMixin):
     """C(x), its normalised form and the rigid-cluster size xi.
 
     Attributes

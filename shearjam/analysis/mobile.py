@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError
 from .base import Accumulator
+from .convergence import ConvergenceMixin
 from .uncertainty import series_error
 from .contacts import find_contacts
 
@@ -94,11 +95,12 @@ class MobileClusters(Accumulator):
         """Return a :class:`MobileClustersResult`."""
         if not self._fraction:
             raise InputError("no steady-state frames accumulated")
-        return MobileClustersResult(np.array(self._fraction), self._size_counts, self._snapshot,
-                                    rate=self.rate, threshold=self.threshold)
+        res = MobileClustersResult(np.array(self._fraction), self._size_counts, self._snapshot,
+                                   rate=self.rate, threshold=self.threshold)
+        return self._with_convergence(res)
 
 
-class MobileClustersResult:
+class MobileClustersResult(ConvergenceMixin):
     """Mobile fraction, cluster sizes and the snapshot of the last frame.
 
     Attributes

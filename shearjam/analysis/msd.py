@@ -46,6 +46,7 @@ import numpy as np
 
 from ..errors import InputError
 from .base import Accumulator
+from .convergence import ConvergenceMixin
 from .blocks import BlockSums
 from .uncertainty import diffusive_msd_covariance, t_factor
 
@@ -245,8 +246,9 @@ class TransverseMSD(Accumulator):
         table = pd.DataFrame({"strain": strain, "lag_time": tau, "lag_frames": lag_frames.astype(np.int64),
                               "msd": msd, "n_origins": cnt.astype(np.int64)})
         est = self._estimate(frames, keep, tot_s, tot_c)
-        return TransverseMSDResult(table, rate=self.rate, n_particles=self._n, n_frames=self._k,
-                                   total_strain=self._k * self._dg, **est)
+        res = TransverseMSDResult(table, rate=self.rate, n_particles=self._n, n_frames=self._k,
+                                  total_strain=self._k * self._dg, **est)
+        return self._with_convergence(res)
 
     def _estimate(self, frames, keep, tot_s, tot_c):
         nan = float("nan")
@@ -329,7 +331,7 @@ class TransverseMSD(Accumulator):
         return float(np.var(block_values, ddof=1) / expected), n_b
 
 
-class TransverseMSDResult:
+class TransverseMSDResult(ConvergenceMixin):
     """Transverse MSD versus strain and the diffusivity D/rate.
 
     Attributes

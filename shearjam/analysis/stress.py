@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from .base import Accumulator
+from .convergence import ConvergenceMixin
 from .uncertainty import series_error
 from .contacts import virial_stress
 
@@ -79,10 +80,10 @@ class FlowCurve(Accumulator):
             raise InputError("no steady-state frames accumulated")
         import pandas as pd
         table = pd.DataFrame(self._rows, columns=["strain", "time", "pressure", "shear_stress"])
-        return FlowCurveResult(table, rate=self.rate)
+        return self._with_convergence(FlowCurveResult(table, rate=self.rate))
 
 
-class FlowCurveResult:
+class FlowCurveResult(ConvergenceMixin):
     """Pressure and shear stress of one scene: series, means, errors.
 
     Attributes

@@ -255,9 +255,12 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     observables = {"L": L}
     series_files = []
     settings = scene_settings(scene)
+    convergence = []
     for name, acc in (accumulators or {}).items():
         entry = reg.get(name)
         res = acc.result()
+        if getattr(res, "convergence", None) is not None:
+            convergence.append(res.convergence)
         for key, value in res.scalars().items():
             observables[key] = bool(value) if isinstance(value, (bool, np.bool_)) else float(value)
         if entry.series:
@@ -266,6 +269,10 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
         for fname, data in (entry.extra_files(res, settings) if entry.extra_files else {}).items():
             atomic_write_bytes(os.path.join(out_dir, fname), data)
             series_files.append(fname)
+    if convergence:
+        import pandas as pd
+        atomic_write_csv(os.path.join(out_dir, "convergence.csv"), pd.concat(convergence, ignore_index=True))
+        series_files.append("convergence.csv")
     provenance = {
         "shearjam_version": __version__, "python": sys.version.split()[0],
         "host": platform.node(), "seed": scene.seed,
