@@ -4,6 +4,7 @@ Parameters may come from a scene file, from flags, or both (flags win)::
 
     shearjam run scene.toml --out runs/phi0.84
     shearjam run --n 512 --phi 0.84 --rate 1e-3 --production-strain 5 --out runs/x
+    shearjam run scene.toml --out runs/y --target-error 0.03   # stop at 3 % relative errors
 """
 
 from dataclasses import fields
@@ -16,6 +17,9 @@ def add_arguments(parser):
     parser.add_argument("scene", nargs="?", help="scene file (TOML); flags override its values")
     parser.add_argument("--out", required=True, help="output folder (created; a rerun resumes)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--target-error", type=float, metavar="REL",
+                        help="end production once every observable's relative error is at most REL "
+                             "(checked at checkpoints; at most production_strain)")
     add_scene_flags(parser)
 
 
@@ -47,7 +51,8 @@ def run(args):
     from .runner import run_scene, check_stability
     scene = scene_from_args(args)
     check_stability(scene)
-    result = run_scene(scene, args.out, progress=not args.no_progress)
+    result = run_scene(scene, args.out, progress=not args.no_progress,
+                       target_error=getattr(args, "target_error", None))
     obs = result.get("observables", {})
     summary = ", ".join(f"{k}={v:.4g}" for k, v in obs.items() if isinstance(v, float))
     print(f"{scene.name}: {summary or 'done'} -> {args.out}")

@@ -42,7 +42,7 @@ SCENE_FILE = "scene.toml"
 _CHECKPOINT_FORMAT = 1
 
 
-def run_scene(scene, out_dir, progress=True):
+def run_scene(scene, out_dir, progress=True, target_error=None):
     """Run (or resume, or just read back) one scene.
 
     Parameters
@@ -53,7 +53,15 @@ def run_scene(scene, out_dir, progress=True):
         The scene's folder (created).  If it holds a finished result, that
         result is returned without running anything.
     progress : bool
-        Show a tqdm progress bar on stderr (strain done, steps/s, ETA).
+        Show a tqdm progress bar on stderr (strain done, steps/s, ETA, and
+        with ``target_error`` the current relative errors).
+    target_error : float, optional
+        Relative error (e.g. 0.03) at which production ends early: checked at
+        each checkpoint boundary, it stops once every error-carrying scalar of
+        the scene's observables (D/rate, xi, p, sigma, mobile fraction) has
+        ``err / |value| <= target_error``, or at ``production_strain``.  The
+        check depends only on the accumulators at the boundary, so a resumed
+        run stops at the same step as an uninterrupted one.
 
     Returns
     -------
@@ -63,6 +71,9 @@ def run_scene(scene, out_dir, progress=True):
         ``pressure`` with their ``*_err``).
     """
     from .sweep import check_scene_folder  # sweep imports runner lazily; avoid a cycle
+
+    if target_error is not None and not (np.isfinite(target_error) and target_error > 0):
+        raise InputError(f"target_error must be a positive relative error, got {target_error}")
 
     if not isinstance(scene, Scene):
         scene = Scene.from_toml(scene)
@@ -98,16 +109,21 @@ def run_scene(scene, out_dir, progress=True):
                 accumulators = make_accumulators(scene)
             if phase == "production":
                 _sample(driver, scene, accumulators)
-            while state["phase_steps_done"] < phase_steps:
+            errors_text = ""
+            while state["phase_steps_done"] < phase_steps and not state.get("target_reached"):
                 block = min(_block_steps(scene), phase_steps - state["phase_steps_done"])
                 driver.run(block)
                 state["phase_steps_done"] += block
                 bar.update(block)
-                bar.set_postfix_str(f"strain {driver.strain:.3g}/{scene.warmup_strain + scene.production_strain:.3g}",
-                                    refresh=False)
+                bar.set_postfix_str(f"strain {driver.strain:.3g}/{scene.warmup_strain + scene.production_strain:.3g}"
+                                    + errors_text, refresh=False)
                 done = state["phase_steps_done"]
                 crossed = done // scene.checkpoint_steps != (done - block) // scene.checkpoint_steps
                 if crossed or done == phase_steps:
+                    if phase == "production" and target_error is not None:
+                        rel = relative_errors(accumulators)
+                        state["target_reached"] = bool(rel) and all(r <= target_error for r in rel.values())
+                        errors_text = _errors_text(rel, target_error, done * scene.dt * scene.rate)
                     state.update(driver=driver.state_dict(), accumulators=accumulators,
                                  wall_s=wall_before + time.perf_counter() - t_start)
                     save_checkpoint(ckpt_path, state)
@@ -129,6 +145,32 @@ def run_scene(scene, out_dir, progress=True):
 
 
 _PHASES = ("warmup", "production")
+
+
+def relative_errors(accumulators):
+    """``{scalar: err / |value|}`` of every error-carrying scalar of the accumulators (inf if unknown)."""
+    from ..analysis.convergence import headline
+    out = {}
+    for acc in (accumulators or {}).values():
+        try:
+            scalars = acc.result().scalars()
+        except InputError:          # no steady frame yet
+            continue
+        for name, value, err, _ in headline(scalars):
+            rel = abs(err / value) if value and np.isfinite(err) else float("inf")
+            out[name] = rel
+    return out
+
+
+def _errors_text(rel, target, strain):
+    """Progress-bar text: relative errors and the strain projected to reach the target (1/sqrt law)."""
+    if not rel:
+        return ""
+    worst = max(rel.values())
+    parts = " ".join(f"{k} {100 * v:.2g}%" for k, v in rel.items())
+    if np.isfinite(worst) and worst > target:
+        parts += f" -> target at production strain ~{strain * (worst / target) ** 2:.3g}"
+    return " | " + parts
 
 
 def load_result(out_dir):
@@ -280,6 +322,8 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
         "production_steps": int(scene.production_steps), "relax_steps": int(state["relax"]["steps"]),
         "relax_max_force": state["relax"]["max_force"],
         "strain": float(driver.strain), "wall_s": float(wall), "resumed": bool(resumed),
+        "production_steps_done": int(state["phase_steps_done"]) if state["phase"] == "production" else 0,
+        "target_reached": bool(state.get("target_reached", False)),
         "series": series_files,
     }
     result = {"scene": scene.to_dict(), "provenance": provenance, "observables": observables}
