@@ -129,3 +129,42 @@ class ConvergenceMixin:
     def plot_convergence(self, axes=None, relative=True):
         """Error against steady strain and wall seconds (log-log, 1/sqrt(strain) guide)."""
         return plot_convergence(self.convergence, axes=axes, relative=relative)
+
+
+def predict_strain(convergence, target, min_strain=1.0):
+    """Steady strain at which every observable's relative error reaches ``target``.
+
+    Fits ``rel_err = A / sqrt(strain)`` (the law of a mean over independent
+    stretches of the run) to the records at ``strain >= min_strain``, in log
+    space with the slope fixed, giving the later records more weight (each
+    record's weight is its strain: the early ones rest on few blocks).
+
+    Parameters
+    ----------
+    convergence : pandas.DataFrame
+        A ``.convergence`` table or a scene's ``convergence.csv`` (a pilot run).
+    target : float
+        Relative error wanted.
+
+    Returns
+    -------
+    dict
+        ``{"strain": predicted steady strain (the largest over observables),
+        "limiting": observable that sets it, "per_observable": {name: strain},
+        "seconds_per_strain": wall seconds per steady strain of the pilot}``.
+    """
+    per = {}
+    for name, grp in convergence.groupby("observable", sort=False):
+        grp = grp[(grp.strain >= min_strain) & np.isfinite(grp.rel_err) & (grp.rel_err > 0)]
+        if grp.empty:
+            per[name] = float("nan")
+            continue
+        w = grp.strain.to_numpy(float)
+        log_a = np.average(np.log(grp.rel_err.to_numpy(float)) + 0.5 * np.log(w), weights=w)
+        per[name] = float((np.exp(log_a) / target) ** 2)
+    finite = {k: v for k, v in per.items() if np.isfinite(v)}
+    limiting = max(finite, key=finite.get) if finite else None
+    last = convergence.iloc[-1] if len(convergence) else None
+    rate = (float(last.wall_s / last.strain) if last is not None and last.strain > 0 else float("nan"))
+    return {"strain": finite[limiting] if limiting else float("nan"), "limiting": limiting,
+            "per_observable": per, "seconds_per_strain": rate}

@@ -22,6 +22,11 @@ def add_arguments(parser):
                         help="print the cost of each scene (steps, seconds at 20 ns/particle-step) and exit")
     parser.add_argument("--ns-per-particle-step", type=float, default=20.0,
                         help="simulator speed assumed by --estimate")
+    parser.add_argument("--target-error", type=float, metavar="REL",
+                        help="with --estimate: predict each scene's production strain and core-hours to "
+                             "reach this relative error from the convergence.csv of pilot runs")
+    parser.add_argument("--pilot", metavar="DIR",
+                        help="folder of pilot scene runs for --target-error (default: --out)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
@@ -30,6 +35,10 @@ def run(args):
     sweep = Sweep.from_toml(args.sweep)
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.target_error is not None and not args.estimate:
+        raise ValueError("--target-error needs --estimate (shearjam run --target-error stops one scene)")
+    if args.estimate and args.target_error is not None:
+        return _estimate_target(sweep, args)
     if args.estimate:
         table = sweep.cost_table(args.ns_per_particle_step)
         print(table.to_string(index=False))
@@ -43,4 +52,31 @@ def run(args):
     table = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                       progress=not args.no_progress)
     print(f"{len(table)} of {len(scenes)} scenes finished -> {os.path.join(args.out, 'results.csv')}")
+    return 0
+
+
+def _estimate_target(sweep, args):
+    """Print each scene's predicted production strain and core-hours to reach ``--target-error``."""
+    import numpy as np
+    import pandas as pd
+    from ..analysis.convergence import predict_strain
+    if not args.target_error > 0:
+        raise ValueError(f"--target-error must be positive, got {args.target_error}")
+    pilot = args.pilot or args.out
+    rows = []
+    for scene in sweep.scenes():
+        path = os.path.join(pilot, scene.name, "convergence.csv")
+        row = {"scene": scene.name, "phi": scene.phi, "rate": scene.rate, "seed": scene.seed}
+        if os.path.exists(path):
+            pred = predict_strain(pd.read_csv(path), args.target_error)
+            row.update(strain=pred["strain"], limiting=pred["limiting"],
+                       core_hours=pred["strain"] * pred["seconds_per_strain"] / 3600)
+        else:
+            row.update(strain=np.nan, limiting="no pilot", core_hours=np.nan)
+        rows.append(row)
+    table = pd.DataFrame(rows)
+    print(table.to_string(index=False))
+    missing = int(table.core_hours.isna().sum())
+    print(f"total: {table.core_hours.sum():.3g} core-hours of production to reach a relative error of "
+          f"{args.target_error:g} (pilot runs in {pilot}; {missing} scene(s) without a pilot record)")
     return 0

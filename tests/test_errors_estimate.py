@@ -1,0 +1,64 @@
+"""Predicting the strain (and core-hours) to a target error from pilot convergence records."""
+
+import numpy as np
+import pandas as pd
+from scipy.signal import lfilter
+
+from shearjam.analysis import FlowCurve
+from shearjam.analysis.convergence import predict_strain
+from shearjam.cli import main
+from shearjam.frame import Frame
+from shearjam.sweep.sweep import Sweep
+
+
+def test_predict_strain_inverts_the_inverse_root_law():
+    g = 2.0 ** np.arange(0, 6)
+    conv = pd.DataFrame({"observable": "p", "strain": g, "wall_s": 3.0 * g, "estimate": 1.0,
+                         "err": 0.1 / np.sqrt(g), "rel_err": 0.1 / np.sqrt(g), "n_eff": 10 * g})
+    pred = predict_strain(conv, 0.01)
+    assert pred["strain"] == np.float64(pred["per_observable"]["p"])
+    np.testing.assert_allclose(pred["strain"], 100.0)
+    np.testing.assert_allclose(pred["seconds_per_strain"], 3.0)
+
+
+def _flow(n, dg, seed):
+    x = lfilter([1.0], [1.0, -0.9], np.random.default_rng(seed).normal(size=n))
+    acc = FlowCurve(discard_strain=0.0)
+    for k in range(n):
+        acc.update(Frame(positions=np.zeros((1, 2)), box=(1.0, 1.0, 0.0), strain=dg * k, time=float(k),
+                         pressure=1.0 + 0.01 * x[k], shear_stress=0.2 + 0.01 * x[k]))
+    return acc.result().convergence
+
+
+def test_a_pilot_predicts_the_strain_at_which_the_true_error_reaches_the_target():
+    # p = 1 + 0.01 x, x AR(1) with a = 0.9: the exact error of the mean after n frames is
+    # 0.01 sqrt(var (1+a)/(1-a) / n) = 0.1 / sqrt(n); at 0.08 strain per frame, target 1e-3
+    # is reached at n = 1e4 frames, strain 800.  Pilots: 64 strains (~40 correlation times).
+    ratios = []
+    for seed in range(8):
+        conv = _flow(800, 0.08, seed)
+        ratios.append(predict_strain(conv[conv.observable == "pressure"], 1e-3)["strain"] / 800.0)
+    # a pilot's error rests on ~20 blocks (+-25 %), so the predicted strain scatters by ~+-50 %
+    assert 0.6 < np.median(ratios) < 1.4, ratios
+    assert all(0.2 < r < 2.5 for r in ratios), ratios
+
+
+def test_sweep_estimate_with_target_error_reads_pilot_records(tmp_path, capsys):
+    toml = tmp_path / "sweep.toml"
+    toml.write_text('[scene]\nn = 32\nwarmup_strain = 0.5\nobservables = ["stress"]\nproduction_strain = 4.0\n'
+                    '[grid]\nphi = [0.80, 0.86]\nrate = [1e-2]\nseed = [1]\n')
+    scenes = Sweep.from_toml(toml).scenes()
+    g = 2.0 ** np.arange(0, 4)
+    conv = pd.DataFrame({"observable": "pressure", "strain": g, "wall_s": 10.0 * g, "estimate": 1.0,
+                         "err": 0.1 / np.sqrt(g), "rel_err": 0.1 / np.sqrt(g), "n_eff": g})
+    (tmp_path / "pilot" / scenes[0].name).mkdir(parents=True)
+    conv.to_csv(tmp_path / "pilot" / scenes[0].name / "convergence.csv", index=False)
+    rc = main(["sweep", str(toml), "--out", str(tmp_path / "o"), "--estimate", "--target-error", "0.01",
+               "--pilot", str(tmp_path / "pilot")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    # strain 100 at 10 s per strain: 1000 s = 0.278 core-hours; the other scene has no pilot
+    assert "0.278 core-hours" in out and "1 scene(s) without a pilot record" in out
+    assert main(["sweep", str(toml), "--out", str(tmp_path / "o"), "--target-error", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert "--estimate" in err and "Traceback" not in err
