@@ -18,6 +18,8 @@ MODULES = [
     "shearjam",
     "shearjam.simulate",
     "shearjam.analysis",
+    "shearjam.analysis.uncertainty",
+    "shearjam.analysis.convergence",
     "shearjam.collapse",
     "shearjam.sweep",
     "shearjam.sweep.scene",

@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 
+__all__ = ["COLUMNS", "ConvergenceMixin", "plot_convergence", "predict_strain", "headline"]
+
 COLUMNS = ["observable", "strain", "wall_s", "estimate", "err", "rel_err", "n_eff"]
 
 

@@ -85,10 +85,12 @@ class Scene:
     relax_force_tol : float
         The relaxation stops once the largest force is below this, k d0.
     max_msd_strain : float
-        D/rate is averaged over lags 1 < gamma < this (paper: 100), clipped
-        to what the production strain supports: the error needs at least 4
-        independent blocks as long as the lag, so D/rate needs a production
-        strain of about 6 or more (NaN otherwise).
+        D/rate is averaged over lags 1 < gamma < this (paper: 100), capped
+        at a quarter of the production strain (``D_over_rate_window_capped``
+        says so); its error needs 3 time blocks at least as long as the first
+        lag (blocks are powers of two times 16 samples, up to twice the lag), so
+        D/rate needs a production strain of about 8 or more (NaN error
+        otherwise).
     mobile_threshold : float
         A disk is mobile when its non-affine speed exceeds this times
         d0 rate (paper: 10).
