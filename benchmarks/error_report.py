@@ -41,10 +41,10 @@ from shearjam.sweep.scene import Scene  # noqa: E402
 SCALARS = ["D_over_rate", "xi", "pressure", "shear_stress"]
 
 FULL = dict(n=64, seeds=8, phis=(0.80, 0.88), rates=(1e-2, 5e-2), production_strain=16.0,
-            dts=(0.4, 0.2, 0.1, 0.05, 0.025), dt_strain=8.0, cal_runs=60,
+            dts=(0.4, 0.2, 0.1, 0.05, 0.025), dt_strain=8.0, window_strain=64.0, cal_runs=60,
             cal_rows=tuple(calibrate_errors.ROWS))
 QUICK = dict(n=32, seeds=2, phis=(0.88,), rates=(5e-2,), production_strain=10.0,
-             dts=(0.2, 0.1), dt_strain=4.0, cal_runs=3,
+             dts=(0.2, 0.1), dt_strain=4.0, window_strain=10.0, cal_runs=3,
              cal_rows=("D_over_rate-short", "xi-short", "stress-short"))
 
 
@@ -76,6 +76,39 @@ def seed_scatter(cfg, work):
                              "scatter": scatter, "mean_err": float(np.mean(e[ok])) if ok.any() else np.nan,
                              "scatter_over_err": scatter / float(np.mean(e[ok])) if ok.sum() > 1 else np.nan})
     return pd.DataFrame(rows)
+
+
+def segment_check(cfg, work):
+    """One run 8x as long, its stress series cut into 8 runs: their scatter against their reported errors.
+
+    Separates the estimator from seed-to-seed differences: if the segments
+    also scatter more than their errors, the series is correlated over times
+    a segment cannot see.  Also the blocking curve of the whole series (error
+    of the mean against block length; it should plateau).
+    """
+    from shearjam.analysis.uncertainty import series_error
+    phi, rate = cfg["phis"][-1], cfg["rates"][-1]
+    scene = _scene(cfg["n"], phi, rate, 0, 8 * cfg["production_strain"], observables=("stress",))
+    run_scene(scene, os.path.join(work, "segments"), progress=False)
+    series = pd.read_csv(os.path.join(work, "segments", "stress.csv"))
+    rows, curve = [], []
+    k = len(series) // 8
+    for name in ("pressure", "shear_stress"):
+        est = [series_error(series[name].to_numpy()[i * k:(i + 1) * k]) for i in range(8)]
+        m, e = np.array([x.mean for x in est]), np.array([x.err for x in est])
+        rows.append({"observable": name, "segment_strain": 8 * cfg["production_strain"] / 8,
+                     "scatter": float(m.std(ddof=1)), "mean_err": float(e.mean()),
+                     "scatter_over_err": float(m.std(ddof=1) / e.mean())})
+        x = series[name].to_numpy(float)
+        dg = float(series.strain.iloc[1] - series.strain.iloc[0])
+        length = 1
+        while x.size >= 8:
+            curve.append({"observable": name, "block_strain": length * dg, "blocks": x.size,
+                          "err_of_mean": float(np.std(x, ddof=1) / np.sqrt(x.size))})
+            x = x[x.size % 2:]
+            x = 0.5 * (x[0::2] + x[1::2])
+            length *= 2
+    return pd.DataFrame(rows), pd.DataFrame(curve), (phi, rate, 8 * cfg["production_strain"])
 
 
 def dt_scan(cfg, work):
@@ -115,7 +148,7 @@ def window_scan(cfg, work):
     from shearjam.analysis import TransverseMSD
     from shearjam.sweep import runner
     phi, rate = cfg["phis"][0], cfg["rates"][-1]
-    scene = _scene(cfg["n"], phi, rate, 0, 4 * cfg["production_strain"], observables=("msd",))
+    scene = _scene(cfg["n"], phi, rate, 0, cfg["window_strain"], observables=("msd",))
     state = runner._initial_state(scene)
     driver = runner._sim().OverdampedShear.from_state_dict(state["driver"])
     driver.run(scene.warmup_steps)
@@ -131,7 +164,7 @@ def window_scan(cfg, work):
         rows.append({"window_hi_asked": hi, "window_used_hi": res.window_used[1], "capped": res.window_capped,
                      "D_over_rate": res.D_over_rate, "D_over_rate_err": res.D_over_rate_err,
                      "n_blocks": res.n_blocks})
-    return pd.DataFrame(rows), (phi, rate, 4 * cfg["production_strain"]), res
+    return pd.DataFrame(rows), (phi, rate, cfg["window_strain"]), res
 
 
 def _md(table, floatfmt=".4g"):
@@ -171,6 +204,7 @@ def main(argv=None):
     base = json.loads(open(args.baseline).read().strip().splitlines()[-1])["rows"] if args.baseline else None
     with tempfile.TemporaryDirectory() as work:
         scatter = seed_scatter(cfg, work)
+        segments, blocking_curve, seg_scene = segment_check(cfg, work)
         dts, extrap, dt_scene = dt_scan(cfg, work)
         window, win_scene, win_res = window_scan(cfg, work)
     figures = {}
@@ -201,6 +235,17 @@ def main(argv=None):
               f"{cfg['seeds']} seeds per (phi, rate), dt = 0.1. `scatter_over_err` = standard deviation over "
               "seeds / mean reported error (1 = calibrated; with 8 seeds the scatter itself is known to "
               "about +-25 %).", "", _md(scatter, ".3g"), "",
+              "Passing the factor-1.3 criterion: "
+              f"{int((np.abs(np.log(scatter.scatter_over_err)) <= np.log(1.3)).sum())} of "
+              f"{int(np.isfinite(scatter.scatter_over_err).sum())} rows.", "",
+              "### 2b. The same check inside one run", "",
+              f"phi = {seg_scene[0]}, rate = {seg_scene[1]}, N = {cfg['n']}: one run of production strain "
+              f"{seg_scene[2]}, its stress series cut into 8 segments, each analysed as a run of its own.", "",
+              _md(segments, ".3g"), "",
+              "Blocking curve of the whole series (standard error of the mean of block averages against "
+              "block length; for a series whose correlation time is shorter than the blocks it is flat):", "",
+              _md(blocking_curve.pivot(index="block_strain", columns="observable", values="err_of_mean")
+                  .reset_index(), ".3g"), "",
               "## 3. Systematic error against the time step", "",
               f"phi = {dt_scene[0]}, rate = {dt_scene[1]}, N = {cfg['n']}, production strain {cfg['dt_strain']}, "
               "seed 0; dt outside the explicit-Euler limit are marked unstable.", "", _md(dts, ".4g"), "",
@@ -211,6 +256,17 @@ def main(argv=None):
               f"One run: phi = {win_scene[0]}, rate = {win_scene[1]}, N = {cfg['n']}, production strain "
               f"{win_scene[2]}; the same accumulator re-evaluated with window (1, hi).", "", _md(window, ".4g"), "",
               "## 5. Convergence record of that run", "", f"![convergence]({figures['convergence']})", "",
+              "## Known limits", "",
+              "- Per-run errors rest on the correlations a run can see. A series correlated over times "
+              "comparable to the run (section 2b: a blocking curve still rising at the longest blocks) gets "
+              "errors that are too small, by the factor in section 2b, and no single-run estimator can "
+              "detect it; use several seeds (their scatter) or longer runs.",
+              "- The D/rate error assumes a diffusive MSD in the window (the independent-walker covariance "
+              "scaled by one measured factor). Where Delta^2/(2 gamma) still falls across the window "
+              "(section 4: small systems, high phi), D/rate depends on the window and its error is too small.",
+              "- Stopping at a target error (`shearjam run --target-error`) stops at the first checkpoint "
+              "where the estimated errors are below the target; since the estimates scatter, the true "
+              "error at the stop is somewhat larger than the target on average.", "",
               "## Not measured here", "",
               "Against N (1024 to 8192) and warm-up strain, and the collapse parameters against the core-hours "
               "of a sweep, are not in this report yet (too long for the shared machine this was written on).", ""]
