@@ -58,6 +58,10 @@ def run_d_over_rate(seed, n_frames, n_particles=100):
     return res.D_over_rate, res.D_over_rate_err, getattr(res, "D_over_rate_ci95", np.nan)
 
 
+def run_d_over_rate_200(seed, n_frames):
+    return run_d_over_rate(seed, n_frames, n_particles=200)
+
+
 def _wave_frames(seed, n_frames, n=800, box=(40.0, 20.0, 0.0), wavelength=20.0, noise=1.0, memory=0.8):
     rng = np.random.default_rng(seed)
     pos = np.column_stack([rng.uniform(0, box[0], n), rng.uniform(0, box[1], n)])
@@ -108,6 +112,8 @@ def run_stress(seed, n_frames):
 ROWS = {
     "D_over_rate-short": ("D_over_rate", D_OVER_RATE, run_d_over_rate, 300, "strain 15"),
     "D_over_rate-long": ("D_over_rate", D_OVER_RATE, run_d_over_rate, 2000, "strain 100"),
+    # the case of issue 10: 200 walkers, strain 60
+    "D_over_rate-200walkers": ("D_over_rate200", D_OVER_RATE, run_d_over_rate_200, 1200, "strain 60, N 200"),
     "xi-short": ("xi", XI_TRUE, run_xi, 30, "30 frames"),
     "xi-long": ("xi", XI_TRUE, run_xi, 300, "300 frames"),
     "stress-short": ("stress", (1.0, 0.2), run_stress, 1000, "1000 frames"),
@@ -154,7 +160,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=60, help="independent runs per row (default 60)")
     ap.add_argument("--first-seed", type=int, default=0, help="seed of the first run (default 0)")
     ap.add_argument("--only", nargs="*", default=None,
-                    help="observables to run (D_over_rate, xi, stress); default all")
+                    help="observables to run (D_over_rate, D_over_rate200, xi, stress); default all")
     args = ap.parse_args(argv)
     rows = [r for r in ROWS if args.only is None or ROWS[r][0] in args.only]
     t0 = time.perf_counter()
