@@ -10,6 +10,15 @@ memory and threads, and a JSON object as the last line of stdout.
 
 ``measure(n, steps, threads, ...)`` returns the same dict (used by
 bench_vs_lammps.py).
+
+With ``--record`` it measures the cost of sampling inside the compiled loop
+instead: the bare loop against the same loop with the stress recorded every
+``--interval`` steps and the non-affine displacement every ``--interval``
+steps (``OverdampedShear.record``), both drivers started from the same
+state and timed alternately in segments (so machine load hits both alike);
+it prints the ratio recorded / bare for each N.
+
+    python benchmarks/bench_step.py --record --n 1024 8192 --steps 2000
 """
 
 import argparse
@@ -82,19 +91,101 @@ def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_s
     }
 
 
+def _sheared_copies(n, phi, rate, dt, seed, relax_steps, warmup_steps, copies):
+    """``copies`` drivers on one relaxed, sheared-in packing of n disks (identical states)."""
+    from shearjam.simulate import OverdampedShear, SoftDisks, random_packing
+    atoms = random_packing(n, phi, seed=seed)
+    atoms.calc = SoftDisks()
+    OverdampedShear(atoms, 0.0, dt=dt).run(relax_steps)
+    OverdampedShear(atoms, rate, dt=dt).run(warmup_steps)
+    out = []
+    for _ in range(copies):
+        a = atoms.copy()
+        a.calc = SoftDisks()
+        out.append(OverdampedShear(a, rate, dt=dt))
+    return out
+
+
+def measure_recording(n, steps, interval=10, phi=0.84, rate=1e-4, dt=0.1, *, seed=0,
+                      relax_steps=200, segments=5, threads=1):
+    """Bare loop vs the loop recording stress and displacement every ``interval`` steps.
+
+    Returns a dict with ns per particle-step of both (sum over the timed
+    segments, run alternately) and their ratio.
+    """
+    compile_s = compile_kernels()
+    bare, rec = _sheared_copies(n, phi, rate, dt, seed, relax_steps, 50, 2)
+    samples = [0, 0]
+
+    def count(slot):
+        def callback(batch):
+            samples[slot] += len(batch)
+        return callback
+
+    rec.record("stress", interval, count(0))
+    rec.record("nonaffine_displacement", interval, count(1))
+    for dyn in (bare, rec):
+        dyn.threads = threads
+        dyn.run(20)                       # compile / warm the recording kernels
+    seg = max(1, steps // segments)
+    times = [0.0, 0.0]
+    cpu = [0.0, 0.0]
+    for _ in range(segments):
+        for slot, dyn in enumerate((bare, rec)):
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            dyn.run(seg)
+            times[slot] += time.perf_counter() - t0
+            cpu[slot] += time.process_time() - c0
+    work = n * seg * segments
+    return {
+        "n": int(n), "steps": int(seg * segments), "interval": int(interval),
+        "threads": int(threads),
+        "bare_ns_per_particle_step": times[0] / work * 1e9,
+        "recorded_ns_per_particle_step": times[1] / work * 1e9,
+        "ratio": times[1] / times[0],
+        # process CPU time: on a loaded machine closer to the cost on a free core
+        "bare_cpu_ns_per_particle_step": cpu[0] / work * 1e9,
+        "recorded_cpu_ns_per_particle_step": cpu[1] / work * 1e9,
+        "cpu_ratio": cpu[1] / cpu[0],
+        "stress_samples": samples[0], "displacement_samples": samples[1],
+        "compile_s": compile_s, "load_avg_1min": os.getloadavg()[0],
+    }
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=8192, help="number of disks")
+    parser.add_argument("--n", type=int, nargs="+", default=[8192], help="number(s) of disks")
     parser.add_argument("--steps", type=int, default=2000, help="timed steps")
     parser.add_argument("--threads", type=int, default=1, help="threads of the compiled loop")
     parser.add_argument("--phi", type=float, default=0.84)
     parser.add_argument("--rate", type=float, default=1e-4)
     parser.add_argument("--dt", type=float, default=0.1)
+    parser.add_argument("--record", action="store_true",
+                        help="measure the cost of record() (stress and displacement) instead")
+    parser.add_argument("--interval", type=int, default=10, help="record interval (--record)")
     args = parser.parse_args(argv)
-    if args.n < 2 or args.steps < 1 or args.threads < 1:
-        print("bench_step: error: need n >= 2, steps >= 1, threads >= 1", file=sys.stderr)
+    if min(args.n) < 2 or args.steps < 1 or args.threads < 1 or args.interval < 1:
+        print("bench_step: error: need n >= 2, steps >= 1, threads >= 1, interval >= 1",
+              file=sys.stderr)
         return 2
-    r = measure(args.n, args.steps, args.threads, args.phi, args.rate, args.dt)
+    if args.record:
+        rows = []
+        for n in args.n:
+            r = measure_recording(n, args.steps, args.interval, args.phi, args.rate, args.dt,
+                                  threads=args.threads)
+            rows.append(r)
+            print(f"N = {n}: bare {r['bare_ns_per_particle_step']:.2f} ns, recorded (stress + "
+                  f"displacement every {r['interval']} steps) "
+                  f"{r['recorded_ns_per_particle_step']:.2f} ns per particle-step wall: "
+                  f"ratio {r['ratio']:.3f} (CPU {r['bare_cpu_ns_per_particle_step']:.2f} / "
+                  f"{r['recorded_cpu_ns_per_particle_step']:.2f} ns: {r['cpu_ratio']:.3f})")
+        print(json.dumps({"record_cost": rows}))
+        return 0
+    if len(args.n) != 1:
+        print("bench_step: error: give one --n without --record", file=sys.stderr)
+        return 2
+    r = measure(args.n[0], args.steps, args.threads, args.phi, args.rate, args.dt)
     print(f"N = {r['n']}, {r['steps']} steps, {r['threads']} thread(s), phi = {r['phi']}, "
           f"rate = {r['rate']}, dt = {r['dt']}")
     print(f"numba compile / cache load: {r['compile_s']:.2f} s")

@@ -19,6 +19,14 @@ contact with its own image (possible only in tiny boxes) appears with i == j
 and gives zero net force but its share of the stress.
 
 Status codes returned by :func:`run_steps` are the ``STATUS_*`` constants.
+
+Sampling inside the loop
+------------------------
+:func:`run_steps` can record, at steps chosen by recorders (``rec_*``
+arrays: kind, interval, next due step), the virial of the pair pass of that
+step (raw sums, not divided by the area) and the non-affine displacement (in
+original particle order) into batch buffers; the caller drains them when the
+call returns (STATUS_RECORDS when a buffer is full).
 """
 
 import math
@@ -32,11 +40,18 @@ STATUS_OVERFLOW = 1       # pair arrays too small: grow them and call again
 STATUS_NONFINITE = 2      # NaN or inf in forces/positions
 STATUS_RUNAWAY = 3        # a disk jumped more than the largest diameter in one step
 STATUS_CHECK = 4          # Gershgorin bound says dt may be unstable: verify in Python
+STATUS_RECORDS = 5        # a record buffer is full: drain it and call again
+STATUS_BAD_POSITION = 6   # a position is NaN/inf at a list build (worst = its row)
 
 # indices into the float and int state arrays of run_steps
 XY, STRAIN, STRAIN_REF = 0, 1, 2
-NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP = 0, 1, 2, 3, 4
-ISTATE_SIZE = 5
+NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP, FORCES_VALID = 0, 1, 2, 3, 4, 5
+ISTATE_SIZE = 6
+
+# recorder kinds of run_steps
+REC_STRESS, REC_DISPLACEMENT = 0, 1
+# columns of the stress record buffer
+REC_STRAIN, REC_TXX, REC_TYY, REC_TXY = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy")
@@ -303,23 +318,72 @@ def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
 
 
 @njit(cache=True, error_model="numpy")
+def pair_forces_virial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
+    """:func:`pair_forces` that also returns the virial sums (tau_xx, tau_yy, tau_xy).
+
+    The forces are bit-identical to those of :func:`pair_forces` (same
+    expressions), so a sampled step does not change the trajectory.
+    tau_ab = sum over pairs of f_ij,a d_ij,b (not divided by the area).
+    """
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    if alpha == 2.0:                 # the hot case without a law test inside the loop
+        for p in range(npairs):
+            dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
+            fr = k * max(psr[p] - r, 0.0) / r
+            txx, tyy, txy = _add_pair_force_virial(forces, pi[p], pj[p], fr, dx, dy, txx, tyy, txy)
+        return txx, tyy, txy
+    hertzian = alpha == 2.5
+    am1 = alpha - 1.0
+    for p in range(npairs):
+        dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
+        d = max(psr[p] - r, 0.0)
+        fr = k * d * math.sqrt(d) / r if hertzian else k * d ** am1 / r
+        txx, tyy, txy = _add_pair_force_virial(forces, pi[p], pj[p], fr, dx, dy, txx, tyy, txy)
+    return txx, tyy, txy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_pair_force_virial(forces, i, j, fr, dx, dy, txx, tyy, txy):
+    """Add the pair force fr d (on i, and -fr d on j); return the virial sums with it added."""
+    fx = fr * dx
+    fy = fr * dy
+    _add_pair_force(forces, i, j, fx, fy)
+    return txx + fx * dx, tyy + fy * dy, txy + 0.5 * (fx * dy + fy * dx)
+
+
+@njit(cache=True, error_model="numpy")
+def first_nonfinite(pos):
+    """Row of the first particle with a NaN/inf coordinate, else -1."""
+    for i in range(pos.shape[0]):
+        if not math.isfinite(pos[i, 0] + pos[i, 1]):
+            return i
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
 def _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, umax2, bad):
     """Move particles lo..hi-1 by their forces and clear them.
 
     Accumulates the non-affine displacement; returns the running maximum of
     |du|^2 since the list build and the index of a particle whose step was
-    not below sqrt(lim2) (or NaN), else ``bad`` unchanged.
+    not below sqrt(lim2) or whose new position is not finite, else ``bad``
+    unchanged.
     """
     for i in range(lo, hi):
         ux = c * forces[i, 0]
         uy = c * forces[i, 1]
         forces[i, 0] = 0.0
         forces[i, 1] = 0.0
-        pos[i, 0] += ux + dstrain * pos[i, 1]
-        pos[i, 1] += uy
+        x = pos[i, 0] + (ux + dstrain * pos[i, 1])
+        y = pos[i, 1] + uy
+        pos[i, 0] = x
+        pos[i, 1] = y
         nad[i, 0] += ux
         nad[i, 1] += uy
-        if not ux * ux + uy * uy < lim2:
+        # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test, no branch
+        if not ux * ux + uy * uy + 0.0 * (x + y) < lim2:
             bad = i
         ex = nad[i, 0] - ref[i, 0]
         ey = nad[i, 1] - ref[i, 1]
@@ -328,15 +392,14 @@ def _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, umax2, bad):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def forces_and_update_threads(pos, forces, scratch, nad, ref, pi, pj, pox, pnb, psr, npairs, Ly,
-                              xy, k, alpha, c, dstrain, lim2):
-    """Threaded step: pair forces and the move, in two parallel regions.
+def pair_forces_threads(pos, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, virial,
+                        vir):
+    """Threaded pair pass: fixed chunks of pairs into per-chunk force buffers.
 
-    Region 1: fixed chunks of pairs into per-chunk force buffers ``scratch``
-    (nchunk, N, 2).  Region 2: fixed chunks of particles sum the buffers and
-    move (:func:`_update_rows`).  Chunks and summation order are fixed, so
-    the result does not depend on thread scheduling.  Returns what
-    :func:`_update_rows` returns, combined over chunks.
+    ``scratch`` (nchunk, N, 2) receives the partial forces (summed by
+    :func:`update_threads`); with ``virial`` each chunk's virial sums go to
+    row t of ``vir`` (nchunk, 3).  Chunks are fixed, so the result does not
+    depend on thread scheduling.
     """
     nchunk = scratch.shape[0]
     n = pos.shape[0]
@@ -347,8 +410,24 @@ def forces_and_update_threads(pos, forces, scratch, nad, ref, pi, pj, pox, pnb, 
             buf[i, 1] = 0.0
         lo = npairs * t // nchunk
         hi = npairs * (t + 1) // nchunk
-        pair_forces(pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi], hi - lo,
-                    Ly, xy, k, alpha)
+        if virial:
+            vir[t, 0], vir[t, 1], vir[t, 2] = pair_forces_virial(
+                pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi], hi - lo,
+                Ly, xy, k, alpha)
+        else:
+            pair_forces(pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi],
+                        hi - lo, Ly, xy, k, alpha)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def update_threads(pos, forces, scratch, nad, ref, c, dstrain, lim2):
+    """Threaded move: fixed chunks of particles sum the buffers of
+    :func:`pair_forces_threads` (in chunk order) and move (:func:`_update_rows`).
+
+    Returns what :func:`_update_rows` returns, combined over chunks.
+    """
+    nchunk = scratch.shape[0]
+    n = pos.shape[0]
     umax = np.zeros(nchunk)
     bads = np.full(nchunk, -1, np.int64)
     for t in prange(nchunk):
@@ -516,9 +595,26 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
 
 
 @njit(cache=True, error_model="numpy")
-def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf, scratch,
-              pi, pj, pox, pnb, psr, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads, check):
+def _due_recorders(g, rec_kind, rec_interval, rec_next):
+    """Bit masks (stress, displacement) of the recorders due at step g; advances them."""
+    smask = 0
+    dmask = 0
+    for r in range(rec_kind.shape[0]):
+        if rec_next[r] == g:
+            rec_next[r] += rec_interval[r]
+            if rec_kind[r] == REC_STRESS:
+                smask |= 1 << r
+            else:
+                dmask |= 1 << r
+    return smask, dmask
+
+
+@njit(cache=True, error_model="numpy")
+def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf,
+              scratch, pi, pj, pox, pnb, psr, fstate, istate,
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads, check,
+              rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
+              rd_steps, rd_mask, rd_strain, rd_vals, vir):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
 
     One step (forward Euler, forces at the start of the step):
@@ -531,14 +627,31 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     A pair out of the list was farther than R_i + R_j + skin at the build;
     its separation has since changed by at most that bound, so it cannot touch.
 
+    The forces of a configuration are evaluated right after the move that
+    made it (``istate[FORCES_VALID]``), so a call ends with the forces, and
+    the samples, of its last configuration: the call first makes the forces
+    of the current configuration (step ``step0``) valid, then takes up to
+    ``nsteps`` steps.  ``nsteps = 0`` only does the first part.  Forces are a
+    function of the positions and the list, so re-evaluating them (after a
+    resume) gives the same bits.
+
+    Recorders r (``rec_kind``, ``rec_interval``, ``rec_next``: next due
+    step, advanced here) sample step g when ``rec_next[r] == g``: stress
+    rows (strain, tau_xx, tau_yy, tau_xy) go to ``rs_vals`` with the step
+    and the mask of due recorders; displacement rows (strain, nad in
+    original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
+    a buffer is full the call returns STATUS_RECORDS after that sample.
+    ``vir`` (threads, 3) is scratch.
+
     With ``check``, every list build also bounds the largest Hessian
     eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
     counter ``istate[CHECK_SKIP]`` is 0, the call returns STATUS_CHECK right
-    after the build, before the step, for the caller to verify.
+    after the build, before the force evaluation, for the caller to verify.
 
-    Returns (status, steps_done, worst_particle).  On STATUS_OVERFLOW no step
-    was taken in the failing iteration and the call can simply be repeated
-    with larger pair arrays; after STATUS_CHECK it can simply be repeated.
+    Returns (status, steps_done, worst_particle).  After STATUS_OVERFLOW,
+    STATUS_CHECK and STATUS_RECORDS the call can simply be repeated (with
+    larger pair arrays, after the check, after draining the buffers).
+    STATUS_BAD_POSITION: row ``worst`` had a NaN/inf position at a list build.
     """
     n = pos.shape[0]
     xy = fstate[XY]
@@ -547,43 +660,90 @@ def run_steps(nsteps, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start
     dxy = rate * dt * Ly
     c = dt / eta
     lim2 = srmax * srmax
-    for step in range(nsteps):
-        if istate[NEED_REBUILD] != 0:
-            npairs, xy = rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf,
-                                 Lx, Ly, xy, skin, pi, pj, pox, pnb, psr)
-            fstate[XY] = xy
-            if npairs > pj.shape[0]:
-                istate[NEEDED] = npairs
-                return STATUS_OVERFLOW, step, -1
-            istate[NPAIRS] = npairs
-            istate[NEED_REBUILD] = 0
-            istate[NREBUILDS] += 1
-            fstate[STRAIN_REF] = strain
-            if check:
-                if istate[CHECK_SKIP] > 0:
-                    istate[CHECK_SKIP] -= 1
-                elif dt * gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
-                                     fscr[:, 0]) >= 2.0 * eta:
-                    return STATUS_CHECK, step, -1
-        npairs = istate[NPAIRS]
+    done = 0
+    while True:
+        if istate[FORCES_VALID] == 0:
+            if istate[NEED_REBUILD] != 0:
+                bad = first_nonfinite(pos)
+                if bad >= 0:
+                    return STATUS_BAD_POSITION, done, bad
+                npairs, xy = rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf,
+                                     Lx, Ly, xy, skin, pi, pj, pox, pnb, psr)
+                fstate[XY] = xy
+                if npairs > pj.shape[0]:
+                    istate[NEEDED] = npairs
+                    return STATUS_OVERFLOW, done, -1
+                istate[NPAIRS] = npairs
+                istate[NEED_REBUILD] = 0
+                istate[NREBUILDS] += 1
+                fstate[STRAIN_REF] = strain
+                if check:
+                    if istate[CHECK_SKIP] > 0:
+                        istate[CHECK_SKIP] -= 1
+                    elif dt * gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
+                                         fscr[:, 0]) >= 2.0 * eta:
+                        return STATUS_CHECK, done, -1
+            npairs = istate[NPAIRS]
+            g = step0 + done
+            smask, dmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
+            txx = 0.0
+            tyy = 0.0
+            txy = 0.0
+            if threads > 1:
+                pair_forces_threads(pos, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
+                                    smask != 0, vir)
+                if smask != 0:
+                    for t in range(scratch.shape[0]):
+                        txx += vir[t, 0]
+                        tyy += vir[t, 1]
+                        txy += vir[t, 2]
+            elif smask != 0:
+                txx, tyy, txy = pair_forces_virial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly,
+                                                   xy, k, alpha)
+            else:
+                pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
+            istate[FORCES_VALID] = 1
+            full = False
+            if smask != 0:
+                row = rec_fill[REC_STRESS]
+                rs_steps[row] = g
+                rs_mask[row] = smask
+                rs_vals[row, REC_STRAIN] = strain
+                rs_vals[row, REC_TXX] = txx
+                rs_vals[row, REC_TYY] = tyy
+                rs_vals[row, REC_TXY] = txy
+                rec_fill[REC_STRESS] = row + 1
+                full = row + 1 == rs_steps.shape[0]
+            if dmask != 0:
+                row = rec_fill[REC_DISPLACEMENT]
+                rd_steps[row] = g
+                rd_mask[row] = dmask
+                rd_strain[row] = strain
+                for i in range(n):
+                    rd_vals[row, perm[i], 0] = nad[i, 0]
+                    rd_vals[row, perm[i], 1] = nad[i, 1]
+                rec_fill[REC_DISPLACEMENT] = row + 1
+                full = full or row + 1 == rd_steps.shape[0]
+            if full:
+                return STATUS_RECORDS, done, -1
+        if done == nsteps:
+            return STATUS_OK, done, -1
         if threads > 1:
-            umax2, bad = forces_and_update_threads(pos, forces, scratch, nad, ref, pi, pj, pox,
-                                                   pnb, psr, npairs, Ly, xy, k, alpha, c,
-                                                   dstrain, lim2)
+            umax2, bad = update_threads(pos, forces, scratch, nad, ref, c, dstrain, lim2)
         else:
-            pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
             umax2, bad = _update_rows(0, n, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
+        istate[FORCES_VALID] = 0
+        done += 1
         xy += dxy
         strain += dstrain
         fstate[XY] = xy
         fstate[STRAIN] = strain
         if bad >= 0:
             if math.isfinite(pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
-                return STATUS_RUNAWAY, step + 1, bad
-            return STATUS_NONFINITE, step + 1, bad
+                return STATUS_RUNAWAY, done, bad
+            return STATUS_NONFINITE, done, bad
         if 2.0 * math.sqrt(umax2) + abs(strain - fstate[STRAIN_REF]) * (srmax + skin) >= skin:
             istate[NEED_REBUILD] = 1
-    return STATUS_OK, nsteps, -1
 
 
 def set_threads(threads):

@@ -12,6 +12,7 @@ from ..frame import OPTIONAL_FIELDS, Frame
 from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
 from . import _kernels as K
 from .calculator import SoftDisks, check_contact_law
+from .recording import Recordings, check_record_args
 from .pairs import PairList, coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
     largest_hessian_eigenvalue, pair_capacity, pair_list
 
@@ -66,10 +67,17 @@ class _FastState:
         self.set_threads(threads)
 
     def set_threads(self, threads):
-        """Per-thread force buffers of the threaded step (a dummy for one thread), if not there."""
+        """Per-thread force buffers of the threaded step (a dummy for one thread), if not there.
+
+        A change of shape discards forces already evaluated (the threaded
+        loop keeps them in these buffers, the serial one in ``forces``):
+        the loop evaluates them again.
+        """
         shape = (threads, self.pos.shape[0], 2) if threads > 1 else (1, 1, 2)
         if self.scratch is None or self.scratch.shape != shape:
             self.scratch = np.zeros(shape)
+            self.forces[:] = 0.0
+            self.istate[K.FORCES_VALID] = 0
 
     def to_original_order(self, a):
         out = np.empty_like(a)
@@ -84,10 +92,13 @@ class _FastState:
 
     def to_dict(self):
         m = int(self.istate[K.NPAIRS])
+        # forces are not saved: the resumed loop evaluates them again, bit for bit
+        istate = self.istate.copy()
+        istate[K.FORCES_VALID] = 0
         return {"pos": self.pos.copy(), "nad": self.nad.copy(), "ref": self.ref.copy(),
                 "radii": self.radii.copy(), "perm": self.perm.copy(),
                 "pairs": tuple(a[:m].copy() for a in self.pairs),
-                "fstate": self.fstate.copy(), "istate": self.istate.copy()}
+                "fstate": self.fstate.copy(), "istate": istate}
 
     @classmethod
     def from_dict(cls, d, Lx, Ly, threads, skin):
@@ -99,7 +110,10 @@ class _FastState:
         for dst, src in zip(self.pairs, d["pairs"]):
             dst[:m] = src
         self.fstate = np.array(d["fstate"], dtype=np.float64)
-        self.istate = np.array(d["istate"], dtype=np.int64)
+        self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
+        saved = np.array(d["istate"], dtype=np.int64)[:K.ISTATE_SIZE]
+        self.istate[:len(saved)] = saved
+        self.istate[K.FORCES_VALID] = 0
         return self
 
 
@@ -402,10 +416,16 @@ class OverdampedShear(MolecularDynamics):
         """
         self._check_stability()
         if not self.fast:
-            yield from super().irun(steps)
+            for done in super().irun(steps):
+                if done:
+                    self.flush_records()
+                yield done
             return
         self.max_steps = self.nsteps + steps
         self._prepare_fast()
+        self._advance_fast(0)          # forces (and samples due) of the current configuration
+        if self.nsteps == self.max_steps:
+            self.flush_records()
         if self.nsteps == 0:
             self.log()
             self.call_observers()
@@ -413,6 +433,8 @@ class OverdampedShear(MolecularDynamics):
         while self.nsteps < self.max_steps:
             target = min(self.max_steps, self._next_event())
             self._advance_fast(target - self.nsteps)
+            if self.nsteps == self.max_steps:
+                self.flush_records()
             self.log()
             self.call_observers()
             yield self.nsteps == self.max_steps
@@ -492,44 +514,63 @@ class OverdampedShear(MolecularDynamics):
         self._sync_atoms()
 
     def _advance_fast(self, steps):
+        """Take ``steps`` compiled steps (0: only evaluate the current forces and samples)."""
         st = self._state
         k, alpha = self._contact_law()
         Lx, Ly, _ = get_box(self.atoms)
         rmax = float(st.radii.max())
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
+        records = self._recordings()
+        rec = records.kernel_arrays(len(st.perm), self.threads)
         previous = K.set_threads(self.threads) if self.threads > 1 else None
         try:
-            while steps > 0:
+            while True:
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
-                    todo, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm, st.fscr, st.iscr,
-                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate, Lx, Ly, k, alpha,
-                    self.dt, self.eta, self.rate, self.skin, 2.0 * rmax, self.threads,
-                    self.check_stability)
+                    todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
+                    st.fscr, st.iscr, st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate,
+                    Lx, Ly, k, alpha, self.dt, self.eta, self.rate, self.skin, 2.0 * rmax,
+                    self.threads, self.check_stability, *rec)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
-                if status == K.STATUS_OVERFLOW:
+                records.drain(Lx * Ly, self.dt)
+                if status == K.STATUS_OK:
+                    if steps == 0:
+                        break
+                elif status == K.STATUS_OVERFLOW:
                     st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
-                    continue
-                if status == K.STATUS_CHECK:
+                elif status == K.STATUS_CHECK:
                     self._verify_stability(st.pair_list(Lx, Ly), k, alpha)
                     # stable after all: re-verify only every few builds (the bound is loose)
                     st.istate[K.CHECK_SKIP] = _CHECK_SKIP
-                    continue
-                if status != K.STATUS_OK:
+                elif status != K.STATUS_RECORDS:
                     self._sync_atoms()
-                    wid = int(st.perm[worst])
-                    if status == K.STATUS_NONFINITE:
-                        self._raise(self.nsteps, "non-finite forces or positions (NaN/inf)")
-                    u = st.nad[worst] - st.ref[worst]
-                    self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
-                                f"in one step (runaway overlaps; displacement since the last list "
-                                f"build {math.hypot(*u):.3g} d0)")
+                    self._raise_fast_fault(status, worst)
         finally:
             if previous is not None:
                 K.set_threads(previous)
         self._sync_atoms()
+
+    def _raise_fast_fault(self, status, worst):
+        """The error of a compiled-loop fault ``status`` at state row ``worst``."""
+        st = self._state
+        wid = int(st.perm[worst])
+        if status == K.STATUS_BAD_POSITION:
+            cause = f"disk {wid} has a non-finite position (NaN/inf)"
+            raise NumericalInstabilityError(
+                f"{cause} at step {self.nsteps} (strain {self._strain:.6g}): the positions given "
+                "to the driver, or set in atoms between runs, contain NaN/inf",
+                step=self.nsteps, cause="non-finite position")
+        if status == K.STATUS_NONFINITE:
+            if np.all(np.isfinite(st.nad[worst])):
+                self._raise(self.nsteps, f"disk {wid} reached a non-finite position (NaN/inf)")
+            self._raise(self.nsteps, f"non-finite force on disk {wid} (NaN/inf; non-finite "
+                        "positions or forces)")
+        u = st.nad[worst] - st.ref[worst]
+        self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
+                    f"in one step (runaway overlaps; displacement since the last list "
+                    f"build {math.hypot(*u):.3g} d0)")
 
     def _display_tilt(self):
         Lx, Ly, _ = get_box(self.atoms)
@@ -663,12 +704,122 @@ class OverdampedShear(MolecularDynamics):
         self.attach(lambda: accumulator.update(self.frame(requires)), interval=int(interval))
         return accumulator
 
+    # ------------------------------------------------------------------ recording
+    _records = None
+
+    def _recordings(self):
+        if self._records is None:
+            self._records = Recordings()
+        return self._records
+
+    def record(self, kind, interval, callback, *, batch=64):
+        """Sample ``kind`` every ``interval`` steps inside the step loop, in batches.
+
+        On the compiled path the samples are taken inside the numba loop,
+        with no Python call per sample: the stress is summed in the pair pass
+        of the sampled step (the forces of that configuration), the
+        displacement copied from the loop's state.  On the generic path the
+        same samples are built in Python (from :meth:`frame`).  Values equal
+        those of ``frame()`` at the same step, to rounding.
+
+        Timing is that of ``observe``/``attach``: steps that are multiples of
+        ``interval`` (from step 0 of the first run on; registered later, from
+        the next multiple).  ``callback(batch)`` receives a
+        :class:`~shearjam.simulate.recording.RecordBatch` when ``batch``
+        samples are there, and the samples waiting are always delivered
+        (flushed) before any Python observer runs, at the end of every
+        :meth:`run`/:meth:`irun`, by :meth:`state_dict` and by
+        :meth:`flush_records`: a checkpoint loses none, and a callback sees
+        every sample of steps up to s before the Python observers of step s.
+        A sample at the last step of a run is delivered by the end of that
+        run.  Recorders are not part of :meth:`state_dict`; register them
+        again after :meth:`from_state_dict` and they continue after the saved
+        step.
+
+        Parameters
+        ----------
+        kind : {"stress", "nonaffine_displacement"}
+            ``"stress"``: the virial pressure p = (tau_xx + tau_yy)/2 and shear
+            stress sigma = -tau_xy, k/d0, with tau_ab = (1/(Lx Ly))
+            sum_{i<j} f_ij,a r_ij,b (batch attributes ``pressure``,
+            ``shear_stress``).  ``"nonaffine_displacement"``: the unwrapped
+            non-affine displacement since step 0, d0 (``values``, (B, N, 2),
+            rows in the atoms' order).
+        interval : int
+            Steps between samples (positive).
+        callback : callable
+            Called with each batch (which also has ``steps``, ``strain``,
+            ``time`` (t0) arrays).  It may keep the arrays.
+        batch : int
+            Samples per delivered batch (positive; the last one of a flush may
+            be shorter).  For displacements the loop's own buffer is capped at
+            32 MB and larger batches are assembled in Python.
+
+        Returns
+        -------
+        Recorder
+            The registration (its ``next`` attribute is the next step due).
+
+        Examples
+        --------
+        >>> from shearjam import random_packing, OverdampedShear
+        >>> dyn = OverdampedShear(random_packing(32, 0.9, seed=0), rate=1e-2)
+        >>> stress = []
+        >>> _ = dyn.record("stress", 10, stress.append, batch=4)
+        >>> dyn.run(50)
+        True
+        >>> [b.steps.tolist() for b in stress]
+        [[0, 10, 20, 30], [40, 50]]
+        """
+        kind, interval, batch = check_record_args(kind, interval, callback, batch)
+        return self._recordings().add(kind, interval, callback, batch, self.nsteps)
+
+    def flush_records(self):
+        """Deliver every recorded sample still waiting in a partial batch."""
+        if self._records:
+            self._records.flush(self.dt)
+
+    def _observers_due(self):
+        return any((interval > 0 and self.nsteps % interval == 0)
+                   or (interval <= 0 and self.nsteps == abs(interval))
+                   for _, interval, _, _ in self.observers)
+
+    def _record_generic(self):
+        """Generic path: the samples due at this step, built from :meth:`frame`."""
+        due = self._records.due(self.nsteps)
+        if not due:
+            return
+        kinds = {r.kind for r in due}
+        fields = set()
+        if "stress" in kinds:
+            fields |= {"pressure", "shear_stress"}
+        if "nonaffine_displacement" in kinds:
+            fields.add("nonaffine_displacement")
+        fr = self.frame(fields)
+        rows = {"steps": np.array([self.nsteps], np.int64), "strain": np.array([self._strain])}
+        for r in due:
+            if r.kind == "stress":
+                r.add(dict(rows, pressure=np.array([fr.pressure]),
+                           shear_stress=np.array([fr.shear_stress])), self.dt)
+            else:
+                r.add(dict(rows, values=fr.nonaffine_displacement[None]), self.dt)
+
+    def call_observers(self):
+        """Record (generic path), deliver waiting samples if an observer is due, call observers."""
+        if self._records and not self.fast:
+            self._record_generic()
+        if self._observers_due():
+            self.flush_records()
+        super().call_observers()
+
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self):
         """A picklable snapshot from which :meth:`from_state_dict` continues bit for bit.
 
-        Observers, trajectory and log files are not part of it.
+        Observers, recorders, trajectory and log files are not part of it;
+        samples recorded so far are delivered (:meth:`flush_records`) first.
         """
+        self.flush_records()
         atoms = self.atoms
         calc = atoms.calc
         k, alpha = self._contact_law() if isinstance(calc, SoftDisks) else (None, None)

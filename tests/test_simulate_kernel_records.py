@@ -1,0 +1,211 @@
+"""The compiled loop: NaN/inf positions stop it; samples recorded inside it (``record``)."""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from shearjam import OverdampedShear, SoftDisks
+from shearjam.errors import InputError, NumericalInstabilityError
+from test_simulate_driver import fresh, relaxed
+
+
+# ---------------------------------------------------------------- non-finite positions
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_position_stops_the_compiled_loop(bad):
+    atoms = relaxed(32, 0.88, seed=2, steps=20)
+    dyn = OverdampedShear(atoms, 1e-2)
+    assert dyn.fast
+    pos = atoms.positions.copy()
+    pos[3, 0] = bad
+    atoms.positions = pos
+    with pytest.raises(NumericalInstabilityError, match=r"disk 3 has a non-finite position.* "
+                                                        r"step 0") as err:
+        dyn.run(100)
+    assert err.value.step == 0 and err.value.cause == "non-finite position"
+
+
+def test_non_finite_position_set_between_runs_names_the_step():
+    atoms = relaxed(32, 0.88, seed=2, steps=20)
+    dyn = OverdampedShear(atoms, 1e-2)
+    dyn.run(30)
+    pos = atoms.positions.copy()
+    pos[7, 1] = np.nan
+    atoms.positions = pos
+    with pytest.raises(NumericalInstabilityError, match=r"disk 7 has a non-finite position.* "
+                                                        r"step 30"):
+        dyn.run(100)
+
+
+def test_non_finite_force_inside_the_loop_names_the_disk():
+    # coincident centres (not refused with check_stability=False) give a 0/0 force direction
+    atoms = relaxed(32, 0.88, seed=2, steps=20)
+    pos = atoms.positions.copy()
+    pos[5] = pos[4]
+    atoms.positions = pos
+    dyn = OverdampedShear(atoms, 1e-2, check_stability=False)
+    with pytest.raises(NumericalInstabilityError, match=r"non-finite force on disk [45] "):
+        dyn.run(100)
+
+
+# ---------------------------------------------------------------- recording
+def _series(batches, names):
+    return {name: np.concatenate([getattr(b, name) for b in batches]) for name in names}
+
+
+STRESS = ("steps", "strain", "time", "pressure", "shear_stress")
+DISP = ("steps", "strain", "time", "values")
+
+
+def _recorded(atoms, steps, interval, batch, runs=1, **kw):
+    """Stress and displacement batches of a driver on a copy of ``atoms``."""
+    dyn = OverdampedShear(fresh(atoms), 0.05, **kw)
+    stress, disp = [], []
+    dyn.record("stress", interval, stress.append, batch=batch)
+    dyn.record("nonaffine_displacement", interval, disp.append, batch=batch)
+    for _ in range(runs):
+        dyn.run(steps // runs)
+    return dyn, stress, disp
+
+
+def _reference(atoms, steps, interval, **kw):
+    """The same quantities from frame(), through a Python observer."""
+    dyn = OverdampedShear(fresh(atoms), 0.05, **kw)
+    frames = []
+    dyn.attach(lambda: frames.append(dyn.frame(("pressure", "shear_stress",
+                                                "nonaffine_displacement"))), interval=interval)
+    dyn.run(steps)
+    return frames
+
+
+@pytest.mark.parametrize("alpha", [2.0, 2.5])
+def test_recorded_samples_equal_frames_across_tilt_remaps(alpha):
+    atoms = relaxed(64, 0.9, seed=4, steps=100, tilt=0.4)
+    atoms.calc = SoftDisks(alpha=alpha)
+    steps, interval = 240, 7
+    dyn, stress, disp = _recorded(atoms, steps, interval, batch=5)
+    assert dyn.strain > 1.0                              # past the remaps at 0.1 and 0.6
+    frames = _reference(atoms, steps, interval)
+    expected_steps = np.arange(0, steps + 1, interval)
+    s = _series(stress, STRESS)
+    d = _series(disp, DISP)
+    assert [len(b) for b in stress[:-1]] == [5] * (len(stress) - 1)    # full batches, then a flush
+    for series in (s, d):
+        assert series["steps"].dtype == np.int64
+        np.testing.assert_array_equal(series["steps"], expected_steps)
+        np.testing.assert_array_equal(series["strain"], [f.strain for f in frames])
+        np.testing.assert_array_equal(series["time"], [f.time for f in frames])
+    p = np.array([f.pressure for f in frames])
+    sigma = np.array([f.shear_stress for f in frames])
+    assert np.ptp(sigma) > 1e-3                          # the stress does change
+    np.testing.assert_allclose(s["pressure"], p, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(s["shear_stress"], sigma, rtol=1e-12, atol=1e-15)
+    assert d["values"].shape == (len(expected_steps), 64, 2)
+    np.testing.assert_array_equal(d["values"], [f.nonaffine_displacement for f in frames])
+
+
+def test_generic_path_records_the_same_samples():
+    atoms = relaxed(64, 0.9, seed=4, steps=100, tilt=0.4)
+    _, fs, fd = _recorded(atoms, 120, 6, batch=4)
+    _, gs, gd = _recorded(atoms, 120, 6, batch=4, fast=False)
+    assert [len(b) for b in gs] == [len(b) for b in fs]
+    f, g = _series(fs, STRESS), _series(gs, STRESS)
+    np.testing.assert_array_equal(g["steps"], f["steps"])
+    np.testing.assert_allclose(g["pressure"], f["pressure"], rtol=1e-10)
+    np.testing.assert_allclose(g["shear_stress"], f["shear_stress"], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(_series(gd, DISP)["values"], _series(fd, DISP)["values"],
+                               rtol=0, atol=1e-11)
+
+
+def test_threaded_loop_records_the_same_samples():
+    atoms = relaxed(256, 0.88, seed=8, steps=20)
+    _, one, _ = _recorded(atoms, 60, 10, batch=3)
+    _, two, _ = _recorded(atoms, 60, 10, batch=3, threads=2)
+    a, b = _series(one, STRESS), _series(two, STRESS)
+    np.testing.assert_array_equal(a["steps"], b["steps"])
+    np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-12)
+    np.testing.assert_allclose(a["shear_stress"], b["shear_stress"], rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_last_step_of_a_run_is_delivered_by_its_end_and_never_twice(fast):
+    atoms = relaxed(32, 0.88, seed=1, steps=20)
+    dyn = OverdampedShear(atoms, 1e-2, fast=fast)
+    got = []
+    dyn.record("stress", 5, lambda b: got.extend(b.steps), batch=100)
+    dyn.run(20)
+    assert got == [0, 5, 10, 15, 20]
+    dyn.run(12)
+    dyn.run(0)
+    dyn.run(3)
+    assert got == [0, 5, 10, 15, 20, 25, 30, 35]
+    late = []
+    dyn.record("stress", 4, lambda b: late.extend(b.steps))     # registered at step 35
+    dyn.run(5)
+    assert late == [36, 40]
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_samples_are_flushed_before_python_observers(fast):
+    atoms = relaxed(32, 0.88, seed=1, steps=20)
+    dyn = OverdampedShear(atoms, 1e-2, fast=fast)
+    events = []
+    dyn.record("nonaffine_displacement", 3, lambda b: events.extend(("record", s) for s in b.steps),
+               batch=1000)
+    dyn.attach(lambda: events.append(("observer", dyn.nsteps)), interval=10)
+    dyn.run(25)
+    observed = [step for what, step in events if what == "observer"]
+    assert observed == [0, 10, 20]
+    for idx, (what, step) in enumerate(events):
+        if what == "observer":      # exactly the samples of steps up to this one came before
+            assert {s for w, s in events[:idx] if w == "record"} == set(range(0, step + 1, 3))
+    assert [s for w, s in events if w == "record"] == list(range(0, 25, 3))
+
+
+def test_checkpoint_flushes_and_resume_continues_bit_identically():
+    atoms = relaxed(64, 0.88, seed=6, steps=50)
+    straight, s_stress, s_disp = _recorded(atoms, 200, 9, batch=1000)
+
+    first = OverdampedShear(fresh(atoms), 0.05)
+    stress, disp = [], []
+    first.record("stress", 9, stress.append, batch=1000)
+    first.record("nonaffine_displacement", 9, disp.append, batch=1000)
+    first.run(99)                          # 99 = 11 * 9: a sample at the run's last step
+    state = pickle.loads(pickle.dumps(first.state_dict()))
+    assert _series(stress, STRESS)["steps"][-1] == 99
+    resumed = OverdampedShear.from_state_dict(state)
+    resumed.record("stress", 9, stress.append, batch=1000)
+    resumed.record("nonaffine_displacement", 9, disp.append, batch=1000)
+    resumed.run(101)
+    assert np.array_equal(resumed.atoms.positions, straight.atoms.positions)
+    for a, b, names in ((stress, s_stress, STRESS), (disp, s_disp, DISP)):
+        a, b = _series(a, names), _series(b, names)
+        for name in names:
+            assert np.array_equal(a[name], b[name]), name
+
+
+def test_recording_does_not_change_the_trajectory():
+    atoms = relaxed(64, 0.88, seed=6, steps=50)
+    plain = OverdampedShear(fresh(atoms), 0.05)
+    plain.run(150)
+    recorded, _, _ = _recorded(atoms, 150, 4, batch=7)
+    assert np.array_equal(plain.atoms.positions, recorded.atoms.positions)
+    assert plain.n_rebuilds == recorded.n_rebuilds
+
+
+def test_flush_records_and_bad_arguments():
+    atoms = relaxed(32, 0.88, seed=1, steps=20)
+    dyn = OverdampedShear(atoms, 1e-2)
+    got = []
+    dyn.record("stress", 2, got.append, batch=50)
+    dyn.irun(10).__next__()          # a generator stopped early delivers nothing yet
+    assert got == []
+    dyn.flush_records()
+    assert [list(b.steps) for b in got] == [[0]]
+    assert set(got[0].to_dict()) == {"kind", "steps", "strain", "time", "pressure", "shear_stress"}
+    for args, match in [(("energy", 1, print), "record kind"), (("stress", 0, print), "interval"),
+                        (("stress", 1, None), "callable")]:
+        with pytest.raises(InputError, match=match):
+            dyn.record(*args)
+    with pytest.raises(InputError, match="batch"):
+        dyn.record("stress", 1, print, batch=0)
