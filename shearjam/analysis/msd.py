@@ -49,15 +49,19 @@ except ImportError:  # pragma: no cover - numba is a dependency
 def _ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
     """Feed samples ``k0, k0+1, ...`` (rows of ``ys``) into the multiple-level ring buffers.
 
-    For every sample and every level whose stride divides its index, the
-    squared displacements (per particle) against the up to ``m - 1`` earlier
-    positions of that level are written to ``values`` with their origin
-    index and flat lag column ``level * m + j``; the sample then enters the
-    level's ring.  Returns the number of entries written.
+    ``buffers[level]`` is (N, m): particle-major, so that the squared
+    displacements against all ``m`` slots of a level are summed in one pass
+    over the particles (``m`` independent sums, each in particle order).  For
+    every sample and every level whose stride divides its index, the mean
+    squared displacements against the up to ``m - 1`` earlier positions of
+    that level are written to ``values`` with their origin index and flat lag
+    column ``level * m + j``; the sample then enters the level's ring.
+    Returns the number of entries written.
     """
     count = 0
     n_levels = buffers.shape[0]
     nb, n = ys.shape
+    acc = np.zeros(m)
     for b in range(nb):
         k = k0 + b
         y = ys[b]
@@ -66,17 +70,21 @@ def _ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
             c = k // stride if k else 0
             buf = buffers[level]
             nvalid = min(filled[level], m - 1)
-            for j in range(1, nvalid + 1):
-                row = buf[(c - j) % m]
-                acc = 0.0
+            if nvalid:
+                acc[:] = 0.0
                 for i in range(n):
-                    d = row[i] - y[i]
-                    acc += d * d
-                origins[count] = k - j * stride
-                columns[count] = level * m + j
-                values[count] = acc / n
-                count += 1
-            buf[c % m, :] = y
+                    yi = y[i]
+                    for slot in range(m):
+                        d = buf[i, slot] - yi
+                        acc[slot] += d * d
+                for j in range(1, nvalid + 1):
+                    origins[count] = k - j * stride
+                    columns[count] = level * m + j
+                    values[count] = acc[(c - j) % m] / n
+                    count += 1
+            slot = c % m
+            for i in range(n):
+                buf[i, slot] = y[i]
             filled[level] += 1
             level += 1
             # strides beyond k never divide it again; never let them overflow
@@ -159,9 +167,17 @@ class TransverseMSD(Accumulator):
         self._dg = None
         self._k = 0              # kept frames so far
         self._buffers = None
+        self._ring_layout = "particle-major"
         self._filled = np.zeros(_MAX_LEVELS, dtype=np.int64)
         self._blocks = None
         self._n = None
+
+    def __setstate__(self, state):
+        # accumulators pickled (checkpointed) before the rings became particle-major
+        if state.get("_buffers") is not None and "_ring_layout" not in state:
+            state["_buffers"] = np.ascontiguousarray(state["_buffers"].transpose(0, 2, 1))
+        state["_ring_layout"] = "particle-major"
+        self.__dict__.update(state)
 
     def _missing_hint(self, name):
         return "pass frames through read_trajectory(), which unwraps them"
@@ -181,7 +197,7 @@ class TransverseMSD(Accumulator):
         if self._g0 is None:
             self._g0 = float(g[0])
             self._n = ys.shape[1]
-            self._buffers = np.zeros((_MAX_LEVELS, self.m, self._n))
+            self._buffers = np.zeros((_MAX_LEVELS, self._n, self.m))     # particle-major
             self._blocks = BlockSums((_MAX_LEVELS, self.m), block_length=self.m,
                                      max_blocks=self._max_blocks)
         elif ys.shape[1] != self._n:
