@@ -11,7 +11,9 @@ observable registry and :func:`shearjam.analysis.sampling.attach`: compiled
 records where the driver offers them, one frame per sampled step otherwise).
 Every configuration is timed ``--repeat`` times, interleaved, and the fastest
 run kept (the machine may be shared); the ratios to the bare loop of the same
-run are printed, with a JSON object as the last line.
+run are printed, for wall time and for the process's CPU time (the steadier
+figure on a busy machine: the loop is single-threaded), with a JSON object as
+the last line.
 
     python benchmarks/bench_observables.py                  # about 2-4 minutes on 1 core
     python benchmarks/bench_observables.py --n 1024 --rates 1e-1,1e-4 --repeat 2
@@ -85,11 +87,11 @@ def _time_one(state, names, rate, dt, steps, wiring):
     accs = _accumulators(names, rate)
     intervals = {name: max(1, int(round(INTERVALS[name] / (rate * dt)))) for name in names}
     how = _wire(dyn, accs, intervals, wiring)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     dyn.run(steps)
     if hasattr(dyn, "flush_records"):
         dyn.flush_records()
-    wall = time.perf_counter() - t0
+    wall = (time.perf_counter() - t0, time.process_time() - c0)
     empty = []
     for name, acc in accs.items():      # did each observable really accumulate something?
         try:
@@ -120,29 +122,35 @@ def main(argv=None):
     configs = [("bare", [])] + [(name, [name]) for name in INTERVALS] + [("all", list(INTERVALS))]
     _warm_compilers(dt, args.wiring)
     out = {"wiring": args.wiring, "intervals": INTERVALS, "results": []}
-    print(f"{'N':>6} {'rate':>7} {'steps':>7} {'bare s':>8} " + " ".join(f"{c:>7}" for c, _ in configs[1:]))
+    print(f"{'N':>6} {'rate':>7} {'steps':>7} {'bare s':>8} " + " ".join(f"{c:>7}" for c, _ in configs[1:])
+          + "   (wall-time ratios to bare; then process CPU-time ratios)")
     for n in sizes:
         for rate in rates:
             strain = STRAIN.get(rate, 1.0) * args.strain_scale
             steps = max(1, int(round(strain / (rate * dt))))
             state = _state(n, rate, dt)
-            best = {}
+            best, best_cpu = {}, {}
             how = {}
             empty = set()
             for _ in range(args.repeat):
                 for label, names in configs:
-                    wall, wired, none = _time_one(state, names, rate, dt, steps, args.wiring)
+                    (wall, cpu), wired, none = _time_one(state, names, rate, dt, steps, args.wiring)
                     best[label] = min(best.get(label, float("inf")), wall)
+                    best_cpu[label] = min(best_cpu.get(label, float("inf")), cpu)
                     how.update(wired)
                     empty.update(none)
             ratios = {label: best[label] / best["bare"] for label, _ in configs[1:]}
+            cpu_ratios = {label: best_cpu[label] / best_cpu["bare"] for label, _ in configs[1:]}
             print(f"{n:>6} {rate:>7.0e} {steps:>7} {best['bare']:>8.3f} "
-                  + " ".join(f"{ratios[c]:>6.2f}x" for c, _ in configs[1:]), flush=True)
+                  + " ".join(f"{ratios[c]:>6.2f}x" for c, _ in configs[1:])
+                  + "   cpu: " + " ".join(f"{cpu_ratios[c]:>5.2f}x" for c, _ in configs[1:]), flush=True)
             target = TARGETS.get(rate)
             out["results"].append({"n": n, "rate": rate, "strain": strain, "steps": steps,
                                    "bare_s": best["bare"], "wall_s": best, "ratio": ratios,
+                                   "cpu_s": best_cpu, "cpu_ratio": cpu_ratios,
                                    "wired": how, "no_samples": sorted(empty), "target_all": target,
-                                   "meets_target": None if target is None else ratios["all"] <= target})
+                                   "meets_target": None if target is None else ratios["all"] <= target,
+                                   "meets_target_cpu": None if target is None else cpu_ratios["all"] <= target})
     print(json.dumps(out))
 
 

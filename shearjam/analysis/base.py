@@ -16,8 +16,6 @@ A subclass sets ``requires`` (frame field names), implements
 batches, sets ``record_kind`` and implements ``_consume_batch(batch, mask, strain)``.
 """
 
-import numpy as np
-
 from ..errors import InputError
 from ._steady import StrainAxis
 
@@ -89,7 +87,3 @@ class Accumulator:
     def _consume_batch(self, batch, mask, strain):  # pragma: no cover - abstract
         raise NotImplementedError
 
-
-def selected(batch, mask, name):
-    """Rows ``mask`` of the batch array ``name`` as a float array."""
-    return np.asarray(getattr(batch, name))[mask]
