@@ -121,10 +121,13 @@ def test_memory_does_not_grow_with_the_run():
         acc = TransverseMSD(rate=1.0, discard_strain=0.0)
         for frame in _walk_frames(np.cumsum(rng.normal(size=(T, 10)), axis=0), 0.01):
             acc.update(frame)
-        return len(pickle.dumps(acc)), acc.result()
-    small, _ = size(300)
-    large, res = size(6000)
+        # the convergence log adds one record per doubling of the strain (O(log T)): set apart
+        log = acc.__dict__.pop("_convergence")
+        return len(pickle.dumps(acc)), acc.result(), len(log["rows"])
+    small, _, rows_small = size(300)
+    large, res, rows_large = size(6000)
     assert large == small
+    assert rows_large - rows_small == 4           # 3 -> 60 strain: 4 more doublings
     assert res.msd["lag_frames"].max() >= 4096   # long lags are still there
 
 

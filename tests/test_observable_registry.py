@@ -172,7 +172,7 @@ def test_an_observable_registered_outside_runs_through_run_and_analyze(tmp_path,
     capsys.readouterr()
     result = json.loads((out / "result.json").read_text())
     series = pd.read_csv(out / "speed.csv")
-    assert result["provenance"]["series"] == ["speed.csv", "stress.csv"]
+    assert result["provenance"]["series"] == ["speed.csv", "stress.csv", "convergence.csv"]
     # strain 0.5 every 0.05 (the warm-up's last step is not a production sample)
     assert len(series) == 10 and series.strain.iloc[-1] == pytest.approx(0.6)
     assert result["observables"]["mean_speed"] == pytest.approx(series.speed.mean(), rel=1e-12)

@@ -16,6 +16,8 @@ A subclass sets ``requires`` (frame field names), implements
 batches, sets ``record_kind`` and implements ``_consume_batch(batch, mask, strain)``.
 """
 
+import numpy as np
+
 from ..errors import InputError
 from . import convergence
 from ._steady import StrainAxis
