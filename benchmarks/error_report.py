@@ -79,36 +79,38 @@ def seed_scatter(cfg, work):
 
 
 def segment_check(cfg, work):
-    """One run 8x as long, its stress series cut into 8 runs: their scatter against their reported errors.
+    """For each phi: one run 8x as long, its stress series cut into 8 runs; their scatter against their errors.
 
     Separates the estimator from seed-to-seed differences: if the segments
     also scatter more than their errors, the series is correlated over times
-    a segment cannot see.  Also the blocking curve of the whole series (error
-    of the mean against block length; it should plateau).
+    a segment cannot see.  Also the blocking curve of each whole series
+    (error of the mean against block length; it should plateau).
     """
     from shearjam.analysis.uncertainty import series_error
-    phi, rate = cfg["phis"][-1], cfg["rates"][-1]
-    scene = _scene(cfg["n"], phi, rate, 0, 8 * cfg["production_strain"], observables=("stress",))
-    run_scene(scene, os.path.join(work, "segments"), progress=False)
-    series = pd.read_csv(os.path.join(work, "segments", "stress.csv"))
+    rate = cfg["rates"][-1]
     rows, curve = [], []
-    k = len(series) // 8
-    for name in ("pressure", "shear_stress"):
-        est = [series_error(series[name].to_numpy()[i * k:(i + 1) * k]) for i in range(8)]
-        m, e = np.array([x.mean for x in est]), np.array([x.err for x in est])
-        rows.append({"observable": name, "segment_strain": 8 * cfg["production_strain"] / 8,
-                     "scatter": float(m.std(ddof=1)), "mean_err": float(e.mean()),
-                     "scatter_over_err": float(m.std(ddof=1) / e.mean())})
-        x = series[name].to_numpy(float)
+    for phi in cfg["phis"]:
+        scene = _scene(cfg["n"], phi, rate, 0, 8 * cfg["production_strain"], observables=("stress",))
+        folder = os.path.join(work, f"segments_{phi}")
+        run_scene(scene, folder, progress=False)
+        series = pd.read_csv(os.path.join(folder, "stress.csv"))
+        k = len(series) // 8
         dg = float(series.strain.iloc[1] - series.strain.iloc[0])
-        length = 1
-        while x.size >= 8:
-            curve.append({"observable": name, "block_strain": length * dg, "blocks": x.size,
-                          "err_of_mean": float(np.std(x, ddof=1) / np.sqrt(x.size))})
-            x = x[x.size % 2:]
-            x = 0.5 * (x[0::2] + x[1::2])
-            length *= 2
-    return pd.DataFrame(rows), pd.DataFrame(curve), (phi, rate, 8 * cfg["production_strain"])
+        for name in ("pressure", "shear_stress"):
+            est = [series_error(series[name].to_numpy()[i * k:(i + 1) * k]) for i in range(8)]
+            m, e = np.array([x.mean for x in est]), np.array([x.err for x in est])
+            rows.append({"phi": phi, "observable": name, "segment_strain": cfg["production_strain"],
+                         "scatter": float(m.std(ddof=1)), "mean_err": float(e.mean()),
+                         "scatter_over_err": float(m.std(ddof=1) / e.mean())})
+            x = series[name].to_numpy(float)
+            length = 1
+            while x.size >= 8:
+                curve.append({"series": f"{name} phi {phi}", "block_strain": length * dg,
+                              "err_of_mean": float(np.std(x, ddof=1) / np.sqrt(x.size))})
+                x = x[x.size % 2:]
+                x = 0.5 * (x[0::2] + x[1::2])
+                length *= 2
+    return pd.DataFrame(rows), pd.DataFrame(curve), (cfg["phis"], rate, 8 * cfg["production_strain"])
 
 
 def dt_scan(cfg, work):
@@ -243,12 +245,13 @@ def main(argv=None):
               f"{int((np.abs(np.log(scatter.scatter_over_err)) <= np.log(1.3)).sum())} of "
               f"{int(np.isfinite(scatter.scatter_over_err).sum())} rows.", "",
               "### 2b. The same check inside one run", "",
-              f"phi = {seg_scene[0]}, rate = {seg_scene[1]}, N = {cfg['n']}: one run of production strain "
-              f"{seg_scene[2]}, its stress series cut into 8 segments, each analysed as a run of its own.", "",
+              f"phi = {', '.join(map(str, seg_scene[0]))}, rate = {seg_scene[1]}, N = {cfg['n']}, seed 0: one run "
+              f"of production strain {seg_scene[2]} each, its stress series cut into 8 segments, each analysed "
+              "as a run of its own.", "",
               _md(segments, ".3g"), "",
               "Blocking curve of the whole series (standard error of the mean of block averages against "
               "block length; for a series whose correlation time is shorter than the blocks it is flat):", "",
-              _md(blocking_curve.pivot(index="block_strain", columns="observable", values="err_of_mean")
+              _md(blocking_curve.pivot(index="block_strain", columns="series", values="err_of_mean")
                   .reset_index(), ".3g"), "",
               "## 3. Systematic error against the time step", "",
               f"phi = {dt_scene[0]}, rate = {dt_scene[1]}, N = {cfg['n']}, production strain {cfg['dt_strain']}, "
@@ -265,9 +268,12 @@ def main(argv=None):
               "comparable to the run (section 2b: a blocking curve still rising at the longest blocks) gets "
               "errors that are too small, by the factor in section 2b, and no single-run estimator can "
               "detect it; use several seeds (their scatter) or longer runs.",
+              "- Where the segments of one run are calibrated but the seeds scatter more (section 2 against "
+              "2b), the runs differ by something that lasts longer than a run (the packing, the transient "
+              "after the warm-up): quote the seed-to-seed scatter.",
               "- The D/rate error assumes a diffusive MSD in the window (the independent-walker covariance "
               "scaled by one measured factor). Where Delta^2/(2 gamma) still falls across the window "
-              "(section 4: small systems, high phi), D/rate depends on the window and its error is too small.",
+              "(section 4), D/rate depends on the window and its error is too small.",
               "- Stopping at a target error (`shearjam run --target-error`) stops at the first checkpoint "
               "where the estimated errors are below the target; since the estimates scatter, the true "
               "error at the stop is somewhat larger than the target on average.", "",
