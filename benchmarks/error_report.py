@@ -41,10 +41,10 @@ from shearjam.sweep.scene import Scene  # noqa: E402
 SCALARS = ["D_over_rate", "xi", "pressure", "shear_stress"]
 
 FULL = dict(n=64, seeds=8, phis=(0.80, 0.88), rates=(1e-2, 5e-2), production_strain=16.0,
-            dts=(0.4, 0.2, 0.1, 0.05, 0.025), dt_strain=8.0, window_strain=64.0, cal_runs=60,
+            dts=(0.4, 0.2, 0.1, 0.05, 0.025), dt_strain=8.0, window_strain=64.0, segment_strain=16.0, cal_runs=60,
             cal_rows=tuple(calibrate_errors.ROWS))
 QUICK = dict(n=32, seeds=2, phis=(0.88,), rates=(5e-2,), production_strain=10.0,
-             dts=(0.2, 0.1), dt_strain=4.0, window_strain=10.0, cal_runs=3,
+             dts=(0.2, 0.1), dt_strain=4.0, window_strain=10.0, segment_strain=2.0, cal_runs=3,
              cal_rows=("D_over_rate-short", "xi-short", "stress-short"))
 
 
@@ -90,7 +90,7 @@ def segment_check(cfg, work):
     rate = cfg["rates"][-1]
     rows, curve = [], []
     for phi in cfg["phis"]:
-        scene = _scene(cfg["n"], phi, rate, 0, 8 * cfg["production_strain"], observables=("stress",))
+        scene = _scene(cfg["n"], phi, rate, 0, 8 * cfg["segment_strain"], observables=("stress",))
         folder = os.path.join(work, f"segments_{phi}")
         run_scene(scene, folder, progress=False)
         series = pd.read_csv(os.path.join(folder, "stress.csv"))
@@ -99,7 +99,7 @@ def segment_check(cfg, work):
         for name in ("pressure", "shear_stress"):
             est = [series_error(series[name].to_numpy()[i * k:(i + 1) * k]) for i in range(8)]
             m, e = np.array([x.mean for x in est]), np.array([x.err for x in est])
-            rows.append({"phi": phi, "observable": name, "segment_strain": cfg["production_strain"],
+            rows.append({"phi": phi, "observable": name, "segment_strain": cfg["segment_strain"],
                          "scatter": float(m.std(ddof=1)), "mean_err": float(e.mean()),
                          "scatter_over_err": float(m.std(ddof=1) / e.mean())})
             x = series[name].to_numpy(float)
@@ -110,7 +110,7 @@ def segment_check(cfg, work):
                 x = x[x.size % 2:]
                 x = 0.5 * (x[0::2] + x[1::2])
                 length *= 2
-    return pd.DataFrame(rows), pd.DataFrame(curve), (cfg["phis"], rate, 8 * cfg["production_strain"])
+    return pd.DataFrame(rows), pd.DataFrame(curve), (cfg["phis"], rate, 8 * cfg["segment_strain"])
 
 
 def dt_scan(cfg, work):

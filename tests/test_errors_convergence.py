@@ -22,14 +22,14 @@ def _flow_curve(n, seed=0, a=0.9, dg=0.01):
 
 
 def test_records_at_doubling_strains_with_errors_falling_as_inverse_root_strain():
-    res = _flow_curve(6400, dg=0.04).result()   # steady strain 256
+    res = _flow_curve(3200, dg=0.08).result()   # steady strain 256
     conv = res.convergence
     assert list(conv.columns) == COLUMNS
     assert set(conv.observable) == {"pressure", "shear_stress"}
     p = conv[conv.observable == "pressure"]
-    # the first frame at or past each doubling strain (frames every 0.04)
-    np.testing.assert_allclose(p.strain.to_numpy()[:-1], 0.5 * 2.0 ** np.arange(len(p) - 1), atol=0.04)
-    assert p.strain.iloc[-1] == np.float64(6399 * 0.04)
+    # the first frame at or past each doubling strain (frames every 0.08)
+    np.testing.assert_allclose(p.strain.to_numpy()[:-1], 0.5 * 2.0 ** np.arange(len(p) - 1), atol=0.08)
+    assert p.strain.iloc[-1] == np.float64(3199 * 0.08)
     # the last row is the result itself
     assert p.estimate.iloc[-1] == res.pressure and p.err.iloc[-1] == res.pressure_err
     assert np.all(np.diff(p.wall_s) >= 0) and np.all(np.diff(p.n_eff.iloc[3:]) > -0.5 * p.n_eff.iloc[3:-1])
@@ -60,7 +60,7 @@ def test_msd_convergence_and_pickled_log():
 
 
 def test_plot_convergence_draws_both_panels():
-    res = _flow_curve(2000).result()
+    res = _flow_curve(400).result()
     ax1, ax2 = res.plot_convergence()
     assert ax1.get_xscale() == "log" and ax2.get_xlabel() == "wall seconds"
     assert len(ax1.lines) == 4          # two observables, each with its 1/sqrt(strain) guide

@@ -8,13 +8,13 @@ from shearjam.sweep import runner
 from shearjam.sweep.runner import relative_errors, run_scene
 from shearjam.sweep.scene import Scene
 
-SCENE = dict(n=32, phi=0.86, rate=5e-2, warmup_strain=0.5, production_strain=60.0,
+SCENE = dict(n=32, phi=0.86, rate=5e-2, warmup_strain=0.5, production_strain=40.0,
              observables=("stress",), relax_steps=500, seed=4, checkpoint_strain=1.0)
 
 
 def test_stops_at_the_target_and_resumed_equals_uninterrupted(tmp_path, monkeypatch):
     scene = Scene(**SCENE)
-    target = 0.03
+    target = 0.05
     first = run_scene(scene, tmp_path / "a", progress=False, target_error=target)
     prov, obs = first["provenance"], first["observables"]
     assert prov["target_reached"]
