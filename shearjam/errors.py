@@ -46,3 +46,7 @@ class NumericalInstabilityError(ShearjamError):
         self.step = step
         self.cause = cause
         self.stable_dt = stable_dt
+
+
+class OutputError(ShearjamError, OSError):
+    """A file cannot be written: read-only folder or file system, full disk, no permission."""

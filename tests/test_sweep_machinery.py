@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 
 from shearjam.errors import InputError
-from shearjam.sweep.atomic import (atomic_write_csv, atomic_write_json, atomic_write_text, load_checkpoint,
-                                   save_checkpoint)
+from shearjam import _state
+from shearjam._atomic import atomic_write_csv, atomic_write_json, atomic_write_text
 from shearjam.sweep.scene import Scene
 from shearjam.sweep.sweep import Sweep, collect_results, run_sweep
 
@@ -138,20 +138,20 @@ def test_dask_local_cluster_equals_process_pool(tmp_path, sweep_file):
 def test_atomic_writes_leave_no_temporary(tmp_path):
     atomic_write_text(tmp_path / "a.txt", "hello")
     atomic_write_csv(tmp_path / "t.csv", pd.DataFrame({"x": [0.1, 1 / 3]}))
-    save_checkpoint(tmp_path / "c.pkl", {"a": np.arange(3)})
-    assert sorted(os.listdir(tmp_path)) == ["a.txt", "c.pkl", "t.csv"]
+    _state.save(tmp_path / "c.npz", {"a": np.arange(3)}, classes=())
+    assert sorted(os.listdir(tmp_path)) == ["a.txt", "c.npz", "t.csv"]
     assert pd.read_csv(tmp_path / "t.csv").x.tolist() == [0.1, 1 / 3]
-    assert load_checkpoint(tmp_path / "c.pkl")["a"].tolist() == [0, 1, 2]
-    assert load_checkpoint(tmp_path / "missing.pkl") is None
+    assert _state.load(tmp_path / "c.npz", classes=())[0]["a"].tolist() == [0, 1, 2]
+    with pytest.raises(FileNotFoundError):
+        _state.load(tmp_path / "missing.npz", classes=())
 
     class Boom:
-        def __reduce__(self):
-            raise RuntimeError("boom")
-    with pytest.raises(RuntimeError):
-        save_checkpoint(tmp_path / "c.pkl", {"x": Boom()})
-    # the old checkpoint survives a failed write, and no temporary is left behind
-    assert load_checkpoint(tmp_path / "c.pkl")["a"].tolist() == [0, 1, 2]
-    assert sorted(os.listdir(tmp_path)) == ["a.txt", "c.pkl", "t.csv"]
+        pass
+    with pytest.raises(TypeError, match="cannot be stored"):
+        _state.save(tmp_path / "c.npz", {"x": Boom()}, classes=())
+    # the old file survives a failed write, and no temporary is left behind
+    assert _state.load(tmp_path / "c.npz", classes=())[0]["a"].tolist() == [0, 1, 2]
+    assert sorted(os.listdir(tmp_path)) == ["a.txt", "c.npz", "t.csv"]
 
 
 def test_scene_toml_round_trip(tmp_path):

@@ -4,7 +4,6 @@ a real sweep on a Dask LocalCluster == the same sweep on local processes."""
 import json
 import math
 import os
-import pickle
 import signal
 import subprocess
 import sys
@@ -13,7 +12,9 @@ import time
 import pandas as pd
 import pytest
 
-from shearjam.sweep.runner import run_scene
+from shearjam.errors import InputError
+from shearjam.sweep.folder import load_checkpoint
+from shearjam.sweep.runner import _checkpoint_classes, run_scene
 from shearjam.sweep.scene import Scene
 from shearjam.sweep.sweep import Sweep, run_sweep
 
@@ -80,14 +81,15 @@ def test_kill_9_then_resume_equals_uninterrupted(tmp_path):
 
     out = tmp_path / "killed"
     proc = _run_cli(["run", str(scene_file), "--out", str(out), "--no-progress"])
-    ckpt = out / "checkpoint.pkl"
+    ckpt = out / "checkpoint.npz"
+    scene = Scene.from_toml(scene_file)
+    classes = _checkpoint_classes(scene)
     state = None
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
         try:
-            with open(ckpt, "rb") as fh:
-                state = pickle.load(fh)
-        except (FileNotFoundError, EOFError, pickle.UnpicklingError):
+            state = load_checkpoint(out, scene, classes)
+        except InputError:  # the folder may not exist yet
             state = None
         if state is not None and state["phase"] == "production" and state["phase_steps_done"] > 0:
             break

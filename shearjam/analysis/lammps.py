@@ -31,10 +31,12 @@ Image flags need no such care: LAMMPS updates them at a flip so that
 import io
 import itertools
 import os
+import shutil
 import warnings
 
 import numpy as np
 
+from .._atomic import atomic_open
 from ..errors import InputError, TrajectoryError
 from ..frame import Frame
 
@@ -292,12 +294,10 @@ def write_lammps_dump(path, frames, *, append=False):
     The file is written to a temporary name and renamed at the end.
     """
     path = os.fspath(path)
-    tmp = f"{path}.tmp{os.getpid()}"
-    mode = "ab" if append else "wb"
-    if append and os.path.exists(path):
-        import shutil
-        shutil.copyfile(path, tmp)
-    with open(tmp, mode) as out:
+    with atomic_open(path, "wb") as out:
+        if append and os.path.exists(path):
+            with open(path, "rb") as old:
+                shutil.copyfileobj(old, out)
         for fr in frames:
             n = fr.n_particles
             lx, ly, xy = (float(v) for v in fr.box)
@@ -324,4 +324,3 @@ def write_lammps_dump(path, frames, *, append=False):
                        f"ITEM: BOX BOUNDS xy xz yz pp pp pp\n{xlo_b!r} {xhi_b!r} {xy!r}\n"
                        f"0.0 {ly!r} 0.0\n-0.5 0.5 0.0\nITEM: ATOMS {' '.join(cols)}\n").encode())
             np.savetxt(out, np.column_stack(table), fmt=" ".join(fmt))
-    os.replace(tmp, path)

@@ -16,8 +16,8 @@ kappa, mu), plus ``quality`` and ``n_points`` (and ``derived``).
 import json
 import os
 import sys
-import tempfile
 
+from .._atomic import atomic_open
 from .errors import CollapseInputError
 from .forms import FORMS
 
@@ -102,16 +102,11 @@ def _save_plot(result, path):
     ax = result.plot()
     fig = (ax[0] if isinstance(ax, list) else ax).figure
     fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    suffix = os.path.splitext(path)[1] or ".png"
-    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=folder)
-    os.close(fd)
+    fmt = (os.path.splitext(path)[1] or ".png").lstrip(".")
     try:
-        fig.savefig(tmp, dpi=150)
-        os.replace(tmp, path)  # never a half-written figure
+        with atomic_open(path, "wb") as fh:  # never a half-written figure
+            fig.savefig(fh, format=fmt, dpi=150)
     finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
         plt.close(fig)
 
 

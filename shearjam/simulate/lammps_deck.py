@@ -70,6 +70,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_write_text
 from ..errors import InputError, ShearjamError
 from ..system import get_box, get_radii, get_shear_strain
 from .calculator import check_contact_law
@@ -174,21 +175,6 @@ class LammpsRun:
 def _fmt(x):
     """Shortest text that parses back to exactly the same double."""
     return repr(float(x))
-
-
-def _write_atomic(path, text):
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    # a plain open (not mkstemp) so the file gets the usual umask permissions
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
 
 
 def lammps_types(atoms):
@@ -444,9 +430,9 @@ def write_lammps_deck(atoms, out_dir, *, rate, dt=0.1, k=1.0, eta=1.0, alpha=2.0
         "per_atom_radii": type_radii is None,
         "first_step_without_affine_part": True,
     }
-    _write_atomic(out / DATA_NAME, data_text)
-    _write_atomic(out / INPUT_NAME, input_text)
-    _write_atomic(out / META_NAME, json.dumps(meta, indent=1) + "\n")
+    atomic_write_text(out / DATA_NAME, data_text)
+    atomic_write_text(out / INPUT_NAME, input_text)
+    atomic_write_text(out / META_NAME, json.dumps(meta, indent=1) + "\n")
     return LammpsDeck(
         directory=str(out), data=str(out / DATA_NAME), input=str(out / INPUT_NAME),
         dump=str(out / dump_name) if dump_every else None, stress=str(out / STRESS_NAME),

@@ -7,13 +7,14 @@
 - :func:`run_demo` -- the demo sweep, the collapse fits and the paper's figures.
 """
 
+from .folder import load_result
 from .scene import OBSERVABLES, Scene
-from .sweep import Sweep, collect_results, run_sweep
+from .sweep import Sweep, SweepInterrupted, collect_results, run_sweep
 
 
 def __getattr__(name):
     # runner, demo and figures import the simulator, the analysis or matplotlib: only on use
-    if name in ("run_scene", "relaxed_packing", "load_result", "check_stability"):
+    if name in ("run_scene", "relaxed_packing", "check_stability"):
         from . import runner
         return getattr(runner, name)
     if name == "run_demo":
@@ -25,6 +26,6 @@ def __getattr__(name):
     raise AttributeError(f"module 'shearjam.sweep' has no attribute {name!r}")
 
 
-__all__ = ["Scene", "OBSERVABLES", "Sweep", "run_sweep", "collect_results", "run_scene",
+__all__ = ["Scene", "OBSERVABLES", "Sweep", "SweepInterrupted", "run_sweep", "collect_results", "run_scene",
            "relaxed_packing", "load_result", "check_stability", "run_demo", "write_figures",
            "fit_diffusion_vs_xi", "aggregate_seeds"]

@@ -6,8 +6,10 @@ Parameters may come from a scene file, from flags, or both (flags win)::
     shearjam run --n 512 --phi 0.84 --rate 1e-3 --production-strain 5 --out runs/x
 """
 
+import sys
 from dataclasses import fields
 
+from ..errors import OutputError, ShearjamError
 from .scene import Scene, load_toml
 
 
@@ -43,12 +45,27 @@ def scene_from_args(args):
 
 
 def run(args):
-    """Run the scene; return the exit status."""
+    """Run the scene; return the exit status (130 after Ctrl-C, with how to resume)."""
     from .runner import run_scene, check_stability
     scene = scene_from_args(args)
     check_stability(scene)
-    result = run_scene(scene, args.out, progress=not args.no_progress)
+    try:
+        result = run_scene(scene, args.out, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"shearjam run: interrupted; run the same command again to resume {args.out} from its "
+              "last checkpoint", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        if isinstance(exc, (ShearjamError, FileNotFoundError)):
+            raise
+        raise as_output_error(exc) from None
     obs = result.get("observables", {})
     summary = ", ".join(f"{k}={v:.4g}" for k, v in obs.items() if isinstance(v, float))
     print(f"{scene.name}: {summary or 'done'} -> {args.out}")
     return 0
+
+
+def as_output_error(exc):
+    """An OSError the file helpers did not already turn into one line, as an OutputError."""
+    where = f"{exc.filename}: " if exc.filename else ""
+    return OutputError(f"{where}{exc.strerror or exc}")

@@ -2,11 +2,16 @@
 
 Runs the phi x rate (x seed) grid of a sweep file (see :mod:`shearjam.sweep.sweep`),
 skipping finished scenes and resuming partial ones, and writes ``DIR/results.csv``.
+Ctrl-C (exit 130) or SIGTERM (exit 143) stops the workers at once, writes
+``results.csv`` for the finished scenes and says how to resume.
 """
 
 import os
+import signal
+import sys
 
-from .sweep import Sweep, run_sweep
+from ..errors import ShearjamError
+from .sweep import Sweep, SweepInterrupted, run_sweep
 
 
 def add_arguments(parser):
@@ -40,7 +45,30 @@ def run(args):
     scenes = sweep.scenes()
     for scene in scenes:
         check_stability(scene)
-    table = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
-                      progress=not args.no_progress)
+    signals = []
+
+    def on_sigterm(signum, frame):
+        signals.append(signum)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the first one is being handled
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        table = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
+                          progress=not args.no_progress)
+    except SweepInterrupted as exc:
+        how = "terminated (SIGTERM)" if signals else "interrupted"
+        written = (f"results.csv not written ({exc.note})" if exc.note
+                   else f"their results are in {exc.results_path}")
+        print(f"shearjam sweep: {how}: {exc.finished} of {exc.total} scenes finished, {written}; run the "
+              "same command again to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM if signals else 130
+    except OSError as exc:
+        if isinstance(exc, (ShearjamError, FileNotFoundError)):
+            raise
+        from .cli_run import as_output_error
+        raise as_output_error(exc) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(f"{len(table)} of {len(scenes)} scenes finished -> {os.path.join(args.out, 'results.csv')}")
     return 0

@@ -5,17 +5,21 @@
 ``scene.toml``
     the scene's parameters (written first; a sweep refuses to reuse a folder
     holding a different scene);
-``checkpoint.pkl``
+``checkpoint.npz``
     the driver's state (:meth:`OverdampedShear.state_dict`) plus the
-    accumulators, written atomically every ``checkpoint_strain``;
+    accumulators, as plain arrays and JSON with the scene's hash and a
+    checksum, written atomically every ``checkpoint_strain``;
 ``result.json``
     written last: the one-row result with provenance (parameters, shearjam
-    version, seed, steps, wall time, strain) and the scalar observables;
+    version, seed, steps, wall time, strain, the sha256 of every series file)
+    and the scalar observables;
 ``msd.csv``, ``corr.csv``, ``stress.csv``, ``mobile.csv``, ``snapshot.npz``
     the requested time series only.
 
 A ``kill -9`` at any moment loses at most the work since the last
-checkpoint; rerunning resumes from it.  The run is split into blocks of a fixed
+checkpoint; rerunning resumes from it.  While it runs, the folder is locked
+(``.lock``, see :class:`~shearjam.sweep.folder.SceneLock`): a second process
+running the same scene stops with a line naming the holder.  The run is split into blocks of a fixed
 number of steps that depend only on the scene (never on wall time), so an
 interrupted and resumed run follows exactly the same sequence of driver calls
 as an uninterrupted one and gives the same numbers.
@@ -30,16 +34,15 @@ import time
 import numpy as np
 
 from ..errors import InputError
+from .._atomic import atomic_write_json, atomic_write_text
 from ._progress import progress_bar
-from .atomic import atomic_write_json, atomic_write_text, load_checkpoint, save_checkpoint
+from .folder import (CHECKPOINT_FILE, RESULT_FILE, SCENE_FILE, SceneLock, check_scene_folder, file_checksums,
+                     load_checkpoint, load_result, make_folder, remove_temporaries, save_checkpoint)
 from .scene import Scene
 
 __all__ = ["run_scene", "relaxed_packing", "check_stability", "load_result"]
 
-CHECKPOINT_FILE = "checkpoint.pkl"
-RESULT_FILE = "result.json"
-SCENE_FILE = "scene.toml"
-_CHECKPOINT_FORMAT = 1
+_CHECKPOINT_FORMAT = 2
 
 
 def run_scene(scene, out_dir, progress=True):
@@ -61,28 +64,45 @@ def run_scene(scene, out_dir, progress=True):
         The content of ``result.json``: ``scene`` (parameters), ``provenance``
         and ``observables`` (scalars such as ``D_over_rate``, ``xi``,
         ``pressure`` with their ``*_err``).
-    """
-    from .sweep import check_scene_folder  # sweep imports runner lazily; avoid a cycle
 
+    Raises
+    ------
+    shearjam.errors.InputError
+        The folder holds another scene, a damaged result (naming the file),
+        an old pickle checkpoint, or a checkpoint that is corrupt or belongs
+        to another scene.
+    shearjam.sweep.folder.SceneBusyError
+        Another process is running this folder (its pid and host are named).
+    shearjam.errors.OutputError
+        The folder cannot be written (read-only, disk full, no permission).
+    """
     if not isinstance(scene, Scene):
         scene = Scene.from_toml(scene)
     out_dir = os.fspath(out_dir)
-    os.makedirs(out_dir, exist_ok=True)
+    make_folder(out_dir)
     check_scene_folder(scene, out_dir)
-    done = load_result(out_dir)
-    if done is not None:
-        return done
+    with SceneLock(out_dir):
+        remove_temporaries(out_dir)  # left by a killed writer; we hold the lock
+        done = load_result(out_dir)
+        if done is not None:
+            return done
+        return _run_locked(scene, out_dir, progress)
+
+
+def _run_locked(scene, out_dir, progress):
+    """Run or resume ``scene`` in ``out_dir``, whose lock this process holds."""
     if not os.path.exists(os.path.join(out_dir, SCENE_FILE)):
         atomic_write_text(os.path.join(out_dir, SCENE_FILE), scene.to_toml())
 
     ckpt_path = os.path.join(out_dir, CHECKPOINT_FILE)
-    state = load_checkpoint(ckpt_path)
+    classes = _checkpoint_classes(scene)
+    state = load_checkpoint(out_dir, scene, classes)
     if state is not None and state.get("format") != _CHECKPOINT_FORMAT:
         raise InputError(f"{ckpt_path} was written by another shearjam version; remove it to restart")
     t_start = time.perf_counter()
     if state is None:
         state = _initial_state(scene)
-        save_checkpoint(ckpt_path, state)
+        save_checkpoint(out_dir, state, scene, classes)
     resumed = state["phase_steps_done"] > 0 or state["phase"] != "warmup"
     wall_before = state["wall_s"]
     sim = _sim()
@@ -111,11 +131,11 @@ def run_scene(scene, out_dir, progress=True):
                 if crossed or done == phase_steps:
                     state.update(driver=driver.state_dict(), accumulators=accumulators,
                                  wall_s=wall_before + time.perf_counter() - t_start)
-                    save_checkpoint(ckpt_path, state)
+                    save_checkpoint(out_dir, state, scene, classes)
             if phase == "warmup":
                 state.update(phase="production", phase_steps_done=0, driver=driver.state_dict(),
                              wall_s=wall_before + time.perf_counter() - t_start)
-                save_checkpoint(ckpt_path, state)
+                save_checkpoint(out_dir, state, scene, classes)
     finally:
         bar.close()
 
@@ -132,14 +152,11 @@ def run_scene(scene, out_dir, progress=True):
 _PHASES = ("warmup", "production")
 
 
-def load_result(out_dir):
-    """The ``result.json`` of a finished scene folder, or ``None``."""
-    import json
-    path = os.path.join(os.fspath(out_dir), RESULT_FILE)
-    if not os.path.exists(path):
-        return None
-    with open(path) as fh:
-        return json.load(fh)
+def _checkpoint_classes(scene):
+    """The classes a checkpoint of ``scene`` may hold: its accumulators' and their helpers'."""
+    from ..analysis._steady import StrainAxis
+    from ..analysis.blocks import BlockSums
+    return {StrainAxis, BlockSums} | {type(acc) for acc in make_accumulators(scene).values()}
 
 
 def check_stability(scene):
@@ -246,7 +263,7 @@ def make_accumulators(scene):
 
 def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     from .._version import __version__
-    from .atomic import atomic_write_bytes, atomic_write_csv
+    from .._atomic import atomic_write_bytes, atomic_write_csv
     L = float(driver.atoms.cell[0, 0])
     observables = {"L": L}
     series_files = []
@@ -272,7 +289,7 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
         "production_steps": int(scene.production_steps), "relax_steps": int(state["relax"]["steps"]),
         "relax_max_force": state["relax"]["max_force"],
         "strain": float(driver.strain), "wall_s": float(wall), "resumed": bool(resumed),
-        "series": series_files,
+        "series": series_files, "checksums": file_checksums(out_dir, series_files),
     }
     result = {"scene": scene.to_dict(), "provenance": provenance, "observables": observables}
     atomic_write_json(os.path.join(out_dir, RESULT_FILE), result)

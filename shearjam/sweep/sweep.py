@@ -26,28 +26,33 @@ Cost model: a scene takes ``steps = strain / (rate dt)`` steps of ~N x 20 ns
 each, so one unit of strain at rate 1e-5 (dt = 0.1) is 10^6 steps: low rates
 are where the time goes, which is why their strain is set separately.
 
-Every scene runs in its own folder ``OUT/<scene.name>/``; a finished scene
-(``result.json`` present) is skipped when the sweep is run again, a partial
-one resumes from its last checkpoint, and ``OUT/results.csv`` (all finished
-scenes, one row each) is rewritten atomically after each scene.
+Every scene runs in its own folder ``OUT/<scene.name>/`` (see
+:mod:`shearjam.sweep.folder`); a finished scene (``result.json`` present and
+verified against its checksums) is skipped when the sweep is run again, a
+partial one resumes from its last checkpoint, and ``OUT/results.csv`` (all
+finished scenes, one row each) is rewritten atomically after each scene.
+
+Faults: a scene that fails does not stop the others; a damaged finished scene
+is reported, not rerun; a scene another process is running is left to it; a
+pool worker that dies is replaced; Ctrl-C or SIGTERM stops the workers at
+once, writes ``results.csv`` and raises :class:`SweepInterrupted`.
 """
 
-import concurrent.futures as cf
 import math
-import multiprocessing
 import os
 from dataclasses import dataclass, field
 
 import pandas as pd
 
+from .._atomic import atomic_write_csv
 from ..errors import InputError, ShearjamError
 from ._progress import progress_bar
-from .atomic import atomic_write_csv
+from .folder import (RESULTS_FILE, SceneBusyError, check_scene_folder, collect_results, flatten_result,
+                     is_finished, load_result, make_folder, remove_temporaries)
 from .scene import Scene, load_toml
 
-__all__ = ["Sweep", "run_sweep", "collect_results"]
+__all__ = ["Sweep", "run_sweep", "collect_results", "flatten_result", "SweepInterrupted"]
 
-RESULTS_FILE = "results.csv"
 SWEEP_COPY = "sweep.toml"
 
 
@@ -190,6 +195,26 @@ class Sweep:
         return pd.DataFrame(rows)
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped a sweep; the finished scenes are in ``results.csv``.
+
+    A ``KeyboardInterrupt``, so code that stops on Ctrl-C still stops.
+
+    Attributes
+    ----------
+    finished, total : int
+        Scenes finished (now or before) and scenes in the sweep.
+    results_path : str
+        The ``results.csv`` written for the finished scenes.
+    note : str
+        Empty, or why ``results.csv`` could not be written.
+    """
+
+    def __init__(self, finished, total, results_path, note=""):
+        super().__init__(f"{finished} of {total} scenes finished")
+        self.finished, self.total, self.results_path, self.note = finished, total, results_path, note
+
+
 def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runner=None,
               dask_kwargs=None):
     """Run every scene of a sweep that has not finished yet.
@@ -204,11 +229,11 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
         Parallel scenes.  With ``workers=1`` and no scheduler the scenes run in
         this process, one after another.
     scheduler : None, str or dask.distributed.Client
-        ``None``: a local process pool (spawned workers).  ``"local"``: a
-        dask.distributed ``LocalCluster`` with ``workers`` single-threaded
-        workers.  Any other string: the address of a running Dask scheduler
-        (e.g. ``"tcp://10.0.0.1:8786"``, or one started by dask-jobqueue).
-        A ``Client`` is used as is.
+        ``None``: a local process pool (spawned workers, which die with this
+        process).  ``"local"``: a dask.distributed ``LocalCluster`` with
+        ``workers`` single-threaded workers.  Any other string: the address of
+        a running Dask scheduler (e.g. ``"tcp://10.0.0.1:8786"``, or one
+        started by dask-jobqueue).  A ``Client`` is used as is.
     progress : bool
         Show a progress bar (on stderr) weighted by each scene's cost.
     runner : callable, optional
@@ -226,9 +251,16 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
     Raises
     ------
     ShearjamError
-        After all other scenes have run, if any scene failed (naming the
-        first failure); finished scenes are kept, so a rerun retries only the
-        failed ones.
+        After all other scenes have run, if any scene failed, is damaged
+        (a finished scene whose files do not match their checksums; it is
+        reported, not rerun) or is being run by another process; finished
+        scenes are kept, so a rerun retries only those.
+    SweepInterrupted
+        On Ctrl-C (or SIGTERM turned into ``KeyboardInterrupt``): the workers
+        are stopped at once, ``results.csv`` holds the finished scenes, and
+        running the sweep again resumes.
+    shearjam.errors.OutputError
+        ``results.csv`` or a folder cannot be written (read-only, disk full).
     """
     if not isinstance(sweep, Sweep):
         sweep = Sweep.from_toml(sweep)
@@ -238,71 +270,92 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
     out_dir = os.fspath(out_dir)
-    os.makedirs(out_dir, exist_ok=True)
+    make_folder(out_dir)
     scenes = sweep.scenes()
+    results_path = os.path.join(out_dir, RESULTS_FILE)
+    rows = {}      # scene name -> results row, for every verified finished scene
+    failed = {}    # scene name -> one line: why it failed or why its result is not trusted
+    busy = {}      # scene name -> the other process running it
     todo = []
     for scene in scenes:
         folder = os.path.join(out_dir, scene.name)
         check_scene_folder(scene, folder)
         if not is_finished(folder):
             todo.append(scene)
+            continue
+        try:
+            rows[scene.name] = flatten_result(load_result(folder))
+        except InputError as exc:
+            failed[scene.name] = f"damaged: {exc}"
+        else:
+            remove_temporaries(folder)  # nothing writes in a finished folder
     # Longest scenes first: the pool's tail is then short.
     todo.sort(key=lambda s: -s.cost)
-    bar = progress_bar(progress, total=sum(s.cost for s in todo), unit="particle-step", unit_scale=True,
-                       smoothing=0.05, desc=f"sweep ({len(scenes) - len(todo)}/{len(scenes)} scenes done before)")
 
-    def done(scene):
+    def write_results():
+        table = pd.DataFrame([rows[s.name] for s in scenes if s.name in rows])
+        atomic_write_csv(results_path, table)
+        return table
+
+    bar = progress_bar(progress, total=sum(s.cost for s in todo), unit="particle-step", unit_scale=True,
+                       smoothing=0.05, desc=f"sweep ({len(rows)}/{len(scenes)} scenes done before)")
+
+    def settle(scene, get_result):
+        """Record one finished task; a failing scene never stops the others."""
+        try:
+            get_result()
+            result = load_result(os.path.join(out_dir, scene.name))
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except SceneBusyError as exc:
+            busy[scene.name] = exc.holder or str(exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - reported for every failed scene at the end
+            failed[scene.name] = f"{type(exc).__name__}: {exc}"
+            return
         bar.update(scene.cost)
         bar.set_postfix_str(f"last {scene.name}", refresh=False)
-        collect_results(out_dir, scenes, write=True)
+        if result is not None:
+            rows[scene.name] = flatten_result(result)
+            write_results()
 
-    failed = {}
     try:
         if not todo:
             pass
         elif scheduler is not None:
-            _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs or {}, done, failed)
+            _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs or {}, settle)
         elif workers == 1:
             for scene in todo:
                 # one bar (the sweep's) is readable; per-scene bars would interleave with it
-                _settle(scene, lambda: runner(scene, os.path.join(out_dir, scene.name), progress=False),
-                        done, failed)
+                settle(scene, lambda: runner(scene, os.path.join(out_dir, scene.name), progress=False))
         else:
-            _run_pool(todo, out_dir, runner, workers, done, failed)
+            from ._pool import run_in_pool
+            run_in_pool(todo, out_dir, runner, workers, settle, failed)
+    except KeyboardInterrupt:
+        note = ""
+        try:
+            write_results()
+        except ShearjamError as exc:
+            note = str(exc)
+        raise SweepInterrupted(len(rows), len(scenes), results_path, note) from None
     finally:
         bar.close()
-    table = collect_results(out_dir, scenes, write=True)
+    table = write_results()
+    problems = []
     if failed:
         first, why = next(iter(failed.items()))
-        raise ShearjamError(f"{len(failed)} of {len(todo)} scenes failed (the others are in "
-                            f"{os.path.join(out_dir, RESULTS_FILE)}); first: {first}: {why}")
+        problems.append(f"{len(failed)} of {len(scenes)} scenes failed (the others are in {results_path}); "
+                        f"first: {first}: {why}")
+    if busy:
+        first, holder = next(iter(busy.items()))
+        problems.append(f"{len(busy)} scene(s) are being run by another process (first: {first}, {holder}); "
+                        "run the sweep again once it has finished")
+    if problems:
+        raise ShearjamError("; ".join(problems))
     return table
 
 
-def _run_pool(todo, out_dir, runner, workers, done, failed):
-    # Spawned (not forked) workers: numba, threads and Dask do not survive fork.
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    ctx = multiprocessing.get_context(method)
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(runner, scene, os.path.join(out_dir, scene.name), progress=False): scene
-                   for scene in todo}
-        for future in cf.as_completed(futures):
-            _settle(futures[future], future.result, done, failed)
-
-
-def _settle(scene, get_result, done, failed):
-    """Record one finished task: done(scene), or its error in ``failed`` (other scenes go on)."""
-    try:
-        get_result()
-    except (KeyboardInterrupt, SystemExit):
-        raise
-    except Exception as exc:  # noqa: BLE001 - reported for every failed scene at the end
-        failed[scene.name] = f"{type(exc).__name__}: {exc}"
-    else:
-        done(scene)
-
-
-def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, done, failed):
+def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, settle):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -332,89 +385,9 @@ def _run_dask(todo, out_dir, runner, workers, scheduler, dask_kwargs, done, fail
             futures.append(fut)
             scene_of[fut.key] = scene
         for fut in as_completed(futures):
-            _settle(scene_of[fut.key], fut.result, done, failed)
+            settle(scene_of[fut.key], fut.result)
     finally:
         if own_client:
             client.close()
         if cluster is not None:
             cluster.close()
-
-
-def is_finished(folder):
-    """Whether the scene in ``folder`` has written its result."""
-    return os.path.exists(os.path.join(folder, "result.json"))
-
-
-def check_scene_folder(scene, folder):
-    """Refuse to reuse a folder that holds a different scene.
-
-    The scene's parameters are stored in ``folder/scene.toml`` when it starts;
-    a sweep file edited between runs (say, a longer strain) must not silently
-    mix old and new results.
-    """
-    path = os.path.join(folder, "scene.toml")
-    if not os.path.exists(path):
-        return
-    try:
-        old = Scene.from_toml(path)
-    except InputError as exc:
-        raise InputError(f"{folder} holds an unreadable scene.toml ({exc}); remove the folder") from None
-    if old != scene:
-        diff = [k for k, v in scene.to_dict().items() if old.to_dict().get(k) != v]
-        raise InputError(f"{folder} holds a scene with different {', '.join(diff)}; "
-                         "use another --out or remove that folder")
-
-
-def collect_results(out_dir, scenes=None, *, write=True):
-    """Combine the ``result.json`` of every finished scene into one table.
-
-    Parameters
-    ----------
-    out_dir : str
-        The sweep's output folder.
-    scenes : list of Scene, optional
-        Keep only these (default: every scene folder found).
-    write : bool
-        Also write ``out_dir/results.csv`` atomically.
-    """
-    import json
-    if scenes is None:
-        names = sorted(d for d in os.listdir(out_dir) if is_finished(os.path.join(out_dir, d)))
-    else:
-        names = [s.name for s in scenes]
-    rows = []
-    for name in names:
-        path = os.path.join(out_dir, name, "result.json")
-        if os.path.exists(path):
-            with open(path) as fh:
-                rows.append(flatten_result(json.load(fh)))
-    table = pd.DataFrame(rows)
-    if write:
-        atomic_write_csv(os.path.join(out_dir, RESULTS_FILE), table)
-    return table
-
-
-def flatten_result(result):
-    """One table row from a scene's ``result.json``.
-
-    The sections (``scene``, ``provenance``, ``observables``) are merged into
-    one flat row; lists become comma-separated strings; a key met twice with
-    different values keeps its section as a prefix (``provenance.seed``).
-    """
-    row = {}
-    # scene parameters first, then what was measured, then how
-    order = ["scene", "observables", "provenance"]
-    keys = [k for k in order if k in result] + [k for k in result if k not in order]
-    for key in keys:
-        value = result[key]
-        items = value.items() if isinstance(value, dict) else [(key, value)]
-        for k2, v2 in items:
-            if isinstance(v2, (list, tuple)):
-                v2 = ",".join(map(str, v2))
-            if isinstance(v2, dict):
-                continue  # nested detail stays in result.json
-            if k2 in row and row[k2] != v2:
-                k2 = f"{key}.{k2}"
-            row[k2] = v2
-    lead = [k for k in ("phi", "rate", "seed", "n") if k in row]
-    return {**{k: row[k] for k in lead}, **{k: v for k, v in row.items() if k not in lead}}

@@ -1,0 +1,142 @@
+"""The sweep's local process pool: workers that die with the sweep, and a pool that survives a dead worker.
+
+- Workers ignore SIGINT (Ctrl-C reaches the whole process group; the sweep,
+  not each worker, decides what to do) and die when the sweep's process dies,
+  however it dies: on Linux the kernel sends them SIGKILL when their parent
+  exits (``prctl(PR_SET_PDEATHSIG)``), and a watchdog thread in every worker
+  exits when the sweep's process is gone (a pidfd where the system has them,
+  else a poll every second), which also covers the forkserver between them.
+- At most ``workers`` scenes are submitted at a time, so a scene in flight is
+  a scene running.  When a worker dies (out of memory, killed), the executor
+  fails every scene in flight with ``BrokenProcessPool``; those scenes go back
+  to the queue (they resume from their checkpoints) and a new pool is
+  started.  A scene in flight at :data:`MAX_POOL_BREAKS` breaks is failed.
+- On any exception in the sweep's process (Ctrl-C, SIGTERM turned into
+  ``KeyboardInterrupt``, a full disk) the workers are stopped at once rather
+  than waited for.
+"""
+
+import concurrent.futures as cf
+import contextlib
+import ctypes
+import multiprocessing
+import os
+import select
+import signal
+import sys
+import threading
+import time
+from concurrent.futures.process import BrokenProcessPool
+
+__all__ = ["run_in_pool", "MAX_POOL_BREAKS"]
+
+#: Pool breaks a scene may be in flight for before it is reported as failed.
+MAX_POOL_BREAKS = 3
+
+_PR_SET_PDEATHSIG = 1
+_WATCHDOG_POLL_S = 1.0
+_STOP_GRACE_S = 5.0
+
+
+def run_in_pool(todo, out_dir, runner, workers, settle, failed):
+    """Run ``runner`` on every scene of ``todo`` in a pool of ``workers`` processes.
+
+    ``settle(scene, get_result)`` records each finished scene; scenes lost to
+    :data:`MAX_POOL_BREAKS` pool breaks are put in ``failed``.
+    """
+    # Spawned (not forked) workers: numba, threads and Dask do not survive fork.
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    queue = list(todo)
+    breaks = {}
+    while queue:
+        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                      initargs=(os.getpid(),))
+        running = {}
+        lost = []
+        try:
+            while (queue or running) and not lost:
+                while queue and len(running) < workers:
+                    scene = queue.pop(0)
+                    running[pool.submit(runner, scene, os.path.join(out_dir, scene.name),
+                                        progress=False)] = scene
+                finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                for future in finished:
+                    scene = running.pop(future)
+                    if isinstance(future.exception(), BrokenProcessPool):
+                        lost.append(scene)
+                    else:
+                        settle(scene, future.result)
+            if lost:
+                # the break fails every scene in flight, promptly
+                cf.wait(running)
+                for future, scene in running.items():
+                    if isinstance(future.exception(), BrokenProcessPool):
+                        lost.append(scene)
+                    else:
+                        settle(scene, future.result)
+        except BaseException:
+            _stop(pool)
+            raise
+        if not lost:
+            pool.shutdown(wait=True)
+            continue
+        _stop(pool)
+        for scene in reversed(lost):
+            breaks[scene.name] = breaks.get(scene.name, 0) + 1
+            if breaks[scene.name] >= MAX_POOL_BREAKS:
+                failed[scene.name] = (f"its worker process died {breaks[scene.name]} times while it ran "
+                                      "(out of memory? killed?); a rerun resumes it")
+            else:
+                queue.insert(0, scene)  # first in the new pool; it resumes from its checkpoint
+
+
+def _stop(pool):
+    """Stop every worker of ``pool`` now (SIGTERM, then SIGKILL), dropping queued work."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    deadline = time.monotonic() + _STOP_GRACE_S
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+
+
+def _worker_init(sweep_pid):
+    """Pool initializer: ignore Ctrl-C, and die with the sweep's process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    threading.Thread(target=_watchdog, args=(sweep_pid,), name="shearjam-parent-watchdog",
+                     daemon=True).start()
+
+
+def _watchdog(sweep_pid):
+    """Exit this worker at once when the process ``sweep_pid`` has exited."""
+    pidfd = None
+    with contextlib.suppress(Exception):
+        pidfd = os.pidfd_open(sweep_pid)
+    if pidfd is not None:
+        # readable when the process exits (before it is reaped, unlike kill(pid, 0))
+        select.select([pidfd], [], [])
+        os._exit(1)
+    while _alive(sweep_pid):
+        time.sleep(_WATCHDOG_POLL_S)
+    os._exit(1)
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
