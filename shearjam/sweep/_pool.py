@@ -11,6 +11,11 @@
   fails every scene in flight with ``BrokenProcessPool``; those scenes go back
   to the queue (they resume from their checkpoints) and a new pool is
   started.  A scene in flight at :data:`MAX_POOL_BREAKS` breaks is failed.
+  Which scene killed its worker is not known, so a scene that has been in
+  flight at two breaks runs only beside scenes that have not: a scene that
+  kills its worker every time then fails after three breaks, and the scenes
+  that happened to run beside it are never failed with it (they meet it at
+  most at two breaks).
 - On any exception in the sweep's process (Ctrl-C, SIGTERM turned into
   ``KeyboardInterrupt``, a full disk) the workers are stopped at once rather
   than waited for.
@@ -56,8 +61,10 @@ def run_in_pool(todo, out_dir, runner, workers, settle, failed):
         lost = []
         try:
             while (queue or running) and not lost:
-                while queue and len(running) < workers:
-                    scene = queue.pop(0)
+                while len(running) < workers:
+                    scene = _next_scene(queue, running.values(), breaks)
+                    if scene is None:
+                        break
                     running[pool.submit(runner, scene, os.path.join(out_dir, scene.name),
                                         progress=False)] = scene
                 finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
@@ -89,6 +96,15 @@ def run_in_pool(todo, out_dir, runner, workers, settle, failed):
                                       "(out of memory? killed?); a rerun resumes it")
             else:
                 queue.insert(0, scene)  # first in the new pool; it resumes from its checkpoint
+
+
+def _next_scene(queue, running, breaks):
+    """Take the first scene of ``queue`` that may start now, or None (see the module docstring)."""
+    suspect_running = any(breaks.get(s.name, 0) >= 2 for s in running)
+    for i, scene in enumerate(queue):
+        if not (suspect_running and breaks.get(scene.name, 0) >= 2):
+            return queue.pop(i)
+    return None
 
 
 def _stop(pool):
