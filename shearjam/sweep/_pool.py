@@ -5,7 +5,9 @@
   however it dies: on Linux the kernel sends them SIGKILL when their parent
   exits (``prctl(PR_SET_PDEATHSIG)``), and a watchdog thread in every worker
   exits when the sweep's process is gone (a pidfd where the system has them,
-  else a poll every second), which also covers the forkserver between them.
+  else a poll every second).  Workers are spawned, so their parent is the
+  sweep's process itself (a forkserver in between would outlive a killed
+  sweep as long as its children do, and keep them alive).
 - At most ``workers`` scenes are submitted at a time, so a scene in flight is
   a scene running.  When a worker dies (out of memory, killed), the executor
   fails every scene in flight with ``BrokenProcessPool``; those scenes go back
@@ -49,9 +51,9 @@ def run_in_pool(todo, out_dir, runner, workers, settle, failed):
     ``settle(scene, get_result)`` records each finished scene; scenes lost to
     :data:`MAX_POOL_BREAKS` pool breaks are put in ``failed``.
     """
-    # Spawned (not forked) workers: numba, threads and Dask do not survive fork.
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    ctx = multiprocessing.get_context(method)
+    # Spawned (not forked) workers: numba, threads and Dask do not survive fork; not a
+    # forkserver either: its workers' parent would be the forkserver, not the sweep.
+    ctx = multiprocessing.get_context("spawn")
     queue = list(todo)
     breaks = {}
     while queue:
