@@ -285,3 +285,54 @@ def test_sweep_results_csv_on_a_full_disk_is_one_line(tmp_path, monkeypatch, cap
     status, err = _cli(["sweep", str(sweep_file), "--out", str(tmp_path / "out"), "--no-progress"], capsys)
     assert status == 2 and _one_line(err) and "results.csv: No space left on device" in err, err
     assert not [f for f in os.listdir(tmp_path / "out") if f.endswith(".tmp")]
+
+
+TWO_SCENES = """
+[scene]
+n = 32
+warmup_strain = 0.2
+observables = ["msd", "stress"]
+relax_steps = 300
+checkpoint_strain = 0.5
+[grid]
+phi = [0.84, 0.86]
+rate = [1e-1]
+[production_strain]
+default = 3.0
+"""
+
+
+def test_second_sweep_leaves_a_running_scene_to_its_holder(tmp_path):
+    sweep_file = tmp_path / "sweep.toml"
+    sweep_file.write_text(TWO_SCENES)
+    folder = tmp_path / "out" / A.name
+    folder.mkdir(parents=True)
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(folder)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked", holder.stderr.read()
+        with pytest.raises(ShearjamError, match=rf"1 scene\(s\) are being run by another process \(first: "
+                                                rf"{A.name}, pid {holder.pid} on host"):
+            run_sweep(sweep_file, tmp_path / "out", progress=False)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert pd.read_csv(tmp_path / "out" / "results.csv").phi.tolist() == [0.86]
+    assert not (folder / "result.json").exists() and not (folder / "checkpoint.npz").exists()
+
+
+def interrupted_runner(scene, folder, progress=False):
+    """Finishes phi 0.84; Ctrl-C arrives while phi 0.86 runs."""
+    if scene.phi == 0.86:
+        raise KeyboardInterrupt
+    return run_scene(scene, folder, progress=progress)
+
+
+def test_ctrl_c_in_a_one_process_sweep_writes_results_and_says_so(tmp_path):
+    from shearjam.sweep import SweepInterrupted
+    sweep_file = tmp_path / "sweep.toml"
+    sweep_file.write_text(TWO_SCENES.replace("phi = [0.84, 0.86]", "phi = [0.84, 0.86]\nseed = [1]"))
+    with pytest.raises(SweepInterrupted) as err:
+        run_sweep(sweep_file, tmp_path / "out", progress=False, runner=interrupted_runner)
+    assert (err.value.finished, err.value.total) == (1, 2) and err.value.note == ""
+    assert pd.read_csv(err.value.results_path).phi.tolist() == [0.84]
