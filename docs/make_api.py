@@ -23,6 +23,7 @@ MODULES = [
     "shearjam.sweep.scene",
     "shearjam.sweep.sweep",
     "shearjam.sweep.runner",
+    "shearjam.sweep.folder",
     "shearjam.sweep.figures",
     "shearjam.sweep.atomic",
     "shearjam.frame",

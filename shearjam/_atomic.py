@@ -9,6 +9,10 @@ half-written one; any other interruption also removes the temporary file.
 A failure of the file system (read-only folder or file system, full disk,
 missing permission) is raised as :class:`shearjam.errors.OutputError`, one
 line naming the file and the cause.
+
+This module imports only the standard library at import time (and
+:mod:`shearjam.errors` when it has an error to raise), so any part, even
+``shearjam.collapse`` which imports nothing else of shearjam, can use it.
 """
 
 import contextlib
@@ -16,8 +20,6 @@ import io
 import json
 import os
 import tempfile
-
-from .errors import OutputError
 
 __all__ = ["atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
            "atomic_write_csv", "TEMPORARY_SUFFIX", "temporary_name_pattern"]
@@ -84,12 +86,18 @@ def atomic_open(path, mode="wb"):
         # Never leave the temporary file behind, whatever interrupted us.
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+        if isinstance(exc, OSError) and not _is_output_error(exc):
             raise _output_error(path, exc) from None
         raise
 
 
+def _is_output_error(exc):
+    from .errors import OutputError
+    return isinstance(exc, OutputError)
+
+
 def _output_error(path, exc):
+    from .errors import OutputError
     why = exc.strerror or str(exc)
     return OutputError(f"cannot write {path}: {why}")
 

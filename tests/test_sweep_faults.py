@@ -9,7 +9,6 @@ import pickle
 import shutil
 import subprocess
 import sys
-import textwrap
 import time
 
 import numpy as np
@@ -27,6 +26,20 @@ TINY = dict(n=32, rate=1e-1, warmup_strain=0.2, production_strain=3.0, observabl
             relax_steps=300, checkpoint_strain=0.5)
 A = Scene(phi=0.84, seed=1, **TINY)
 B = Scene(phi=0.86, seed=1, **TINY)
+
+TWO_SCENES = """
+[scene]
+n = 32
+warmup_strain = 0.2
+observables = ["msd", "stress"]
+relax_steps = 300
+checkpoint_strain = 0.5
+[grid]
+phi = [0.84, 0.86]
+rate = [1e-1]
+[production_strain]
+default = 3.0
+"""
 
 
 class _Abort(Exception):
@@ -143,19 +156,7 @@ def test_damaged_finished_scene_is_detected_with_the_file_named(kind, damaged):
 
 def test_sweep_reports_a_damaged_scene_and_keeps_the_others(damaged, tmp_path):
     sweep_file = tmp_path / "sweep.toml"
-    sweep_file.write_text(textwrap.dedent("""
-        [scene]
-        n = 32
-        warmup_strain = 0.2
-        observables = ["msd", "stress"]
-        relax_steps = 300
-        checkpoint_strain = 0.5
-        [grid]
-        phi = [0.84, 0.86]
-        rate = [1e-1]
-        [production_strain]
-        default = 3.0
-    """))
+    sweep_file.write_text(TWO_SCENES)
     assert {s.name for s in Sweep.from_toml(sweep_file).scenes()} == {A.name, B.name}
     _truncate(damaged / "msd.csv")
     with pytest.raises(ShearjamError, match=r"1 of 2 scenes failed .*msd.csv does not match"):
@@ -287,21 +288,6 @@ def test_sweep_results_csv_on_a_full_disk_is_one_line(tmp_path, monkeypatch, cap
     assert not [f for f in os.listdir(tmp_path / "out") if f.endswith(".tmp")]
 
 
-TWO_SCENES = """
-[scene]
-n = 32
-warmup_strain = 0.2
-observables = ["msd", "stress"]
-relax_steps = 300
-checkpoint_strain = 0.5
-[grid]
-phi = [0.84, 0.86]
-rate = [1e-1]
-[production_strain]
-default = 3.0
-"""
-
-
 def test_second_sweep_leaves_a_running_scene_to_its_holder(tmp_path):
     sweep_file = tmp_path / "sweep.toml"
     sweep_file.write_text(TWO_SCENES)
@@ -331,7 +317,7 @@ def interrupted_runner(scene, folder, progress=False):
 def test_ctrl_c_in_a_one_process_sweep_writes_results_and_says_so(tmp_path):
     from shearjam.sweep import SweepInterrupted
     sweep_file = tmp_path / "sweep.toml"
-    sweep_file.write_text(TWO_SCENES.replace("phi = [0.84, 0.86]", "phi = [0.84, 0.86]\nseed = [1]"))
+    sweep_file.write_text(TWO_SCENES)
     with pytest.raises(SweepInterrupted) as err:
         run_sweep(sweep_file, tmp_path / "out", progress=False, runner=interrupted_runner)
     assert (err.value.finished, err.value.total) == (1, 2) and err.value.note == ""

@@ -17,6 +17,9 @@ import pytest
 from shearjam.errors import ShearjamError
 from shearjam.sweep.sweep import run_sweep
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+from fault_probe import descendants, gone, wait_gone  # noqa: E402 - the probe's /proc helpers
+
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
 SWEEP_TOML = """
@@ -79,31 +82,6 @@ sys.exit(main(["sweep", sys.argv[2], "--out", sys.argv[3], "--workers", "2", "--
 """
 
 
-def _gone(pid):
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"  # a zombie has exited
-    except FileNotFoundError:
-        return True
-
-
-def _descendants(pid):
-    """Every process below ``pid`` (children, their children, ...), from /proc."""
-    parent = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as fh:
-                    parent[int(entry)] = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except (FileNotFoundError, ProcessLookupError):
-                pass
-    out, frontier = [], [pid]
-    while frontier:
-        frontier = [child for child, ppid in parent.items() if ppid in frontier]
-        out += frontier
-    return out
-
-
 def _start_sweep(tmp_path):
     sweep_file = tmp_path / "sweep.toml"
     sweep_file.write_text(SWEEP_TOML)
@@ -117,24 +95,17 @@ def _start_sweep(tmp_path):
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
     workers = [int(p.read_text()) for p in pid_files]
-    assert all(not _gone(w) for w in workers)
+    assert all(not gone(w) for w in workers)
     return proc, out, workers
-
-
-def _wait_gone(pids, seconds):
-    deadline = time.time() + seconds
-    while time.time() < deadline and not all(_gone(p) for p in pids):
-        time.sleep(0.05)
-    return [p for p in pids if not _gone(p)]
 
 
 def test_kill_9_of_the_sweep_kills_its_workers(tmp_path):
     proc, out, workers = _start_sweep(tmp_path)
-    below = _descendants(proc.pid)
+    below = descendants(proc.pid)
     assert set(workers) <= set(below)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert _wait_gone(below, 10) == [], "processes of the pool outlived their sweep"
+    assert wait_gone(below, 10) == [], "processes of the pool outlived their sweep"
 
 
 @pytest.mark.parametrize("sig, status, said", [(signal.SIGINT, 130, "interrupted"),
@@ -157,7 +128,7 @@ def test_ctrl_c_or_sigterm_stops_at_once_and_writes_results(tmp_path, sig, statu
     assert "Traceback" not in err, err
     table = pd.read_csv(out / "results.csv")
     assert sorted(table.phi) == [0.80, 0.80]
-    assert _wait_gone(workers, 10) == []
+    assert wait_gone(workers, 10) == []
 
 
 def test_one_dead_worker_does_not_fail_the_sweep(tmp_path):

@@ -17,7 +17,6 @@ import json
 import os
 import sys
 
-from .._atomic import atomic_open
 from .errors import CollapseInputError
 from .forms import FORMS
 
@@ -102,6 +101,7 @@ def _save_plot(result, path):
     ax = result.plot()
     fig = (ax[0] if isinstance(ax, list) else ax).figure
     fig.tight_layout()
+    from .._atomic import atomic_open  # standard library only: collapse stays self-contained
     fmt = (os.path.splitext(path)[1] or ".png").lstrip(".")
     try:
         with atomic_open(path, "wb") as fh:  # never a half-written figure
