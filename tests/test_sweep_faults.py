@@ -322,3 +322,13 @@ def test_ctrl_c_in_a_one_process_sweep_writes_results_and_says_so(tmp_path):
         run_sweep(sweep_file, tmp_path / "out", progress=False, runner=interrupted_runner)
     assert (err.value.finished, err.value.total) == (1, 2) and err.value.note == ""
     assert pd.read_csv(err.value.results_path).phi.tolist() == [0.84]
+
+
+def test_a_finished_scene_is_read_from_a_read_only_folder(damaged, monkeypatch):
+    expected = json.loads((damaged / "result.json").read_text())
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+    for name in ("open", "unlink", "makedirs"):  # no lock file, no tidying, no folder can be made
+        monkeypatch.setattr(os, name, read_only)
+    assert run_scene(A, damaged, progress=False) == expected

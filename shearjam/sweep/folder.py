@@ -24,7 +24,6 @@ A scene folder holds
 
 import contextlib
 import errno
-import fcntl
 import glob
 import hashlib
 import json
@@ -33,6 +32,11 @@ import platform
 import time
 
 import pandas as pd
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: an exclusive-create lock file instead (see SceneLock)
+    fcntl = None
 
 from .. import _state
 from .._atomic import TEMPORARY_SUFFIX, atomic_write_csv
@@ -75,6 +79,8 @@ def scene_hash(scene):
 
 def make_folder(folder):
     """Create ``folder`` (and parents), or raise :class:`OutputError` naming why it cannot be."""
+    if os.path.isdir(folder):
+        return  # nothing to create (and a read-only folder is fine to read)
     try:
         os.makedirs(folder, exist_ok=True)
     except OSError as exc:
@@ -196,7 +202,8 @@ def remove_temporaries(folder):
     """Delete temporary files (``.<name>.*.tmp``) a killed writer left in ``folder``.
 
     Call only while no other process writes there (holding :class:`SceneLock`,
-    or once ``result.json`` exists, after which nothing is written).
+    or once ``result.json`` exists, after which nothing is written).  Best
+    effort: a file that cannot be removed (read-only folder) is left.
 
     Returns
     -------
@@ -205,7 +212,7 @@ def remove_temporaries(folder):
     """
     removed = []
     for path in glob.glob(os.path.join(glob.escape(os.fspath(folder)), f".*{TEMPORARY_SUFFIX}")):
-        with contextlib.suppress(FileNotFoundError):
+        with contextlib.suppress(OSError):
             os.unlink(path)
             removed.append(os.path.basename(path))
     return removed
@@ -218,7 +225,9 @@ class SceneLock:
     process's pid, host and start time, with an ``flock`` on it; the kernel
     drops the lock when the process dies, however it dies, so a stale file
     never blocks a later run.  A second process gets :class:`SceneBusyError`
-    naming the holder.
+    naming the holder.  Where there is no ``fcntl`` (not POSIX) the lock is
+    the file's exclusive creation, and a run killed there leaves a stale
+    ``.lock`` to remove by hand (the message says so).
     """
 
     def __init__(self, folder):
@@ -226,6 +235,8 @@ class SceneLock:
         self._fd = None
 
     def __enter__(self):
+        if fcntl is None:
+            return self._enter_exclusive()
         while True:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -257,6 +268,21 @@ class SceneLock:
         except OSError as exc:
             os.close(fd)
             raise OutputError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        self._fd = fd
+        return self
+
+    def _enter_exclusive(self):
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            with open(self.path, errors="replace") as fh:
+                holder = fh.read(200).strip() or "holder unknown"
+            raise SceneBusyError(f"{os.path.dirname(self.path)} is being run by another process ({holder}); "
+                                 f"wait for it, or remove {self.path} if no process holds it",
+                                 holder=holder) from None
+        except OSError as exc:
+            raise OutputError(f"cannot create {self.path}: {exc.strerror or exc}") from None
+        os.write(fd, f"pid {os.getpid()} on host {platform.node()}".encode())
         self._fd = fd
         return self
 

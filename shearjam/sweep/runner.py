@@ -81,12 +81,16 @@ def run_scene(scene, out_dir, progress=True):
     out_dir = os.fspath(out_dir)
     make_folder(out_dir)
     check_scene_folder(scene, out_dir)
-    with SceneLock(out_dir):
-        remove_temporaries(out_dir)  # left by a killed writer; we hold the lock
-        done = load_result(out_dir)
-        if done is not None:
-            return done
-        return _run_locked(scene, out_dir, progress)
+    done = load_result(out_dir)
+    if done is None:
+        with SceneLock(out_dir):
+            remove_temporaries(out_dir)  # left by a killed writer; we hold the lock
+            done = load_result(out_dir)  # finished by the lock's previous holder?
+            if done is None:
+                return _run_locked(scene, out_dir, progress)
+    # Finished: nothing writes here any more, so no lock is needed (the folder may be read-only).
+    remove_temporaries(out_dir)
+    return done
 
 
 def _run_locked(scene, out_dir, progress):
