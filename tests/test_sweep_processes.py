@@ -89,7 +89,8 @@ def _start_sweep(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _SWEEP_MAIN, os.path.dirname(__file__), str(sweep_file),
                              str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    pid_files = [out / "phi0.8600_rate1.00e-02_seed1" / "worker.pid", out / "phi0.8600_rate1.00e-01_seed1" / "worker.pid"]
+    pid_files = [out / name / "worker.pid" for name in ("phi0.8600_rate1.00e-02_seed1",
+                                                         "phi0.8600_rate1.00e-01_seed1")]
     deadline = time.time() + 60
     while time.time() < deadline and not all(p.exists() and p.read_text() for p in pid_files):
         assert proc.poll() is None, proc.communicate()

@@ -17,12 +17,12 @@
     the requested time series only.
 
 A ``kill -9`` at any moment loses at most the work since the last
-checkpoint; rerunning resumes from it.  While it runs, the folder is locked
-(``.lock``, see :class:`~shearjam.sweep.folder.SceneLock`): a second process
-running the same scene stops with a line naming the holder.  The run is split into blocks of a fixed
+checkpoint; rerunning resumes from it.  The run is split into blocks of a fixed
 number of steps that depend only on the scene (never on wall time), so an
 interrupted and resumed run follows exactly the same sequence of driver calls
-as an uninterrupted one and gives the same numbers.
+as an uninterrupted one and gives the same numbers.  While it runs, the folder
+is locked (``.lock``, see :class:`~shearjam.sweep.folder.SceneLock`): a second
+process running the same scene stops with a line naming the holder.
 """
 
 import io
@@ -267,7 +267,7 @@ def make_accumulators(scene):
 
 def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
     from .._version import __version__
-    from .._atomic import atomic_write_bytes, atomic_write_csv
+    from .atomic import atomic_write_bytes, atomic_write_csv
     L = float(driver.atoms.cell[0, 0])
     observables = {"L": L}
     series_files = []
