@@ -11,6 +11,8 @@ prints one JSON object with ``D_over_rate``, ``D_over_rate_err``, ``xi``,
 
 import json
 import math
+import sys
+import warnings
 
 from ..errors import InputError
 
@@ -19,12 +21,27 @@ _OBSERVABLES = ("msd", "corr", "stress", "mobile")
 
 def add_arguments(parser):
     """Arguments of ``shearjam analyze``."""
-    parser.add_argument("file", help="trajectory file (LAMMPS text dump, extxyz, ASE .traj)")
+    parser.add_argument("file", help="trajectory file (LAMMPS text dump, HOOMD-blue GSD, extxyz, "
+                                     "ASE .traj)")
     parser.add_argument("--rate", type=float, required=True, help="shear rate, 1/t0")
     parser.add_argument("--timestep", type=float, default=None,
                         help="time per LAMMPS step (LAMMPS dumps) or between frames (others), t0")
-    parser.add_argument("--format", choices=("lammps-dump", "extxyz", "traj"), default=None,
+    parser.add_argument("--format", choices=("lammps-dump", "gsd", "extxyz", "traj"), default=None,
                         help="file format (default: from the file name)")
+    parser.add_argument("--radii", default=None, metavar="TYPE=R,...",
+                        help="disk radius per atom type, d0 (e.g. 1=0.4167,2=0.5833)")
+    parser.add_argument("--data-file", default=None, metavar="FILE",
+                        help="LAMMPS data file to take radii from (sphere diameters or "
+                             "harmonic/cut Pair Coeffs)")
+    parser.add_argument("--lammps-log", default=None, metavar="LOG",
+                        help="LAMMPS log: p and sigma of each frame from its thermo row at the "
+                             "frame's step")
+    parser.add_argument("--log-columns", default=None, metavar="SPEC",
+                        help="thermo columns of --lammps-log (default pressure=Press,"
+                             "shear_stress=-Pxy; a leading - flips the sign)")
+    parser.add_argument("--stress-columns", default=None, metavar="SPEC",
+                        help="per-frame values holding p and sigma (GSD log entries, extxyz "
+                             "keys, a dump column with one value per frame), same syntax")
     parser.add_argument("--observables", default="msd,corr",
                         help=f"comma-separated subset of {','.join(_OBSERVABLES)} (default msd,corr)")
     parser.add_argument("--velocities", choices=("total", "nonaffine"), default="total",
@@ -55,8 +72,13 @@ def _accumulators(args, names):
     return {name: makers[name]() for name in names}
 
 
+def _one_line_warning(message, category, *_args, **_kwargs):
+    print(f"shearjam analyze: warning: {message}", file=sys.stderr)
+
+
 def run(args):
     """Run ``shearjam analyze``; returns the exit status."""
+    from .reader_options import VelocityConventionWarning
     from .trajectory import accumulate, read_trajectory
     names = [n.strip() for n in args.observables.split(",") if n.strip()]
     unknown = sorted(set(names) - set(_OBSERVABLES))
@@ -66,8 +88,14 @@ def run(args):
         raise InputError("--rate must be positive")
     accs = _accumulators(args, names)
     traj = read_trajectory(args.file, format=args.format, timestep=args.timestep, rate=args.rate,
-                           velocities=args.velocities)
-    n_frames = accumulate(traj, *accs.values())
+                           velocities=args.velocities, radii=args.radii, data_file=args.data_file,
+                           lammps_log=args.lammps_log, log_columns=args.log_columns,
+                           stress_columns=args.stress_columns)
+    with warnings.catch_warnings():
+        # a warning is one line on stderr, like the errors
+        warnings.simplefilter("always", VelocityConventionWarning)
+        warnings.showwarning = _one_line_warning
+        n_frames = accumulate(traj, *accs.values())
     n_particles = traj.n_particles
     if n_frames == 0:
         raise InputError(f"{args.file}: no frames")

@@ -41,6 +41,9 @@ from ..frame import Frame
 #: column names understood, per role (first match wins)
 _POSITION_COLUMNS = (("x", "y", "wrapped"), ("xu", "yu", "unwrapped"),
                      ("xs", "ys", "scaled"), ("xsu", "ysu", "scaled-unwrapped"))
+#: columns with a Frame field; the others are kept per atom in ``info['columns']``
+_KNOWN = frozenset({"id", "type", "x", "y", "z", "xu", "yu", "zu", "xs", "ys", "zs", "xsu", "ysu",
+                    "zsu", "ix", "iy", "iz", "vx", "vy", "vz", "radius", "diameter"})
 
 
 class TiltStrain:
@@ -138,31 +141,79 @@ def iter_lammps_dump(path, *, timestep=None, rate=None, velocities="total"):
         Rows sorted by id; ``ids``, ``image`` (when ix iy or unwrapped
         coordinates are dumped), ``velocities`` and ``radii`` filled when
         present; ``strain`` from the tilt history (see module notes);
-        ``info['types']`` holds the atom types.
+        ``info['types']`` holds the atom types and ``info['columns']`` the
+        other per-atom columns by name (e.g. ``c_s[4]``).
 
     Raises
     ------
     TrajectoryError
-        On a truncated or corrupt frame, naming its index; the frames before
-        it have already been yielded.
+        On a truncated or corrupt frame (a ``.gz`` file that is not gzip or
+        ends early included), or a timestep that does not increase, naming
+        the file and the frame's index; the frames before it have already
+        been yielded.
     """
     if velocities not in ("total", "nonaffine"):
         raise InputError("velocities must be 'total' or 'nonaffine'")
     path = os.fspath(path)
     if path.endswith(".gz"):
-        import gzip
-        handle = gzip.open(path, "rb")
+        handle = _GzipLines(path)
     else:
         handle = open(path, "rb")
     with handle:
         yield from _iter_frames(handle, path, timestep, rate, velocities)
 
 
+class _GzipLines:
+    """A gzip file read line by line whose decompression faults are TrajectoryErrors.
+
+    ``gzip`` raises ``BadGzipFile`` (not gzip), ``EOFError`` (truncated) or
+    ``zlib.error`` (corrupt) from inside ``readline``; the reader reports them
+    as one line naming the file and the frame being read.
+    """
+
+    def __init__(self, path):
+        import gzip
+        self.path = path
+        self.frame = 0
+        self._file = gzip.open(path, "rb")
+
+    def _fault(self, exc):
+        what = {"BadGzipFile": "is not a gzip file", "EOFError": "is truncated (the gzip stream "
+                "ends early)"}.get(type(exc).__name__, "is corrupt")
+        return TrajectoryError(f"{self.path}: frame {self.frame}: the file {what} "
+                               f"({type(exc).__name__}: {exc})", frame=self.frame)
+
+    def readline(self):
+        import zlib
+        try:
+            return self._file.readline()
+        except (OSError, EOFError, zlib.error) as exc:
+            raise self._fault(exc) from None
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        line = self.readline()
+        if not line:
+            raise StopIteration
+        return line
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._file.close()
+
+
 def _iter_frames(handle, path, timestep, rate, velocities):
     frame = 0
     ids_first = None
+    previous_step = None
     tilt_strain = TiltStrain()
     while True:
+        if isinstance(handle, _GzipLines):
+            handle.frame = frame
         line = handle.readline()
         if not line:
             return
@@ -178,6 +229,14 @@ def _iter_frames(handle, path, timestep, rate, velocities):
             natoms = int(_readline(handle, frame, path, "atom count"))
         except (ValueError, IndexError):
             raise TrajectoryError(f"{path}: frame {frame}: malformed header", frame=frame) from None
+        if previous_step is not None and step <= previous_step:
+            # a restarted run appended to an old dump, or files concatenated out of order:
+            # time would run backwards (or stand still) and every observable be wrong
+            raise TrajectoryError(
+                f"{path}: frame {frame}: timestep {step} does not follow timestep {previous_step} "
+                "of the frame before (timesteps must increase; was a restarted run appended, or "
+                "were files joined out of order?)", frame=frame)
+        previous_step = step
         header = _readline(handle, frame, path, "box").decode()
         if not header.startswith("ITEM: BOX BOUNDS"):
             raise TrajectoryError(f"{path}: frame {frame}: expected 'ITEM: BOX BOUNDS'", frame=frame)
@@ -220,7 +279,8 @@ def _iter_frames(handle, path, timestep, rate, velocities):
             radii = data[:, col["radius"]].copy()
         elif "diameter" in col:
             radii = 0.5 * data[:, col["diameter"]]
-        info = {"source": path}
+        info = {"source": path,
+                "columns": {name: data[:, k] for name, k in col.items() if name not in _KNOWN}}
         if "type" in col:
             info["types"] = data[:, col["type"]].astype(np.int64)
         yield Frame(positions=positions, box=(lx, ly, xy),

@@ -166,8 +166,9 @@ class TransverseMSD:
                     raise InputError("frames must advance in strain (time)")
             expected = self._g0 + self._k * self._dg
             if abs(g - expected) > 1e-6 * max(self._dg, abs(expected) * 1e-6):
-                raise InputError(f"frames are not equally spaced in strain: frame {self._k} at "
-                                 f"{g - self._g0:.6g}, expected {self._k * self._dg:.6g}")
+                raise InputError(f"frames are not equally spaced in strain: this frame is at "
+                                 f"strain {g - self._g0:.6g} after the first steady frame, "
+                                 f"expected {self._k * self._dg:.6g}")
         k = self._k
         m = self.m
         out = np.empty(m - 1)

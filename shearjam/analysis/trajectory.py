@@ -38,9 +38,10 @@ from ..errors import InputError, TrajectoryError
 from ..frame import Frame
 from ..system import STRAIN_KEY, get_box, get_radii
 from .lammps import TiltStrain, iter_lammps_dump, nonaffine_velocities
+from .reader_options import ColumnStresses, RadiiFiller, RateCheck, VelocityConventionCheck
 
 _FORMATS = {"lammps-dump": "lammps-dump", "lammpstrj": "lammps-dump", "dump": "lammps-dump",
-            "extxyz": "extxyz", "xyz": "extxyz", "traj": "traj"}
+            "extxyz": "extxyz", "xyz": "extxyz", "traj": "traj", "gsd": "gsd"}
 
 
 def _guess_format(path):
@@ -53,7 +54,7 @@ def _guess_format(path):
     if name.startswith("dump"):
         return "lammps-dump"
     raise InputError(f"cannot tell the format of {os.fspath(path)!r}: pass "
-                     "format='lammps-dump', 'extxyz' or 'traj'")
+                     "format='lammps-dump', 'gsd', 'extxyz' or 'traj'")
 
 
 class Unwrapper:
@@ -175,7 +176,9 @@ def frame_from_atoms(atoms, *, index=0, timestep=None, rate=None, velocities="to
                  strain=float(info.get(STRAIN_KEY, float("nan"))),
                  step=int(info.get("step", -1)), ids=ids, image=image, velocities=vel,
                  radii=radii, pressure=info.get("pressure"), shear_stress=info.get("shear_stress"),
-                 info={"types": atoms.numbers.copy()})
+                 info={"types": atoms.numbers.copy(),
+                       "log": {k: float(v) for k, v in info.items()
+                               if isinstance(v, (int, float, np.number)) and not isinstance(v, bool)}})
 
 
 def _iter_ase_file(path, fmt, timestep, rate, velocities):
@@ -232,15 +235,20 @@ class Trajectory:
 
     Made by :func:`read_trajectory`; iterate it (files are re-read on each
     pass; a one-shot iterator source can be iterated once).  ``n_frames`` and
-    ``n_particles`` are known after a full pass.
+    ``n_particles`` are known after a full pass.  Each pass fills what the
+    reader options add (radii, stresses) and runs the checks of
+    :mod:`~shearjam.analysis.reader_options` (rate against the tilt
+    history, velocity convention).
     """
 
-    def __init__(self, make_frames, rate=None, once=False, name=""):
+    def __init__(self, make_frames, rate=None, once=False, name="", fillers=(), checks=()):
         self._make = make_frames
         self._rate = rate
         self._once = once
         self._used = False
         self.name = name
+        self._fillers = tuple(fillers)
+        self._checks = tuple(checks)
         self.n_frames = None
         self.n_particles = None
 
@@ -250,43 +258,98 @@ class Trajectory:
                              "already consumed; pass a list or a file to iterate twice")
         self._used = True
         unwrap = Unwrapper(rate=self._rate)
+        checks = [make() for make in self._checks]      # fresh state for every pass
         count = 0
         for frame in self._make():
             if not isinstance(frame, Frame):
                 raise InputError(f"trajectory item {count} is a {type(frame).__name__}, not a Frame")
-            yield unwrap(frame)
+            for fill in self._fillers:
+                frame = fill(frame, count)
+            frame = unwrap(frame)
+            for check in checks:
+                check(frame, count)
+            yield frame
             count += 1
             self.n_particles = frame.n_particles
+        for check in checks:
+            if hasattr(check, "finish"):
+                check.finish()
         self.n_frames = count
 
 
+def _options(name, rate, timestep, kind, radii, data_file, lammps_log, log_columns,
+             stress_columns, per_type_radii):
+    """Fillers and check factories of one source (see :mod:`.reader_options`)."""
+    from .lammps_log import (DEFAULT_LOG_COLUMNS, ThermoStresses, parse_stress_columns,
+                             parse_type_radii, radii_from_data_file)
+    fillers = []
+    if per_type_radii and radii is not None:
+        fillers.append(RadiiFiller(by_type=parse_type_radii(radii), name=name))
+    if data_file is not None:
+        if per_type_radii and radii is not None:
+            raise InputError("give radii per type or a data file, not both")
+        fillers.append(RadiiFiller(name=name, **radii_from_data_file(data_file)))
+    if lammps_log is not None and stress_columns is not None:
+        raise InputError("give stresses from a LAMMPS log or from per-frame columns, not both")
+    if lammps_log is not None:
+        fillers.append(ThermoStresses(lammps_log, log_columns or DEFAULT_LOG_COLUMNS))
+    elif stress_columns is not None:
+        fillers.append(ColumnStresses(parse_stress_columns(stress_columns), name=name))
+    checks = (lambda: RateCheck(rate, name=name, timestep=timestep),
+              lambda: VelocityConventionCheck(rate, kind, name=name))
+    return fillers, checks
+
+
 def read_trajectory(source, *, format=None, timestep=None, rate=None, velocities=None,
-                    box=None, time=None, strain=None, radii=None, image=None):
+                    box=None, time=None, strain=None, radii=None, image=None, data_file=None,
+                    lammps_log=None, log_columns=None, stress_columns=None):
     """Read any supported trajectory as a stream of unwrapped frames.
 
     Parameters
     ----------
-    source : path, Trajectory, iterable of Frame or ase.Atoms, or ndarray
-        A file (LAMMPS text dump ``*.dump``/``*.lammpstrj``/``dump.*``, extxyz
-        ``*.xyz``/``*.extxyz``, ASE ``*.traj``; ``.gz`` dumps too), frames from
-        our driver, ``ase.Atoms`` objects, or positions of shape
+    source : path, Trajectory, MDAnalysis.Universe, iterable of Frame or ase.Atoms, or ndarray
+        A file (LAMMPS text dump ``*.dump``/``*.lammpstrj``/``dump.*``,
+        HOOMD-blue ``*.gsd``, extxyz ``*.xyz``/``*.extxyz``, ASE ``*.traj``;
+        ``.gz`` dumps too), an MDAnalysis ``Universe`` (any format it reads),
+        frames from our driver, ``ase.Atoms`` objects, or positions of shape
         ``(n_frames, N, 2)`` with ``box``.
-    format : {"lammps-dump", "extxyz", "traj"}, optional
+    format : {"lammps-dump", "gsd", "extxyz", "traj"}, optional
         File format; guessed from the name when omitted.
     timestep : float, optional
-        Time between dumped steps' step numbers (LAMMPS: the MD time step,
-        ``time = step * timestep``) or between consecutive frames (Atoms and
-        arrays without times), t0.
+        Time between dumped steps' step numbers (LAMMPS, HOOMD: the MD time
+        step, ``time = step * timestep``) or between consecutive frames
+        (Atoms and arrays without times), t0.
     rate : float, optional
         Shear rate (1/t0): converts total velocities to non-affine ones and,
         with times, defines strain increments for frames without strain.
+        Checked against the strain rate of the box tilt history: a
+        contradiction (more than 5 %) raises :class:`~shearjam.errors.InputError`.
     velocities : {"total", "nonaffine"}, optional
         What velocities in files and Atoms hold (default ``"total"``; frames
-        from our driver already carry non-affine velocities).
-    box, time, strain, radii, image : array_like, optional
+        from our driver already carry non-affine velocities).  A
+        :class:`~shearjam.analysis.reader_options.VelocityConventionWarning`
+        is given when the slope of v_x against y contradicts it.
+    box, time, strain, image : array_like, optional
         For array input: the box ``(Lx, Ly, xy)`` (one, or one per frame; a
-        2x2/3x3 cell is accepted), times (t0), accumulated strains, radii,
-        image flags per frame.
+        2x2/3x3 cell is accepted), times (t0), accumulated strains, image
+        flags per frame.
+    radii : dict, str or array_like, optional
+        Radii per atom type, ``{1: 0.4167, 2: 0.5833}`` or ``"1=0.4167,2=0.5833"``
+        (d0; GSD type names as keys work too); for array input, one radius
+        per particle.
+    data_file : path, optional
+        LAMMPS data file to take radii from (see
+        :func:`~shearjam.analysis.lammps_log.radii_from_data_file`).
+    lammps_log : path, optional
+        LAMMPS log whose thermo rows give each frame's pressure and shear
+        stress, matched by step.
+    log_columns : str or dict, optional
+        Thermo columns of ``lammps_log``, default ``"pressure=Press,shear_stress=-Pxy"``
+        (a leading ``-`` flips the sign).
+    stress_columns : str or dict, optional
+        Per-frame values holding the stresses, same syntax: GSD ``log/``
+        entries, extxyz/ASE info keys, or a per-atom dump column holding one
+        global value.
 
     Returns
     -------
@@ -307,21 +370,39 @@ def read_trajectory(source, *, format=None, timestep=None, rate=None, velocities
     kind = velocities or "total"
     if kind not in ("total", "nonaffine"):
         raise InputError("velocities must be 'total' or 'nonaffine'")
+    if rate is not None and not (np.isfinite(rate) and rate > 0):
+        raise InputError(f"rate must be positive, got {rate}")
+    if timestep is not None and not (np.isfinite(timestep) and timestep > 0):
+        raise InputError(f"timestep must be positive, got {timestep}")
+    is_array = isinstance(source, np.ndarray)
+
+    def wrap(make, name, once=False):
+        fillers, checks = _options(name, rate, timestep, kind, radii, data_file, lammps_log,
+                                   log_columns, stress_columns, per_type_radii=not is_array)
+        return Trajectory(make, rate=rate, once=once, name=name, fillers=fillers, checks=checks)
+
     if isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
         if not os.path.exists(path):
             raise FileNotFoundError(f"no such trajectory file: {path}")
         fmt = _FORMATS.get(format, None) if format else _guess_format(path)
         if fmt is None:
-            raise InputError(f"unknown format {format!r}; use lammps-dump, extxyz or traj")
+            raise InputError(f"unknown format {format!r}; use lammps-dump, gsd, extxyz or traj")
         if fmt == "lammps-dump":
             make = lambda: iter_lammps_dump(path, timestep=timestep, rate=rate, velocities=kind)
+        elif fmt == "gsd":
+            from .gsd_reader import iter_gsd
+            make = lambda: iter_gsd(path, timestep=timestep, rate=rate, velocities=kind)
         else:
             make = lambda: _iter_ase_file(path, fmt, timestep, rate, kind)
-        return Trajectory(make, rate=rate, name=path)
-    if isinstance(source, np.ndarray):
-        return Trajectory(lambda: _iter_arrays(source, box, time, strain, None, radii, image, timestep),
-                          rate=rate, name="array")
+        return wrap(make, path)
+    if is_array:
+        return wrap(lambda: _iter_arrays(source, box, time, strain, None, radii, image, timestep),
+                    "array")
+    from .mda_reader import is_universe, iter_universe
+    if is_universe(source):
+        return wrap(lambda: iter_universe(source, timestep=timestep, rate=rate, velocities=kind),
+                    "MDAnalysis.Universe")
     try:
         iter(source)
     except TypeError:
@@ -337,7 +418,7 @@ def read_trajectory(source, *, format=None, timestep=None, rate=None, velocities
             else:
                 raise InputError(f"trajectory item {k} is a {type(item).__name__}: "
                                  "expected a Frame or an ase.Atoms")
-    return Trajectory(make, rate=rate, once=once, name=type(source).__name__)
+    return wrap(make, type(source).__name__, once=once)
 
 
 def accumulate(source, *accumulators, **read_options):
@@ -348,8 +429,15 @@ def accumulate(source, *accumulators, **read_options):
     serves several observables, so a long file is read once.
     """
     count = 0
-    for frame in read_trajectory(source, **read_options):
+    traj = read_trajectory(source, **read_options)
+    for frame in traj:
         for acc in accumulators:
-            acc.update(frame)
+            try:
+                acc.update(frame)
+            except InputError as exc:
+                # name the file and the frame as the file counts them, not as the
+                # observable does (it counts from the end of the discarded transient)
+                step = f" (step {frame.step})" if frame.step >= 0 else ""
+                raise InputError(f"{traj.name}: frame {count}{step}: {exc}") from None
         count += 1
     return count
