@@ -5,8 +5,11 @@ vectors are a1 = (Lx, 0), a2 = (xy Ly, Ly), so the tilt as a length (LAMMPS's
 and shearjam's ``xy``) is ``xy * Ly``.  Positions are centred on the origin
 (the cell spans ``-(a1 + a2)/2 .. (a1 + a2)/2``); they are shifted to the cell
 origin so that the affine flow is ``u = rate * y`` as for LAMMPS dumps.  Image
-flags follow the same convention as LAMMPS (``r + ix a1 + iy a2`` continuous);
-they are used only where the file holds them.  ``particles/diameter`` gives
+flags follow the same convention as LAMMPS (``r + ix a1 + iy a2`` continuous).
+``gsd.hoomd`` omits a chunk equal to its default or to frame 0, so image
+flags, velocities and diameters are read (defaults included) when some frame
+of the file stores them, and are absent otherwise (without images the
+unwrapper follows the particles between frames).  ``particles/diameter`` gives
 radii (d/2) when stored; type ids become ``info['types']`` = typeid + 1 (the
 LAMMPS numbering, so ``radii={1: ..., 2: ...}`` reads the same for both) and
 the names ``info['type_names']``.  Scalars logged under ``log/`` are in
@@ -71,6 +74,10 @@ def iter_gsd(path, *, timestep=None, rate=None, velocities="total"):
     traj = _gsd_open(path)
     tilt_strain = TiltStrain()
     with traj:
+        # gsd.hoomd leaves out a chunk equal to its default (zero images, velocities) or to
+        # frame 0: a field counts as stored when some frame holds it
+        stored = {name for name in ("particles/image", "particles/velocity", "particles/diameter")
+                  if any(traj.file.chunk_exists(frame=k, name=name) for k in range(len(traj)))}
         for index in range(len(traj)):
             try:
                 snap = traj[index]
@@ -88,19 +95,15 @@ def iter_gsd(path, *, timestep=None, rate=None, velocities="total"):
             pos = np.asarray(snap.particles.position, dtype=float)[:, :2]
             n = pos.shape[0]
             positions = np.column_stack([pos[:, 0] + 0.5 * (lx + xy), pos[:, 1] + 0.5 * ly])
-
-            def present(name):
-                return traj.file.chunk_exists(frame=index, name=name) or (
-                    index > 0 and traj.file.chunk_exists(frame=0, name=name))
             image = None
-            if present("particles/image"):
+            if "particles/image" in stored:
                 image = np.asarray(snap.particles.image, dtype=np.int64)[:, :2].copy()
             vel = None
-            if present("particles/velocity"):
+            if "particles/velocity" in stored:
                 vel = nonaffine_velocities(np.array(snap.particles.velocity, dtype=float)[:, :2],
                                            positions, rate, velocities)
             radii = None
-            if present("particles/diameter"):
+            if "particles/diameter" in stored:
                 radii = 0.5 * np.asarray(snap.particles.diameter, dtype=float)
             step = int(snap.configuration.step)
             info = {"source": path, "types": np.asarray(snap.particles.typeid, dtype=np.int64) + 1,

@@ -295,8 +295,14 @@ def _parse_block(block, ncol):
 
     The C parser of pandas on single-space separated columns (what LAMMPS
     writes, often with a trailing space) is about twice as fast as numpy's
-    text parser, which is the fallback for any other layout.
+    text parser on large blocks, which is the fallback for any other layout;
+    below ~100 kB (a few thousand atoms) pandas' fixed cost per call (~3 ms)
+    dominates, and numpy's parser is used first.
     """
+    if len(block) < _SMALL_BLOCK:
+        values = _numpy_parse(block)
+        if values.size and values.size % ncol == 0:
+            return values
     try:
         import pandas as pd
         table = pd.read_csv(io.BytesIO(block), sep=" ", header=None, dtype=float,
@@ -307,6 +313,13 @@ def _parse_block(block, ncol):
             return np.ascontiguousarray(table).reshape(-1)
     except (ValueError, IndexError, pd.errors.ParserError, pd.errors.EmptyDataError):
         pass
+    return _numpy_parse(block)
+
+
+_SMALL_BLOCK = 100_000       # bytes
+
+
+def _numpy_parse(block):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
