@@ -1,14 +1,16 @@
 """Observables of sheared trajectories, ours or anyone's.
 
 One door for the input (:func:`read_trajectory`: our driver's frames, ase.Atoms,
-LAMMPS dumps, extxyz, ASE .traj, numpy arrays; unwrapped once, across sheared
+LAMMPS dumps, HOOMD-blue GSD, MDAnalysis Universes, extxyz, ASE .traj, numpy
+arrays; unwrapped once, across sheared
 boundaries), and opt-in accumulators that run on the fly inside the driver or
 over a stored trajectory with the same classes:
 
 - :class:`TransverseMSD` / :func:`transverse_msd` -- Delta^2 versus strain, D/rate;
 - :class:`VelocityCorrelation` / :func:`velocity_correlation` -- C(x), xi;
 - :class:`FlowCurve` / :func:`flow_curve` -- pressure and shear stress;
-- :class:`MobileClusters` / :func:`mobile_clusters` -- mobile particles, clusters, snapshot.
+- :class:`MobileClusters` / :func:`mobile_clusters` -- mobile particles, clusters, snapshot;
+- :func:`fit_diffusion_vs_xi` -- D/rate against xi over scenes, errors in both variables.
 
 Units: lengths d0, times t0 = eta/k, stresses k (2D, force per length).
 This package never imports :mod:`shearjam.simulate`.
@@ -20,6 +22,7 @@ from .correlation import VelocityCorrelation, VelocityCorrelationResult, velocit
 from .lammps import iter_lammps_dump, write_lammps_dump
 from .mobile import MobileClusters, MobileClustersResult, mobile_clusters
 from .msd import TransverseMSD, TransverseMSDResult, transverse_msd
+from .relations import fit_diffusion_vs_xi
 from .stress import FlowCurve, FlowCurveResult, flow_curve
 from .trajectory import Trajectory, Unwrapper, accumulate, frame_from_atoms, read_trajectory
 
@@ -32,4 +35,5 @@ __all__ = [
     "MobileClusters", "MobileClustersResult", "mobile_clusters",
     "find_contacts", "nearest_image", "virial_stress",
     "BlockSums", "batch_means_error", "blocking_error",
+    "fit_diffusion_vs_xi",
 ]

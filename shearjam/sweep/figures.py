@@ -22,6 +22,8 @@ import os
 import numpy as np
 import pandas as pd
 
+from ..analysis.relations import fit_diffusion_vs_xi
+
 __all__ = ["write_figures", "aggregate_seeds", "fit_diffusion_vs_xi", "PAPER"]
 
 #: The paper's values (N = 8192), printed beside our fits.
@@ -68,58 +70,6 @@ def aggregate_seeds(table):
             row["L"] = float(group["L"].iloc[0])
         rows.append(row)
     return pd.DataFrame(rows)
-
-
-def fit_diffusion_vs_xi(table, rate_max=None):
-    """Fit the paper's central relation D/rate ~ xi (in units of d0).
-
-    Two fits in log-log coordinates, weighted by the effective variance
-    ``(dlnD)^2 + s^2 (dln xi)^2``:
-
-    * the power law ``D/rate = A xi^s`` (``slope`` = s, expected 1);
-    * the linear relation ``D/rate = c xi`` with s fixed at 1 (``c`` = D/(rate xi)).
-
-    Returns
-    -------
-    dict
-        ``slope``, ``slope_err``, ``log_prefactor``, ``c``, ``c_err``,
-        ``n_points``, ``chi2_red``.  Errors are scaled by sqrt(chi2_red)
-        when chi2_red > 1 (scatter beyond the error bars).
-    """
-    t = table.dropna(subset=["D_over_rate", "xi"])
-    if rate_max is not None:
-        t = t[t.rate <= rate_max]
-    t = t[(t.D_over_rate > 0) & (t.xi > 0)]
-    if len(t) < 3:
-        raise ValueError(f"need at least 3 points with D/rate > 0 and xi > 0, got {len(t)}")
-    x = np.log(t.xi.to_numpy(float))
-    y = np.log(t.D_over_rate.to_numpy(float))
-    ex = (t.xi_err / t.xi).to_numpy(float) if "xi_err" in t else np.zeros_like(x)
-    ey = (t.D_over_rate_err / t.D_over_rate).to_numpy(float) if "D_over_rate_err" in t else np.zeros_like(y)
-    ex = np.nan_to_num(ex, nan=0.0)
-    ey = np.nan_to_num(ey, nan=0.0)
-    floor = 1e-3  # a zero error bar must not take all the weight
-    slope = 1.0
-    for _ in range(20):  # effective-variance iteration (slope enters the weights)
-        w = 1.0 / (ey ** 2 + slope ** 2 * ex ** 2 + floor ** 2)
-        A = np.vstack([np.ones_like(x), x]).T
-        cov = np.linalg.inv(A.T @ (A * w[:, None]))
-        coef = cov @ (A.T @ (w * y))
-        if abs(coef[1] - slope) < 1e-12:
-            break
-        slope = coef[1]
-    resid = y - A @ coef
-    dof = max(1, len(x) - 2)
-    chi2_red = float(np.sum(w * resid ** 2) / dof)
-    scale = max(1.0, chi2_red)
-    w1 = 1.0 / (ey ** 2 + ex ** 2 + floor ** 2)
-    lnc = float(np.sum(w1 * (y - x)) / np.sum(w1))
-    lnc_err = float(np.sqrt(1.0 / np.sum(w1)))
-    chi2_c = float(np.sum(w1 * (y - x - lnc) ** 2) / max(1, len(x) - 1))
-    lnc_err *= np.sqrt(max(1.0, chi2_c))
-    return {"slope": float(coef[1]), "slope_err": float(np.sqrt(cov[1, 1] * scale)),
-            "log_prefactor": float(coef[0]), "c": float(np.exp(lnc)),
-            "c_err": float(np.exp(lnc) * lnc_err), "n_points": int(len(x)), "chi2_red": chi2_red}
 
 
 # ----------------------------------------------------------------------------- helpers
