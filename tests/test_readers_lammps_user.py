@@ -5,7 +5,7 @@ per type through ``pair_coeff`` cutoffs (R_I + R_J), ``fix brownian`` + ``fix de
 remap x``, a dump of ``id type x y ix iy vx vy`` and thermo with the (virial) pressure and
 pxy.  ``shearjam analyze --radii --lammps-log`` must give the log's p and sigma, the D/rate
 and xi of shearjam's own analysis of the same frames, and shearjam's virial of those frames
-must agree with LAMMPS's; read with the wrong ``--velocities`` it must warn.
+(radii per type) must be LAMMPS's; read with the wrong ``--velocities`` it must warn.
 """
 
 import json
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from shearjam.analysis import (FlowCurve, MobileClusters, TransverseMSD, VelocityCorrelation,
-                               accumulate)
+                               accumulate, read_trajectory, virial_stress)
 from shearjam.cli import main
 from shearjam.simulate import lammps_deck as ld
 
@@ -128,9 +128,21 @@ def test_analyze_reads_a_users_lammps_run_as_it_comes(user_run, capsys):
     assert got["xi"] == own["corr"].xi and got["xi"] > 0
     assert got["mobile_fraction"] == own["mobile"].mobile_fraction
     # LAMMPS computes the virial before fix deform's end-of-step remap, the dump holds the
-    # remapped positions (one affine step, strain rate*dt = 1e-3, later): agreement to ~1 %
-    assert own["virial"].pressure == pytest.approx(p_log, rel=0.01)
-    assert own["virial"].shear_stress == pytest.approx(sigma_log, rel=0.03)
+    # remapped positions (one affine step, strain rate*dt = 1e-3, later): measured 0.08 % (p)
+    # and 2.4 % (sigma) apart; with that step undone the virial is LAMMPS's own
+    assert own["virial"].pressure == pytest.approx(p_log, rel=0.005)
+    assert own["virial"].shear_stress == pytest.approx(sigma_log, rel=0.05)
+    undone = []
+    for k, fr in enumerate(read_trajectory(str(user_run / "dump.shear"), rate=RATE, timestep=DT,
+                                           velocities="nonaffine", radii={1: R_SMALL, 2: R_LARGE})):
+        if (fr.step - RELAX) * RATE * DT >= DISCARD - 1e-9:
+            lx, ly, xy = fr.box
+            step_strain = RATE * DT
+            pos = fr.positions - np.outer(fr.positions[:, 1] * step_strain, [1.0, 0.0])
+            undone.append(virial_stress(pos, fr.radii, (lx, ly, xy - step_strain * ly), None, 1.0))
+    p_undone, sigma_undone = np.mean(undone, axis=0)
+    assert p_undone == pytest.approx(p_log, rel=1e-7)           # measured 7e-10
+    assert sigma_undone == pytest.approx(sigma_log, rel=1e-7)   # measured 5e-13
 
     # the same radii from the data file LAMMPS wrote (PairIJ Coeffs of harmonic/cut)
     from_data, _ = _analyze(capsys, user_run, "--data-file", str(user_run / "data.final"),
