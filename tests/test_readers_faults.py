@@ -144,3 +144,19 @@ def test_mislabelled_velocities_warn_and_right_labels_do_not(tmp_path):
         warnings.simplefilter("error", VelocityConventionWarning)
         traj = list(read_trajectory(tmp_path / "total.dump", rate=RATE, timestep=1.0))
     np.testing.assert_allclose(traj[5].velocities, nonaffine[5], atol=1e-8)
+
+
+def test_corrupt_gsd_is_one_line(tmp_path, capsys):
+    pytest.importorskip("gsd.hoomd")
+    from shearjam.analysis.gsd_reader import write_gsd
+    good = tmp_path / "run.gsd"
+    write_gsd(good, sheared_random_walks(20, 5, box_length=8.0, rate=RATE, seed=1))
+    data = good.read_bytes()
+    for name, content in (("garbage.gsd", b"not a gsd file at all" * 10),
+                          ("cut.gsd", data[: len(data) // 2])):
+        bad = tmp_path / name
+        bad.write_bytes(content)
+        code, _, err = _analyze(capsys, bad, "--rate", RATE, "--timestep", 1.0)
+        assert code == 2, err
+        line = _one_line_error(err)
+        assert str(bad) in line
