@@ -21,6 +21,20 @@ DEFAULT_LOG_COLUMNS = "pressure=Press,shear_stress=-Pxy"
 _ROLES = ("pressure", "shear_stress")
 
 
+def _key_values(spec, usage):
+    """``[(key, value), ...]`` of a dict, or of a ``"key=value,key=value"`` string (stripped)."""
+    if isinstance(spec, dict):
+        return list(spec.items())
+    items = []
+    for part in str(spec).split(","):
+        if part.strip():
+            key, eq, value = part.partition("=")
+            if not eq:
+                raise InputError(f"{usage}, got {spec!r}")
+            items.append((key.strip(), value.strip()))
+    return items
+
+
 def parse_stress_columns(spec):
     """``{"pressure": (name, sign), "shear_stress": (name, sign)}`` from a spec string or dict.
 
@@ -31,18 +45,7 @@ def parse_stress_columns(spec):
         multiplies that column by -1.  A dict maps the roles to names the
         same way.
     """
-    if isinstance(spec, dict):
-        items = list(spec.items())
-    else:
-        items = []
-        for part in str(spec).split(","):
-            if not part.strip():
-                continue
-            role, eq, name = part.partition("=")
-            if not eq:
-                raise InputError(f"stress columns must be 'pressure=NAME,shear_stress=NAME', "
-                                 f"got {spec!r}")
-            items.append((role.strip(), name.strip()))
+    items = _key_values(spec, "stress columns must be 'pressure=NAME,shear_stress=NAME'")
     out = {}
     for role, name in items:
         if role not in _ROLES:
@@ -157,25 +160,15 @@ def parse_type_radii(spec):
 
     A dict is checked and returned.  Radii in d0, positive.
     """
-    if isinstance(spec, dict):
-        items = list(spec.items())
-    else:
-        items = []
-        for part in str(spec).split(","):
-            if not part.strip():
-                continue
-            key, eq, value = part.partition("=")
-            if not eq:
-                raise InputError(f"radii per type must be 'TYPE=RADIUS,...', got {spec!r}")
-            try:
-                value = float(value)
-            except ValueError:
-                raise InputError(f"radius of type {key.strip()!r} is not a number: {value!r}") from None
-            key = key.strip()
-            items.append((int(key) if key.lstrip("-").isdigit() else key, value))
+    items = _key_values(spec, "radii per type must be 'TYPE=RADIUS,...'")
+    if not isinstance(spec, dict):
+        items = [(int(key) if key.lstrip("-").isdigit() else key, value) for key, value in items]
     out = {}
     for key, value in items:
-        value = float(value)
+        try:
+            value = float(value)
+        except ValueError:
+            raise InputError(f"radius of type {key!r} is not a number: {value!r}") from None
         if not (np.isfinite(value) and value > 0):
             raise InputError(f"radius of type {key!r} must be positive, got {value}")
         out[key] = value
