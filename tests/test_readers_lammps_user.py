@@ -50,7 +50,11 @@ thermo_modify   press vir
 thermo          {EVERY}
 run             {RELAX}
 fix             shear all deform 1 xy erate {RATE} remap x flip yes
-dump            d all custom {EVERY} dump.shear id type x y ix iy vx vy
+variable        p equal c_vir
+variable        sigma equal -c_vir[4]
+variable        p_atom atom v_p
+variable        sigma_atom atom v_sigma
+dump            d all custom {EVERY} dump.shear id type x y ix iy vx vy v_p_atom v_sigma_atom
 dump_modify     d format float %.10g
 run             {SHEAR}
 write_data      data.final
@@ -76,9 +80,9 @@ def user_run(tmp_path_factory):
     return folder
 
 
-def _analyze(capsys, folder, *extra):
+def _analyze(capsys, folder, *extra, observables="msd,corr,stress,mobile"):
     code = main(["analyze", str(folder / "dump.shear"), "--rate", str(RATE), "--timestep", str(DT),
-                 "--observables", "msd,corr,stress,mobile", "--discard-strain", str(DISCARD),
+                 "--observables", observables, "--discard-strain", str(DISCARD),
                  "--window", WINDOW, "--json", *extra])
     out, err = capsys.readouterr()
     assert code == 0, err
@@ -146,7 +150,7 @@ def test_analyze_reads_a_users_lammps_run_as_it_comes(user_run, capsys):
 
     # the same radii from the data file LAMMPS wrote (PairIJ Coeffs of harmonic/cut)
     from_data, _ = _analyze(capsys, user_run, "--data-file", str(user_run / "data.final"),
-                            "--velocities", "nonaffine")
+                            "--velocities", "nonaffine", observables="stress,mobile")
     # write_data prints the cutoffs with 6 digits (0.833333): radii to 4e-7, p to 1e-4
     assert from_data["pressure"] == pytest.approx(own["virial"].pressure, rel=1e-4)
     assert from_data["mobile_fraction"] == got["mobile_fraction"]
@@ -155,14 +159,34 @@ def test_analyze_reads_a_users_lammps_run_as_it_comes(user_run, capsys):
 @needs_lammps
 def test_mislabelled_brownian_velocities_warn(user_run, capsys):
     radii = f"1={R_SMALL!r},2={R_LARGE!r}"
-    wrong, err = _analyze(capsys, user_run, "--radii", radii)        # default: total
+    wrong, err = _analyze(capsys, user_run, "--radii", radii, observables="msd,mobile")  # total
     lines = [line for line in err.splitlines() if line]
     assert len(lines) == 1 and "warning" in lines[0] and "look non-affine" in lines[0]
-    right, err = _analyze(capsys, user_run, "--radii", radii, "--velocities", "nonaffine")
+    right, err = _analyze(capsys, user_run, "--radii", radii, "--velocities", "nonaffine",
+                          observables="msd,mobile")
     assert err == ""
     # rate*y subtracted a second time corrupts the mobile fraction, not D/rate
     assert wrong["mobile_fraction"] != pytest.approx(right["mobile_fraction"], rel=0.05)
     assert wrong["D_over_rate"] == right["D_over_rate"]
+
+
+@needs_lammps
+def test_stresses_from_per_frame_dump_columns(user_run, capsys):
+    """An atom-style variable equal to the global virial, dumped per atom, is a per-frame
+    column; a column that differs between atoms (vx) is refused."""
+    got, _ = _analyze(capsys, user_run, "--stress-columns",
+                      "pressure=v_p_atom,shear_stress=v_sigma_atom", "--velocities", "nonaffine",
+                      observables="stress")
+    p_log, sigma_log = _log_means(user_run)
+    # the dump's %.10g against the log's 8 digits
+    assert got["pressure"] == pytest.approx(p_log, rel=1e-7)
+    assert got["shear_stress"] == pytest.approx(sigma_log, rel=1e-6)
+    code = main(["analyze", str(user_run / "dump.shear"), "--rate", str(RATE), "--timestep",
+                 str(DT), "--observables", "stress", "--stress-columns",
+                 "pressure=vx,shear_stress=v_sigma_atom", "--velocities", "nonaffine"])
+    _, err = capsys.readouterr()
+    assert code == 2 and "column 'vx' differs between atoms" not in err
+    assert "no per-frame value 'vx'" in err          # vx is a Frame field, not a free column
 
 
 @needs_lammps

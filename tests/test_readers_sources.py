@@ -176,3 +176,18 @@ def test_thermo_log_blocks_and_data_file_radii(tmp_path):
     data.write_text("title\n\n2 atoms\n\nAtoms # atomic\n\n1 1 0 0 0\n")
     with pytest.raises(InputError, match="no radii"):
         radii_from_data_file(data)
+
+
+def test_stress_columns_from_ase_info(frames):
+    import ase
+    images = []
+    for k, fr in enumerate(frames[:4]):
+        lx, ly, xy = fr.box
+        atoms = ase.Atoms("H" * N, positions=np.column_stack([fr.positions, np.zeros(N)]),
+                          cell=[[lx, 0, 0], [xy, ly, 0], [0, 0, 1]], pbc=(True, True, False))
+        atoms.info.update({"p_virial": 0.5 + k, "pxy": -0.1 * k, "label": "not a number"})
+        images.append(atoms)
+    got = list(read_trajectory(images, timestep=1.0, stress_columns="pressure=p_virial,"
+                               "shear_stress=-pxy"))
+    assert [g.pressure for g in got] == [0.5, 1.5, 2.5, 3.5]
+    assert [g.shear_stress for g in got] == pytest.approx([0.0, 0.1, 0.2, 0.3])
