@@ -71,6 +71,28 @@ def test_gsd_dump_and_universe_give_the_same_observables(frames, tmp_path):
                 assert got[key] == value or (np.isnan(got[key]) and np.isnan(value)), (name, key)
 
 
+def test_universe_of_a_gsd_file_gives_the_dumps_msd_and_stress(frames, tmp_path):
+    """MDAnalysis reads GSD itself (positions centred as HOOMD stores them, no velocities,
+    HOOMD's tilt factor stored as an angle alpha = arccos(xy)): the Universe's positions are
+    wrapped into shearjam's cell, periodic images of the same disks, and the tilt recovered,
+    so D/rate and the virial are the dump's (with the tilt read as gamma, p was 1.5 % off)."""
+    mda = pytest.importorskip("MDAnalysis")
+    write_lammps_dump(tmp_path / "run.dump", frames)
+    write_gsd(tmp_path / "run.gsd", frames)
+
+    def msd_and_stress(source):
+        accs = [TransverseMSD(rate=RATE, window=(0.05, 0.5), discard_strain=0.1),
+                FlowCurve(rate=RATE, discard_strain=0.1)]
+        accumulate(source, *accs, rate=RATE, timestep=1.0, radii=RADII, velocities="nonaffine")
+        return accs[0].result().D_over_rate, accs[1].result().pressure
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        universe = mda.Universe(str(tmp_path / "run.gsd"))
+        got = msd_and_stress(universe)
+    want = msd_and_stress(str(tmp_path / "run.dump"))
+    assert got == pytest.approx(want, rel=1e-6)
+
+
 def test_gsd_box_is_a_tilt_factor_and_positions_are_centred(frames, tmp_path):
     path = tmp_path / "hand.gsd"
     lx, ly, tilt_factor = 10.0, 8.0, 0.25          # HOOMD: a2 = (xy Ly, Ly)

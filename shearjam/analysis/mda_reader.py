@@ -5,7 +5,10 @@ the Universe it is given.  Each timestep's box ``dimensions``
 ``[A, B, C, alpha, beta, gamma]`` becomes shearjam's cell through its
 vectors a = (A, 0), b = (B cos gamma, B sin gamma): ``Lx = A``,
 ``xy = B cos gamma``, ``Ly = B sin gamma`` (MDAnalysis stores dimensions in
-float32, so the tilt is known to about 1e-7 B).  Positions are taken
+float32, so the tilt is known to about 1e-7 B).  MDAnalysis's own GSD reader
+(2.x) stores HOOMD's tilt factor xy as the angle alpha = arccos(xy) with
+gamma = 90; that pattern is recognised and the tilt ``xy Ly`` recovered (read
+``.gsd`` files directly with ``read_trajectory(path)`` where you can).  Positions are taken
 relative to the origin 0 (MDAnalysis does not keep LAMMPS's ``xlo``, so a
 dump whose box does not start at 0 shifts the affine flow by a constant).
 Image flags are not available; the unwrapper follows the particles between
@@ -62,13 +65,20 @@ def iter_universe(universe, *, timestep=None, rate=None, velocities="total"):
     except Exception:   # NoDataError when the topology has no radii
         radii = None
     tilt_strain = TiltStrain()
+    gsd_angles = type(universe.trajectory).__name__ == "GSDReader"
     for index, ts in enumerate(universe.trajectory):
         if ts.dimensions is None:
             raise InputError(f"Universe frame {index} has no box dimensions: a sheared cell is needed")
-        a, b, _, _, _, gamma = (float(v) for v in ts.dimensions)
+        a, b, _, alpha, _, gamma = (float(v) for v in ts.dimensions)
         lx = a
-        xy = b * np.cos(np.radians(gamma))
-        ly = b * np.sin(np.radians(gamma))
+        if gsd_angles and abs(gamma - 90.0) < 1e-4 and abs(alpha - 90.0) > 1e-4:
+            # MDAnalysis's GSD reader (2.x) sets the angles to arccos of HOOMD's tilt
+            # factors (xy -> alpha) and B to Ly: undo that (a correct 2D tilt gives gamma)
+            ly = b
+            xy = b * np.cos(np.radians(alpha))
+        else:
+            xy = b * np.cos(np.radians(gamma))
+            ly = b * np.sin(np.radians(gamma))
         if abs(xy) < 1e-12 * b:
             xy = 0.0
         pos = np.asarray(ts.positions, dtype=float)[order, :2]
