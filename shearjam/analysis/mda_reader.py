@@ -32,7 +32,7 @@ def is_universe(obj):
 def _types(atoms):
     try:
         types = np.asarray(atoms.types)
-    except (AttributeError, Exception):  # a topology without types: NoDataError
+    except Exception:   # MDAnalysis's NoDataError: a topology without types
         return None
     try:
         return types.astype(np.int64)
