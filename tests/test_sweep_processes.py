@@ -105,7 +105,7 @@ def test_kill_9_of_the_sweep_kills_its_workers(tmp_path):
     below = descendants(proc.pid)
     assert set(workers) <= set(below)
     os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    proc.communicate()  # reaps it and closes its pipes
     assert wait_gone(below, 10) == [], "processes of the pool outlived their sweep"
 
 
