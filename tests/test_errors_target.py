@@ -28,8 +28,8 @@ def test_stops_at_the_target_and_resumed_equals_uninterrupted(tmp_path, monkeypa
     saves = {"n": 0}
     real_save = runner.save_checkpoint
 
-    def save_then_die(path, state):
-        real_save(path, state)
+    def save_then_die(*args, **kwargs):
+        real_save(*args, **kwargs)
         saves["n"] += 1
         if saves["n"] == 4:
             raise KeyboardInterrupt
