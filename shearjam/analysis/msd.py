@@ -220,14 +220,19 @@ class TransverseMSD(Accumulator):
                 self._dg = float(g[later][0] - self._g0)
                 if not self._dg > 0:
                     raise InputError("frames must advance in strain (time)")
-            expected = self._g0 + k * self._dg
-            off = np.abs(g - expected) > 1e-6 * np.maximum(self._dg, np.abs(expected) * 1e-6)
+            # each frame one spacing after the previous one; checked locally, because strains
+            # read from float32 files (GSD) carry ~1e-7 relative rounding, which a check against
+            # g0 + k dg would accumulate (a missing or repeated frame is off by a whole dg)
+            previous = np.concatenate([[self.__dict__.get("_g_prev", self._g0)], g[:-1]])
+            expected = previous + self._dg
+            off = np.abs(g - expected) > 1e-3 * self._dg + 1e-6 * np.abs(expected)
             off &= later
             if off.any():
                 bad = int(np.argmax(off))
                 raise InputError(f"frames are not equally spaced in strain: this frame is at "
                                  f"strain {g[bad] - self._g0:.6g} after the first steady frame, "
-                                 f"expected {k[bad] * self._dg:.6g}")
+                                 f"expected {expected[bad] - self._g0:.6g}")
+        self._g_prev = float(g[-1])
         # at most m - 1 lags per level, and levels above 0 are reached ever more rarely
         size = g.size * (self.m - 1) * 2 + (self.m - 1) * _MAX_LEVELS
         origins = np.empty(size, np.int64)
@@ -248,6 +253,7 @@ class TransverseMSD(Accumulator):
         """Return a :class:`TransverseMSDResult` (accumulation may continue)."""
         if self._blocks is None or self._dg is None:
             raise InputError("no steady-state frames accumulated (run longer than discard_strain)")
+        spacing = self._spacing()
         sums = self._blocks.sums.reshape(self._blocks.max_blocks, -1)
         counts = self._blocks.counts.reshape(self._blocks.max_blocks, -1)
         tot_s, tot_c = sums.sum(0), counts.sum(0)
@@ -257,20 +263,27 @@ class TransverseMSD(Accumulator):
         lag_frames = frames[keep][order]
         msd = (tot_s[keep] / tot_c[keep])[order]
         cnt = tot_c[keep][order]
-        strain = lag_frames * self._dg
+        strain = lag_frames * spacing
         tau = strain / self.rate if self.rate is not None else np.full_like(strain, np.nan)
         import pandas as pd
         table = pd.DataFrame({"strain": strain, "lag_time": tau, "lag_frames": lag_frames.astype(np.int64),
                               "msd": msd, "n_origins": cnt.astype(np.int64)})
-        est = self._estimate(frames, keep, tot_s, tot_c)
+        est = self._estimate(frames, keep, tot_s, tot_c, spacing)
         res = TransverseMSDResult(table, rate=self.rate, n_particles=self._n, n_frames=self._k,
-                                  total_strain=self._k * self._dg, **est)
+                                  total_strain=self._k * spacing, **est)
         return self._with_convergence(res)
 
-    def _estimate(self, frames, keep, tot_s, tot_c):
+    def _spacing(self):
+        """Strain per frame: the mean over the run (a single difference of float32 strains is ~1e-6 off)."""
+        last = self.__dict__.get("_g_prev")
+        if last is not None and self._k > 1 and last > self._g0:
+            return (last - self._g0) / (self._k - 1)
+        return self._dg
+
+    def _estimate(self, frames, keep, tot_s, tot_c, spacing):
         nan = float("nan")
         lo, hi = self.window
-        strain = frames * self._dg
+        strain = frames * spacing
         n_frames = self._k
         tol = 1e-9 * hi             # lags land on the window's ends up to rounding
         # the run supports lags up to 1/min_blocks of its length: every particle
@@ -279,7 +292,7 @@ class TransverseMSD(Accumulator):
         in_window = keep & (strain >= lo - tol) & (strain <= hi + tol)
         cand = np.flatnonzero(in_window & (frames <= cap))
         cand = cand[np.argsort(strain[cand])]
-        capped = bool(np.any(in_window & (frames > cap)) or cap * self._dg < hi - tol)
+        capped = bool(np.any(in_window & (frames > cap)) or cap * spacing < hi - tol)
         empty = dict(D_over_rate=nan, D_over_rate_err=nan, D_over_rate_err_naive=nan,
                      window_used=(nan, nan), window_capped=capped, n_blocks=0, n_eff=nan,
                      dof=nan, error_amplitude=nan)
@@ -303,7 +316,7 @@ class TransverseMSD(Accumulator):
             return out
         lags = np.rint(frames[cand]).astype(np.int64)
         strides = np.rint(self._strides()[cand]).astype(np.int64)
-        step_var = 2.0 * value * self._dg      # diffusive model: Delta^2 = step_var * lag
+        step_var = 2.0 * value * spacing      # diffusive model: Delta^2 = step_var * lag
         jac = w / (2.0 * g)
         cov = diffusive_msd_covariance(lags, strides, n_frames - 1 - lags, step_var, self._n)
         var_model = float(jac @ cov @ jac)
