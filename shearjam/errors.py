@@ -46,3 +46,21 @@ class NumericalInstabilityError(ShearjamError):
         self.step = step
         self.cause = cause
         self.stable_dt = stable_dt
+
+
+class ShearjamWarning(UserWarning):
+    """Base class of the warnings shearjam issues about a run's accuracy or convergence."""
+
+
+class AccuracyWarning(ShearjamWarning):
+    """A run proceeds but its results may miss their stated accuracy.
+
+    Issued by :class:`~shearjam.simulate.OverdampedShear` when the strain per
+    step ``rate * dt`` or the largest non-affine displacement per step is
+    large enough to bias the mean pressure and shear stress by more than
+    about 1% (see ``docs/simulate.md``, "Time-step accuracy").
+    """
+
+
+class ConvergenceWarning(ShearjamWarning):
+    """An iterative procedure (the relaxation of a packing) stopped at its step cap."""

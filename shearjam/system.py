@@ -105,3 +105,41 @@ def get_box(atoms):
 def get_shear_strain(atoms):
     """Accumulated shear strain gamma stored on the atoms (0 if never sheared)."""
     return float(atoms.info.get(STRAIN_KEY, 0.0))
+
+
+def virial_stress(virial, area):
+    """Pressure, shear stress and ASE stress of a summed contact virial.
+
+    The one rule from the virial to the stresses, shared by the SoftDisks
+    calculator, the driver's frames and the analysis.
+
+    Parameters
+    ----------
+    virial : sequence of 3 floats
+        (W_xx, W_yy, W_xy) = sum over contacts of f_ij,a d_ij,b (not divided
+        by the area), k d0^2.
+    area : float
+        Cell area Lx Ly, d0^2.
+
+    Returns
+    -------
+    pressure : float
+        p = (tau_xx + tau_yy) / 2, tau = W / area, units of k.
+    shear_stress : float
+        sigma = -tau_xy (positive for repulsive contacts under positive rate).
+    ase_stress : ndarray, shape (6,)
+        ASE's Voigt stress (xx, yy, zz, yz, xz, xy) = -tau (tension
+        positive), so p = -(s_xx + s_yy)/2 and sigma = s_xy.
+    """
+    txx, tyy, txy = (float(w) / area for w in virial)
+    return 0.5 * (txx + tyy), -txy, np.array([-txx, -tyy, 0.0, 0.0, 0.0, -txy])
+
+
+def check_finite_positions(atoms, what="atoms"):
+    """Refuse NaN or inf positions with a one-line error naming the first bad disk."""
+    pos = np.asarray(atoms.positions)
+    bad = ~np.isfinite(pos[:, :2]).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"{what}: disk {i} has a non-finite position {pos[i, :2].tolist()} "
+                         f"({int(bad.sum())} disk(s) in all); NaN/inf positions cannot be simulated")

@@ -6,7 +6,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..errors import InputError
-from ..system import get_box, get_radii
+from ..system import check_finite_positions, get_box, get_radii, virial_stress
 from .pairs import evaluate_contacts, pair_list
 
 
@@ -107,19 +107,18 @@ class SoftDisks(Calculator):
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         super().calculate(atoms, properties, system_changes)
         atoms = self.atoms
+        check_finite_positions(atoms, "SoftDisks")
         L, Ly, xy = get_box(atoms)
         radii = get_radii(atoms)
         plist = pair_list(atoms.positions[:, :2], radii, L, Ly, xy)
         res = evaluate_contacts(plist, self.k, self.alpha)
-        area = L * Ly
-        txx, tyy, txy = (t / area for t in res["virial"])
         forces = np.zeros((len(atoms), 3))
         forces[:, :2] = res["forces"]
         self.results = {
             "energy": res["energy"],
             "free_energy": res["energy"],
             "forces": forces,
-            "stress": np.array([-txx, -tyy, 0.0, 0.0, 0.0, -txy]),
+            "stress": virial_stress(res["virial"], L * Ly)[2],
             "contact_numbers": res["contact_numbers"],
         }
         self._contacts = res["contacts"]

@@ -2,18 +2,24 @@
 
 import math
 import numbers
+import warnings
 
 import numpy as np
 from ase import Atoms
 from ase.md.md import MolecularDynamics
 
-from ..errors import InputError, NumericalInstabilityError
+from ..errors import AccuracyWarning, InputError, NumericalInstabilityError
 from ..frame import OPTIONAL_FIELDS, Frame
-from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain
+from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain, \
+    check_finite_positions, virial_stress
 from . import _kernels as K
-from .calculator import SoftDisks, check_contact_law
-from .pairs import PairList, coincident_pairs, empty_pair_arrays, evaluate_contacts, gershgorin_bound, \
-    largest_hessian_eigenvalue, pair_capacity, pair_list
+from .calculator import SoftDisks
+from .pairs import PairList, empty_pair_arrays, evaluate_contacts, pair_capacity, pair_list
+from .stability import MAX_DISPLACEMENT_PER_STEP, MAX_STEPS, MAX_STRAIN_PER_STEP, auto_time_step, \
+    check_step_count, check_time_step, contact_pairs, euler_limit, instability
+
+# check_time_step lives in .stability; it is still importable from here, where it was first.
+__all__ = ["OverdampedShear", "check_time_step"]
 
 #: Frame fields this driver can fill.
 FRAME_FIELDS = OPTIONAL_FIELDS - {"image"}
@@ -23,6 +29,9 @@ FRAME_FIELDS = OPTIONAL_FIELDS - {"image"}
 _CHUNK_WORK = 20_000_000
 
 _STATE_VERSION = 1
+
+#: Steps between two checks of the non-affine displacement per step on the compiled path.
+_DISPLACEMENT_CHECK_STEPS = 1000
 
 #: List builds between two verifications of a failed Gershgorin bound.
 _CHECK_SKIP = 20
@@ -41,6 +50,12 @@ def _same_radius_source(atoms, source):
     return (atoms.info.get(RADIUS_TABLE_KEY) == table and np.array_equal(atoms.numbers, numbers)
             and ((now is None and arr is None)
                  or (now is not None and arr is not None and np.array_equal(now, arr))))
+
+
+def _positions_to_float64(atoms):
+    """Store the positions of ``atoms`` as float64 (a float32 array would round every step)."""
+    if atoms.arrays["positions"].dtype != np.float64:
+        atoms.arrays["positions"] = atoms.arrays["positions"].astype(np.float64)
 
 
 class _FastState:
@@ -101,124 +116,6 @@ class _FastState:
         self.fstate = np.array(d["fstate"], dtype=np.float64)
         self.istate = np.array(d["istate"], dtype=np.int64)
         return self
-
-
-def _instability(step, strain, cause, dt, eta, lambda_max):
-    """The NumericalInstabilityError of ``cause``, suggesting min(dt/2, 1.6 eta/lambda_max)."""
-    stable = dt / 2.0
-    if lambda_max:
-        stable = min(stable, 1.6 * eta / lambda_max)
-    msg = (f"numerical instability at step {step} (strain {strain:.6g}): {cause}; "
-           f"try dt <= {stable:.3g} t0 (now {dt})")
-    return NumericalInstabilityError(msg, step=step, cause=cause, stable_dt=stable)
-
-
-def _contact_pairs(atoms, step, strain, dt, eta):
-    """Pair list of ``atoms``; refuses coincident centres (the force direction is undefined)."""
-    Lx, Ly, xy = get_box(atoms)
-    plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy)
-    same = coincident_pairs(plist)
-    if len(same):
-        i, j = same[0]
-        raise _instability(step, strain, f"disks {i} and {j} have coincident centres (the contact "
-                           "force direction is undefined); displace one of them", dt, eta, None)
-    return plist
-
-
-def _euler_limit(plist, k, alpha, dt, eta, exact=False):
-    """(lambda_max, cause): the explicit-Euler test dt lambda_max / eta < 2 for ``plist``.
-
-    The cheap Gershgorin bound is tried first and returned as lambda_max when
-    it already proves dt stable (unless ``exact``); otherwise Lanczos gives
-    lambda_max (k / d0^2).  ``cause`` is None when dt is stable, else the
-    reason it is not.
-    """
-    bound = gershgorin_bound(plist, k, alpha)
-    if bound == 0.0:                   # no contacts: nothing limits dt (and Lanczos has no start)
-        return 0.0, None
-    if not exact and dt * bound / eta < 2.0:     # cheap sufficient condition
-        return bound, None
-    lam = largest_hessian_eigenvalue(plist, k, alpha)
-    if dt * lam / eta < 2.0:
-        return lam, None
-    res = evaluate_contacts(plist, k, alpha, contacts=False)
-    zmax = int(res["contact_numbers"].max()) if plist.pos.shape[0] else 0
-    return lam, (f"dt = {dt} exceeds the explicit-Euler limit 2 eta/lambda_max "
-                 f"= {2 * eta / lam:.3g} (lambda_max = {lam:.3g} k/d0^2 with k = {k}, "
-                 f"alpha = {alpha}, up to {zmax} contacts per disk)")
-
-
-def check_time_step(atoms, dt, *, k=None, alpha=None, eta=1.0):
-    """Largest stable time step of explicit Euler for a configuration; refuse dt beyond it.
-
-    The same test :class:`OverdampedShear` makes before its first step
-    (``check_stability=True``), without building a driver or taking a step:
-    forward Euler of the overdamped dynamics is stable while
-    dt lambda_max / eta < 2, where lambda_max is the largest eigenvalue of the
-    contact Hessian of ``atoms`` (computed by Lanczos; about 2 k z for
-    harmonic disks with z contacts, growing with overlap for alpha > 2).
-
-    Parameters
-    ----------
-    atoms : ase.Atoms
-        2D disks in the cell convention of :mod:`shearjam.system` (radii set).
-    dt : float
-        Time step to check, t0 = eta/k.
-    k : float, optional
-        Contact stiffness (the force scale of the model; t0 = eta/k).
-        Default: that of the attached :class:`SoftDisks` calculator, else 1.
-    alpha : float, optional
-        Contact-law exponent (2 harmonic, 2.5 Hertzian).  Default: that of
-        the attached SoftDisks calculator, else 2.
-    eta : float
-        Drag coefficient, as given to the driver.
-
-    Returns
-    -------
-    float
-        The explicit-Euler limit 2 eta / lambda_max, t0 (``inf`` without
-        contacts): any dt strictly below it passes the driver's up-front check.
-        It holds for this configuration; contacts formed later are checked by
-        the driver at its list builds.
-
-    Raises
-    ------
-    NumericalInstabilityError
-        If dt is not below the limit (``err.cause`` names lambda_max, k, alpha
-        and the contact numbers; ``err.stable_dt`` = min(dt/2, 1.6 eta /
-        lambda_max) is the value the driver suggests), or two disk centres
-        coincide.  ``err.step`` is 0.
-    InputError
-        Non-positive dt, eta or k, alpha < 2, or atoms without a valid cell or radii.
-
-    Examples
-    --------
-    >>> from shearjam.simulate import random_packing, check_time_step
-    >>> atoms = random_packing(64, 0.9, seed=0)
-    >>> limit = check_time_step(atoms, 0.1)
-    >>> 0.1 < limit < 1.0
-    True
-    """
-    dt, eta = float(dt), float(eta)
-    if not (dt > 0.0 and math.isfinite(dt)):
-        raise InputError(f"time step dt must be positive, got {dt}")
-    if not (eta > 0.0 and math.isfinite(eta)):
-        raise InputError(f"drag coefficient eta must be positive, got {eta}")
-    if not isinstance(atoms, Atoms):
-        raise InputError("check_time_step needs an ase.Atoms object")
-    calc = atoms.calc if isinstance(atoms.calc, SoftDisks) else None
-    if k is None:
-        k = calc.parameters["k"] if calc else 1.0
-    if alpha is None:
-        alpha = calc.parameters["alpha"] if calc else 2.0
-    k, alpha = check_contact_law(k, alpha)
-    get_box(atoms)
-    strain = get_shear_strain(atoms)
-    plist = _contact_pairs(atoms, 0, strain, dt, eta)
-    lam, cause = _euler_limit(plist, k, alpha, dt, eta, exact=True)
-    if cause:
-        raise _instability(0, strain, cause, dt, eta, lam)
-    return 2.0 * eta / lam if lam > 0.0 else math.inf
 
 
 class OverdampedShear(MolecularDynamics):
@@ -302,13 +199,10 @@ class OverdampedShear(MolecularDynamics):
                  loginterval=1, append_trajectory=False, threads=1, skin=0.2, tilt_remap=True,
                  check_stability=True, fast=None):
         rate = float(rate)
-        dt = float(dt)
         eta = float(eta)
         skin = float(skin)
         if not math.isfinite(rate):
             raise InputError(f"shear rate must be finite, got {rate}")
-        if not (dt > 0.0 and math.isfinite(dt)):
-            raise InputError(f"time step dt must be positive, got {dt}")
         if not (eta > 0.0 and math.isfinite(eta)):
             raise InputError(f"drag coefficient eta must be positive, got {eta}")
         if not (skin > 0.0 and math.isfinite(skin)):
@@ -321,8 +215,20 @@ class OverdampedShear(MolecularDynamics):
         if not (atoms.pbc[0] and atoms.pbc[1]):
             raise InputError("OverdampedShear needs pbc in x and y (Lees-Edwards cell)")
         get_radii(atoms)
+        check_finite_positions(atoms, "OverdampedShear")
+        _positions_to_float64(atoms)
         if atoms.calc is None:
             atoms.calc = SoftDisks()
+        if isinstance(dt, str) and dt == "auto":
+            if not isinstance(atoms.calc, SoftDisks):
+                raise InputError('dt="auto" needs a SoftDisks calculator (it reads the contact law)')
+            dt = auto_time_step(atoms, rate=rate, eta=eta)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise InputError(f'time step dt must be a positive number or "auto", got {dt!r}') from None
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise InputError(f"time step dt must be positive, got {dt}")
         super().__init__(atoms, timestep=dt, trajectory=trajectory, logfile=logfile,
                          loginterval=loginterval, append_trajectory=append_trajectory)
         self.rate = rate
@@ -341,6 +247,9 @@ class OverdampedShear(MolecularDynamics):
         self._synced = None
         self._lambda_max = None
         self._stability_checked = None      # the (k, alpha) last checked
+        self._warned = set()                # accuracy warnings already given by this driver
+        self._max_step_displacement = 0.0   # generic path: largest |F| dt / eta since the last check
+        self._displacement_checked_at = -1  # compiled path: nsteps of the last check
         self.accumulators = []
 
     # ------------------------------------------------------------------ properties
@@ -376,18 +285,31 @@ class OverdampedShear(MolecularDynamics):
         return float(calc.parameters["k"]), float(calc.parameters["alpha"])
 
     # ------------------------------------------------------------------ running
-    def run_strain(self, strain):
+    def run_strain(self, strain, *, max_steps=MAX_STEPS):
         """Run until the accumulated strain has changed by ``strain`` (same sign as rate).
 
         The number of steps is round(strain / (rate dt)).
+
+        Parameters
+        ----------
+        strain : float
+            Strain to apply.
+        max_steps : int or None
+            Refuse (``InputError``, naming the step count) a run of more
+            steps than this: 1e9 by default, about 4 core-hours at N = 1024
+            (rate 1e-12 at dt 0.1 would be 1e13 steps).  None: no limit.
         """
         strain = float(strain)
         if self.rate == 0.0:
             raise InputError("run_strain needs a non-zero shear rate")
-        steps = int(round(strain / (self.rate * self.dt)))
+        if not math.isfinite(strain):
+            raise InputError(f"strain must be finite, got {strain}")
+        steps = round(strain / (self.rate * self.dt))
         if steps < 0:
             raise InputError(f"strain {strain} has the opposite sign of the shear rate {self.rate}")
-        return self.run(steps)
+        check_step_count(steps, max_steps,
+                         f"strain {strain:g} at rate {self.rate:g} and dt {self.dt:g}")
+        return self.run(int(steps))
 
     def run(self, steps=50):
         """Run ``steps`` steps; returns True (the ASE convention for MD)."""
@@ -400,9 +322,13 @@ class OverdampedShear(MolecularDynamics):
 
         The compiled path yields at observer events and at the end only.
         """
+        check_finite_positions(self.atoms, "OverdampedShear")
+        _positions_to_float64(self.atoms)
         self._check_stability()
+        self._check_strain_step()
         if not self.fast:
             yield from super().irun(steps)
+            self._check_displacement_step()
             return
         self.max_steps = self.nsteps + steps
         self._prepare_fast()
@@ -415,6 +341,8 @@ class OverdampedShear(MolecularDynamics):
             self._advance_fast(target - self.nsteps)
             self.log()
             self.call_observers()
+            if self.nsteps == self.max_steps:
+                self._check_displacement_step()
             yield self.nsteps == self.max_steps
 
     def _refresh_properties(self):
@@ -436,27 +364,86 @@ class OverdampedShear(MolecularDynamics):
     def step(self):
         """One forward-Euler step through ``atoms.get_forces()`` (generic path)."""
         atoms = self.atoms
-        forces = atoms.get_forces()[:, :2]
+        step = self.nsteps + 1
+        forces = np.asarray(atoms.get_forces()[:, :2], dtype=np.float64)
+        self._refuse_non_finite(step, forces, "force", f"from the {type(atoms.calc).__name__} calculator")
         Lx, Ly, xy = get_box(atoms)
-        pos = np.ascontiguousarray(atoms.positions[:, :2], dtype=np.float64).copy()
+        pos = np.array(atoms.positions[:, :2], dtype=np.float64)
         u = (self.dt / self.eta) * forces
         pos[:, 0] += u[:, 0] + (self.rate * self.dt) * pos[:, 1]
         pos[:, 1] += u[:, 1]
+        self._refuse_non_finite(step, pos, "position", "after the step")
         self._nad += u
         xy += self.rate * self.dt * Ly
         self._strain += self.rate * self.dt
         if self.tilt_remap:
             xy = K.reduce_tilt(xy, Lx)
-        step = self.nsteps + 1
         s2 = np.sum(u * u, axis=1)
         radii = get_radii(atoms)
-        if not np.all(np.isfinite(s2)) or not np.all(np.isfinite(pos)):
-            self._raise(step, "non-finite forces or positions (NaN/inf)")
         self._write_atoms(pos, xy)
         worst = int(np.argmax(s2))
+        self._max_step_displacement = max(self._max_step_displacement, math.sqrt(s2[worst]))
         if s2[worst] >= (2.0 * radii.max()) ** 2:
             self._raise(step, f"disk {worst} jumped {math.sqrt(s2[worst]):.3g} d0 in one step "
                         "(more than the largest disk diameter): runaway overlaps")
+
+    def _refuse_non_finite(self, step, values, what, where):
+        """NaN/inf in forces or positions: a fault of the input or calculator, not of dt.
+
+        The previous step was finite and no disk ran away (that is checked
+        first), so a smaller time step would not help; name the disk instead.
+        """
+        bad = ~np.isfinite(values).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            cause = (f"non-finite position/force: {what} of disk {i} is {values[i].tolist()} {where} "
+                     f"({int(bad.sum())} disk(s) in all)")
+            raise NumericalInstabilityError(
+                f"step {step} (strain {self._strain:.6g}): {cause}; not a time-step problem: look for "
+                "coincident disks, NaN in the input or a calculator fault", step=step, cause=cause)
+
+    # ------------------------------------------------------------------ accuracy
+    def _warn_once(self, key, message):
+        if key not in self._warned:
+            self._warned.add(key)
+            warnings.warn(message, AccuracyWarning, stacklevel=4)
+
+    def _check_strain_step(self):
+        """Warn when the strain per step rate dt is too large for 1% accurate p and sigma."""
+        strain_step = abs(self.rate) * self.dt
+        if strain_step > MAX_STRAIN_PER_STEP * (1 + 1e-9):      # 0.1 * 0.1 is 0.010000000000000002
+            self._warn_once("strain", (
+                f"strain per step rate*dt = {strain_step:.3g} exceeds {MAX_STRAIN_PER_STEP:g}: mean p and "
+                f"sigma are biased by more than ~1% (docs/simulate.md, time-step accuracy); use dt <= "
+                f"{MAX_STRAIN_PER_STEP / abs(self.rate):.3g}"))
+
+    def _check_displacement_step(self):
+        """Warn when a sheared run moves a disk by more than MAX_DISPLACEMENT_PER_STEP in one step.
+
+        The generic path records the largest step it took; the compiled loop
+        does not keep its forces, so they are evaluated once here (the step
+        the run would take next), at most once per _DISPLACEMENT_CHECK_STEPS
+        steps so that many short runs do not pay for it each time.
+        """
+        if self.rate == 0.0 or "displacement" in self._warned:    # a relaxation: only its end matters
+            return
+        if self.fast:
+            if self.nsteps - self._displacement_checked_at < _DISPLACEMENT_CHECK_STEPS \
+                    and self._displacement_checked_at >= 0:
+                return
+            self._displacement_checked_at = self.nsteps
+            if not isinstance(self.atoms.calc, SoftDisks) or not len(self.atoms):
+                return
+            f = evaluate_contacts(self._current_pairs(), *self._contact_law(), contacts=False)["forces"]
+            umax = math.sqrt(float(np.max(np.einsum("ij,ij->i", f, f)))) * self.dt / self.eta
+        else:
+            umax, self._max_step_displacement = self._max_step_displacement, 0.0
+        if umax > MAX_DISPLACEMENT_PER_STEP:
+            self._warn_once("displacement", (
+                f"the largest non-affine step max|F| dt/eta is {umax:.3g} d0 at step {self.nsteps}, more "
+                f"than {MAX_DISPLACEMENT_PER_STEP:g} d0: mean p and sigma may be biased by more than ~1% "
+                f"(docs/simulate.md, time-step accuracy); use dt <= "
+                f"{self.dt * MAX_DISPLACEMENT_PER_STEP / umax:.3g}"))
 
     # ------------------------------------------------------------------ fast path
     def _remember_atoms(self):
@@ -561,7 +548,8 @@ class OverdampedShear(MolecularDynamics):
 
     # ------------------------------------------------------------------ stability
     def _raise(self, step, cause):
-        raise _instability(step, self._strain, cause, self.dt, self.eta, self._lambda_max)
+        k = self._contact_law()[0] if isinstance(self.atoms.calc, SoftDisks) else None
+        raise instability(step, self._strain, cause, self.dt, self.eta, self._lambda_max, k)
 
     def _check_stability(self):
         if not self.check_stability or not isinstance(self.atoms.calc, SoftDisks):
@@ -570,12 +558,12 @@ class OverdampedShear(MolecularDynamics):
         if self._stability_checked == (k, alpha):
             return
         self._stability_checked = (k, alpha)
-        plist = _contact_pairs(self.atoms, self.nsteps, self._strain, self.dt, self.eta)
+        plist = contact_pairs(self.atoms, self.nsteps, self._strain, self.dt, self.eta, k)
         self._verify_stability(plist, k, alpha)
 
     def _verify_stability(self, plist, k, alpha):
         """Raise if dt lambda_max / eta >= 2 for the contacts of ``plist``."""
-        self._lambda_max, cause = _euler_limit(plist, k, alpha, self.dt, self.eta)
+        self._lambda_max, cause = euler_limit(plist, k, alpha, self.dt, self.eta)
         if cause:
             self._raise(self.nsteps, cause)
 
@@ -611,8 +599,7 @@ class OverdampedShear(MolecularDynamics):
                 res = evaluate_contacts(self._current_pairs(), k, alpha,
                                         contacts="contacts" in fields)
                 forces = res["forces"]
-                txx, tyy, txy = (t / (Lx * Ly) for t in res["virial"])
-                pressure, shear = 0.5 * (txx + tyy), -txy
+                pressure, shear, _ = virial_stress(res["virial"], Lx * Ly)
                 contacts = res.get("contacts")
             else:
                 forces = atoms.get_forces()[:, :2].copy()

@@ -7,7 +7,7 @@ import numpy as np
 from ase import Atoms
 
 from ..errors import InputError
-from ..system import LARGE, SMALL, STRAIN_KEY, set_radius_table
+from ..system import LARGE, SMALL, STRAIN_KEY, check_finite_positions, set_radius_table
 
 
 def bidisperse_radii(size_ratio=1.4):
@@ -77,4 +77,5 @@ def random_packing(n, phi, *, size_ratio=1.4, seed=None):
                   pbc=(True, True, False))
     set_radius_table(atoms, {SMALL: r_small, LARGE: r_large})
     atoms.info[STRAIN_KEY] = 0.0
+    check_finite_positions(atoms, "random_packing")
     return atoms

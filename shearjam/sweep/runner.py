@@ -172,8 +172,10 @@ def _sim():
 def relaxed_packing(scene):
     """The scene's random packing, relaxed at rate 0.
 
-    Overdamped steepest descent (the driver at rate 0) until the largest
-    force is below ``relax_force_tol`` or ``relax_steps`` steps have run.
+    :func:`shearjam.simulate.relax` (overdamped, at the scene's dt) until the
+    largest force on a disk is below ``relax_force_tol`` or ``relax_steps``
+    steps have run; hitting the cap issues a
+    :class:`~shearjam.errors.ConvergenceWarning`.
 
     Returns
     -------
@@ -185,19 +187,10 @@ def relaxed_packing(scene):
     sim = _sim()
     atoms = sim.random_packing(scene.n, scene.phi, seed=scene.seed)
     atoms.calc = sim.SoftDisks(k=scene.k, alpha=scene.alpha)
-    steps = 0
-    fmax = float("nan")
-    if scene.relax_steps > 0:
-        relax = sim.OverdampedShear(atoms, 0.0, dt=scene.dt, eta=scene.eta)
-        while steps < scene.relax_steps:
-            n = min(_RELAX_CHUNK, scene.relax_steps - steps)
-            relax.run(n)
-            steps += n
-            fmax = float(np.abs(atoms.get_forces()[:, :2]).max())
-            if fmax < scene.relax_force_tol:
-                break
+    res = sim.relax(atoms, force_tol=scene.relax_force_tol, max_steps=scene.relax_steps, dt=scene.dt,
+                    eta=scene.eta, check_every=_RELAX_CHUNK)
     atoms.info["shear_strain"] = 0.0
-    return atoms, {"steps": steps, "max_force": fmax}
+    return atoms, {"steps": res.steps, "max_force": res.max_force}
 
 
 _RELAX_CHUNK = 500

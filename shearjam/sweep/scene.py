@@ -87,6 +87,14 @@ class Scene:
     mobile_threshold : float
         A disk is mobile when its non-affine speed exceeds this times
         d0 rate (paper: 10).
+    allow_large_strain_step : bool
+        Run although the strain per step rate dt exceeds
+        :data:`shearjam.simulate.stability.MAX_STRAIN_PER_STEP` (mean p and
+        sigma then miss their 1% accuracy; docs/simulate.md).  Default: refuse.
+    max_steps : int
+        Refuse a scene of more warm-up plus production steps than this
+        (default 1e9, about 4 core-hours at N = 1024): a rate of 1e-12 would
+        otherwise start a 1e13-step run.
     """
 
     n: int
@@ -109,6 +117,8 @@ class Scene:
     relax_force_tol: float = 1e-6
     max_msd_strain: float = 100.0
     mobile_threshold: float = 10.0
+    allow_large_strain_step: bool = False
+    max_steps: int = 10 ** 9
 
     def __post_init__(self):
         obs = self.observables
@@ -244,6 +254,19 @@ class Scene:
                f"mobile_threshold must be > 0, got {self.mobile_threshold!r}")
         _check(_finite(self.max_msd_strain) and self.max_msd_strain > 1,
                f"max_msd_strain must be > 1, got {self.max_msd_strain!r}")
+        _check(isinstance(self.allow_large_strain_step, bool),
+               f"allow_large_strain_step must be true or false, got {self.allow_large_strain_step!r}")
+        _check(isinstance(self.max_steps, int) and not isinstance(self.max_steps, bool) and self.max_steps >= 1,
+               f"max_steps must be a positive integer, got {self.max_steps!r}")
+        from ..simulate.stability import MAX_STRAIN_PER_STEP
+        _check(self.allow_large_strain_step or self.rate * self.dt <= MAX_STRAIN_PER_STEP * (1 + 1e-9),
+               f"strain per step rate*dt = {self.rate * self.dt:.3g} exceeds {MAX_STRAIN_PER_STEP:g}, which "
+               f"biases p and sigma by more than ~1%: use dt <= {MAX_STRAIN_PER_STEP / self.rate:.3g}, "
+               "or set allow_large_strain_step = true")
+        _check(self.total_steps <= self.max_steps,
+               f"the scene needs {self.total_steps:.3g} steps (warm-up + production at rate {self.rate:g}, "
+               f"dt {self.dt:g}), more than max_steps = {self.max_steps:.3g}: raise the rate or shorten "
+               "the strain, or raise max_steps if you mean it")
         _check(self.production_steps >= 1,
                f"production_strain {self.production_strain} is less than one step at rate {self.rate}")
         if "msd" in self.observables:
