@@ -2,11 +2,12 @@
 
 For each shear rate the same relaxed packing is sheared at a ladder of time
 steps dt, dt/2, dt/4, ...; the mean pressure and shear stress over the
-production strain (after a discarded warm-up) are compared with their
-dt -> 0 value, estimated by Richardson extrapolation of the two smallest dt
-(Euler's error is first order in dt).  The statistical error of each mean
-is the standard error of block means (blocks of strain 1), so a difference
-smaller than about twice it is noise, not a time-step error.
+production strain (after a discarded warm-up) are compared with those of
+the smallest dt, the estimate of the dt -> 0 limit (a Richardson
+extrapolation of Euler's first-order error would double the noise).  Each
+run is its own chaotic trajectory, so the differences carry statistical
+errors: the standard error of block means (blocks of strain 1) of both
+runs, combined; ``z`` is the difference in units of it.
 
 It also records the two per-step figures the driver warns about: the strain
 per step rate dt and the largest non-affine displacement per step
@@ -74,29 +75,32 @@ def sheared_means(start, rate, dt, warmup, strain, sample_strain=0.01):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--rates", type=float, nargs="+", default=[10.0, 1.0, 0.1])
+    parser.add_argument("--dts", type=float, nargs="+", default=None,
+                        help="time steps, largest first (default 0.1 halved 4 times)")
     parser.add_argument("--n", type=int, default=1024)
     parser.add_argument("--strain", type=float, default=200.0, help="production strain (default 200)")
     parser.add_argument("--phi", type=float, default=0.84)
     args = parser.parse_args(argv)
     strain = 10.0 if args.quick else args.strain
     dts = (0.1, 0.05, 0.025, 0.0125) if args.quick else (0.1, 0.05, 0.025, 0.0125, 0.00625)
+    dts = args.dts or dts
     start = relaxed(args.n, args.phi, seed=1)
     results = []
     print(f"N = {args.n}, phi = {args.phi}, production strain {strain} after warm-up 1, k = eta = 1")
-    print(f"{'rate':>6} {'dt':>8} {'rate*dt':>8} {'max|F|dt':>9} {'p':>9} {'+-':>7} {'dp/p0':>8} "
-          f"{'sigma':>9} {'+-':>7} {'ds/s0':>8}")
-    for rate in (10.0, 1.0, 0.1):
+    print(f"{'rate':>6} {'dt':>8} {'rate*dt':>8} {'max|F|dt':>9} {'p':>9} {'+-':>7} {'dp/p0':>8} {'z':>5} "
+          f"{'sigma':>9} {'+-':>7} {'ds/s0':>8} {'z':>5}")
+    for rate in args.rates:
         runs = [sheared_means(start, rate, dt, 1.0, strain) for dt in dts]
-        # Richardson: Euler error ~ c dt, so X(0) ~ 2 X(dt/2) - X(dt)
-        p0 = 2 * runs[-1]["p"] - runs[-2]["p"]
-        s0 = 2 * runs[-1]["sigma"] - runs[-2]["sigma"]
+        ref = runs[-1]
         for r in runs:
-            r.update(p_limit=p0, sigma_limit=s0, p_rel_dev=r["p"] / p0 - 1,
-                     sigma_rel_dev=r["sigma"] / s0 - 1, p_rel_err=r["p_err"] / abs(p0),
-                     sigma_rel_err=r["sigma_err"] / abs(s0))
+            for key in ("p", "sigma"):
+                err = np.hypot(r[key + "_err"], ref[key + "_err"]) if r is not ref else np.nan
+                r.update({key + "_ref": ref[key], key + "_rel_dev": r[key] / ref[key] - 1,
+                          key + "_z": (r[key] - ref[key]) / err})
             print(f"{rate:6g} {r['dt']:8g} {r['strain_per_step']:8.3g} {r['max_nonaffine_step']:9.3g} "
-                  f"{r['p']:9.4g} {r['p_err']:7.2g} {r['p_rel_dev']:+8.2%} {r['sigma']:9.4g} "
-                  f"{r['sigma_err']:7.2g} {r['sigma_rel_dev']:+8.2%}")
+                  f"{r['p']:9.4g} {r['p_err']:7.2g} {r['p_rel_dev']:+8.2%} {r['p_z']:+5.1f} {r['sigma']:9.4g} "
+                  f"{r['sigma_err']:7.2g} {r['sigma_rel_dev']:+8.2%} {r['sigma_z']:+5.1f}")
             results.append(r)
     print(json.dumps({"n": args.n, "phi": args.phi, "strain": strain, "runs": results}))
 

@@ -18,8 +18,14 @@ Cell
 2D systems live in a rank-3 ASE cell with rows a = (Lx, 0, 0), b = (xy, Ly, 0),
 c = (0, 0, 1) and ``pbc = (True, True, False)``; xy is the Lees-Edwards tilt
 (LAMMPS's tilt factor).  The accumulated shear strain, which tilt remaps lose,
-is ``atoms.info['shear_strain']``.
+is ``atoms.info['shear_strain']``.  The geometry of that cell -- tilt
+reduction, wrapping with image flags, nearest images -- is written once here
+(:func:`reduce_tilt`, :func:`wrap_positions`, :func:`nearest_image`) for
+every Python caller; the simulator's compiled loop has bit-identical numba
+twins in :mod:`shearjam.simulate._kernels` (tested to agree).
 """
+
+import math
 
 import numpy as np
 
@@ -107,7 +113,7 @@ def get_shear_strain(atoms):
     return float(atoms.info.get(STRAIN_KEY, 0.0))
 
 
-def virial_stress(virial, area):
+def stress_from_virial(virial, area):
     """Pressure, shear stress and ASE stress of a summed contact virial.
 
     The one rule from the virial to the stresses, shared by the SoftDisks
@@ -143,3 +149,60 @@ def check_finite_positions(atoms, what="atoms"):
         i = int(np.flatnonzero(bad)[0])
         raise InputError(f"{what}: disk {i} has a non-finite position {pos[i, :2].tolist()} "
                          f"({int(bad.sum())} disk(s) in all); NaN/inf positions cannot be simulated")
+
+
+def reduce_tilt(xy, lx):
+    """The lattice-equivalent tilt in [-Lx/2, Lx/2) of a cell with rows (Lx, 0), (xy, Ly), d0."""
+    xy = float(xy) - lx * math.floor(float(xy) / lx + 0.5)
+    if xy >= 0.5 * lx:
+        xy -= lx
+    elif xy < -0.5 * lx:
+        xy += lx
+    return xy
+
+
+def wrap_positions(positions, box):
+    """Positions wrapped into the sheared cell, and their image flags.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 2) or (N, 3)
+        Cartesian positions (any image), d0; only x and y are used.
+    box : tuple
+        ``(Lx, Ly, xy)``, the cell rows a = (Lx, 0) and b = (xy, Ly).
+
+    Returns
+    -------
+    wrapped : ndarray, shape (N, 2)
+        Positions inside the cell: 0 <= y < Ly and 0 <= x - y xy/Ly < Lx.
+    image : ndarray of int64, shape (N, 2)
+        (ix, iy) with positions = wrapped + ix a + iy b (LAMMPS's convention:
+        x_u = x + ix Lx + iy xy, y_u = y + iy Ly).
+    """
+    lx, ly, xy = (float(v) for v in box)
+    pos = np.asarray(positions, dtype=np.float64)
+    iy = np.floor(pos[:, 1] / ly)
+    y = pos[:, 1] - iy * ly
+    x = pos[:, 0] - iy * xy
+    top = y >= ly                     # rounding of a tiny negative y
+    y = np.where(top, y - ly, y)
+    x = np.where(top, x - xy, x)
+    iy = iy + top
+    ix = np.floor((x - y / ly * xy) / lx)
+    x = x - ix * lx
+    return np.column_stack([x, y]), np.column_stack([ix, iy]).astype(np.int64)
+
+
+def nearest_image(d, box):
+    """Nearest-image separations of ``d`` (..., 2) in the sheared cell ``box = (Lx, Ly, xy)``.
+
+    The row image first (|d_y| <= Ly/2, shifting x by the tilt), then the
+    column image (|d_x| <= Lx/2).
+    """
+    lx, ly, xy = box
+    d = np.array(d, dtype=float, copy=True)
+    shift = np.round(d[..., 1] / ly)
+    d[..., 1] -= shift * ly
+    d[..., 0] -= shift * xy
+    d[..., 0] -= np.round(d[..., 0] / lx) * lx
+    return d

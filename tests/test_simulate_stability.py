@@ -105,7 +105,7 @@ def test_float32_positions_are_integrated_in_float64():
 def test_large_strain_per_step_warns_once_with_the_remedy():
     atoms = relaxed(32, 0.86)
     dyn = OverdampedShear(atoms, 1.0, dt=0.1)
-    with pytest.warns(AccuracyWarning, match=r"strain per step rate\*dt = 0.1 exceeds 0.01.*dt <= 0.01"):
+    with pytest.warns(AccuracyWarning, match=r"strain per step rate\*dt = 0.1 exceeds its accuracy limit 0.01.*dt <= 0.01"):
         dyn.run(5)
     with warnings.catch_warnings():
         warnings.simplefilter("error", AccuracyWarning)
@@ -126,7 +126,7 @@ def test_large_displacement_per_step_warns():
 
 def test_scene_refuses_large_strain_step_unless_allowed(tmp_path):
     from shearjam.sweep import Scene
-    with pytest.raises(InputError, match=r"rate\*dt = 0.1 exceeds 0.01.*allow_large_strain_step"):
+    with pytest.raises(InputError, match=r"rate\*dt = 0.1 exceeds its accuracy limit 0.01.*allow_large_strain_step"):
         Scene(n=32, phi=0.84, rate=1.0)
     assert Scene(n=32, phi=0.84, rate=1.0, allow_large_strain_step=True).rate == 1.0
     assert Scene(n=32, phi=0.84, rate=1.0, dt=0.01).rate == 1.0
@@ -157,7 +157,7 @@ def test_instability_message_states_dt_in_t0_units_when_k_is_not_one():
         OverdampedShear(atoms, 1e-3, dt=0.1).run(1)
     msg = str(info.value)
     # dt = 0.1 is 4 t0 at k = 40; lambda_max is stated per k (about 5.6 for a relaxed packing)
-    assert "0.1 (4 t0)" in msg and "t0 = eta/k = 0.025" in msg
+    assert "dt = 0.1 (4 t0) exceeds" in msg and "(now 0.1 (4 t0); t0 = eta/k = 0.025)" in msg
     lam = float(msg.split("(lambda_max = ")[1].split(" k/d0^2")[0])
     assert 3.0 < lam < 12.0
     limit = float(msg.split("2 eta/lambda_max = ")[1].split(" ")[0])
@@ -175,11 +175,11 @@ def test_auto_time_step_is_stable_and_relaxes(k, alpha):
     e0 = atoms.get_potential_energy()
     dyn = OverdampedShear(atoms, 0.0, dt="auto")
     limit = check_time_step(atoms, dyn.dt)
-    assert dyn.dt == pytest.approx(0.5 * limit, rel=1e-9) and dyn.dt == auto_time_step(atoms)
+    assert dyn.dt == pytest.approx(0.25 * limit, rel=1e-9) and dyn.dt == auto_time_step(atoms)
     dyn.run(200)
     assert atoms.get_potential_energy() < e0
     sheared = OverdampedShear(atoms, 5.0, dt="auto")       # the accuracy limit rate dt <= 0.01
-    assert sheared.dt == pytest.approx(min(0.5 * check_time_step(atoms, 1e-9), 0.002), rel=1e-6)
+    assert sheared.dt == pytest.approx(min(0.25 * check_time_step(atoms, 1e-9), 0.002), rel=1e-6)
     with pytest.raises(InputError, match="auto"):
         OverdampedShear(atoms, 0.0, dt="fast")
 
@@ -220,13 +220,13 @@ def test_runner_relaxation_warns_at_its_cap():
 # ---------------------------------------------------------------- one rule: virial -> stresses
 def test_virial_to_stress_is_one_rule_and_bit_identical():
     from shearjam.simulate.pairs import evaluate_contacts, pair_list
-    from shearjam.system import get_radii, virial_stress
+    from shearjam.system import get_radii, stress_from_virial
     atoms = relaxed(64, 0.9)
     atoms.set_cell(atoms.cell.array + [[0, 0, 0], [0.7, 0, 0], [0, 0, 0]], scale_atoms=False)
     L, Ly, xy = get_box(atoms)
     w = evaluate_contacts(pair_list(atoms.positions, get_radii(atoms), L, Ly, xy), 1.0, 2.0)["virial"]
     txx, tyy, txy = (t / (L * Ly) for t in w)        # the rule as written before, by hand
-    p, sigma, s = virial_stress(w, L * Ly)
+    p, sigma, s = stress_from_virial(w, L * Ly)
     assert (p, sigma) == (0.5 * (txx + tyy), -txy)
     assert s.tolist() == [-txx, -tyy, 0.0, 0.0, 0.0, -txy]
     assert atoms.get_stress(voigt=True).tolist() == s.tolist()
@@ -330,3 +330,32 @@ def test_matrix_thousand_strain_without_drift_of_p_and_sigma():
         m = [b.mean() for b in blocks]
         err = math.hypot(*(b.std(ddof=1) / math.sqrt(len(b)) for b in blocks))
         assert abs(m[0] - m[1]) < 4 * err and m[0] > 0
+
+
+# ---------------------------------------------------------------- one cell geometry
+def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
+    from shearjam.simulate import _kernels as K
+    from shearjam.system import nearest_image, reduce_tilt, wrap_positions
+    rng = np.random.default_rng(0)
+    lx, ly = 7.3, 5.1
+    for xy in (0.0, 1.7, -3.6, 3.65, 40.2):
+        pos = rng.uniform(-30, 30, size=(500, 2))
+        pos[:3] = [[0.0, -1e-17], [lx, ly], [-xy, -ly]]           # on and just off the edges
+        ours, image = wrap_positions(pos, (lx, ly, xy))
+        compiled = pos.copy()
+        K.wrap_positions(compiled, lx, ly, xy)
+        assert np.array_equal(ours, compiled)
+        np.testing.assert_allclose(ours[:, 0] + image[:, 0] * lx + image[:, 1] * xy, pos[:, 0], atol=1e-12)
+        np.testing.assert_allclose(ours[:, 1] + image[:, 1] * ly, pos[:, 1], atol=1e-12)
+        assert np.all((ours[:, 1] >= 0) & (ours[:, 1] < ly))
+        assert reduce_tilt(xy, lx) == K.reduce_tilt(xy, lx) and -lx / 2 <= reduce_tilt(xy, lx) < lx / 2
+        d = nearest_image(pos[:, None, :] - pos[None, :50, :], (lx, ly, reduce_tilt(xy, lx)))
+        brute = pos[:, None, :] - pos[None, :50, :]
+        best = np.full(d.shape[:2], np.inf)
+        for i in range(-8, 9):
+            for j in range(-8, 9):
+                e = brute + [i * lx + j * xy, j * ly]
+                best = np.minimum(best, np.hypot(e[..., 0], e[..., 1]))
+        # the row-then-column image is the nearest one whenever it is within half the short side
+        near = best < 0.5 * min(lx, ly) - abs(reduce_tilt(xy, lx)) / 2
+        np.testing.assert_allclose(np.hypot(d[..., 0], d[..., 1])[near], best[near], atol=1e-12)

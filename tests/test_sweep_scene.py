@@ -79,7 +79,7 @@ def test_cost_model():
 
 def test_unstable_time_step_rejected_before_any_work(tmp_path, capsys):
     path = tmp_path / "scene.toml"
-    path.write_text(GOOD.replace("phi = 0.84", "phi = 0.88") + "dt = 1.5\n")
+    path.write_text(GOOD.replace("phi = 0.84", "phi = 0.88") + "dt = 1.5\nallow_large_strain_step = true\n")
     status = main(["run", str(path), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert status == 2 and err.count("\n") == 1

@@ -10,17 +10,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import InputError
+from ..system import nearest_image, stress_from_virial, wrap_positions
 
-
-def nearest_image(d, box):
-    """Nearest-image separations ``d`` (..., 2) in the sheared cell ``(Lx, Ly, xy)``."""
-    lx, ly, xy = box
-    d = np.array(d, dtype=float, copy=True)
-    shift = np.round(d[..., 1] / ly)
-    d[..., 1] -= shift * ly
-    d[..., 0] -= shift * xy
-    d[..., 0] -= np.round(d[..., 0] / lx) * lx
-    return d
+__all__ = ["nearest_image", "find_contacts", "virial_stress"]
 
 
 def find_contacts(positions, radii, box):
@@ -35,9 +27,8 @@ def find_contacts(positions, radii, box):
     rc = 2.0 * float(radii.max())
     if lx <= 2 * rc or ly <= 2 * rc:
         raise InputError("box is too small for the contact search (L <= 2 * largest diameter)")
-    sy = np.mod(positions[:, 1] / ly, 1.0)
-    y = sy * ly
-    x = np.mod(positions[:, 0] - (positions[:, 1] - y) / ly * xy, lx)
+    wrapped, _ = wrap_positions(positions, box)
+    x, y = np.mod(wrapped[:, 0], lx), wrapped[:, 1]      # the rectangle [0, Lx) x [0, Ly) is a unit cell too
     low, high = np.flatnonzero(y < rc), np.flatnonzero(y > ly - rc)
     ex = np.concatenate([x, x[low] + xy, x[high] - xy])
     ey = np.concatenate([y, y[low] + ly, y[high] - ly]) + rc
@@ -77,5 +68,6 @@ def virial_stress(positions, radii, box, contacts=None, stiffness=1.0):
     dist = np.hypot(r[:, 0], r[:, 1])
     overlap = np.clip(radii[i] + radii[j] - dist, 0.0, None)
     f = (stiffness * overlap / dist)[:, None] * r
-    tau = f.T @ r / (lx * ly)
-    return float(0.5 * (tau[0, 0] + tau[1, 1])), float(-0.5 * (tau[0, 1] + tau[1, 0]))
+    w = f.T @ r
+    p, sigma, _ = stress_from_virial((w[0, 0], w[1, 1], 0.5 * (w[0, 1] + w[1, 0])), lx * ly)
+    return p, sigma

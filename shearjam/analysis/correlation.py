@@ -32,6 +32,7 @@ Error of xi: delete-one jackknife over time blocks of at least
 import numpy as np
 
 from ..errors import InputError
+from ..system import nearest_image, wrap_positions
 from ._steady import StrainAxis
 from .blocks import BlockSums
 
@@ -52,14 +53,11 @@ def grid_pair_sums(positions, values, box, bin_width, strip_width, offset=(0.0, 
     """
     lx, ly, xy = box
     nx, ny, hx, hy = _geometry(box, bin_width, strip_width)
-    x, y = positions[:, 0], positions[:, 1]
-    ys = y + offset[1]
-    wraps = np.floor(ys / ly)
     # a point wrapped across the y boundary is seen at its sheared image
     # (x - xy, y - Ly); along a row the cell is then periodic in x with period Lx
-    xs = x - wraps * xy + offset[0]
-    col = np.floor(np.mod(xs, lx) / hx).astype(np.int64) % nx
-    row = np.floor((ys - wraps * ly) / hy).astype(np.int64) % ny
+    wrapped, _ = wrap_positions(positions[:, :2] + np.asarray(offset, dtype=float), box)
+    col = np.floor(np.mod(wrapped[:, 0], lx) / hx).astype(np.int64) % nx
+    row = np.floor(wrapped[:, 1] / hy).astype(np.int64) % ny
     cell = row * nx + col
     v = np.bincount(cell, weights=values, minlength=nx * ny).reshape(ny, nx)
     n = np.bincount(cell, minlength=nx * ny).astype(float).reshape(ny, nx)
@@ -91,11 +89,8 @@ def exact_pair_sums(positions, values, box, bin_width, strip_width, chunk=512):
     n = x.shape[0]
     for start in range(0, n, chunk):
         sl = slice(start, min(n, start + chunk))
-        dy = y[None, :] - y[sl, None]
-        shift = np.round(dy / ly)
-        dy = dy - shift * ly
-        dx = x[None, :] - x[sl, None] - shift * xy
-        dx -= np.round(dx / lx) * lx
+        d = nearest_image(np.stack([x[None, :] - x[sl, None], y[None, :] - y[sl, None]], axis=-1), box)
+        dx, dy = d[..., 0], d[..., 1]
         wy = np.clip(1.0 - np.abs(dy) / hy, 0.0, None)
         idx = np.arange(sl.start, sl.stop)
         wy[idx - sl.start, idx] = 0.0            # no self pairs

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import InputError, TrajectoryError
 from ..frame import Frame
+from ..system import wrap_positions
 
 #: column names understood, per role (first match wins)
 _POSITION_COLUMNS = (("x", "y", "wrapped"), ("xu", "yu", "unwrapped"),
@@ -273,12 +274,8 @@ def _positions(data, col, xlo, ylo, lx, ly, xy, frame, path):
         image = np.stack([data[:, col["ix"]], data[:, col["iy"]]], axis=1).astype(np.int64)
     if kind.endswith("unwrapped"):
         # fold back into the cell and record the images, so one convention holds
-        iy = np.floor(y / ly)
-        y = y - iy * ly
-        x = x - iy * xy
-        ix = np.floor((x - y * xy / ly) / lx)
-        x = x - ix * lx
-        image = np.stack([ix, iy], axis=1).astype(np.int64)
+        wrapped, image = wrap_positions(np.stack([x, y], axis=1), (lx, ly, xy))
+        return wrapped, image
     return np.stack([x, y], axis=1), image
 
 

@@ -13,6 +13,7 @@ reader end to end.
 import numpy as np
 
 from ..frame import Frame
+from ..system import wrap_positions
 
 
 def sheared_random_walks(n_particles, n_frames, *, box_length=10.0, rate=0.01, frame_time=1.0,
@@ -66,13 +67,9 @@ def sheared_random_walks(n_particles, n_frames, *, box_length=10.0, rate=0.01, f
         strain = start_strain + rate * frame_time * k
         tilt = strain * L
         xy = tilt - np.round(tilt / L) * L
-        iy = np.floor(yu / L)
-        y = yu - iy * L
-        xs = xu - iy * xy
-        ix = np.floor((xs - xy * y / L) / L)
-        x = xs - ix * L
+        wrapped, image = wrap_positions(np.column_stack([xu, yu]), (L, L, float(xy)))
         info = {"true_nonaffine": na.copy()} if true_displacements else {}
-        yield Frame(positions=np.column_stack([x, y]), box=(L, L, float(xy)), time=k * frame_time,
+        yield Frame(positions=wrapped, box=(L, L, float(xy)), time=k * frame_time,
                     strain=strain, step=k, ids=ids,
-                    image=np.column_stack([ix, iy]).astype(np.int64) if images else None,
+                    image=image if images else None,
                     velocities=vel.copy(), info=info)

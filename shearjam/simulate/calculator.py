@@ -6,7 +6,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from ..errors import InputError
-from ..system import check_finite_positions, get_box, get_radii, virial_stress
+from ..system import check_finite_positions, get_box, get_radii, stress_from_virial
 from .pairs import evaluate_contacts, pair_list
 
 
@@ -118,7 +118,7 @@ class SoftDisks(Calculator):
             "energy": res["energy"],
             "free_energy": res["energy"],
             "forces": forces,
-            "stress": virial_stress(res["virial"], L * Ly)[2],
+            "stress": stress_from_virial(res["virial"], L * Ly)[2],
             "contact_numbers": res["contact_numbers"],
         }
         self._contacts = res["contacts"]

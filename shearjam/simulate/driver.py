@@ -11,7 +11,7 @@ from ase.md.md import MolecularDynamics
 from ..errors import AccuracyWarning, InputError, NumericalInstabilityError
 from ..frame import OPTIONAL_FIELDS, Frame
 from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, get_radii, get_shear_strain, \
-    check_finite_positions, virial_stress
+    check_finite_positions, stress_from_virial
 from . import _kernels as K
 from .calculator import SoftDisks
 from .pairs import PairList, empty_pair_arrays, evaluate_contacts, pair_capacity, pair_list
@@ -413,8 +413,9 @@ class OverdampedShear(MolecularDynamics):
         strain_step = abs(self.rate) * self.dt
         if strain_step > MAX_STRAIN_PER_STEP * (1 + 1e-9):      # 0.1 * 0.1 is 0.010000000000000002
             self._warn_once("strain", (
-                f"strain per step rate*dt = {strain_step:.3g} exceeds {MAX_STRAIN_PER_STEP:g}: mean p and "
-                f"sigma are biased by more than ~1% (docs/simulate.md, time-step accuracy); use dt <= "
+                f"strain per step rate*dt = {strain_step:.3g} exceeds its accuracy limit "
+                f"{MAX_STRAIN_PER_STEP:g}: mean p and sigma are biased (docs/simulate.md, time-step "
+                f"accuracy); use dt <= "
                 f"{MAX_STRAIN_PER_STEP / abs(self.rate):.3g}"))
 
     def _check_displacement_step(self):
@@ -441,7 +442,7 @@ class OverdampedShear(MolecularDynamics):
         if umax > MAX_DISPLACEMENT_PER_STEP:
             self._warn_once("displacement", (
                 f"the largest non-affine step max|F| dt/eta is {umax:.3g} d0 at step {self.nsteps}, more "
-                f"than {MAX_DISPLACEMENT_PER_STEP:g} d0: mean p and sigma may be biased by more than ~1% "
+                f"than {MAX_DISPLACEMENT_PER_STEP:g} d0: mean p and sigma may be biased "
                 f"(docs/simulate.md, time-step accuracy); use dt <= "
                 f"{self.dt * MAX_DISPLACEMENT_PER_STEP / umax:.3g}"))
 
@@ -599,7 +600,7 @@ class OverdampedShear(MolecularDynamics):
                 res = evaluate_contacts(self._current_pairs(), k, alpha,
                                         contacts="contacts" in fields)
                 forces = res["forces"]
-                pressure, shear, _ = virial_stress(res["virial"], Lx * Ly)
+                pressure, shear, _ = stress_from_virial(res["virial"], Lx * Ly)
                 contacts = res.get("contacts")
             else:
                 forces = atoms.get_forces()[:, :2].copy()

@@ -30,9 +30,12 @@ from ..system import check_finite_positions, get_box, get_radii, get_shear_strai
 from .pairs import coincident_pairs, evaluate_contacts, gershgorin_bound, largest_hessian_eigenvalue, \
     pair_list
 
-#: Largest strain per step rate*dt (t0 units) for which the mean pressure and
-#: shear stress stay within about 1% of their dt -> 0 values (measured by
-#: ``benchmarks/check_step_accuracy.py``; see docs/simulate.md).
+#: Largest strain per step rate*dt beyond which the driver warns and a scene
+#: is refused.  Measured by ``benchmarks/check_step_accuracy.py`` (N = 1024,
+#: phi = 0.84; docs/simulate.md): the strain-per-step part of the bias of mean
+#: p and sigma is below 1% up to rate*dt ~ 0.1 (rate 10), and rate*dt <= 0.01
+#: keeps the whole bias at that of dt itself (dt = 0.1: +1..3% in p,
+#: +1.5..6% in sigma at rates 0.01..0.1; dt = 0.05: within the errors).
 MAX_STRAIN_PER_STEP = 0.01
 
 #: Largest non-affine step max_i |F_i| dt / eta, d0, of a sheared run before
@@ -45,8 +48,10 @@ MAX_DISPLACEMENT_PER_STEP = 0.05
 #: a probable mistake (1e9 steps is about 4 core-hours at N = 1024).
 MAX_STEPS = 10 ** 9
 
-#: Fraction of the explicit-Euler limit 2 eta / lambda_max that ``dt="auto"`` takes.
-AUTO_FRACTION = 0.5
+#: Fraction of the explicit-Euler limit 2 eta / lambda_max that ``dt="auto"``
+#: takes: a quarter, close to what dt = 0.1 is for relaxed harmonic packings
+#: at k = 1 (lambda_max ~ 5.6 k: 28%), whose bias is measured in docs/simulate.md.
+AUTO_FRACTION = 0.25
 
 #: lambda_max assumed by ``dt="auto"`` at least, k/d0^2: two harmonic contacts
 #: per disk, so that a dilute start does not get a step that the first
@@ -54,11 +59,11 @@ AUTO_FRACTION = 0.5
 AUTO_LAMBDA_FLOOR = 4.0
 
 
-def format_dt(dt, t0):
+def format_dt(dt, t0, digits=".3g"):
     """``dt`` as the driver takes it, followed by its value in t0 = eta/k when t0 is not 1."""
     if t0 is None or t0 == 1.0:
-        return f"{dt:.3g} t0" if t0 else f"{dt:.3g}"
-    return f"{dt:.3g} ({dt / t0:.3g} t0)"
+        return format(dt, digits)
+    return f"{dt:{digits}} ({dt / t0:.3g} t0)"
 
 
 def instability(step, strain, cause, dt, eta, lambda_max, k=1.0):
@@ -70,9 +75,12 @@ def instability(step, strain, cause, dt, eta, lambda_max, k=1.0):
     if lambda_max:
         stable = min(stable, 1.6 * eta / lambda_max)
     t0 = None if k is None else eta / k
-    unit = "" if t0 is None or t0 == 1.0 else f"; t0 = eta/k = {t0:.3g}"
-    msg = (f"numerical instability at step {step} (strain {strain:.6g}): {cause}; "
-           f"try dt <= {format_dt(stable, t0)} (now {format_dt(dt, t0)}{unit})")
+    if t0 == 1.0:
+        advice = f"try dt <= {stable:.3g} t0 (now {dt})"
+    else:
+        unit = "" if t0 is None else f"; t0 = eta/k = {t0:.3g}"
+        advice = f"try dt <= {format_dt(stable, t0)} (now {format_dt(dt, t0, '')}{unit})"
+    msg = f"numerical instability at step {step} (strain {strain:.6g}): {cause}; {advice}"
     return NumericalInstabilityError(msg, step=step, cause=cause, stable_dt=stable)
 
 
@@ -108,7 +116,7 @@ def euler_limit(plist, k, alpha, dt, eta, exact=False):
     res = evaluate_contacts(plist, k, alpha, contacts=False)
     zmax = int(res["contact_numbers"].max()) if plist.pos.shape[0] else 0
     t0 = eta / k
-    return lam, (f"dt = {format_dt(dt, t0)} exceeds the explicit-Euler limit 2 eta/lambda_max "
+    return lam, (f"dt = {format_dt(dt, t0, '')} exceeds the explicit-Euler limit 2 eta/lambda_max "
                  f"= {format_dt(2 * eta / lam, t0)} (lambda_max = {lam / k:.3g} k/d0^2 with k = {k}, "
                  f"alpha = {alpha}, up to {zmax} contacts per disk)")
 
@@ -231,7 +239,7 @@ def auto_time_step(atoms, *, rate=0.0, k=None, alpha=None, eta=1.0, fraction=AUT
     >>> from shearjam.simulate import random_packing, auto_time_step
     >>> atoms = random_packing(64, 0.9, seed=0)
     >>> dt = auto_time_step(atoms, k=10.0)        # ten times stiffer than k = 1
-    >>> 0.005 < dt < 0.05
+    >>> 0.001 < dt < 0.02
     True
     """
     _, eta = _check_positive(1.0, eta)

@@ -22,6 +22,8 @@ import os
 import numpy as np
 import pandas as pd
 
+from ..system import wrap_positions
+
 __all__ = ["write_figures", "aggregate_seeds", "fit_diffusion_vs_xi", "PAPER"]
 
 #: The paper's values (N = 8192), printed beside our fits.
@@ -204,9 +206,8 @@ def snapshots_figure(sweep_dir, table, phis=(0.80, 0.84, 0.85, 0.90)):
         # The square [0, Lx) x [0, Ly) is also a unit cell of the sheared lattice
         # a = (Lx, 0), b = (xy, Ly): map every disk into it, then draw the
         # lattice images that overlap its edges, so contacts stay contacts.
-        shift = np.floor(pos[:, 1] / ly)
-        x = np.mod(pos[:, 0] - shift * xy, lx)
-        y = pos[:, 1] - shift * ly
+        wrapped, _ = wrap_positions(pos, (lx, ly, xy))
+        x, y = np.mod(wrapped[:, 0], lx), wrapped[:, 1]
         filled, empty = [], []
         for i in range(-1, 2):
             for j in range(-1, 2):

@@ -78,7 +78,11 @@ class Scene:
     relax_steps : int
         Maximum number of steps of the rate-0 relaxation of the random packing.
     relax_force_tol : float
-        The relaxation stops once the largest force is below this, k d0.
+        The relaxation stops once the largest force on a disk is below
+        this, k d0.  Default 1e-2: a stable start, reached in ~1000 steps;
+        the warm-up erases the start (docs/simulate.md, "Relaxation").
+        Before, 1e-6, which the overdamped relaxation never reached in its
+        cap of 20 000 steps.
     max_msd_strain : float
         D/rate is averaged over lags 1 < gamma < this (paper: 100), clipped
         to what the production strain supports: the error needs at least 4
@@ -114,7 +118,7 @@ class Scene:
     mobile_interval: float = 0.1
     checkpoint_strain: float = 1.0
     relax_steps: int = 20000
-    relax_force_tol: float = 1e-6
+    relax_force_tol: float = 1e-2
     max_msd_strain: float = 100.0
     mobile_threshold: float = 10.0
     allow_large_strain_step: bool = False
@@ -260,9 +264,9 @@ class Scene:
                f"max_steps must be a positive integer, got {self.max_steps!r}")
         from ..simulate.stability import MAX_STRAIN_PER_STEP
         _check(self.allow_large_strain_step or self.rate * self.dt <= MAX_STRAIN_PER_STEP * (1 + 1e-9),
-               f"strain per step rate*dt = {self.rate * self.dt:.3g} exceeds {MAX_STRAIN_PER_STEP:g}, which "
-               f"biases p and sigma by more than ~1%: use dt <= {MAX_STRAIN_PER_STEP / self.rate:.3g}, "
-               "or set allow_large_strain_step = true")
+               f"strain per step rate*dt = {self.rate * self.dt:.3g} exceeds its accuracy limit "
+               f"{MAX_STRAIN_PER_STEP:g} (docs/simulate.md, time-step accuracy): use dt <= "
+               f"{MAX_STRAIN_PER_STEP / self.rate:.3g}, or set allow_large_strain_step = true")
         _check(self.total_steps <= self.max_steps,
                f"the scene needs {self.total_steps:.3g} steps (warm-up + production at rate {self.rate:g}, "
                f"dt {self.dt:g}), more than max_steps = {self.max_steps:.3g}: raise the rate or shorten "
