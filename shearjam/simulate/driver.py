@@ -153,10 +153,16 @@ class OverdampedShear(MolecularDynamics):
         no calculator, ``SoftDisks()`` is attached.
     rate : float
         Shear rate, 1/t0 (0: relaxation; negative: reverse shear).
-    dt : float
-        Time step, t0.  Explicit Euler needs dt lambda_max / eta < 2
+    dt : float or "auto"
+        Time step, in the time unit of eta and k (t0 = eta/k when
+        k = eta = 1).  Explicit Euler needs dt lambda_max / eta < 2
         (lambda_max: largest eigenvalue of the contact Hessian, about
         2 k z for harmonic disks with z contacts); dt = 0.1 is safe for k = 1.
+        ``"auto"``: :func:`~shearjam.simulate.stability.auto_time_step` of
+        the starting configuration (a quarter of its Euler limit, at most
+        0.01 / |rate|).  A strain per step rate dt above 0.01, or a
+        non-affine step above 0.05 d0, gives an
+        :class:`~shearjam.errors.AccuracyWarning` (docs/simulate.md).
     eta : float
         Drag coefficient (the unit of time is eta/k).
     trajectory, logfile, loginterval, append_trajectory
@@ -179,10 +185,20 @@ class OverdampedShear(MolecularDynamics):
 
     Raises
     ------
+    InputError
+        Bad parameters, or NaN/inf positions (at construction and at the
+        start of every run), naming the first bad disk.
     NumericalInstabilityError
         When dt is unstable for the contacts (checked before the first step
-        and at list builds), or a step produces NaN/inf or moves a disk by
-        more than the largest diameter (runaway overlaps).
+        and at list builds), or a step produces NaN/inf (on the generic
+        path: "non-finite position/force", naming the disk, without a dt to
+        try) or moves a disk by more than the largest diameter (runaway
+        overlaps).
+
+    Notes
+    -----
+    Positions stored as float32 are converted to float64 (the integration
+    is float64 throughout).
 
     Examples
     --------
