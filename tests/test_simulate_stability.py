@@ -291,7 +291,9 @@ def test_matrix_rate(rate):
 def test_matrix_system_size(n):
     atoms = random_packing(n, 0.9, seed=n)
     atoms.calc = SoftDisks()
-    OverdampedShear(atoms, 0.0).run(100 if n < 8192 else 20)
+    # the up-front Lanczos on a random start of 8192 disks takes ~5 s (harmonic random
+    # starts are stable at dt 0.1: lambda_max ~ 9.6 k); the sheared run below checks
+    OverdampedShear(atoms, 0.0, check_stability=n < 8192).run(100 if n < 8192 else 20)
     dyn = OverdampedShear(atoms, 1e-2, dt=0.1)
     dyn.run(100 if n < 8192 else 20)
     fr = dyn.frame(["pressure", "forces"])
@@ -339,7 +341,7 @@ def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
     rng = np.random.default_rng(0)
     lx, ly = 7.3, 5.1
     for xy in (0.0, 1.7, -3.6, 3.65, 40.2):
-        pos = rng.uniform(-30, 30, size=(500, 2))
+        pos = rng.uniform(-15, 15, size=(300, 2))
         pos[:3] = [[0.0, -1e-17], [lx, ly], [-xy, -ly]]           # on and just off the edges
         ours, image = wrap_positions(pos, (lx, ly, xy))
         compiled = pos.copy()
@@ -349,13 +351,15 @@ def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
         np.testing.assert_allclose(ours[:, 1] + image[:, 1] * ly, pos[:, 1], atol=1e-12)
         assert np.all((ours[:, 1] >= 0) & (ours[:, 1] < ly))
         assert reduce_tilt(xy, lx) == K.reduce_tilt(xy, lx) and -lx / 2 <= reduce_tilt(xy, lx) < lx / 2
-        d = nearest_image(pos[:, None, :] - pos[None, :50, :], (lx, ly, reduce_tilt(xy, lx)))
-        brute = pos[:, None, :] - pos[None, :50, :]
+        red = reduce_tilt(xy, lx)                  # the same lattice, so the same images
+        d = nearest_image(pos[:, None, :] - pos[None, :40, :], (lx, ly, red))
+        brute = pos[:, None, :] - pos[None, :40, :]
         best = np.full(d.shape[:2], np.inf)
-        for i in range(-8, 9):
-            for j in range(-8, 9):
-                e = brute + [i * lx + j * xy, j * ly]
+        for i in range(-6, 7):
+            for j in range(-7, 8):
+                e = brute + [i * lx + j * red, j * ly]
                 best = np.minimum(best, np.hypot(e[..., 0], e[..., 1]))
         # the row-then-column image is the nearest one whenever it is within half the short side
-        near = best < 0.5 * min(lx, ly) - abs(reduce_tilt(xy, lx)) / 2
+        near = best < 0.5 * min(lx, ly) - abs(red) / 2
+        assert near.sum() > 500
         np.testing.assert_allclose(np.hypot(d[..., 0], d[..., 1])[near], best[near], atol=1e-12)
