@@ -363,3 +363,21 @@ def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
         near = best < 0.5 * min(lx, ly) - abs(red) / 2
         assert near.sum() > 500
         np.testing.assert_allclose(np.hypot(d[..., 0], d[..., 1])[near], best[near], atol=1e-12)
+
+
+def test_runner_relaxation_with_the_old_keys_is_bit_identical_to_the_old_loop():
+    # what relaxed_packing did before: 500-step driver calls until max |F_a| < tol or the cap
+    import warnings as w
+    from shearjam.sweep import Scene
+    from shearjam.sweep.runner import relaxed_packing
+    scene = Scene(n=64, phi=0.86, rate=1e-2, seed=3, relax_steps=1500, relax_force_tol=1e-6)
+    old = random_packing(64, 0.86, seed=3)
+    old.calc = SoftDisks()
+    dyn = OverdampedShear(old, 0.0, dt=0.1)
+    for _ in range(3):
+        dyn.run(500)
+        assert np.abs(old.get_forces()[:, :2]).max() >= 1e-6     # so the old loop ran to the cap
+    with w.catch_warnings():
+        w.simplefilter("ignore", ConvergenceWarning)
+        new, info = relaxed_packing(scene)
+    assert info["steps"] == 1500 and np.array_equal(new.positions, old.positions)
