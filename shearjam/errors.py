@@ -48,6 +48,10 @@ class NumericalInstabilityError(ShearjamError):
         self.stable_dt = stable_dt
 
 
+class OutputError(ShearjamError, OSError):
+    """A file cannot be written: read-only folder or file system, full disk, no permission."""
+
+
 class ShearjamWarning(UserWarning):
     """Base class of the warnings shearjam issues about a run's accuracy or convergence."""
 
@@ -56,9 +60,10 @@ class AccuracyWarning(ShearjamWarning):
     """A run proceeds but its results may miss their stated accuracy.
 
     Issued by :class:`~shearjam.simulate.OverdampedShear` when the strain per
-    step ``rate * dt`` or the largest non-affine displacement per step is
-    large enough to bias the mean pressure and shear stress by more than
-    about 1% (see ``docs/simulate.md``, "Time-step accuracy").
+    step ``rate * dt`` or the largest non-affine displacement per step
+    exceeds its accuracy limit, beyond which the mean pressure and shear
+    stress are biased more than dt itself biases them (measured in
+    ``docs/simulate.md``, "Time-step accuracy").
     """
 
 
