@@ -117,16 +117,6 @@ def test_generic_path_records_the_same_samples():
                                rtol=0, atol=1e-11)
 
 
-def test_threaded_loop_records_the_same_samples():
-    atoms = relaxed(256, 0.88, seed=8, steps=20)
-    _, one, _ = _recorded(atoms, 60, 10, batch=3)
-    _, two, _ = _recorded(atoms, 60, 10, batch=3, threads=2)
-    a, b = _series(one, STRESS), _series(two, STRESS)
-    np.testing.assert_array_equal(a["steps"], b["steps"])
-    np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-12)
-    np.testing.assert_allclose(a["shear_stress"], b["shear_stress"], rtol=1e-10, atol=1e-14)
-
-
 @pytest.mark.parametrize("fast", [True, False])
 def test_last_step_of_a_run_is_delivered_by_its_end_and_never_twice(fast):
     atoms = relaxed(32, 0.88, seed=1, steps=20)
@@ -209,3 +199,33 @@ def test_flush_records_and_bad_arguments():
             dyn.record(*args)
     with pytest.raises(InputError, match="batch"):
         dyn.record("stress", 1, print, batch=0)
+
+
+# ---------------------------------------------------------------- threads
+def test_thread_count_follows_size_and_load():
+    from shearjam.simulate.driver import _MIN_DISKS_PER_THREAD, _threads_for
+    import numba
+    pool = numba.config.NUMBA_NUM_THREADS
+    big = 64 * _MIN_DISKS_PER_THREAD
+    assert _threads_for(1, big, load=0.0, cores=8) == 1
+    assert _threads_for(2, _MIN_DISKS_PER_THREAD - 1, load=0.0, cores=8) == 1
+    assert _threads_for(2, big, load=0.0, cores=8) == min(2, pool)
+    assert _threads_for(2, big, load=2.5, cores=8) == min(2, pool)    # our own 2 + a little
+    assert _threads_for(2, big, load=9.0, cores=8) == 1               # a busy machine
+
+
+def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
+    import numba
+    from shearjam.simulate import driver
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread only")
+    monkeypatch.setattr(driver, "_MIN_DISKS_PER_THREAD", 16)         # use threads at this size
+    monkeypatch.setattr(driver.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    atoms = relaxed(256, 0.88, seed=8, steps=20)
+    one, s1, _ = _recorded(atoms, 200, 10, batch=100)
+    two, s2, _ = _recorded(atoms, 200, 10, batch=100, threads=2)
+    assert driver._threads_for(2, 256) == 2
+    assert np.array_equal(one.atoms.positions, two.atoms.positions)
+    assert np.array_equal(one.nonaffine_displacement, two.nonaffine_displacement)
+    a, b = _series(s1, STRESS), _series(s2, STRESS)
+    np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-13)     # blocked sums

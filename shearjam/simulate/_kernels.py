@@ -294,66 +294,6 @@ def _add_pair_force(forces, i, j, fx, fy):
 
 
 @njit(cache=True, error_model="numpy")
-def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
-    """Add the contact forces of the listed pairs to ``forces`` (N, 2).
-
-    Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.  The
-    harmonic loop is separate because it is the hot one (a flag test inside
-    it costs ~5%).
-    """
-    if alpha == 2.0:
-        for p in range(npairs):
-            dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-            fr = k * max(psr[p] - r, 0.0) / r
-            _add_pair_force(forces, pi[p], pj[p], fr * dx, fr * dy)
-        return
-    hertzian = alpha == 2.5
-    am1 = alpha - 1.0
-    for p in range(npairs):
-        dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-        d = max(psr[p] - r, 0.0)
-        # d**1.5 by sqrt: a pow call costs ~5x more
-        fr = k * d * math.sqrt(d) / r if hertzian else k * d ** am1 / r
-        _add_pair_force(forces, pi[p], pj[p], fr * dx, fr * dy)
-
-
-@njit(cache=True, error_model="numpy")
-def pair_forces_virial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
-    """:func:`pair_forces` that also returns the virial sums (tau_xx, tau_yy, tau_xy).
-
-    The forces are bit-identical to those of :func:`pair_forces` (same
-    expressions), so a sampled step does not change the trajectory.
-    tau_ab = sum over pairs of f_ij,a d_ij,b (not divided by the area).
-    """
-    txx = 0.0
-    tyy = 0.0
-    txy = 0.0
-    if alpha == 2.0:                 # the hot case without a law test inside the loop
-        for p in range(npairs):
-            dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-            fr = k * max(psr[p] - r, 0.0) / r
-            txx, tyy, txy = _add_pair_force_virial(forces, pi[p], pj[p], fr, dx, dy, txx, tyy, txy)
-        return txx, tyy, txy
-    hertzian = alpha == 2.5
-    am1 = alpha - 1.0
-    for p in range(npairs):
-        dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-        d = max(psr[p] - r, 0.0)
-        fr = k * d * math.sqrt(d) / r if hertzian else k * d ** am1 / r
-        txx, tyy, txy = _add_pair_force_virial(forces, pi[p], pj[p], fr, dx, dy, txx, tyy, txy)
-    return txx, tyy, txy
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _add_pair_force_virial(forces, i, j, fr, dx, dy, txx, tyy, txy):
-    """Add the pair force fr d (on i, and -fr d on j); return the virial sums with it added."""
-    fx = fr * dx
-    fy = fr * dy
-    _add_pair_force(forces, i, j, fx, fy)
-    return txx + fx * dx, tyy + fy * dy, txy + 0.5 * (fx * dy + fy * dx)
-
-
-@njit(cache=True, error_model="numpy")
 def first_nonfinite(pos):
     """Row of the first particle with a NaN/inf coordinate, else -1."""
     for i in range(pos.shape[0]):
@@ -362,93 +302,145 @@ def first_nonfinite(pos):
     return -1
 
 
-@njit(cache=True, error_model="numpy")
-def _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, umax2, bad):
-    """Move particles lo..hi-1 by their forces and clear them.
-
-    Accumulates the non-affine displacement; returns the running maximum of
-    |du|^2 since the list build and the index of a particle whose step was
-    not below sqrt(lim2) or whose new position is not finite, else ``bad``
-    unchanged.
-    """
-    for i in range(lo, hi):
-        ux = c * forces[i, 0]
-        uy = c * forces[i, 1]
-        forces[i, 0] = 0.0
-        forces[i, 1] = 0.0
-        x = pos[i, 0] + (ux + dstrain * pos[i, 1])
-        y = pos[i, 1] + uy
-        pos[i, 0] = x
-        pos[i, 1] = y
-        nad[i, 0] += ux
-        nad[i, 1] += uy
-        # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test, no branch
-        if not ux * ux + uy * uy + 0.0 * (x + y) < lim2:
-            bad = i
-        ex = nad[i, 0] - ref[i, 0]
-        ey = nad[i, 1] - ref[i, 1]
-        umax2 = max(umax2, ex * ex + ey * ey)
-    return umax2, bad
-
-
 @njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces_threads(pos, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, virial,
-                        vir):
-    """Threaded pair pass: fixed chunks of pairs into per-chunk force buffers.
+def pair_factors(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, vir, virial):
+    """The force f_ij (on i from j) of every listed pair, into ``fxs``, ``fys``.
 
-    ``scratch`` (nchunk, N, 2) receives the partial forces (summed by
-    :func:`update_threads`); with ``virial`` each chunk's virial sums go to
-    row t of ``vir`` (nchunk, 3).  Chunks are fixed, so the result does not
-    depend on thread scheduling.
+    ``pos`` is the flat (2N,) view of the positions.
+
+    Each pair is independent, so the loop vectorises: it runs inside a
+    ``prange`` body (where numba lets LLVM assume the arrays do not alias)
+    over unsigned bounds and unsigned pair indices (no negative-index
+    wrap-around code), one block per row of ``vir``.  With ``virial`` each
+    block also sums its tau_ab = sum f_ij,a d_ij,b into its row of ``vir``
+    (nblock, 3) (a scalar loop: floating sums do not vectorise).  The values
+    are those of the scalar expressions, whatever the number of blocks.
     """
-    nchunk = scratch.shape[0]
-    n = pos.shape[0]
-    for t in prange(nchunk):
-        buf = scratch[t]
-        for i in range(n):
-            buf[i, 0] = 0.0
-            buf[i, 1] = 0.0
-        lo = npairs * t // nchunk
-        hi = npairs * (t + 1) // nchunk
+    nblock = vir.shape[0]
+    m = np.uint64(npairs)
+    hertzian = alpha == 2.5
+    am1 = alpha - 1.0
+    for b in prange(nblock):
+        lo = m * np.uint64(b) // np.uint64(nblock)
+        hi = m * np.uint64(b + 1) // np.uint64(nblock)
         if virial:
-            vir[t, 0], vir[t, 1], vir[t, 2] = pair_forces_virial(
-                pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi], hi - lo,
-                Ly, xy, k, alpha)
+            txx = 0.0
+            tyy = 0.0
+            txy = 0.0
+            for p in range(lo, hi):
+                fx, fy, dx, dy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha,
+                                             hertzian, am1)
+                fxs[p] = fx
+                fys[p] = fy
+                txx += fx * dx
+                tyy += fy * dy
+                txy += 0.5 * (fx * dy + fy * dx)
+            vir[b, 0] = txx
+            vir[b, 1] = tyy
+            vir[b, 2] = txy
+        elif alpha == 2.0:           # one loop per law: a law test inside costs ~5%
+            for p in range(lo, hi):
+                fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0,
+                                           False, 1.0)
+                fxs[p] = fx
+                fys[p] = fy
+        elif hertzian:
+            for p in range(lo, hi):
+                fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5,
+                                           True, 1.5)
+                fxs[p] = fx
+                fys[p] = fy
         else:
-            pair_forces(pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi],
-                        hi - lo, Ly, xy, k, alpha)
+            for p in range(lo, hi):
+                fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha,
+                                           False, am1)
+                fxs[p] = fx
+                fys[p] = fy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
+    """(f_x, f_y, d_x, d_y) of pair p (zero force out of contact; branch-free)."""
+    i = np.uint64(2) * np.uint64(pi[p])     # pos is the flat (2N,) view
+    j = np.uint64(2) * np.uint64(pj[p])
+    dx = pos[i] - pos[j] + pox[p] + pnb[p] * xy
+    dy = pos[i + np.uint64(1)] - pos[j + np.uint64(1)] + pnb[p] * Ly
+    r = math.sqrt(dx * dx + dy * dy)
+    d = max(psr[p] - r, 0.0)
+    if alpha == 2.0:
+        fr = k * d / r
+    elif hertzian:
+        fr = k * d * math.sqrt(d) / r      # d**1.5 by sqrt: a pow call costs ~5x more
+    else:
+        fr = k * d ** am1 / r
+    return fr * dx, fr * dy, dx, dy
+
+
+@njit(cache=True, error_model="numpy")
+def scatter_pair_forces(forces, pi, pj, fxs, fys, npairs):
+    """forces_i += f_ij, forces_j -= f_ij over the pairs, in pair order (serial).
+
+    One fixed order of additions: the forces do not depend on the number of
+    threads.  ``forces`` is the flat (2N,) view.
+    """
+    for p in range(np.uint64(npairs)):
+        i = np.uint64(pi[p])
+        j = np.uint64(pj[p])
+        fx = fxs[p]
+        fy = fys[p]
+        forces[i + i] += fx               # flat (2N,) view: no run-time row stride
+        forces[i + i + np.uint64(1)] += fy
+        forces[j + j] -= fx
+        forces[j + j + np.uint64(1)] -= fy
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def update_threads(pos, forces, scratch, nad, ref, c, dstrain, lim2):
-    """Threaded move: fixed chunks of particles sum the buffers of
-    :func:`pair_forces_threads` (in chunk order) and move (:func:`_update_rows`).
+def move(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
+    """Move every particle by its force, clear the forces, count the Verlet test.
 
-    Returns what :func:`_update_rows` returns, combined over chunks.
+    Arrays are flat (2N,) views of the (N, 2) ones: with (N, 2) indexing the
+    row stride is a run-time value and LLVM does not vectorise the stores.
+    r += c F + dstrain y e_x, the non-affine displacement nad += c F.  Per
+    block (row of ``counts``, (nblock, 3)): the number of particles whose
+    displacement since the list build du has |du|^2 >= far2, the number
+    whose step was not below sqrt(lim2) or whose new position is not finite,
+    and the largest such index (-1: none).  Counts and an integer max, not a
+    float max, so the loop vectorises (prange body, unsigned bounds).
     """
-    nchunk = scratch.shape[0]
-    n = pos.shape[0]
-    umax = np.zeros(nchunk)
-    bads = np.full(nchunk, -1, np.int64)
-    for t in prange(nchunk):
-        lo = n * t // nchunk
-        hi = n * (t + 1) // nchunk
+    nblock = counts.shape[0]
+    n = np.uint64(pos.shape[0] // 2)
+    for b in prange(nblock):
+        lo = n * np.uint64(b) // np.uint64(nblock)
+        hi = n * np.uint64(b + 1) // np.uint64(nblock)
+        one = np.uint64(1)
+        nfar = 0
+        nbad = 0
+        worst = 0
         for i in range(lo, hi):
-            fx = 0.0
-            fy = 0.0
-            for u in range(nchunk):
-                fx += scratch[u, i, 0]
-                fy += scratch[u, i, 1]
-            forces[i, 0] = fx
-            forces[i, 1] = fy
-        umax[t], bads[t] = _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
-    umax2 = 0.0
-    bad = -1
-    for t in range(nchunk):
-        umax2 = max(umax2, umax[t])
-        if bads[t] >= 0:
-            bad = bads[t]
-    return umax2, bad
+            ix = np.uint64(2) * i
+            iy = ix + one
+            ux = c * forces[ix]
+            uy = c * forces[iy]
+            forces[ix] = 0.0
+            forces[iy] = 0.0
+            x = pos[ix] + (ux + dstrain * pos[iy])
+            y = pos[iy] + uy
+            pos[ix] = x
+            pos[iy] = y
+            ex = nad[ix] + ux
+            ey = nad[iy] + uy
+            nad[ix] = ex
+            nad[iy] = ey
+            ex -= ref[ix]
+            ey -= ref[iy]
+            nfar += np.int64(ex * ex + ey * ey >= far2)
+            # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test
+            bad = np.int64(not ux * ux + uy * uy + 0.0 * (x + y) < lim2)
+            nbad += bad
+            worst = max(worst, bad * np.int64(i + one))    # a product: a select would not vectorise
+        counts[b, 0] = nfar
+        counts[b, 1] = nbad
+        counts[b, 2] = worst - 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -611,8 +603,8 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf,
-              scratch, pi, pj, pox, pnb, psr, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads, check,
+              pi, pj, pox, pnb, psr, fxs, fys, counts, fstate, istate,
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
               rd_steps, rd_mask, rd_strain, rd_vals, vir):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
@@ -641,7 +633,14 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     and the mask of due recorders; displacement rows (strain, nad in
     original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
-    ``vir`` (threads, 3) is scratch.
+
+    One step is a vectorised pass over the pairs (:func:`pair_factors`), a
+    serial scatter of the pair forces in pair order and a vectorised move
+    (:func:`move`); the two passes run in ``vir.shape[0] ==
+    counts.shape[0]`` blocks, on as many numba threads as are set.  The
+    result does not depend on the number of blocks or threads.  ``fxs``,
+    ``fys`` (pair capacity), ``counts`` (nblock, 3) and ``vir`` (nblock, 3)
+    are scratch.
 
     With ``check``, every list build also bounds the largest Hessian
     eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
@@ -660,6 +659,10 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     dxy = rate * dt * Ly
     c = dt / eta
     lim2 = srmax * srmax
+    pos_flat = pos.reshape(-1)
+    forces_flat = forces.reshape(-1)
+    nad_flat = nad.reshape(-1)
+    ref_flat = ref.reshape(-1)
     done = 0
     while True:
         if istate[FORCES_VALID] == 0:
@@ -686,23 +689,18 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             npairs = istate[NPAIRS]
             g = step0 + done
             smask, dmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
+            pair_factors(pos_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, vir,
+                         smask != 0)
+            scatter_pair_forces(forces_flat, pi, pj, fxs, fys, npairs)
+            istate[FORCES_VALID] = 1
             txx = 0.0
             tyy = 0.0
             txy = 0.0
-            if threads > 1:
-                pair_forces_threads(pos, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
-                                    smask != 0, vir)
-                if smask != 0:
-                    for t in range(scratch.shape[0]):
-                        txx += vir[t, 0]
-                        tyy += vir[t, 1]
-                        txy += vir[t, 2]
-            elif smask != 0:
-                txx, tyy, txy = pair_forces_virial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly,
-                                                   xy, k, alpha)
-            else:
-                pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
-            istate[FORCES_VALID] = 1
+            if smask != 0:
+                for t in range(vir.shape[0]):
+                    txx += vir[t, 0]
+                    tyy += vir[t, 1]
+                    txy += vir[t, 2]
             full = False
             if smask != 0:
                 row = rec_fill[REC_STRESS]
@@ -728,21 +726,27 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                 return STATUS_RECORDS, done, -1
         if done == nsteps:
             return STATUS_OK, done, -1
-        if threads > 1:
-            umax2, bad = update_threads(pos, forces, scratch, nad, ref, c, dstrain, lim2)
-        else:
-            umax2, bad = _update_rows(0, n, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
+        # Verlet criterion of the new configuration, 2 |du| + |d gamma| (srmax + skin) < skin,
+        # as a count of the disks with |du|^2 >= far2
+        far = 0.5 * (skin - abs(strain + dstrain - fstate[STRAIN_REF]) * (srmax + skin))
+        far2 = far * far if far > 0.0 else 0.0
+        move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
         istate[FORCES_VALID] = 0
         done += 1
         xy += dxy
         strain += dstrain
         fstate[XY] = xy
         fstate[STRAIN] = strain
+        nfar = 0
+        bad = -1
+        for t in range(counts.shape[0]):
+            nfar += counts[t, 0]
+            bad = max(bad, counts[t, 2])
         if bad >= 0:
             if math.isfinite(pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
                 return STATUS_RUNAWAY, done, bad
             return STATUS_NONFINITE, done, bad
-        if 2.0 * math.sqrt(umax2) + abs(strain - fstate[STRAIN_REF]) * (srmax + skin) >= skin:
+        if nfar > 0:
             istate[NEED_REBUILD] = 1
 
 

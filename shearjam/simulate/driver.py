@@ -2,6 +2,7 @@
 
 import math
 import numbers
+import os
 
 import numpy as np
 from ase import Atoms
@@ -27,6 +28,35 @@ _STATE_VERSION = 1
 
 #: List builds between two verifications of a failed Gershgorin bound.
 _CHECK_SKIP = 20
+
+#: Fewer disks than this per thread: the fixed cost of a parallel region
+#: (microseconds) outweighs the work, so fewer threads are used.
+_MIN_DISKS_PER_THREAD = 4096
+
+
+def _threads_for(requested, n, load=None, cores=None):
+    """Threads the compiled loop uses for ``requested`` threads and n disks.
+
+    At most one per ``_MIN_DISKS_PER_THREAD`` disks and at most numba's
+    pool; on a machine whose 1-minute load average (less the threads this
+    loop itself asks for) leaves fewer free cores than that, one thread
+    (a parallel region waits for its slowest, descheduled thread).  The
+    trajectory does not depend on the choice.
+    """
+    import numba
+    t = max(1, min(int(requested), numba.config.NUMBA_NUM_THREADS, n // _MIN_DISKS_PER_THREAD))
+    if t > 1:
+        load = os.getloadavg()[0] if load is None else load
+        cores = (os.cpu_count() or 1) if cores is None else cores
+        if cores - max(0.0, load - t) < t:
+            t = 1
+    return t
+
+
+def _fast_pair_arrays(capacity):
+    """Pair arrays (i, j, ox, nb, sr) of the compiled loop: unsigned indices (see _kernels)."""
+    i, j, ox, nb, sr = empty_pair_arrays(capacity)
+    return (i.astype(np.uint32), j.astype(np.uint32), ox, nb, sr)
 
 
 def _radius_source(atoms):
@@ -59,25 +89,23 @@ class _FastState:
         self.iscr = np.empty(n, np.int64)
         rcut = 2.0 * float(self.radii.max()) + skin
         self.cell_start = np.empty(int(Lx / rcut + 2) * int(Ly / rcut + 2) + 1, np.int64)
-        self.pairs = empty_pair_arrays(pair_capacity(n, skin))
+        self.set_pair_capacity(pair_capacity(n, skin))
         self.fstate = np.array([xy, strain, strain])
         self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         self.istate[K.NEED_REBUILD] = 1
-        self.scratch = None
+        self.counts = None
         self.set_threads(threads)
 
-    def set_threads(self, threads):
-        """Per-thread force buffers of the threaded step (a dummy for one thread), if not there.
+    def set_pair_capacity(self, capacity):
+        """New (empty) pair arrays and the per-pair force scratch of that capacity."""
+        self.pairs = _fast_pair_arrays(capacity)
+        self.factors = (np.empty(capacity), np.empty(capacity))
 
-        A change of shape discards forces already evaluated (the threaded
-        loop keeps them in these buffers, the serial one in ``forces``):
-        the loop evaluates them again.
-        """
-        shape = (threads, self.pos.shape[0], 2) if threads > 1 else (1, 1, 2)
-        if self.scratch is None or self.scratch.shape != shape:
-            self.scratch = np.zeros(shape)
-            self.forces[:] = 0.0
-            self.istate[K.FORCES_VALID] = 0
+    def set_threads(self, threads):
+        """Per-block scratch of the loop's two parallel passes (one block per thread)."""
+        if self.counts is None or self.counts.shape[0] != threads:
+            self.counts = np.zeros((threads, 3), np.int64)
+            self.vir = np.zeros((threads, 3))
 
     def to_original_order(self, a):
         out = np.empty_like(a)
@@ -106,7 +134,7 @@ class _FastState:
         self.ref = np.array(d["ref"], dtype=np.float64)
         self.perm = np.array(d["perm"], dtype=np.int64)
         m = len(d["pairs"][0])
-        self.pairs = empty_pair_arrays(max(m + 16, pair_capacity(len(self.perm), skin)))
+        self.set_pair_capacity(max(m + 16, pair_capacity(len(self.perm), skin)))
         for dst, src in zip(self.pairs, d["pairs"]):
             dst[:m] = src
         self.fstate = np.array(d["fstate"], dtype=np.float64)
@@ -500,7 +528,6 @@ class OverdampedShear(MolecularDynamics):
 
     def _prepare_fast(self):
         if self._state_is_current():
-            self._state.set_threads(self.threads)     # dyn.threads may have changed
             return
         atoms = self.atoms
         if self._state is not None:
@@ -521,16 +548,19 @@ class OverdampedShear(MolecularDynamics):
         rmax = float(st.radii.max())
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
         records = self._recordings()
-        rec = records.kernel_arrays(len(st.perm), self.threads)
-        previous = K.set_threads(self.threads) if self.threads > 1 else None
+        rec = records.kernel_arrays(len(st.perm))
+        threads = _threads_for(self.threads, len(st.perm))
+        st.set_threads(threads)
+        # always set: the parallel passes would otherwise take every thread of numba's pool
+        previous = K.set_threads(threads)
         try:
             while True:
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
                     todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
-                    st.fscr, st.iscr, st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate,
-                    Lx, Ly, k, alpha, self.dt, self.eta, self.rate, self.skin, 2.0 * rmax,
-                    self.threads, self.check_stability, *rec)
+                    st.fscr, st.iscr, st.cell_start, *st.pairs, *st.factors, st.counts,
+                    st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
+                    self.skin, 2.0 * rmax, self.check_stability, *rec, st.vir)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
@@ -539,7 +569,7 @@ class OverdampedShear(MolecularDynamics):
                     if steps == 0:
                         break
                 elif status == K.STATUS_OVERFLOW:
-                    st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
+                    st.set_pair_capacity(int(st.istate[K.NEEDED] * 1.25) + 16)
                 elif status == K.STATUS_CHECK:
                     self._verify_stability(st.pair_list(Lx, Ly), k, alpha)
                     # stable after all: re-verify only every few builds (the bound is loose)
@@ -548,8 +578,7 @@ class OverdampedShear(MolecularDynamics):
                     self._sync_atoms()
                     self._raise_fast_fault(status, worst)
         finally:
-            if previous is not None:
-                K.set_threads(previous)
+            K.set_threads(previous)
         self._sync_atoms()
 
     def _raise_fast_fault(self, status, worst):

@@ -147,13 +147,13 @@ class Recordings:
         return bool(self.recorders)
 
     # ---------------------------------------------------------------- compiled path
-    def kernel_arrays(self, n, threads):
-        """The ``rec_* .. vir`` arguments of :func:`._kernels.run_steps` (buffers reused)."""
+    def kernel_arrays(self, n):
+        """The ``rec_* .. rd_vals`` arguments of :func:`._kernels.run_steps` (buffers reused)."""
         rs_cap = max([r.batch for r in self.recorders if r.code == K.REC_STRESS], default=1)
         rd_cap = max([r.batch for r in self.recorders if r.code == K.REC_DISPLACEMENT], default=0)
         if rd_cap:
             rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (16 * max(n, 1))))
-        shape = (len(self.recorders), rs_cap, rd_cap, n, threads)
+        shape = (len(self.recorders), rs_cap, rd_cap, n)
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
             self._buffers = [
@@ -164,7 +164,6 @@ class Recordings:
                 np.empty(rs_cap, np.int64), np.empty(rs_cap, np.int64), np.empty((rs_cap, 4)),
                 np.empty(rd_rows, np.int64), np.empty(rd_rows, np.int64), np.empty(rd_rows),
                 np.empty((rd_rows, n if rd_cap else 0, 2)),
-                np.empty((max(threads, 1), 3)),
             ]
             self._shape = shape
         b = self._buffers
@@ -175,7 +174,7 @@ class Recordings:
     def drain(self, area, dt):
         """Hand the rows the compiled loop wrote to the recorders; reset the buffers."""
         (_, _, rec_next, fill, rs_steps, rs_mask, rs_vals, rd_steps, rd_mask, rd_strain,
-         rd_vals, _) = self._buffers
+         rd_vals) = self._buffers
         for r, nxt in zip(self.recorders, rec_next):
             r.next = int(nxt)
         m = int(fill[K.REC_STRESS])
