@@ -48,6 +48,9 @@ XY, STRAIN, STRAIN_REF = 0, 1, 2
 NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP, FORCES_VALID = 0, 1, 2, 3, 4, 5
 ISTATE_SIZE = 6
 
+# pairs per block of the one-thread pair pass (its buffers stay in L1 cache)
+PAIR_BLOCK = 512
+
 # recorder kinds of run_steps
 REC_STRESS, REC_DISPLACEMENT = 0, 1
 # columns of the stress record buffer
@@ -302,60 +305,99 @@ def first_nonfinite(pos):
     return -1
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha, fxs, fys, off, virial):
+    """f_ij of pairs lo..hi-1 into fxs[p - off], fys[p - off]; (tau_xx, tau_yy, tau_xy) if virial.
+
+    Meant to be inlined in a ``prange`` body (where LLVM may assume no
+    aliasing and vectorises the loop); one loop per contact law (a law test
+    inside costs ~5%), and the virial in its own loop (floating sums do not
+    vectorise).
+    """
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    hertzian = alpha == 2.5
+    am1 = alpha - 1.0
+    if virial:
+        for p in range(lo, hi):
+            fx, fy, dx, dy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha,
+                                         hertzian, am1)
+            fxs[p - off] = fx
+            fys[p - off] = fy
+            txx += fx * dx
+            tyy += fy * dy
+            txy += 0.5 * (fx * dy + fy * dx)
+    elif alpha == 2.0:
+        for p in range(lo, hi):
+            fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0, False, 1.0)
+            fxs[p - off] = fx
+            fys[p - off] = fy
+    elif hertzian:
+        for p in range(lo, hi):
+            fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5, True, 1.5)
+            fxs[p - off] = fx
+            fys[p - off] = fy
+    else:
+        for p in range(lo, hi):
+            fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, False, am1)
+            fxs[p - off] = fx
+            fys[p - off] = fy
+    return txx, tyy, txy
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_factors(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, vir, virial):
-    """The force f_ij (on i from j) of every listed pair, into ``fxs``, ``fys``.
+    """The force f_ij (on i from j) of every listed pair, into ``fxs``, ``fys`` (threaded).
 
-    ``pos`` is the flat (2N,) view of the positions.
-
-    Each pair is independent, so the loop vectorises: it runs inside a
-    ``prange`` body (where numba lets LLVM assume the arrays do not alias)
-    over unsigned bounds and unsigned pair indices (no negative-index
-    wrap-around code), one block per row of ``vir``.  With ``virial`` each
-    block also sums its tau_ab = sum f_ij,a d_ij,b into its row of ``vir``
-    (nblock, 3) (a scalar loop: floating sums do not vectorise).  The values
-    are those of the scalar expressions, whatever the number of blocks.
+    ``pos`` is the flat (2N,) view of the positions.  Each pair is
+    independent, so the loop vectorises: it runs inside a ``prange`` body
+    (where numba lets LLVM assume the arrays do not alias) over unsigned
+    bounds and unsigned pair indices (no negative-index wrap-around code),
+    one block per row of ``vir``.  With ``virial`` each block also sums its
+    tau_ab = sum f_ij,a d_ij,b into its row of ``vir`` (nblock, 3).  The
+    values are those of the scalar expressions, whatever the number of blocks.
     """
     nblock = vir.shape[0]
     m = np.uint64(npairs)
-    hertzian = alpha == 2.5
-    am1 = alpha - 1.0
     for b in prange(nblock):
         lo = m * np.uint64(b) // np.uint64(nblock)
         hi = m * np.uint64(b + 1) // np.uint64(nblock)
-        if virial:
-            txx = 0.0
-            tyy = 0.0
-            txy = 0.0
-            for p in range(lo, hi):
-                fx, fy, dx, dy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha,
-                                             hertzian, am1)
-                fxs[p] = fx
-                fys[p] = fy
-                txx += fx * dx
-                tyy += fy * dy
-                txy += 0.5 * (fx * dy + fy * dx)
-            vir[b, 0] = txx
-            vir[b, 1] = tyy
-            vir[b, 2] = txy
-        elif alpha == 2.0:           # one loop per law: a law test inside costs ~5%
-            for p in range(lo, hi):
-                fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0,
-                                           False, 1.0)
-                fxs[p] = fx
-                fys[p] = fy
-        elif hertzian:
-            for p in range(lo, hi):
-                fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5,
-                                           True, 1.5)
-                fxs[p] = fx
-                fys[p] = fy
-        else:
-            for p in range(lo, hi):
-                fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha,
-                                           False, am1)
-                fxs[p] = fx
-                fys[p] = fy
+        vir[b, 0], vir[b, 1], vir[b, 2] = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly,
+                                                        xy, k, alpha, fxs, fys, np.uint64(0),
+                                                        virial)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
+                        vir, virial):
+    """One-thread pair pass: :func:`pair_factors` and :func:`scatter_pair_forces` fused in blocks.
+
+    Blocks of ``fxs.shape[0]`` pairs: their forces (vectorised) go to the
+    small buffers ``fxs``, ``fys`` (which stay in L1 cache, so nothing per
+    pair goes to memory and back at large N), then are scattered in pair
+    order.  Same values and order of additions as the threaded passes.
+    ``pos``, ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial.
+    """
+    m = np.uint64(npairs)
+    size = np.uint64(fxs.shape[0])
+    nblocks = (m + size - np.uint64(1)) // size
+    for _ in prange(1):             # a prange body: LLVM may assume no aliasing
+        txx = 0.0
+        tyy = 0.0
+        txy = 0.0
+        for blk in range(nblocks):
+            lo = blk * size
+            hi = min(lo + size, m)
+            bxx, byy, bxy = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha,
+                                          fxs, fys, lo, virial)
+            txx += bxx
+            tyy += byy
+            txy += bxy
+            _scatter_range(forces, pi, pj, fxs, fys, lo, hi, lo)
+        vir[0, 0] = txx
+        vir[0, 1] = tyy
+        vir[0, 2] = txy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -383,15 +425,22 @@ def scatter_pair_forces(forces, pi, pj, fxs, fys, npairs):
     One fixed order of additions: the forces do not depend on the number of
     threads.  ``forces`` is the flat (2N,) view.
     """
-    for p in range(np.uint64(npairs)):
-        i = np.uint64(pi[p])
-        j = np.uint64(pj[p])
-        fx = fxs[p]
-        fy = fys[p]
-        forces[i + i] += fx               # flat (2N,) view: no run-time row stride
-        forces[i + i + np.uint64(1)] += fy
-        forces[j + j] -= fx
-        forces[j + j + np.uint64(1)] -= fy
+    _scatter_range(forces, pi, pj, fxs, fys, np.uint64(0), np.uint64(npairs), np.uint64(0))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scatter_range(forces, pi, pj, fxs, fys, lo, hi, off):
+    """Scatter pairs lo..hi-1 (forces in fxs[p - off]) into the flat (2N,) ``forces``."""
+    one = np.uint64(1)
+    for p in range(lo, hi):
+        i = np.uint64(2) * np.uint64(pi[p])      # flat view: no run-time row stride
+        j = np.uint64(2) * np.uint64(pj[p])
+        fx = fxs[p - off]
+        fy = fys[p - off]
+        forces[i] += fx
+        forces[i + one] += fy
+        forces[j] -= fx
+        forces[j + one] -= fy
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -689,9 +738,13 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             npairs = istate[NPAIRS]
             g = step0 + done
             smask, dmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
-            pair_factors(pos_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, vir,
-                         smask != 0)
-            scatter_pair_forces(forces_flat, pi, pj, fxs, fys, npairs)
+            if vir.shape[0] == 1:
+                pair_forces_blocked(pos_flat, forces_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy,
+                                    k, alpha, fxs[:PAIR_BLOCK], fys[:PAIR_BLOCK], vir, smask != 0)
+            else:
+                pair_factors(pos_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
+                             vir, smask != 0)
+                scatter_pair_forces(forces_flat, pi, pj, fxs, fys, npairs)
             istate[FORCES_VALID] = 1
             txx = 0.0
             tyy = 0.0
