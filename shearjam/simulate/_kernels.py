@@ -146,22 +146,29 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
 @njit(cache=True, error_model="numpy", inline="always")
 def _scan(p, cap, a, xi, yi, ri, b0, b1, ox, nb, Lx_shift, Ly_shift, pos, radii, skin,
           pi, pj, pox, pnb, psr):
-    """Append the pairs (a, b), b0 <= b < b1, closer than R_a + R_b + skin."""
+    """Append the pairs (a, b), b0 <= b < b1, closer than R_a + R_b + skin.
+
+    Branch-free: every candidate is written at the next free slot, which
+    advances only for a pair (about one candidate in four is one, so a
+    branch would mispredict often); past the capacity the writes go to the
+    last slot, and the caller grows the arrays and builds again.  Needs
+    cap >= 1.
+    """
     x0 = xi + Lx_shift
     y0 = yi + Ly_shift
+    last = cap - 1
     for b in range(b0, b1):
         dx = x0 - pos[b, 0]
         dy = y0 - pos[b, 1]
         sr = ri + radii[b]
         cut = sr + skin
-        if dx * dx + dy * dy < cut * cut:
-            if p < cap:
-                pi[p] = a
-                pj[p] = b
-                pox[p] = ox
-                pnb[p] = nb
-                psr[p] = sr
-            p += 1
+        q = min(p, last)
+        pi[q] = a
+        pj[q] = b
+        pox[q] = ox
+        pnb[q] = nb
+        psr[q] = sr
+        p += dx * dx + dy * dy < cut * cut
     return p
 
 

@@ -43,8 +43,7 @@ def _threads_for(requested, n, load=None, cores=None):
     (a parallel region waits for its slowest, descheduled thread).  The
     trajectory does not depend on the choice.
     """
-    import numba
-    t = max(1, min(int(requested), numba.config.NUMBA_NUM_THREADS, n // _MIN_DISKS_PER_THREAD))
+    t = max(1, min(int(requested), K.numba.config.NUMBA_NUM_THREADS, n // _MIN_DISKS_PER_THREAD))
     if t > 1:
         load = os.getloadavg()[0] if load is None else load
         cores = (os.cpu_count() or 1) if cores is None else cores
@@ -307,7 +306,9 @@ class OverdampedShear(MolecularDynamics):
     trajectory, logfile, loginterval, append_trajectory
         As for any ASE ``MolecularDynamics``.
     threads : int
-        Threads of the compiled loop (opt-in; default 1).
+        Threads of the compiled loop at most (opt-in; default 1).  Fewer
+        are used below 4096 disks per thread and on a machine too busy to
+        give them a core each; the trajectory is the same for any number.
     skin : float
         Verlet skin, d0 (0.2 is about optimal at phi = 0.84, rate 1e-4; any
         value gives the same trajectory up to round-off).
