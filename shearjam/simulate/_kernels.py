@@ -318,38 +318,32 @@ def _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha, fxs, fys
 
     Meant to be inlined in a ``prange`` body (where LLVM may assume no
     aliasing and vectorises the loop); one loop per contact law (a law test
-    inside costs ~5%), and the virial in its own loop (floating sums do not
-    vectorise).
+    inside costs ~5%).  The virial is summed in a second, scalar loop
+    (floating sums do not vectorise) that recomputes only the separations.
     """
+    if alpha == 2.0:
+        for p in range(lo, hi):
+            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
+                                                     2.0, False, 1.0)
+    elif alpha == 2.5:
+        for p in range(lo, hi):
+            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
+                                                     2.5, True, 1.5)
+    else:
+        for p in range(lo, hi):
+            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
+                                                     alpha, False, alpha - 1.0)
     txx = 0.0
     tyy = 0.0
     txy = 0.0
-    hertzian = alpha == 2.5
-    am1 = alpha - 1.0
     if virial:
         for p in range(lo, hi):
-            fx, fy, dx, dy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha,
-                                         hertzian, am1)
-            fxs[p - off] = fx
-            fys[p - off] = fy
+            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            fx = fxs[p - off]
+            fy = fys[p - off]
             txx += fx * dx
             tyy += fy * dy
             txy += 0.5 * (fx * dy + fy * dx)
-    elif alpha == 2.0:
-        for p in range(lo, hi):
-            fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0, False, 1.0)
-            fxs[p - off] = fx
-            fys[p - off] = fy
-    elif hertzian:
-        for p in range(lo, hi):
-            fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5, True, 1.5)
-            fxs[p - off] = fx
-            fys[p - off] = fy
-    else:
-        for p in range(lo, hi):
-            fx, fy, _, _ = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, False, am1)
-            fxs[p - off] = fx
-            fys[p - off] = fy
     return txx, tyy, txy
 
 
@@ -408,12 +402,19 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
-    """(f_x, f_y, d_x, d_y) of pair p (zero force out of contact; branch-free)."""
-    i = np.uint64(2) * np.uint64(pi[p])     # pos is the flat (2N,) view
+def _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy):
+    """d_ij of pair p from the flat (2N,) positions (as :func:`_separation`)."""
+    i = np.uint64(2) * np.uint64(pi[p])
     j = np.uint64(2) * np.uint64(pj[p])
     dx = pos[i] - pos[j] + pox[p] + pnb[p] * xy
     dy = pos[i + np.uint64(1)] - pos[j + np.uint64(1)] + pnb[p] * Ly
+    return dx, dy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
+    """(f_x, f_y) of pair p (zero out of contact; branch-free)."""
+    dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
     r = math.sqrt(dx * dx + dy * dy)
     d = max(psr[p] - r, 0.0)
     if alpha == 2.0:
@@ -422,7 +423,7 @@ def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
         fr = k * d * math.sqrt(d) / r      # d**1.5 by sqrt: a pow call costs ~5x more
     else:
         fr = k * d ** am1 / r
-    return fr * dx, fr * dy, dx, dy
+    return fr * dx, fr * dy
 
 
 @njit(cache=True, error_model="numpy")
