@@ -3,9 +3,11 @@
 Scene: bench_step's (phi = 0.84, rate 1e-4, dt 0.1, 200 relaxation steps,
 50 sheared steps).  On that state the passes of one step are timed in this
 process, alternately, and the minimum over ``--reps`` repetitions is
-reported: the pair forces (vectorised pass, serial scatter, and the fused
-blocked pass the one-thread loop runs), the move with the Verlet test, and
-the pair-list search of a rebuild.
+reported: the pair forces (``pair_forces_serial``: what the one-thread
+loop runs; ``pair_forces_blocked``: the same in a prange body, vectorised;
+the threaded loop's vectorised pass and serial scatter), the move with the
+Verlet test (serial: one thread; prange: threads), and the pair-list search
+of a rebuild.
 
 With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of an older
 checkout, from before the vectorised passes) its fused pair loop
@@ -80,6 +82,14 @@ def measure_passes(n, reps, baseline=None):
         K.pair_forces_blocked(flat, forces.reshape(-1), pi, pj, pox, pnb, psr, m, Ly, xy, 1.0,
                               2.0, fxs[:K.PAIR_BLOCK], fys[:K.PAIR_BLOCK], vir, False)
 
+    def serial():
+        forces[:] = 0.0
+        K.pair_forces_serial(flat, forces.reshape(-1), pi, pj, pox, pnb, psr, m, Ly, xy, 1.0,
+                             2.0, vir, False)
+
+    def move_serial():
+        K.move_serial(*(a.reshape(-1) for a in moved), 0.1, 1e-5, 1.0, 0.01, counts)
+
     def zero():
         forces[:] = 0.0
 
@@ -96,8 +106,9 @@ def measure_passes(n, reps, baseline=None):
     def list_search():
         K.build_pairs_cells(pos, st.radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin, *search)
 
-    passes = {"pair_forces_blocked": blocked, "pair_factors_vectorised": vectorised,
-              "scatter": scatter, "zero_forces": zero, "move": move, "list_search": list_search}
+    passes = {"pair_forces_serial": serial, "pair_forces_blocked": blocked,
+              "pair_factors_vectorised": vectorised, "scatter": scatter, "zero_forces": zero,
+              "move_serial": move_serial, "move": move, "list_search": list_search}
     if baseline is not None:
         pi32, pj32 = pi.astype(np.int32), pj.astype(np.int32)
         old_forces = np.zeros((n, 2))

@@ -210,8 +210,9 @@ def test_thread_count_follows_size_and_load():
     assert _threads_for(1, big, load=0.0, cores=8) == 1
     assert _threads_for(2, _MIN_DISKS_PER_THREAD - 1, load=0.0, cores=8) == 1
     assert _threads_for(2, big, load=0.0, cores=8) == min(2, pool)
-    assert _threads_for(2, big, load=2.5, cores=8) == min(2, pool)    # our own 2 + a little
-    assert _threads_for(2, big, load=9.0, cores=8) == 1               # a busy machine
+    assert _threads_for(2, big, load=2.5, cores=8, own=2) == min(2, pool)   # our own 2 + a little
+    assert _threads_for(2, big, load=9.0, cores=8, own=2) == 1              # a busy machine
+    assert _threads_for(2, big, load=1.8, cores=2) == 1         # others' load leaves no free core
 
 
 def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
@@ -229,3 +230,21 @@ def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
     assert np.array_equal(one.nonaffine_displacement, two.nonaffine_displacement)
     a, b = _series(s1, STRESS), _series(s2, STRESS)
     np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-13)     # blocked sums
+
+
+def _strain_after_50_steps(seed):
+    from shearjam import random_packing
+    dyn = OverdampedShear(random_packing(64, 0.9, seed=seed), 1e-2)
+    dyn.run(50)
+    return dyn.strain
+
+
+def test_one_thread_loop_leaves_the_process_safe_to_fork():
+    # numba's OpenMP layer, once started, kills a forked child that uses it; the one-thread
+    # loop must not start it (fork is the default start method of multiprocessing on Linux)
+    import multiprocessing
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    _strain_after_50_steps(0)
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.map_async(_strain_after_50_steps, [1]).get(timeout=60) == [pytest.approx(0.05)]

@@ -372,7 +372,12 @@ def pair_factors(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
 @njit(cache=True, parallel=True, error_model="numpy")
 def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
                         vir, virial):
-    """One-thread pair pass: :func:`pair_factors` and :func:`scatter_pair_forces` fused in blocks.
+    """:func:`pair_forces_serial` in a prange body, where the force loop vectorises.
+
+    Not used by :func:`run_steps`: a prange starts numba's threading layer
+    (OpenMP, which does not survive fork()) even on one thread, and a process
+    that only ever runs one thread must stay safe to fork.  Kept so that
+    ``benchmarks/bench_passes.py`` measures what vectorisation would gain.
 
     Blocks of ``fxs.shape[0]`` pairs: their forces (vectorised) go to the
     small buffers ``fxs``, ``fys`` (which stay in L1 cache, so nothing per
@@ -380,25 +385,86 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
     order.  Same values and order of additions as the threaded passes.
     ``pos``, ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial.
     """
+    for _ in prange(1):             # a prange body: LLVM may assume no aliasing
+        vir[0, 0], vir[0, 1], vir[0, 2] = _blocked_pass(pos, forces, pi, pj, pox, pnb, psr,
+                                                        npairs, Ly, xy, k, alpha, fxs, fys, virial)
+
+
+@njit(cache=True, error_model="numpy")
+def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, vir, virial):
+    """One-thread pair pass without a parallel region: each pair's force scattered at once.
+
+    Same values and order of additions as the vectorised passes.  Outside a
+    prange body LLVM cannot rule out aliasing and does not vectorise the
+    force loop, so a buffer would only add traffic: the loop is fused and
+    scalar (unsigned indices and flat (2N,) views of ``pos`` and ``forces``
+    still save the wrap-around and stride code).  Used when the loop runs on
+    one thread, so that a process that only ever runs one thread never
+    starts numba's OpenMP layer, which does not survive fork().  ``vir``
+    (1, 3) gets the virial sums when ``virial``.
+    """
+    m = np.uint64(npairs)
+    one = np.uint64(1)
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    if virial:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
+                                 alpha - 1.0)
+            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+            txx += fx * dx
+            tyy += fy * dy
+            txy += 0.5 * (fx * dy + fy * dx)
+    elif alpha == 2.0:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0, False, 1.0)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+    elif alpha == 2.5:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5, True, 1.5)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+    else:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, False,
+                                 alpha - 1.0)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+    vir[0, 0] = txx
+    vir[0, 1] = tyy
+    vir[0, 2] = txy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scatter_one(forces, pi, pj, p, fx, fy, one):
+    """forces_i += f, forces_j -= f for pair p (flat (2N,) forces)."""
+    i = np.uint64(2) * np.uint64(pi[p])
+    j = np.uint64(2) * np.uint64(pj[p])
+    forces[i] += fx
+    forces[i + one] += fy
+    forces[j] -= fx
+    forces[j + one] -= fy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _blocked_pass(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, virial):
+    """Forces of blocks of ``fxs.shape[0]`` pairs, each scattered right away; the virial sums."""
     m = np.uint64(npairs)
     size = np.uint64(fxs.shape[0])
     nblocks = (m + size - np.uint64(1)) // size
-    for _ in prange(1):             # a prange body: LLVM may assume no aliasing
-        txx = 0.0
-        tyy = 0.0
-        txy = 0.0
-        for blk in range(nblocks):
-            lo = blk * size
-            hi = min(lo + size, m)
-            bxx, byy, bxy = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha,
-                                          fxs, fys, lo, virial)
-            txx += bxx
-            tyy += byy
-            txy += bxy
-            _scatter_range(forces, pi, pj, fxs, fys, lo, hi, lo)
-        vir[0, 0] = txx
-        vir[0, 1] = tyy
-        vir[0, 2] = txy
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    for blk in range(nblocks):
+        lo = blk * size
+        hi = min(lo + size, m)
+        bxx, byy, bxy = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha,
+                                      fxs, fys, lo, virial)
+        txx += bxx
+        tyy += byy
+        txy += bxy
+        _scatter_range(forces, pi, pj, fxs, fys, lo, hi, lo)
+    return txx, tyy, txy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -441,14 +507,7 @@ def _scatter_range(forces, pi, pj, fxs, fys, lo, hi, off):
     """Scatter pairs lo..hi-1 (forces in fxs[p - off]) into the flat (2N,) ``forces``."""
     one = np.uint64(1)
     for p in range(lo, hi):
-        i = np.uint64(2) * np.uint64(pi[p])      # flat view: no run-time row stride
-        j = np.uint64(2) * np.uint64(pj[p])
-        fx = fxs[p - off]
-        fy = fys[p - off]
-        forces[i] += fx
-        forces[i + one] += fy
-        forces[j] -= fx
-        forces[j + one] -= fy
+        _scatter_one(forces, pi, pj, p, fxs[p - off], fys[p - off], one)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -469,35 +528,48 @@ def move(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
     for b in prange(nblock):
         lo = n * np.uint64(b) // np.uint64(nblock)
         hi = n * np.uint64(b + 1) // np.uint64(nblock)
-        one = np.uint64(1)
-        nfar = 0
-        nbad = 0
-        worst = 0
-        for i in range(lo, hi):
-            ix = np.uint64(2) * i
-            iy = ix + one
-            ux = c * forces[ix]
-            uy = c * forces[iy]
-            forces[ix] = 0.0
-            forces[iy] = 0.0
-            x = pos[ix] + (ux + dstrain * pos[iy])
-            y = pos[iy] + uy
-            pos[ix] = x
-            pos[iy] = y
-            ex = nad[ix] + ux
-            ey = nad[iy] + uy
-            nad[ix] = ex
-            nad[iy] = ey
-            ex -= ref[ix]
-            ey -= ref[iy]
-            nfar += np.int64(ex * ex + ey * ey >= far2)
-            # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test
-            bad = np.int64(not ux * ux + uy * uy + 0.0 * (x + y) < lim2)
-            nbad += bad
-            worst = max(worst, bad * np.int64(i + one))    # a product: a select would not vectorise
-        counts[b, 0] = nfar
-        counts[b, 1] = nbad
-        counts[b, 2] = worst - 1
+        counts[b, 0], counts[b, 1], counts[b, 2] = _move_range(pos, forces, nad, ref, c, dstrain,
+                                                               lim2, far2, lo, hi)
+
+
+@njit(cache=True, error_model="numpy")
+def move_serial(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
+    """:func:`move` without a parallel region (one thread; see :func:`pair_forces_serial`)."""
+    counts[0, 0], counts[0, 1], counts[0, 2] = _move_range(pos, forces, nad, ref, c, dstrain, lim2,
+                                                           far2, np.uint64(0),
+                                                           np.uint64(pos.shape[0] // 2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
+    """The move of particles lo..hi-1; returns (n far, n bad, worst bad index or -1)."""
+    one = np.uint64(1)
+    nfar = 0
+    nbad = 0
+    worst = 0
+    for i in range(lo, hi):
+        ix = np.uint64(2) * i
+        iy = ix + one
+        ux = c * forces[ix]
+        uy = c * forces[iy]
+        forces[ix] = 0.0
+        forces[iy] = 0.0
+        x = pos[ix] + (ux + dstrain * pos[iy])
+        y = pos[iy] + uy
+        pos[ix] = x
+        pos[iy] = y
+        ex = nad[ix] + ux
+        ey = nad[iy] + uy
+        nad[ix] = ex
+        nad[iy] = ey
+        ex -= ref[ix]
+        ey -= ref[iy]
+        nfar += np.int64(ex * ex + ey * ey >= far2)
+        # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test
+        bad = np.int64(not ux * ux + uy * uy + 0.0 * (x + y) < lim2)
+        nbad += bad
+        worst = max(worst, bad * np.int64(i + one))    # a product: a select would not vectorise
+    return nfar, nbad, worst - 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -747,8 +819,8 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             g = step0 + done
             smask, dmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
             if vir.shape[0] == 1:
-                pair_forces_blocked(pos_flat, forces_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy,
-                                    k, alpha, fxs[:PAIR_BLOCK], fys[:PAIR_BLOCK], vir, smask != 0)
+                pair_forces_serial(pos_flat, forces_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy,
+                                   k, alpha, vir, smask != 0)
             else:
                 pair_factors(pos_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
                              vir, smask != 0)
@@ -791,7 +863,10 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
         # as a count of the disks with |du|^2 >= far2
         far = 0.5 * (skin - abs(strain + dstrain - fstate[STRAIN_REF]) * (srmax + skin))
         far2 = far * far if far > 0.0 else 0.0
-        move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
+        if counts.shape[0] == 1:
+            move_serial(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
+        else:
+            move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
         istate[FORCES_VALID] = 0
         done += 1
         xy += dxy

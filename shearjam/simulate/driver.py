@@ -34,20 +34,22 @@ _CHECK_SKIP = 20
 _MIN_DISKS_PER_THREAD = 4096
 
 
-def _threads_for(requested, n, load=None, cores=None):
+def _threads_for(requested, n, load=None, cores=None, own=0):
     """Threads the compiled loop uses for ``requested`` threads and n disks.
 
     At most one per ``_MIN_DISKS_PER_THREAD`` disks and at most numba's
-    pool; on a machine whose 1-minute load average (less the threads this
-    loop itself asks for) leaves fewer free cores than that, one thread
-    (a parallel region waits for its slowest, descheduled thread).  The
-    trajectory does not depend on the choice.
+    pool; and one unless the machine has a free core for each: the 1-minute
+    load average less ``own`` (the threads this driver ran on last, part of
+    that average) plus the threads must not exceed the cores (a parallel
+    region waits for its slowest, descheduled thread: 190 ns per
+    particle-step measured at N = 65536 with two threads beside a load of
+    1.8 on two cores).  The trajectory does not depend on the choice.
     """
     t = max(1, min(int(requested), K.numba.config.NUMBA_NUM_THREADS, n // _MIN_DISKS_PER_THREAD))
     if t > 1:
         load = os.getloadavg()[0] if load is None else load
         cores = (os.cpu_count() or 1) if cores is None else cores
-        if cores - max(0.0, load - t) < t:
+        if max(0.0, load - own) + t > cores + 0.5:
             t = 1
     return t
 
@@ -550,10 +552,12 @@ class OverdampedShear(MolecularDynamics):
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
         records = self._recordings()
         rec = records.kernel_arrays(len(st.perm))
-        threads = _threads_for(self.threads, len(st.perm))
+        threads = _threads_for(self.threads, len(st.perm), own=self._threads_used)
+        self._threads_used = threads
         st.set_threads(threads)
-        # always set: the parallel passes would otherwise take every thread of numba's pool
-        previous = K.set_threads(threads)
+        # one thread runs serial kernels and never starts numba's threading layer (OpenMP
+        # does not survive fork()); several must not take every thread of numba's pool
+        previous = K.set_threads(threads) if threads > 1 else None
         try:
             while True:
                 todo = min(steps, chunk)
@@ -579,7 +583,8 @@ class OverdampedShear(MolecularDynamics):
                     self._sync_atoms()
                     self._raise_fast_fault(status, worst)
         finally:
-            K.set_threads(previous)
+            if previous is not None:
+                K.set_threads(previous)
         self._sync_atoms()
 
     def _raise_fast_fault(self, status, worst):
@@ -736,6 +741,7 @@ class OverdampedShear(MolecularDynamics):
 
     # ------------------------------------------------------------------ recording
     _records = None
+    _threads_used = 0          # threads of the last compiled call (part of the load average)
 
     def _recordings(self):
         if self._records is None:
