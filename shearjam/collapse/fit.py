@@ -22,17 +22,15 @@ every trial of the scaling parameters).
    optimum where the collapse is defined, so the result never sits in the
    penalised region; an optimum at that interval's edge is reported
    ``at_bound``.
-3. Errors from the curvature: cov = (J^T J)^-1 of the residual vector of the
-   profiled (variable-projection) problem.  When the table had errors,
-   cov is multiplied by max(1, chi2/dof): an excess chi2 means the errors or
-   the master-curve model are too optimistic, and is never used to shrink
-   the errors.  Without errors the floor is arbitrary, so cov is always
-   scaled by chi2/dof.
-4. Optional parametric bootstrap: new data = fitted master curves + Gaussian
-   noise with the (scaled) errors, refitted from the optimum.
+3. Errors (in :mod:`.uncertainty`): the curvature covariance
+   cov = (J^T J)^-1 of the residual vector of the profiled
+   (variable-projection) problem, scaled by max(1, chi2/dof) when the
+   table had errors (by chi2/dof without them); linear propagation to the
+   derived exponents; an optional parametric bootstrap (fitted master
+   curves + Gaussian noise with the scaled errors, refitted from the
+   optimum).
 """
 
-import dataclasses
 import itertools
 import math
 import re
@@ -44,10 +42,12 @@ import pandas as pd
 from scipy import optimize
 from scipy.stats import qmc
 
+from . import uncertainty
 from .data import prepare_data
 from .errors import CollapseInputError
 from .forms import BranchFreeForm, TwoBranchForm, get_form, internal_name, public_name
-from .quality import fit_master, houdayer_hartmann
+from .quality import fit_master
+from .result import CollapseResult
 
 #: the |dphi| below which two-branch points are dropped by default (singular there)
 DEFAULT_DPHI_MIN = 1e-3
@@ -291,6 +291,10 @@ class _Problem:
                     break
         return params, narrowed
 
+    def with_components(self, components, params):
+        """A problem of the same kind on other data (the bootstrap's refits)."""
+        return type(self)(components, params)
+
     def residual(self, params, frozen):
         values = self.values(params)
         return np.concatenate([c.solve(values, f)[0].residuals
@@ -513,84 +517,22 @@ def _optimise(problem, search, rng, n_starts=20, maxiter=200):
     n_coef = sum(c.solve(values, f)[0].n_coef for c, f in zip(problem.components, frozen))
     dof = len(out.residual) - n_coef - len(problem.free)
     redchi = chi2 / dof if dof > 0 else float("nan")
-    errors_given = all(c.data.errors_given for c in problem.components)
-    scale = max(1.0, redchi) if errors_given else redchi
-    covar = None if out.covar is None else np.asarray(out.covar) * scale
+    scale = uncertainty.error_scale(redchi, all(c.data.errors_given for c in problem.components))
+    covar = uncertainty.scaled_covariance(out.covar, scale)
     return _Fit(problem, out, frozen, values, covar, scale, chi2, dof,
                 extras={"init": init, "admissible": admissible})
 
 
-def _propagate(problem, fit, func):
-    """Values and errors of func(values) -> dict, by linear propagation with the covariance."""
-    theta = np.array([fit.values[public_name(n)] for n in problem.free])
-    base = func(problem.values_at(theta))
-    if fit.covar is None or not problem.free:
-        problem.values_at(theta)
-        return {k: (v, float("nan") if problem.free else 0.0) for k, v in base.items()}
-    grads = {k: np.zeros(len(theta)) for k in base}
-    for i in range(len(theta)):
-        h = 1e-6 * max(1.0, abs(theta[i]))
-        tp, tm = theta.copy(), theta.copy()
-        tp[i] += h
-        tm[i] -= h
-        fp, fm = func(problem.values_at(tp)), func(problem.values_at(tm))
-        for k in base:
-            grads[k][i] = (fp[k] - fm[k]) / (2 * h)
-    problem.values_at(theta)
-    return {k: (base[k], float(np.sqrt(max(grads[k] @ fit.covar @ grads[k], 0.0)))) for k in base}
-
-
-def _derived_all(problem):
-    def func(values):
-        out = {}
-        joint = len(problem.components) > 1
-        for comp in problem.components:
-            for name, val in comp.form.derived(comp.local(values)).items():
-                out[f"{name} [{comp.key}]" if joint else name] = val
-        return out
-    return func
-
-
-def _bootstrap(problem, fit, n, rng):
-    """Parametric bootstrap: refit n synthetic tables drawn around the optimum."""
-    noise = math.sqrt(fit.error_scale)
-    models = []
-    for comp, frozen in zip(problem.components, fit.frozen):
-        mfit, branch, inc = comp.solve(fit.values, frozen)
-        u, v, sigma, _, _ = comp.select(fit.values)
-        v_model = v.copy()  # outside the selection the data stand in for the model
-        v_model[inc] = v[inc] - mfit.residuals * sigma[inc]
-        models.append((v_model, sigma, inc))
-    rows = []
-    start = problem.params.copy()
-    for name, (lo, hi) in fit.extras.get("admissible", {}).items():
-        start[internal_name(name)].set(min=lo, max=hi)
-    for _ in range(int(n)):
-        comps = []
-        for comp, (v_model, sigma, inc) in zip(problem.components, models):
-            v_new = v_model + noise * sigma * rng.standard_normal(len(v_model))
-            obs = comp.data.obs.copy()
-            obs[inc] = comp.form.observed(comp.local(fit.values), comp.data, v_new)[inc]
-            comps.append(dataclasses.replace(comp, data=comp.data.with_obs(obs), auto_degree=False))
-        sub = _Problem(comps, start.copy())
-        try:
-            out, _ = sub.refine(sub.params)
-        except (CollapseInputError, ValueError, np.linalg.LinAlgError):
-            continue
-        rows.append(sub.values(out.params))
-    return pd.DataFrame(rows)
-
-
 def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter, settings):
-    from .result import CollapseResult
     rng = np.random.default_rng(seed)
     lm_params = _build_params(components, params, fix, share)
     problem = _Problem(components, lm_params)
     problem.move_into_admissible(search)  # clear message when no start can be fitted
     fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter)
-    samples = _bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
+    samples = uncertainty.bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
     problem.values_at([fit.values[public_name(n)] for n in problem.free])
-    return CollapseResult._from_fit(problem, fit, samples, settings)
+    return CollapseResult._from_fit(problem, fit, samples, settings,
+                                    uncertainty.parameter_errors(problem, fit))
 
 
 def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col="value",

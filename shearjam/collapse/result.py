@@ -7,6 +7,7 @@ import pandas as pd
 
 from .forms import public_name
 from .quality import houdayer_hartmann
+from .uncertainty import bootstrap_errors
 
 _BRANCH_NAMES = {2: ("below", "above"), 1: ("all",)}
 
@@ -64,31 +65,11 @@ class CollapseResult:
 
     # -- construction -------------------------------------------------------
     @classmethod
-    def _from_fit(cls, problem, fit, samples, settings):
-        from .fit import _derived_all, _propagate
+    def _from_fit(cls, problem, fit, samples, settings, errors):
+        """Build the result of an optimisation; ``errors`` from :func:`.uncertainty.parameter_errors`."""
         params = problem.params
-        free = [public_name(n) for n in problem.free]
         values = dict(fit.values)
-        # errors of free parameters from the covariance; of expression parameters by propagation
-        stderr = {}
-        if fit.covar is not None:
-            diag = np.sqrt(np.clip(np.diag(fit.covar), 0, None))
-            stderr.update(dict(zip(free, diag)))
-        exprs = [public_name(n) for n, p in params.items() if p.expr]
-        if exprs:
-            prop = _propagate(problem, fit, lambda v: {k: v[k] for k in exprs})
-            stderr.update({k: e for k, (_, e) in prop.items()})
-        for name in values:
-            stderr.setdefault(name, float("nan") if name in free else 0.0)
-        if fit.covar is not None and free:
-            d = np.sqrt(np.diag(fit.covar))
-            with np.errstate(invalid="ignore", divide="ignore"):
-                corr = fit.covar / np.outer(d, d)
-            correlations = pd.DataFrame(corr, index=free, columns=free)
-            covariance = pd.DataFrame(fit.covar, index=free, columns=free)
-        else:
-            correlations = covariance = pd.DataFrame(index=free, columns=free, dtype=float)
-        derived = _propagate(problem, fit, _derived_all(problem))
+        stderr, covariance, correlations, derived = errors
 
         curves, collapsed, s_total, s_n, comp_quality = [], [], 0.0, 0, {}
         for comp, frozen in zip(problem.components, fit.frozen):
@@ -140,9 +121,7 @@ class CollapseResult:
             if name not in at_bound and np.any(np.isclose(values[name], (lo, hi), rtol=0,
                                                           atol=1e-6 * (1 + abs(values[name])))):
                 at_bound.append(name)
-        boot_err = None
-        if samples is not None and len(samples) > 1:
-            boot_err = {k: float(samples[k].std(ddof=1)) for k in samples.columns}
+        boot_err = bootstrap_errors(samples)
         init = fit.extras.get("init", {})
         return cls(
             observables=[c.key for c in problem.components],
