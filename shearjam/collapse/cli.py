@@ -10,7 +10,9 @@ Examples
 
 With ``--json`` the last line of stdout is one JSON object: each parameter as
 ``{"value": v, "stderr": e}`` under its name (phi_J, nu, lambda, or phi_J,
-kappa, mu), plus ``quality`` and ``n_points`` (and ``derived``).
+kappa, mu), plus ``quality``, ``n_points``, ``derived`` and the flags
+``valid`` (false when any warning applies), ``at_bound``,
+``unidentifiable`` and ``warnings`` (one sentence each).
 """
 
 import json
@@ -55,7 +57,11 @@ def add_arguments(parser):
                         help="add a correction to scaling |dphi|^omega Q(ln X), Q of degree K per branch "
                              "(new parameter omega; e.g. --fix omega=1)")
     parser.add_argument("--bootstrap", type=int, default=0, metavar="N", help="parametric-bootstrap refits")
-    parser.add_argument("--seed", type=int, default=None, help="seed of the global search and bootstrap")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the global search and bootstrap (default 0: every run gives the same numbers)")
+    parser.add_argument("--duplicates", choices=["refuse", "drop"], default="refuse",
+                        help="rows repeating another row exactly: refuse (default) or drop the copies; "
+                             "rows with the same (phi, rate) and different values are always refused")
     parser.add_argument("--plot", metavar="OUT.png", default=None, help="write the collapse figure")
     parser.add_argument("--json", action="store_true", help="last stdout line: a JSON object of the results")
 
@@ -130,7 +136,8 @@ def run(args):
                               rate_min=args.rate_min, rate_max=args.rate_max,
                               dphi_window=dphi_window, form=args.form, degree=degree,
                               meet=args.meet, correction=args.correction,
-                              bootstrap=args.bootstrap, seed=args.seed)
+                              bootstrap=args.bootstrap, seed=args.seed,
+                              duplicates=args.duplicates)
         if args.plot:
             _save_plot(result, args.plot)
     except (CollapseInputError, ValueError, OSError) as exc:
@@ -145,6 +152,8 @@ def run(args):
         d = result.to_dict()
         out = {name: {k: v for k, v in entry.items() if k != "vary"} for name, entry in d["params"].items()}
         out.update(quality=d["quality"], n_points=d["n_points"], derived=d["derived"],
-                   observable=args.observable, form=args.form)
+                   observable=args.observable, form=args.form, valid=d["valid"],
+                   at_bound=d["at_bound"], unidentifiable=d["unidentifiable"],
+                   warnings=d["warnings"])
         print(json.dumps(out))
     return 0

@@ -390,7 +390,7 @@ def _build_params(components, params, fix, share):
 def _make_component(key, table, observable, *, form="two-branch", phi_col="phi", rate_col="rate",
                     value_col="value", error_col=None, rate_min=None, rate_max=None,
                     dphi_window="auto", degree="auto", meet=False, error_floor=0.05, share=None,
-                    correction=None):
+                    correction=None, duplicates="refuse"):
     sform = get_form(observable, form)
     if correction is not None:
         if not isinstance(sform, (TwoBranchForm, BranchFreeForm)):
@@ -400,7 +400,7 @@ def _make_component(key, table, observable, *, form="two-branch", phi_col="phi",
         correction = int(correction)
     data = prepare_data(table, sform, phi_col=phi_col, rate_col=rate_col, value_col=value_col,
                         error_col=error_col, rate_min=rate_min, rate_max=rate_max,
-                        error_floor=error_floor)
+                        error_floor=error_floor, duplicates=duplicates)
     if isinstance(dphi_window, str) and dphi_window == "auto":
         dphi_window = (DEFAULT_DPHI_MIN if isinstance(sform, TwoBranchForm) else None, None)
     elif dphi_window is None:
@@ -523,10 +523,36 @@ def _optimise(problem, search, rng, n_starts=20, maxiter=200):
                 extras={"init": init, "admissible": admissible})
 
 
+def _refuse_single_rate(problem):
+    """Refuse free exponents of a component whose rows all have one rate.
+
+    With one rate x0 the collapse coordinates of every point are
+    u = ln x0 - b ln|dphi|, v = ln y - a ln|dphi|, and a master polynomial
+    of degree K in u is a polynomial of degree K in ln|dphi| for every
+    (a, b): chi2 does not depend on the exponents at all (likewise for the
+    branch-free and finite-size forms, where a single x only rescales the
+    axes).  The optimiser would return whatever point it stopped at.
+    """
+    for comp in problem.components:
+        rates = np.unique(comp.data.log_x)
+        if len(rates) > 1:
+            continue
+        free = [name for name, g in comp.pmap.items()
+                if name != comp.form.center and internal_name(g) in problem.free]
+        if free:
+            fixes = " ".join(f"{comp.pmap[n]}=VALUE" for n in free)
+            raise CollapseInputError(
+                f"{comp.key}: all {len(comp.data)} rows used have one rate ({math.exp(rates[0]):g}), "
+                f"which cannot pin {', '.join(free)} (every value collapses the curves equally "
+                f"well); give several rates per phi, or fix them (fix=, CLI --fix {fixes})")
+
+
 def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter, settings):
-    rng = np.random.default_rng(seed)
+    # seed None is seed 0: the same table gives the same numbers in every run
+    rng = np.random.default_rng(0 if seed is None else seed)
     lm_params = _build_params(components, params, fix, share)
     problem = _Problem(components, lm_params)
+    _refuse_single_rate(problem)
     problem.move_into_admissible(search)  # clear message when no start can be fitted
     fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter)
     samples = uncertainty.bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
@@ -538,8 +564,8 @@ def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, m
 def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col="value",
                  error_col=None, params=None, fix=None, rate_max=None, rate_min=None,
                  dphi_window="auto", form="two-branch", degree="auto", meet=False,
-                 correction=None, search="de", bootstrap=0, seed=None, error_floor=0.05,
-                 n_starts=20, maxiter=200):
+                 correction=None, search="de", bootstrap=0, seed=0, error_floor=0.05,
+                 n_starts=20, maxiter=200, duplicates="refuse"):
     """Fit a scaling collapse to a table and return phi_J and the exponents with errors.
 
     Parameters
@@ -590,12 +616,18 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
         none (refine from the initial values only).
     bootstrap : int
         Number of parametric-bootstrap refits (0: none).
-    seed : int, optional
-        Seeds the global search and the bootstrap: same seed, same result.
+    seed : int
+        Seeds the global search and the bootstrap: same seed, same result
+        (None also means 0), so repeated runs agree bit for bit; refit with
+        other seeds to see that the global search does not depend on it.
     error_floor : float
         Relative error used when ``error_col`` is None.
     n_starts, maxiter : int
         Multi-start points; differential-evolution generations.
+    duplicates : {'refuse', 'drop'}
+        Rows that repeat another row exactly are refused (each row counts as
+        an independent point), or dropped with 'drop'; rows with the same
+        (phi, rate) and different values or errors are always refused.
 
     Returns
     -------
@@ -623,8 +655,8 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
                            observable, form=form, phi_col=phi_col, rate_col=rate_col,
                            value_col=value_col, error_col=error_col, rate_min=rate_min,
                            rate_max=rate_max, dphi_window=dphi_window, degree=degree, meet=meet,
-                           error_floor=error_floor, correction=correction)
-    settings = {"rate_min": rate_min, "rate_max": rate_max,
+                           error_floor=error_floor, correction=correction, duplicates=duplicates)
+    settings = {"rate_min": rate_min, "rate_max": rate_max, "duplicates": duplicates,
                 "dphi_window": [comp.dphi_min, comp.dphi_max], "form": form, "degree": degree,
                 "meet": meet, "correction": correction, "search": search, "seed": seed,
                 "bootstrap": bootstrap,
@@ -634,7 +666,7 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
 
 
 def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, search="de",
-                       bootstrap=0, seed=None, n_starts=20, maxiter=200, **common):
+                       bootstrap=0, seed=0, n_starts=20, maxiter=200, **common):
     """Fit several observables at once, sharing phi_J (and optionally more).
 
     Parameters
@@ -663,7 +695,8 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         raise CollapseInputError("fit_joint_collapse needs at least one observable")
     components, settings = [], {"share": list(share), "observables": {}}
     allowed = {"table", "observable", "form", "phi_col", "rate_col", "value_col", "error_col",
-               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor", "correction"}
+               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor", "correction",
+               "duplicates"}
     for key, spec in observables.items():
         spec = {**common, **spec}
         unknown = set(spec) - allowed

@@ -63,12 +63,16 @@ class ScalingForm:
     log_y, log_x : bool
         Whether v = ln Y (values must be > 0, errors are relative) and whether
         u is ln X (x must be > 0).
+    control_range : (float, float) or None
+        Open interval the control column must lie in ((0, 1) for a packing
+        fraction); None: any finite value (rho of finite-size scaling).
     """
 
     name = "form"
     param_names = ()
     defaults = {}
     n_branches = 1
+    control_range = None
     log_y = True
     log_x = True
     x_label = "X"
@@ -142,6 +146,8 @@ class TwoBranchForm(ScalingForm):
         self.defaults.update(defaults or {})
         self._derived = derived or (lambda p: {f"{a_name}/{b_name}": p[a_name] / p[b_name]})
         self.x_label, self.y_label = labels or ("x |dphi|^-b", "y |dphi|^-a")
+        # phi_J is a packing fraction: rows outside (0, 1) are impossible, not data
+        self.control_range = (0.0, 1.0) if center == "phi_J" else None
 
     def exponents(self, p):
         """(a, b) of Y = y |dphi|^-a, X = x |dphi|^-b."""
@@ -184,6 +190,7 @@ class BranchFreeForm(ScalingForm):
         self.name = f"{two_branch.name} (branch-free)"
         self.param_names = two_branch.param_names
         self.defaults = two_branch.defaults
+        self.control_range = two_branch.control_range
         a_name, b_name = two_branch.a_name, two_branch.b_name
         self.x_label = f"dphi / rate^(1/{b_name})"
         self.y_label = f"y rate^({'+' if two_branch.a_sign < 0 else '-'}{a_name}/{b_name})"

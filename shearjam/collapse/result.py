@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from .forms import public_name
+from .forms import internal_name, public_name
 from .quality import houdayer_hartmann
-from .uncertainty import bootstrap_errors
+from .uncertainty import bootstrap_errors, unidentifiable
 
 _BRANCH_NAMES = {2: ("below", "above"), 1: ("all",)}
 
@@ -58,6 +58,18 @@ class CollapseResult:
         One row per bootstrap refit.
     settings : dict
         The windows and options of the fit.
+    at_bound : list of str
+        Parameters that ended on a bound, or phi_J on the edge of the range
+        where the collapse is defined.
+    unidentifiable : list of str
+        Free parameters the data cannot pin (see
+        :func:`shearjam.collapse.uncertainty.unidentifiable`).
+    warnings : list of str
+        One sentence per reason not to trust the numbers: a parameter at a
+        bound or unidentifiable, a table with a single rate, a refinement
+        that did not converge.
+    valid : bool
+        True when there are no warnings.
     """
 
     def __init__(self, **kw):
@@ -123,6 +135,8 @@ class CollapseResult:
                 at_bound.append(name)
         boot_err = bootstrap_errors(samples)
         init = fit.extras.get("init", {})
+        unpinned = unidentifiable(problem, fit, stderr)
+        warnings = _warnings(problem, fit, values, stderr, at_bound, unpinned)
         return cls(
             observables=[c.key for c in problem.components],
             forms={c.key: c.form.name for c in problem.components},
@@ -138,7 +152,8 @@ class CollapseResult:
             derived=derived, master_curves=pd.concat(curves, ignore_index=True),
             collapsed=pd.concat(collapsed, ignore_index=True), bootstrap=samples,
             n_bootstrap_failed=(settings.get("bootstrap", 0) - (0 if samples is None else len(samples))),
-            settings=settings, at_bound=at_bound, success=bool(fit.minimizer.success),
+            settings=settings, at_bound=at_bound, unidentifiable=unpinned, warnings=warnings,
+            valid=not warnings, success=bool(fit.minimizer.success),
             nfev=int(fit.minimizer.nfev), init_values=init)
 
     # -- output -------------------------------------------------------------
@@ -160,7 +175,9 @@ class CollapseResult:
             "correlations": corr,
             "quality": {k: (_clean(v) if isinstance(v, (int, float)) else v) for k, v in self.quality.items()},
             "n_points": self.n_points, "n_rows": self.n_rows,
-            "at_bound": list(self.at_bound), "success": self.success,
+            "valid": self.valid, "at_bound": list(self.at_bound),
+            "unidentifiable": list(self.unidentifiable), "warnings": list(self.warnings),
+            "success": self.success,
             "settings": _jsonable(self.settings),
         }
 
@@ -179,6 +196,7 @@ class CollapseResult:
                  f"    degrees of freedom = {q['dof']}",
                  f"    reduced chi-square = {q['redchi']:.6g}",
                  f"    Houdayer-Hartmann S = {q['S']:.6g}",
+                 f"    valid              = {self.valid}" + ("" if self.valid else " (see [[Warnings]])"),
                  f"    error scale        = {q['error_scale']:.4g} (covariance multiplied by max(1, redchi);"
                  " by redchi when the table had no errors)"]
         if len(self.observables) > 1:
@@ -201,6 +219,8 @@ class CollapseResult:
                 line += f" (init = {self.init_values.get(name, value):.6g})"
             if name in self.at_bound:
                 line += " AT BOUND"
+            if name in self.unidentifiable:
+                line += " UNIDENTIFIABLE"
             lines.append(line)
         if self.derived:
             lines.append("[[Derived exponents]]")
@@ -220,6 +240,9 @@ class CollapseResult:
         if self.bootstrap is not None:
             lines.append(f"[[Bootstrap]] {len(self.bootstrap)} parametric refits"
                          + (f", {self.n_bootstrap_failed} failed" if self.n_bootstrap_failed else ""))
+        if self.warnings:
+            lines.append("[[Warnings]] the fit is NOT valid:")
+            lines.extend(f"    - {w}" for w in self.warnings)
         return "\n".join(lines)
 
     def __repr__(self):
@@ -282,6 +305,28 @@ class CollapseResult:
             axis.set_title(f"{key}: {cen} = {self.values[cen]:.5g}", fontsize=9)
             axis.legend(title="phi", fontsize=6, title_fontsize=7, ncol=2, loc="best")
         return axes[0] if len(axes) == 1 else axes
+
+
+def _warnings(problem, fit, values, stderr, at_bound, unpinned):
+    """One sentence per reason not to trust the fit's numbers (empty: the fit is valid)."""
+    out = []
+    for name in at_bound:
+        par = problem.params[internal_name(name)]
+        lo, hi = fit.extras.get("admissible", {}).get(name, (par.min, par.max))
+        out.append(f"{name} = {values[name]:.6g} is on the edge of its range [{lo:.6g}, {hi:.6g}]: "
+                   "the best value may lie outside, and its error is not meaningful")
+    for name in unpinned:
+        par = problem.params[internal_name(name)]
+        out.append(f"{name} is not pinned by the data (error {stderr.get(name, float('nan')):.3g} "
+                   f"for a range of width {par.max - par.min:.3g}, or no covariance): its value "
+                   "reflects the bounds and the start, not the data")
+    for comp in problem.components:
+        if len(np.unique(comp.data.log_x)) == 1:
+            out.append(f"{comp.key}: every row has the same rate, so only the shape of the master "
+                       f"polynomial in ln|dphi| decides {comp.pmap[comp.form.center]}")
+    if not fit.minimizer.success:
+        out.append(f"the local refinement did not converge: {fit.minimizer.message}")
+    return out
 
 
 def _jsonable(obj):

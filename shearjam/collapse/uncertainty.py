@@ -199,3 +199,41 @@ def bootstrap_errors(samples):
     if samples is None or len(samples) < 2:
         return None
     return {k: float(samples[k].std(ddof=1)) for k in samples.columns}
+
+
+#: a free parameter whose one-sigma error exceeds this fraction of its bound interval is
+#: not pinned by the data: its +-2 sigma interval spans the whole range the bounds allow
+UNPINNED_FRACTION = 0.25
+
+
+def unidentifiable(problem, fit, stderr):
+    """Free parameters that the data cannot pin.
+
+    A parameter is unidentifiable when the curvature covariance could not be
+    computed (J^T J singular: some combination of parameters leaves chi2
+    unchanged), when its error is not finite, or when its one-sigma error
+    exceeds ``UNPINNED_FRACTION`` of its bound interval (then the bounds,
+    not the data, decide where it ends).
+
+    Parameters
+    ----------
+    problem, fit :
+        The optimisation.
+    stderr : dict
+        Public name -> one-sigma error (:func:`parameter_errors`).
+
+    Returns
+    -------
+    list of str
+        Public names, in the order of the free parameters.
+    """
+    out = []
+    for name in problem.free:
+        public = public_name(name)
+        par = problem.params[name]
+        err = stderr.get(public, float("nan"))
+        width = par.max - par.min
+        if (fit.covar is None or not math.isfinite(err)
+                or (math.isfinite(width) and err > UNPINNED_FRACTION * width)):
+            out.append(public)
+    return out
