@@ -18,6 +18,8 @@ import pytest
 
 import shearjam.collapse as collapse
 from shearjam.collapse import CollapseInputError, fit_collapse, synthetic_table
+from shearjam.cli import main as shearjam_main
+from shearjam.collapse.data import prepare_data
 
 # -- the uncertainty module: same numbers as before the move, no import cycle ----------------
 
@@ -103,3 +105,153 @@ def test_no_import_cycle_inside_collapse():
     cycles = sorted(m for m in graph if reaches(m, m))
     assert cycles == [], graph
     assert "uncertainty" in graph["fit"] and "fit" not in graph["result"]
+
+
+# -- bad tables: impossible or repeated rows, one line each ----------------------------------
+
+def _cli(*args):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "shearjam", "collapse", *map(str, args)],
+                          capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return synthetic_table("pressure", n_points=60, noise=0.03, seed=41)
+
+
+def test_exact_copies_are_refused_or_dropped_and_never_counted_twice(small):
+    form = collapse.get_form("pressure")
+    doubled = pd.concat([small, small], ignore_index=True)
+    with pytest.raises(CollapseInputError, match=r"60 row\(s\) repeat another row exactly, "
+                                                 r"e\.g\. row 60 = row 0 \(phi 0\.8"):
+        prepare_data(doubled, form, error_col="value_err")
+    dropped = prepare_data(doubled, form, error_col="value_err", duplicates="drop")
+    single = prepare_data(small, form, error_col="value_err")
+    assert dropped.n_duplicates_dropped == 60 and len(dropped) == len(single) == 60
+    for name in ("phi", "log_x", "obs", "sigma"):
+        np.testing.assert_array_equal(getattr(dropped, name), getattr(single, name))
+    # the fit of the doubled table (copies dropped) is the fit of the table: same errors,
+    # not sqrt(2) smaller
+    kw = dict(error_col="value_err", search="local", degree=3, params={"phi_J": 0.843})
+    a = fit_collapse(small, "pressure", **kw)
+    b = fit_collapse(doubled, "pressure", duplicates="drop", **kw)
+    assert a.values == b.values and a.stderr == b.stderr and b.n_points == 60
+
+
+def test_conflicting_rows_are_refused_naming_them(small):
+    form = collapse.get_form("pressure")
+    other = small.iloc[:3].assign(value=small.value.iloc[:3] * 1.1)
+    table = pd.concat([small, other], ignore_index=True)
+    for duplicates in ("refuse", "drop"):
+        with pytest.raises(CollapseInputError, match=r"3 \(phi, rate\) point\(s\) have rows with "
+                                                     r"different values or errors, e\.g\. rows 0, 60 at phi 0\.8"):
+            prepare_data(table, form, error_col="value_err", duplicates=duplicates)
+    other = small.iloc[:1].assign(value_err=small.value_err.iloc[:1] * 2)
+    with pytest.raises(CollapseInputError, match="different values or errors"):
+        prepare_data(pd.concat([small, other], ignore_index=True), form, error_col="value_err")
+
+
+@pytest.mark.parametrize("column,value,message", [
+    ("phi", 1.5, "phi column 'phi' has 1 value(s) outside (0, 1), e.g. 1.5 in row 7"),
+    ("phi", 0.0, "outside (0, 1), e.g. 0 in row 7"),
+    ("phi", -0.84, "outside (0, 1), e.g. -0.84 in row 7"),
+    ("rate", 0.0, "rate column 'rate' has 1 non-positive value(s) (row 7)"),
+    ("rate", -1e-4, "non-positive value(s) (row 7)"),
+])
+def test_impossible_packing_fractions_and_rates_are_refused(small, column, value, message):
+    table = small.copy()
+    table.loc[7, column] = value
+    with pytest.raises(CollapseInputError) as info:
+        # a rate window that would drop the bad rate must not hide it
+        prepare_data(table, collapse.get_form("pressure"), error_col="value_err", rate_min=1e-3)
+    assert message in str(info.value)
+    # the finite-size form's control column is rho, which may take any value
+    fss = table.assign(phi=table.phi * 10) if column == "phi" else None
+    if fss is not None:
+        assert len(prepare_data(fss, collapse.get_form("finite-size"), error_col="value_err")) == 60
+
+
+@pytest.mark.parametrize("edit,message", [
+    ("doubled", "60 row(s) repeat another row exactly, e.g. row 60 = row 0"),
+    ("conflict", "1 (phi, rate) point(s) have rows with different values or errors"),
+    ("phi", "outside (0, 1), e.g. 1.5 in row 7"),
+    ("rate", "non-positive value(s) (row 7)"),
+    ("single_rate", "which cannot pin kappa, mu"),
+])
+def test_cli_refuses_bad_rows_with_one_line(small, tmp_path, capsys, edit, message):
+    table = small.copy()
+    if edit == "doubled":
+        table = pd.concat([small, small], ignore_index=True)
+    elif edit == "conflict":
+        table = pd.concat([small, small.iloc[:1].assign(value=1.0)], ignore_index=True)
+    elif edit == "phi":
+        table.loc[7, "phi"] = 1.5
+    elif edit == "rate":
+        table.loc[7, "rate"] = 0.0
+    elif edit == "single_rate":
+        table = _single_rate_table()
+    path = tmp_path / f"{edit}.csv"
+    table.to_csv(path, index=False)
+    # in-process (the subprocess path of the same errors is tested in test_collapse_cli)
+    status = shearjam_main(["collapse", str(path), "--observable", "pressure", "--json"])
+    out = capsys.readouterr()
+    lines = out.err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and out.out == "", out
+    assert lines[0].startswith("shearjam collapse: error: ") and message in lines[0], lines[0]
+
+
+# -- fits the data cannot support: refused or flagged, in every output -----------------------
+
+def _single_rate_table():
+    grid = synthetic_table("pressure", n_points=11 * 20, noise=0.03, seed=1, ragged=False)
+    return grid[grid.rate == np.sort(grid.rate.unique())[10]]
+
+
+def test_single_rate_cannot_pin_exponents_refused_or_flagged():
+    table = _single_rate_table()
+    assert len(table) == 11 and table.rate.nunique() == 1
+    with pytest.raises(CollapseInputError, match=r"all 11 rows used have one rate .* cannot pin "
+                                                 r"kappa, mu .* --fix kappa=VALUE mu=VALUE"):
+        fit_collapse(table, "pressure", error_col="value_err")
+    with pytest.raises(CollapseInputError, match="cannot pin mu"):
+        fit_collapse(table, "pressure", error_col="value_err", fix={"kappa": 1.1})
+    res = fit_collapse(table, "pressure", error_col="value_err", fix={"kappa": 1.1, "mu": 3.5},
+                       search="local", degree=2)
+    assert not res.valid and "every row has the same rate" in res.warnings[0]
+    assert res.to_dict()["valid"] is False and "[[Warnings]]" in res.report()
+
+
+def test_unpinned_parameter_and_one_point_per_curve_are_flagged():
+    df = synthetic_table("pressure", n_points=550, noise=0.03, seed=1)
+    two = df.groupby("phi").head(2)   # two rates per curve: mu is known to about 0.26
+    res = fit_collapse(two, "pressure", error_col="value_err", search="local", degree=2,
+                       params={"phi_J": 0.8433, "mu": {"value": 3.5, "min": 3.3, "max": 3.7}})
+    assert res.stderr["mu"] > 0.25 * 0.4  # the rule: one sigma over a quarter of the range
+    assert "mu" in res.unidentifiable and not res.valid
+    assert res.to_dict()["unidentifiable"] == res.unidentifiable
+    assert "UNIDENTIFIABLE" in res.report() and "mu is not pinned" in res.report()
+    ok = fit_collapse(df, "pressure", error_col="value_err", search="local", degree=4,
+                      params={"phi_J": 0.8433})
+    assert ok.valid and ok.warnings == [] and ok.unidentifiable == [] and ok.at_bound == []
+    one = df.groupby("phi").head(1)
+    res = fit_collapse(one, "pressure", error_col="value_err", search="local", degree=2,
+                       params={"phi_J": 0.8433})
+    assert not res.valid and any("one point per curve" in w for w in res.warnings)
+
+
+def test_cli_json_flags_a_bound_and_two_runs_are_identical(tmp_path):
+    # true kappa 3.4 lies above the default bound 3: the fit must say so in the JSON too
+    df = synthetic_table("pressure", n_points=60, noise=0.03, seed=5,
+                         exponents={"kappa": 3.4, "mu": 3.5})
+    path = tmp_path / "steep.csv"
+    df.to_csv(path, index=False)
+    runs = [_cli(path, "--observable", "pressure", "--degree", "3", "--json") for _ in range(2)]
+    for out in runs:
+        assert out.returncode == 0, out.stderr
+    first, second = (out.stdout.strip().splitlines()[-1] for out in runs)
+    assert first == second  # no --seed given: the default seed makes runs reproducible
+    result = json.loads(first)
+    assert result["valid"] is False and result["at_bound"] == ["kappa"]
+    assert result["unidentifiable"] == [] and "kappa = 3 is on the edge" in result["warnings"][0]
+    assert "AT BOUND" in runs[0].stdout and "[[Warnings]] the fit is NOT valid" in runs[0].stdout

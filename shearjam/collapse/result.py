@@ -324,6 +324,10 @@ def _warnings(problem, fit, values, stderr, at_bound, unpinned):
         if len(np.unique(comp.data.log_x)) == 1:
             out.append(f"{comp.key}: every row has the same rate, so only the shape of the master "
                        f"polynomial in ln|dphi| decides {comp.pmap[comp.form.center]}")
+        elif (np.unique(comp.data.phi, return_counts=True)[1] == 1).all():
+            out.append(f"{comp.key}: every phi has a single rate (one point per curve), so no "
+                       "two curves overlap and only the form of the master polynomial ties "
+                       "them together")
     if not fit.minimizer.success:
         out.append(f"the local refinement did not converge: {fit.minimizer.message}")
     return out
