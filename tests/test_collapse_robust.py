@@ -255,3 +255,29 @@ def test_cli_json_flags_a_bound_and_two_runs_are_identical(tmp_path):
     assert result["valid"] is False and result["at_bound"] == ["kappa"]
     assert result["unidentifiable"] == [] and "kappa = 3 is on the edge" in result["warnings"][0]
     assert "AT BOUND" in runs[0].stdout and "[[Warnings]] the fit is NOT valid" in runs[0].stdout
+
+
+# -- large tables: the global search on an even subset, every row in the refinement ----------
+
+def test_spread_subset_keeps_every_curve_and_its_rate_range():
+    df = synthetic_table("pressure", n_points=3000, noise=0.03, seed=3)
+    data = prepare_data(df, collapse.get_form("pressure"), error_col="value_err")
+    sub = data.spread_subset(300)
+    assert sub is not data and 290 <= len(sub) <= 310
+    assert data.spread_subset(3000) is data and data.spread_subset(None) is data
+    for phi in np.unique(data.phi):
+        mine, full = sub.log_x[sub.phi == phi], data.log_x[data.phi == phi]
+        assert mine.min() == full.min() and mine.max() == full.max() and len(mine) >= 2
+    # rows are the table's: each kept row carries its own observation
+    np.testing.assert_array_equal(sub.obs, data.obs[np.isin(data.rows, sub.rows)])
+    assert sub.spread_subset(300) is sub
+
+
+def test_search_on_a_subset_finds_the_optimum_of_the_full_search():
+    df = synthetic_table("pressure", n_points=400, noise=0.03, seed=4)
+    full = fit_collapse(df, "pressure", error_col="value_err", degree=4, search_rows=None)
+    scout = fit_collapse(df, "pressure", error_col="value_err", degree=4, search_rows=100)
+    assert scout.settings["search_rows"] == 100 and scout.n_points == full.n_points == 400
+    for name in full.values:
+        assert abs(scout.values[name] - full.values[name]) < 1e-3 * full.stderr[name], name
+        assert scout.stderr[name] == pytest.approx(full.stderr[name], rel=1e-3)

@@ -1,6 +1,7 @@
 """Checking a user's table and turning it into arrays for a collapse fit."""
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,9 +46,44 @@ class CollapseData:
     def __len__(self):
         return len(self.phi)
 
+    @functools.cached_property
+    def curve(self):
+        """Curve index of each row (0 .. number of distinct phi - 1, in the order of phi)."""
+        return np.unique(self.phi, return_inverse=True)[1].ravel()
+
+    def count_curves(self, selected):
+        """Number of distinct phi among the rows where ``selected`` is True."""
+        return int(np.count_nonzero(np.bincount(self.curve[selected])))
+
     def with_obs(self, obs):
         """A copy with other observations (same points): used by the bootstrap."""
         return dataclasses.replace(self, obs=np.asarray(obs, float))
+
+    def spread_subset(self, max_rows):
+        """A copy with at most about ``max_rows`` rows, spread evenly over each curve's rates.
+
+        Every curve (phi) keeps the same fraction of its rows (at least 2,
+        or all it has), taken evenly along its sorted rates so that the
+        smallest and largest rate stay in.  Deterministic: no random draw.
+        Returns ``self`` when the table has no more than ``max_rows`` rows.
+
+        Parameters
+        ----------
+        max_rows : int
+            Target number of rows.
+        """
+        if max_rows is None or len(self) <= max_rows:
+            return self
+        order = np.lexsort((self.log_x, self.phi))
+        _, starts, counts = np.unique(self.phi[order], return_index=True, return_counts=True)
+        fraction = max_rows / len(self)
+        picked = []
+        for start, count in zip(starts, counts):
+            k = min(count, max(2, int(round(count * fraction))))
+            picked.append(order[start + np.unique(np.round(np.linspace(0, count - 1, k)).astype(int))])
+        idx = np.sort(np.concatenate(picked))
+        return dataclasses.replace(self, phi=self.phi[idx], log_x=self.log_x[idx], obs=self.obs[idx],
+                                   sigma=self.sigma[idx], rows=self.rows[idx])
 
 
 def _column(table, name, role):

@@ -31,6 +31,7 @@ every trial of the scaling parameters).
    optimum).
 """
 
+import dataclasses
 import itertools
 import math
 import re
@@ -41,6 +42,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize
 from scipy.stats import qmc
+from threadpoolctl import threadpool_limits
 
 from . import uncertainty
 from .data import prepare_data
@@ -57,6 +59,9 @@ OMEGA_DEFAULT = (1.0, 0.3, 3.0)
 #: degree='auto': global search at SEARCH_DEGREE, then the BIC picks a degree <= MAX_DEGREE
 SEARCH_DEGREE = 8
 MAX_DEGREE = 10
+#: the global search sees at most about this many rows per observable (an even subset of each
+#: curve, see CollapseData.spread_subset); smaller tables are searched whole
+SEARCH_ROWS = 2000
 _PENALTY = 1e12
 
 
@@ -107,7 +112,7 @@ class _Component:
         labels = range(self.form.n_branches)
         for b in labels:
             sel = inc & (branch == b)
-            n_curves = len(np.unique(self.data.phi[sel]))
+            n_curves = self.data.count_curves(sel)
             side = ("below" if b == 0 else "above") if self.form.n_branches == 2 else "in"
             if n_curves < self.min_curves or sel.sum() < need:
                 return (f"{self.key}: {int(sel.sum())} point(s) on {n_curves} curve(s) {side} "
@@ -497,13 +502,19 @@ def _choose_degree(comp, values, max_degree=MAX_DEGREE):
     return best
 
 
-def _optimise(problem, search, rng, n_starts=20, maxiter=200):
+def _optimise(problem, search, rng, n_starts=20, maxiter=200, search_rows=SEARCH_ROWS):
     init = problem.values()
-    auto = [c for c in problem.components if c.auto_degree]
+    # the global stage only has to find the basin: on a large table it sees an even subset of
+    # each curve, so its cost does not grow with the table; the refinement uses every row
+    scout = problem.with_components(
+        [dataclasses.replace(c, data=c.data.spread_subset(search_rows)) for c in problem.components],
+        problem.params)
+    auto = [c for c in scout.components if c.auto_degree]
     for comp in auto:  # a generous degree for the global stage, chosen again at its optimum
-        comp.degree = min(SEARCH_DEGREE, max(1, _largest_degree(comp, problem.values())))
-    best = _global_search(problem, search, rng, n_starts, maxiter)
+        comp.degree = min(SEARCH_DEGREE, max(1, _largest_degree(comp, scout.values())))
+    best = _global_search(scout, search, rng, n_starts, maxiter)
     values = problem.values_at(best)
+    auto = [c for c in problem.components if c.auto_degree]
     for comp in auto:
         comp.degree = _choose_degree(comp, values)
     start, admissible = problem.refinement_params(values)
@@ -547,14 +558,25 @@ def _refuse_single_rate(problem):
                 f"well); give several rates per phi, or fix them (fix=, CLI --fix {fixes})")
 
 
-def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter, settings):
+def _run(components, **kw):
+    # The fit makes thousands of small dense solves (rows x <= 22 columns); a threaded BLAS
+    # gains nothing on them and, on a loaded machine, loses a factor 5 to 100 to its threads
+    # waiting for each other (measured: see docs/collapse.md, Speed).  One BLAS thread inside
+    # the fit, restored afterwards.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_fit(components, **kw)
+
+
+def _run_fit(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter,
+             search_rows, settings):
     # seed None is seed 0: the same table gives the same numbers in every run
     rng = np.random.default_rng(0 if seed is None else seed)
     lm_params = _build_params(components, params, fix, share)
     problem = _Problem(components, lm_params)
     _refuse_single_rate(problem)
     problem.move_into_admissible(search)  # clear message when no start can be fitted
-    fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter)
+    fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter,
+                    search_rows=search_rows)
     samples = uncertainty.bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
     problem.values_at([fit.values[public_name(n)] for n in problem.free])
     return CollapseResult._from_fit(problem, fit, samples, settings,
@@ -565,7 +587,7 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
                  error_col=None, params=None, fix=None, rate_max=None, rate_min=None,
                  dphi_window="auto", form="two-branch", degree="auto", meet=False,
                  correction=None, search="de", bootstrap=0, seed=0, error_floor=0.05,
-                 n_starts=20, maxiter=200, duplicates="refuse"):
+                 n_starts=20, maxiter=200, duplicates="refuse", search_rows=SEARCH_ROWS):
     """Fit a scaling collapse to a table and return phi_J and the exponents with errors.
 
     Parameters
@@ -628,6 +650,12 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
         Rows that repeat another row exactly are refused (each row counts as
         an independent point), or dropped with 'drop'; rows with the same
         (phi, rate) and different values or errors are always refused.
+    search_rows : int or None
+        The global search sees at most about this many rows of the table
+        (an even subset of each curve's rates); the refinement, the errors
+        and the bootstrap use every row.  None: search on every row.  Tables
+        up to this size are searched whole, so their results do not depend
+        on it.
 
     Returns
     -------
@@ -661,12 +689,15 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
                 "meet": meet, "correction": correction, "search": search, "seed": seed,
                 "bootstrap": bootstrap,
                 "columns": {"phi": phi_col, "rate": rate_col, "value": value_col, "error": error_col}}
+    settings["search_rows"] = search_rows
     return _run([comp], params=params, fix=fix, share=None, search=search, seed=seed,
-                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
+                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, search_rows=search_rows,
+                settings=settings)
 
 
 def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, search="de",
-                       bootstrap=0, seed=0, n_starts=20, maxiter=200, **common):
+                       bootstrap=0, seed=0, n_starts=20, maxiter=200, search_rows=SEARCH_ROWS,
+                       **common):
     """Fit several observables at once, sharing phi_J (and optionally more).
 
     Parameters
@@ -683,6 +714,8 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         parameters get the key as suffix: ``kappa_pressure``, ``mu_stress``.
     params, fix : dict, optional
         As in :func:`fit_collapse`, with the suffixed names.
+    search, bootstrap, seed, n_starts, maxiter, search_rows :
+        As in :func:`fit_collapse` (``search_rows`` per observable).
     common : dict
         Arguments applied to every observable unless it overrides them.
 
@@ -708,9 +741,10 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         table = spec.pop("table")
         components.append(_make_component(key, table, kind, share=tuple(share), **spec))
         settings["observables"][key] = {k: v for k, v in spec.items()}
-    settings.update(search=search, seed=seed, bootstrap=bootstrap)
+    settings.update(search=search, seed=seed, bootstrap=bootstrap, search_rows=search_rows)
     return _run(components, params=params, fix=fix, share=tuple(share), search=search, seed=seed,
-                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
+                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, search_rows=search_rows,
+                settings=settings)
 
 
 def scan_windows(table, observable, *, rate_max=(None,), rate_min=(None,), dphi_min=("auto",),
