@@ -113,8 +113,8 @@ def main(argv=None):
         env = dict(os.environ, PYTHONPATH=os.path.abspath(args.before))
         proc = subprocess.run([sys.executable, __file__, "--large-only", "--sizes", *map(str, sizes)],
                               env=env, capture_output=True, text=True, check=True)
-        print("\n".join(proc.stdout.strip().splitlines()[:-1]))
-        before = json.loads(proc.stdout.strip().splitlines()[-1])
+        print("\n".join(proc.stdout.rstrip().splitlines()[:-1]))
+        before = json.loads(proc.stdout.rstrip().splitlines()[-1])
     print(json.dumps({
         "fit_seconds": t_fit, "fit_target_seconds": 5.0,
         "bootstrap_samples": args.bootstrap, "fit_plus_bootstrap_seconds": t_boot,

@@ -12,7 +12,10 @@ every trial of the scaling parameters).
    phi_J that leaves a branch with too few curves or points is infeasible,
    not an error: it costs 1e12 (1 + distance to the nearest phi_J where the
    collapse is defined, in units of the bound width), which leads the search
-   back.  The error stays for tables where no admissible phi_J works.
+   back.  The error stays for tables where no admissible phi_J works.  On a
+   table of more than ``search_rows`` rows the search sees an even subset of
+   each curve (it only has to find the basin); every later step uses every
+   row.
 2. Local refinement with lmfit (method 'least_squares', scipy's bounded
    trust-region solver, on the residual vector; MINPACK's 'leastsq' maps
    bounds through a sine and was seen to stall at the mid-point of a bound
@@ -297,7 +300,7 @@ class _Problem:
         return params, narrowed
 
     def with_components(self, components, params):
-        """A problem of the same kind on other data (the bootstrap's refits)."""
+        """A problem of the same kind on other data (the search subset, the bootstrap's refits)."""
         return type(self)(components, params)
 
     def residual(self, params, frozen):
