@@ -689,7 +689,8 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
                            error_floor=error_floor, correction=correction, duplicates=duplicates)
     settings = {"rate_min": rate_min, "rate_max": rate_max, "duplicates": duplicates,
                 "dphi_window": [comp.dphi_min, comp.dphi_max], "form": form, "degree": degree,
-                "meet": meet, "correction": correction, "search": search, "seed": seed,
+                "meet": meet, "correction": correction, "search": search,
+                "seed": 0 if seed is None else seed,
                 "bootstrap": bootstrap,
                 "columns": {"phi": phi_col, "rate": rate_col, "value": value_col, "error": error_col}}
     settings["search_rows"] = search_rows
@@ -744,7 +745,8 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         table = spec.pop("table")
         components.append(_make_component(key, table, kind, share=tuple(share), **spec))
         settings["observables"][key] = {k: v for k, v in spec.items()}
-    settings.update(search=search, seed=seed, bootstrap=bootstrap, search_rows=search_rows)
+    settings.update(search=search, seed=0 if seed is None else seed, bootstrap=bootstrap,
+                    search_rows=search_rows)
     return _run(components, params=params, fix=fix, share=tuple(share), search=search, seed=seed,
                 bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, search_rows=search_rows,
                 settings=settings)
