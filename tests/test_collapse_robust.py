@@ -137,6 +137,7 @@ def test_exact_copies_are_refused_or_dropped_and_never_counted_twice(small):
     a = fit_collapse(small, "pressure", **kw)
     b = fit_collapse(doubled, "pressure", duplicates="drop", **kw)
     assert a.values == b.values and a.stderr == b.stderr and b.n_points == 60
+    assert b.n_duplicates_dropped == 60 and "60 exact copies dropped" in b.report()
 
 
 def test_conflicting_rows_are_refused_naming_them(small):

@@ -44,6 +44,8 @@ class CollapseResult:
         ``error_scale`` (factor applied to the covariance).
     n_points : int
         Points used at the optimum (inside all windows).
+    n_rows, n_duplicates_dropped : int
+        Rows of the input table(s); exact copies left out (``duplicates='drop'``).
     derived : dict
         name -> (value, stderr): nu/lambda, 1-nu/lambda, kappa/mu, mu-kappa ...
     master_curves : pandas.DataFrame
@@ -149,6 +151,7 @@ class CollapseResult:
             correlations=correlations, covariance=covariance, quality=quality,
             component_quality=comp_quality, n_points=int(sum(q["n_points"] for q in comp_quality.values())),
             n_rows=int(sum(c.data.n_table_rows for c in problem.components)),
+            n_duplicates_dropped=int(sum(c.data.n_duplicates_dropped for c in problem.components)),
             derived=derived, master_curves=pd.concat(curves, ignore_index=True),
             collapsed=pd.concat(collapsed, ignore_index=True), bootstrap=samples,
             n_bootstrap_failed=(settings.get("bootstrap", 0) - (0 if samples is None else len(samples))),
@@ -175,6 +178,7 @@ class CollapseResult:
             "correlations": corr,
             "quality": {k: (_clean(v) if isinstance(v, (int, float)) else v) for k, v in self.quality.items()},
             "n_points": self.n_points, "n_rows": self.n_rows,
+            "n_duplicates_dropped": self.n_duplicates_dropped,
             "valid": self.valid, "at_bound": list(self.at_bound),
             "unidentifiable": list(self.unidentifiable), "warnings": list(self.warnings),
             "success": self.success,
@@ -190,7 +194,9 @@ class CollapseResult:
         """A fit report in the style of lmfit's ``fit_report``."""
         q = self.quality
         lines = [f"[[Collapse fit: {', '.join(self.forms.values())}]]",
-                 f"    n_points           = {self.n_points} (of {self.n_rows} table rows; the rest outside the windows)",
+                 f"    n_points           = {self.n_points} (of {self.n_rows} table rows; "
+                 + (f"{self.n_duplicates_dropped} exact copies dropped, " if self.n_duplicates_dropped else "")
+                 + "the rest outside the windows)",
                  f"    objective          = {q['objective']}",
                  f"    chi-square         = {q['chi2']:.6g}",
                  f"    degrees of freedom = {q['dof']}",
