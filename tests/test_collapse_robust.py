@@ -241,21 +241,24 @@ def test_unpinned_parameter_and_one_point_per_curve_are_flagged():
     assert not res.valid and any("one point per curve" in w for w in res.warnings)
 
 
-def test_cli_json_flags_a_bound_and_two_runs_are_identical(tmp_path):
+def test_cli_json_flags_a_bound_and_two_runs_are_identical(tmp_path, capsys):
     # true kappa 3.4 lies above the default bound 3: the fit must say so in the JSON too
     df = synthetic_table("pressure", n_points=60, noise=0.03, seed=5,
                          exponents={"kappa": 3.4, "mu": 3.5})
     path = tmp_path / "steep.csv"
     df.to_csv(path, index=False)
-    runs = [_cli(path, "--observable", "pressure", "--degree", "3", "--json") for _ in range(2)]
-    for out in runs:
-        assert out.returncode == 0, out.stderr
-    first, second = (out.stdout.strip().splitlines()[-1] for out in runs)
-    assert first == second  # no --seed given: the default seed makes runs reproducible
+    args = [path, "--observable", "pressure", "--degree", "3", "--json"]
+    # one run in a fresh process, one in this one; no --seed given
+    fresh = _cli(*args)
+    assert fresh.returncode == 0, fresh.stderr
+    assert shearjam_main(["collapse", *map(str, args)]) == 0
+    here = capsys.readouterr().out
+    first, second = (text.strip().splitlines()[-1] for text in (fresh.stdout, here))
+    assert first == second  # the default seed makes runs reproducible, bit for bit
     result = json.loads(first)
     assert result["valid"] is False and result["at_bound"] == ["kappa"]
     assert result["unidentifiable"] == [] and "kappa = 3 is on the edge" in result["warnings"][0]
-    assert "AT BOUND" in runs[0].stdout and "[[Warnings]] the fit is NOT valid" in runs[0].stdout
+    assert "AT BOUND" in fresh.stdout and "[[Warnings]] the fit is NOT valid" in fresh.stdout
 
 
 # -- large tables: the global search on an even subset, every row in the refinement ----------
@@ -275,10 +278,10 @@ def test_spread_subset_keeps_every_curve_and_its_rate_range():
 
 
 def test_search_on_a_subset_finds_the_optimum_of_the_full_search():
-    df = synthetic_table("pressure", n_points=400, noise=0.03, seed=4)
+    df = synthetic_table("pressure", n_points=300, noise=0.03, seed=4)
     full = fit_collapse(df, "pressure", error_col="value_err", degree=4, search_rows=None)
-    scout = fit_collapse(df, "pressure", error_col="value_err", degree=4, search_rows=100)
-    assert scout.settings["search_rows"] == 100 and scout.n_points == full.n_points == 400
+    scout = fit_collapse(df, "pressure", error_col="value_err", degree=4, search_rows=80)
+    assert scout.settings["search_rows"] == 80 and scout.n_points == full.n_points == 300
     for name in full.values:
         assert abs(scout.values[name] - full.values[name]) < 1e-3 * full.stderr[name], name
         assert scout.stderr[name] == pytest.approx(full.stderr[name], rel=1e-3)
