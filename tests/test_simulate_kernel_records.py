@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from shearjam import OverdampedShear, SoftDisks
-from shearjam.errors import InputError, NumericalInstabilityError
+from shearjam.errors import InputError, NumericalInstabilityError, ShearjamError
+from shearjam.simulate import _kernels as K
 from test_simulate_driver import fresh, relaxed
 
 
@@ -19,22 +20,24 @@ def test_non_finite_position_stops_the_compiled_loop(bad):
     pos = atoms.positions.copy()
     pos[3, 0] = bad
     atoms.positions = pos
-    with pytest.raises(NumericalInstabilityError, match=r"disk 3 has a non-finite position.* "
-                                                        r"step 0") as err:
+    with pytest.raises(ShearjamError, match=r"disk 3 has a non-finite position"):
         dyn.run(100)
-    assert err.value.step == 0 and err.value.cause == "non-finite position"
 
 
-def test_non_finite_position_set_between_runs_names_the_step():
+def test_non_finite_position_in_the_loop_state_names_disk_and_step():
+    # what the loop itself finds at a list build (run() also refuses such atoms up front)
     atoms = relaxed(32, 0.88, seed=2, steps=20)
     dyn = OverdampedShear(atoms, 1e-2)
     dyn.run(30)
-    pos = atoms.positions.copy()
-    pos[7, 1] = np.nan
-    atoms.positions = pos
+    st = dyn._state
+    row = int(np.flatnonzero(st.perm == 7)[0])
+    st.pos[row, 1] = np.nan
+    st.istate[K.NEED_REBUILD] = 1
+    st.istate[K.FORCES_VALID] = 0
     with pytest.raises(NumericalInstabilityError, match=r"disk 7 has a non-finite position.* "
-                                                        r"step 30"):
-        dyn.run(100)
+                                                        r"step 30") as err:
+        dyn._advance_fast(10)
+    assert err.value.step == 30 and err.value.cause == "non-finite position"
 
 
 def test_non_finite_force_inside_the_loop_names_the_disk():

@@ -12,7 +12,10 @@ every trial of the scaling parameters).
    phi_J that leaves a branch with too few curves or points is infeasible,
    not an error: it costs 1e12 (1 + distance to the nearest phi_J where the
    collapse is defined, in units of the bound width), which leads the search
-   back.  The error stays for tables where no admissible phi_J works.
+   back.  The error stays for tables where no admissible phi_J works.  On a
+   table of more than ``search_rows`` rows the search sees an even subset of
+   each curve (it only has to find the basin); every later step uses every
+   row.
 2. Local refinement with lmfit (method 'least_squares', scipy's bounded
    trust-region solver, on the residual vector; MINPACK's 'leastsq' maps
    bounds through a sine and was seen to stall at the mid-point of a bound
@@ -22,14 +25,13 @@ every trial of the scaling parameters).
    optimum where the collapse is defined, so the result never sits in the
    penalised region; an optimum at that interval's edge is reported
    ``at_bound``.
-3. Errors from the curvature: cov = (J^T J)^-1 of the residual vector of the
-   profiled (variable-projection) problem.  When the table had errors,
-   cov is multiplied by max(1, chi2/dof): an excess chi2 means the errors or
-   the master-curve model are too optimistic, and is never used to shrink
-   the errors.  Without errors the floor is arbitrary, so cov is always
-   scaled by chi2/dof.
-4. Optional parametric bootstrap: new data = fitted master curves + Gaussian
-   noise with the (scaled) errors, refitted from the optimum.
+3. Errors (in :mod:`.uncertainty`): the curvature covariance
+   cov = (J^T J)^-1 of the residual vector of the profiled
+   (variable-projection) problem, scaled by max(1, chi2/dof) when the
+   table had errors (by chi2/dof without them); linear propagation to the
+   derived exponents; an optional parametric bootstrap (fitted master
+   curves + Gaussian noise with the scaled errors, refitted from the
+   optimum).
 """
 
 import dataclasses
@@ -43,11 +45,14 @@ import numpy as np
 import pandas as pd
 from scipy import optimize
 from scipy.stats import qmc
+from threadpoolctl import threadpool_limits
 
+from . import uncertainty
 from .data import prepare_data
 from .errors import CollapseInputError
 from .forms import BranchFreeForm, TwoBranchForm, get_form, internal_name, public_name
-from .quality import fit_master, houdayer_hartmann
+from .quality import fit_master
+from .result import CollapseResult
 
 #: the |dphi| below which two-branch points are dropped by default (singular there)
 DEFAULT_DPHI_MIN = 1e-3
@@ -57,6 +62,9 @@ OMEGA_DEFAULT = (1.0, 0.3, 3.0)
 #: degree='auto': global search at SEARCH_DEGREE, then the BIC picks a degree <= MAX_DEGREE
 SEARCH_DEGREE = 8
 MAX_DEGREE = 10
+#: the global search sees at most about this many rows per observable (an even subset of each
+#: curve, see CollapseData.spread_subset); smaller tables are searched whole
+SEARCH_ROWS = 2000
 _PENALTY = 1e12
 
 
@@ -107,7 +115,7 @@ class _Component:
         labels = range(self.form.n_branches)
         for b in labels:
             sel = inc & (branch == b)
-            n_curves = len(np.unique(self.data.phi[sel]))
+            n_curves = self.data.count_curves(sel)
             side = ("below" if b == 0 else "above") if self.form.n_branches == 2 else "in"
             if n_curves < self.min_curves or sel.sum() < need:
                 return (f"{self.key}: {int(sel.sum())} point(s) on {n_curves} curve(s) {side} "
@@ -291,6 +299,10 @@ class _Problem:
                     break
         return params, narrowed
 
+    def with_components(self, components, params):
+        """A problem of the same kind on other data (the search subset, the bootstrap's refits)."""
+        return type(self)(components, params)
+
     def residual(self, params, frozen):
         values = self.values(params)
         return np.concatenate([c.solve(values, f)[0].residuals
@@ -386,7 +398,7 @@ def _build_params(components, params, fix, share):
 def _make_component(key, table, observable, *, form="two-branch", phi_col="phi", rate_col="rate",
                     value_col="value", error_col=None, rate_min=None, rate_max=None,
                     dphi_window="auto", degree="auto", meet=False, error_floor=0.05, share=None,
-                    correction=None):
+                    correction=None, duplicates="refuse"):
     sform = get_form(observable, form)
     if correction is not None:
         if not isinstance(sform, (TwoBranchForm, BranchFreeForm)):
@@ -396,7 +408,7 @@ def _make_component(key, table, observable, *, form="two-branch", phi_col="phi",
         correction = int(correction)
     data = prepare_data(table, sform, phi_col=phi_col, rate_col=rate_col, value_col=value_col,
                         error_col=error_col, rate_min=rate_min, rate_max=rate_max,
-                        error_floor=error_floor)
+                        error_floor=error_floor, duplicates=duplicates)
     if isinstance(dphi_window, str) and dphi_window == "auto":
         dphi_window = (DEFAULT_DPHI_MIN if isinstance(sform, TwoBranchForm) else None, None)
     elif dphi_window is None:
@@ -493,13 +505,19 @@ def _choose_degree(comp, values, max_degree=MAX_DEGREE):
     return best
 
 
-def _optimise(problem, search, rng, n_starts=20, maxiter=200):
+def _optimise(problem, search, rng, n_starts=20, maxiter=200, search_rows=SEARCH_ROWS):
     init = problem.values()
-    auto = [c for c in problem.components if c.auto_degree]
+    # the global stage only has to find the basin: on a large table it sees an even subset of
+    # each curve, so its cost does not grow with the table; the refinement uses every row
+    scout = problem.with_components(
+        [dataclasses.replace(c, data=c.data.spread_subset(search_rows)) for c in problem.components],
+        problem.params)
+    auto = [c for c in scout.components if c.auto_degree]
     for comp in auto:  # a generous degree for the global stage, chosen again at its optimum
-        comp.degree = min(SEARCH_DEGREE, max(1, _largest_degree(comp, problem.values())))
-    best = _global_search(problem, search, rng, n_starts, maxiter)
+        comp.degree = min(SEARCH_DEGREE, max(1, _largest_degree(comp, scout.values())))
+    best = _global_search(scout, search, rng, n_starts, maxiter)
     values = problem.values_at(best)
+    auto = [c for c in problem.components if c.auto_degree]
     for comp in auto:
         comp.degree = _choose_degree(comp, values)
     start, admissible = problem.refinement_params(values)
@@ -513,91 +531,66 @@ def _optimise(problem, search, rng, n_starts=20, maxiter=200):
     n_coef = sum(c.solve(values, f)[0].n_coef for c, f in zip(problem.components, frozen))
     dof = len(out.residual) - n_coef - len(problem.free)
     redchi = chi2 / dof if dof > 0 else float("nan")
-    errors_given = all(c.data.errors_given for c in problem.components)
-    scale = max(1.0, redchi) if errors_given else redchi
-    covar = None if out.covar is None else np.asarray(out.covar) * scale
+    scale = uncertainty.error_scale(redchi, all(c.data.errors_given for c in problem.components))
+    covar = uncertainty.scaled_covariance(out.covar, scale)
     return _Fit(problem, out, frozen, values, covar, scale, chi2, dof,
                 extras={"init": init, "admissible": admissible})
 
 
-def _propagate(problem, fit, func):
-    """Values and errors of func(values) -> dict, by linear propagation with the covariance."""
-    theta = np.array([fit.values[public_name(n)] for n in problem.free])
-    base = func(problem.values_at(theta))
-    if fit.covar is None or not problem.free:
-        problem.values_at(theta)
-        return {k: (v, float("nan") if problem.free else 0.0) for k, v in base.items()}
-    grads = {k: np.zeros(len(theta)) for k in base}
-    for i in range(len(theta)):
-        h = 1e-6 * max(1.0, abs(theta[i]))
-        tp, tm = theta.copy(), theta.copy()
-        tp[i] += h
-        tm[i] -= h
-        fp, fm = func(problem.values_at(tp)), func(problem.values_at(tm))
-        for k in base:
-            grads[k][i] = (fp[k] - fm[k]) / (2 * h)
-    problem.values_at(theta)
-    return {k: (base[k], float(np.sqrt(max(grads[k] @ fit.covar @ grads[k], 0.0)))) for k in base}
+def _refuse_single_rate(problem):
+    """Refuse free exponents of a component whose rows all have one rate.
 
-
-def _derived_all(problem):
-    def func(values):
-        out = {}
-        joint = len(problem.components) > 1
-        for comp in problem.components:
-            for name, val in comp.form.derived(comp.local(values)).items():
-                out[f"{name} [{comp.key}]" if joint else name] = val
-        return out
-    return func
-
-
-def _bootstrap(problem, fit, n, rng):
-    """Parametric bootstrap: refit n synthetic tables drawn around the optimum."""
-    noise = math.sqrt(fit.error_scale)
-    models = []
-    for comp, frozen in zip(problem.components, fit.frozen):
-        mfit, branch, inc = comp.solve(fit.values, frozen)
-        u, v, sigma, _, _ = comp.select(fit.values)
-        v_model = v.copy()  # outside the selection the data stand in for the model
-        v_model[inc] = v[inc] - mfit.residuals * sigma[inc]
-        models.append((v_model, sigma, inc))
-    rows = []
-    start = problem.params.copy()
-    for name, (lo, hi) in fit.extras.get("admissible", {}).items():
-        start[internal_name(name)].set(min=lo, max=hi)
-    for _ in range(int(n)):
-        comps = []
-        for comp, (v_model, sigma, inc) in zip(problem.components, models):
-            v_new = v_model + noise * sigma * rng.standard_normal(len(v_model))
-            obs = comp.data.obs.copy()
-            obs[inc] = comp.form.observed(comp.local(fit.values), comp.data, v_new)[inc]
-            comps.append(dataclasses.replace(comp, data=comp.data.with_obs(obs), auto_degree=False))
-        sub = _Problem(comps, start.copy())
-        try:
-            out, _ = sub.refine(sub.params)
-        except (CollapseInputError, ValueError, np.linalg.LinAlgError):
+    With one rate x0 the collapse coordinates of every point are
+    u = ln x0 - b ln|dphi|, v = ln y - a ln|dphi|, and a master polynomial
+    of degree K in u is a polynomial of degree K in ln|dphi| for every
+    (a, b): chi2 does not depend on the exponents at all (likewise for the
+    branch-free and finite-size forms, where a single x only rescales the
+    axes).  The optimiser would return whatever point it stopped at.
+    """
+    for comp in problem.components:
+        rates = np.unique(comp.data.log_x)
+        if len(rates) > 1:
             continue
-        rows.append(sub.values(out.params))
-    return pd.DataFrame(rows)
+        free = [name for name, g in comp.pmap.items()
+                if name != comp.form.center and internal_name(g) in problem.free]
+        if free:
+            fixes = " ".join(f"{comp.pmap[n]}=VALUE" for n in free)
+            raise CollapseInputError(
+                f"{comp.key}: all {len(comp.data)} rows used have one rate ({math.exp(rates[0]):g}), "
+                f"which cannot pin {', '.join(free)} (every value collapses the curves equally "
+                f"well); give several rates per phi, or fix them (fix=, CLI --fix {fixes})")
 
 
-def _run(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter, settings):
-    from .result import CollapseResult
-    rng = np.random.default_rng(seed)
+def _run(components, **kw):
+    # The fit makes thousands of small dense solves (rows x <= 22 columns); a threaded BLAS
+    # gains nothing on them and, on a loaded machine, loses a factor 5 to 100 to its threads
+    # waiting for each other (measured: see docs/collapse.md, Speed).  One BLAS thread inside
+    # the fit, restored afterwards.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_fit(components, **kw)
+
+
+def _run_fit(components, *, params, fix, share, search, seed, bootstrap, n_starts, maxiter,
+             search_rows, settings):
+    # seed None is seed 0: the same table gives the same numbers in every run
+    rng = np.random.default_rng(0 if seed is None else seed)
     lm_params = _build_params(components, params, fix, share)
     problem = _Problem(components, lm_params)
+    _refuse_single_rate(problem)
     problem.move_into_admissible(search)  # clear message when no start can be fitted
-    fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter)
-    samples = _bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
+    fit = _optimise(problem, search, rng, n_starts=n_starts, maxiter=maxiter,
+                    search_rows=search_rows)
+    samples = uncertainty.bootstrap(problem, fit, bootstrap, rng) if bootstrap else None
     problem.values_at([fit.values[public_name(n)] for n in problem.free])
-    return CollapseResult._from_fit(problem, fit, samples, settings)
+    return CollapseResult._from_fit(problem, fit, samples, settings,
+                                    uncertainty.parameter_errors(problem, fit))
 
 
 def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col="value",
                  error_col=None, params=None, fix=None, rate_max=None, rate_min=None,
                  dphi_window="auto", form="two-branch", degree="auto", meet=False,
-                 correction=None, search="de", bootstrap=0, seed=None, error_floor=0.05,
-                 n_starts=20, maxiter=200):
+                 correction=None, search="de", bootstrap=0, seed=0, error_floor=0.05,
+                 n_starts=20, maxiter=200, duplicates="refuse", search_rows=SEARCH_ROWS):
     """Fit a scaling collapse to a table and return phi_J and the exponents with errors.
 
     Parameters
@@ -648,12 +641,24 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
         none (refine from the initial values only).
     bootstrap : int
         Number of parametric-bootstrap refits (0: none).
-    seed : int, optional
-        Seeds the global search and the bootstrap: same seed, same result.
+    seed : int
+        Seeds the global search and the bootstrap: same seed, same result
+        (None also means 0), so repeated runs agree bit for bit; refit with
+        other seeds to see that the global search does not depend on it.
     error_floor : float
         Relative error used when ``error_col`` is None.
     n_starts, maxiter : int
         Multi-start points; differential-evolution generations.
+    duplicates : {'refuse', 'drop'}
+        Rows that repeat another row exactly are refused (each row counts as
+        an independent point), or dropped with 'drop'; rows with the same
+        (phi, rate) and different values or errors are always refused.
+    search_rows : int or None
+        The global search sees at most about this many rows of the table
+        (an even subset of each curve's rates); the refinement, the errors
+        and the bootstrap use every row.  None: search on every row.  Tables
+        up to this size are searched whole, so their results do not depend
+        on it.
 
     Returns
     -------
@@ -681,18 +686,22 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
                            observable, form=form, phi_col=phi_col, rate_col=rate_col,
                            value_col=value_col, error_col=error_col, rate_min=rate_min,
                            rate_max=rate_max, dphi_window=dphi_window, degree=degree, meet=meet,
-                           error_floor=error_floor, correction=correction)
-    settings = {"rate_min": rate_min, "rate_max": rate_max,
+                           error_floor=error_floor, correction=correction, duplicates=duplicates)
+    settings = {"rate_min": rate_min, "rate_max": rate_max, "duplicates": duplicates,
                 "dphi_window": [comp.dphi_min, comp.dphi_max], "form": form, "degree": degree,
-                "meet": meet, "correction": correction, "search": search, "seed": seed,
+                "meet": meet, "correction": correction, "search": search,
+                "seed": 0 if seed is None else seed,
                 "bootstrap": bootstrap,
                 "columns": {"phi": phi_col, "rate": rate_col, "value": value_col, "error": error_col}}
+    settings["search_rows"] = search_rows
     return _run([comp], params=params, fix=fix, share=None, search=search, seed=seed,
-                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
+                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, search_rows=search_rows,
+                settings=settings)
 
 
 def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, search="de",
-                       bootstrap=0, seed=None, n_starts=20, maxiter=200, **common):
+                       bootstrap=0, seed=0, n_starts=20, maxiter=200, search_rows=SEARCH_ROWS,
+                       **common):
     """Fit several observables at once, sharing phi_J (and optionally more).
 
     Parameters
@@ -709,6 +718,8 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         parameters get the key as suffix: ``kappa_pressure``, ``mu_stress``.
     params, fix : dict, optional
         As in :func:`fit_collapse`, with the suffixed names.
+    search, bootstrap, seed, n_starts, maxiter, search_rows :
+        As in :func:`fit_collapse` (``search_rows`` per observable).
     common : dict
         Arguments applied to every observable unless it overrides them.
 
@@ -721,7 +732,8 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         raise CollapseInputError("fit_joint_collapse needs at least one observable")
     components, settings = [], {"share": list(share), "observables": {}}
     allowed = {"table", "observable", "form", "phi_col", "rate_col", "value_col", "error_col",
-               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor", "correction"}
+               "rate_min", "rate_max", "dphi_window", "degree", "meet", "error_floor", "correction",
+               "duplicates"}
     for key, spec in observables.items():
         spec = {**common, **spec}
         unknown = set(spec) - allowed
@@ -733,9 +745,11 @@ def fit_joint_collapse(observables, *, share=("phi_J",), params=None, fix=None, 
         table = spec.pop("table")
         components.append(_make_component(key, table, kind, share=tuple(share), **spec))
         settings["observables"][key] = {k: v for k, v in spec.items()}
-    settings.update(search=search, seed=seed, bootstrap=bootstrap)
+    settings.update(search=search, seed=0 if seed is None else seed, bootstrap=bootstrap,
+                    search_rows=search_rows)
     return _run(components, params=params, fix=fix, share=tuple(share), search=search, seed=seed,
-                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, settings=settings)
+                bootstrap=bootstrap, n_starts=n_starts, maxiter=maxiter, search_rows=search_rows,
+                settings=settings)
 
 
 def scan_windows(table, observable, *, rate_max=(None,), rate_min=(None,), dphi_min=("auto",),
