@@ -14,6 +14,7 @@ import numbers
 import numpy as np
 
 from ..errors import InputError
+from ..system import stress_from_virial
 from . import _kernels as K
 
 #: What ``OverdampedShear.record`` can sample, and the kernel's code for it.
@@ -121,12 +122,6 @@ def check_record_args(kind, interval, callback, batch):
     return kind, int(interval), int(batch)
 
 
-def stress_from_virial(txx, tyy, txy, area):
-    """(p, sigma) from virial sums, as the driver's ``frame()`` computes them."""
-    txx, tyy, txy = txx / area, tyy / area, txy / area
-    return 0.5 * (txx + tyy), -txy
-
-
 class Recordings:
     """The recorders of one driver and the buffers of the compiled loop."""
 
@@ -179,8 +174,10 @@ class Recordings:
             r.next = int(nxt)
         m = int(fill[K.REC_STRESS])
         if m:
-            p, sigma = stress_from_virial(rs_vals[:m, K.REC_TXX], rs_vals[:m, K.REC_TYY],
-                                          rs_vals[:m, K.REC_TXY], area)
+            # the one virial -> (p, sigma) rule, row by row (a batch is at most a few dozen)
+            p, sigma = (np.array(v) for v in zip(*(
+                stress_from_virial(row, area)[:2]
+                for row in rs_vals[:m, [K.REC_TXX, K.REC_TYY, K.REC_TXY]])))
             self._dispatch(K.REC_STRESS, rs_steps[:m], rs_mask[:m], dt,
                            strain=rs_vals[:m, K.REC_STRAIN], pressure=p, shear_stress=sigma)
         m = int(fill[K.REC_DISPLACEMENT])
