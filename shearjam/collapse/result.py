@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from .forms import public_name
+from .forms import internal_name, public_name
 from .quality import houdayer_hartmann
+from .uncertainty import bootstrap_errors, unidentifiable
 
 _BRANCH_NAMES = {2: ("below", "above"), 1: ("all",)}
 
@@ -43,6 +44,8 @@ class CollapseResult:
         ``error_scale`` (factor applied to the covariance).
     n_points : int
         Points used at the optimum (inside all windows).
+    n_rows, n_duplicates_dropped : int
+        Rows of the input table(s); exact copies left out (``duplicates='drop'``).
     derived : dict
         name -> (value, stderr): nu/lambda, 1-nu/lambda, kappa/mu, mu-kappa ...
     master_curves : pandas.DataFrame
@@ -57,6 +60,18 @@ class CollapseResult:
         One row per bootstrap refit.
     settings : dict
         The windows and options of the fit.
+    at_bound : list of str
+        Parameters that ended on a bound, or phi_J on the edge of the range
+        where the collapse is defined.
+    unidentifiable : list of str
+        Free parameters the data cannot pin (see
+        :func:`shearjam.collapse.uncertainty.unidentifiable`).
+    warnings : list of str
+        One sentence per reason not to trust the numbers: a parameter at a
+        bound or unidentifiable, a table with a single rate, a refinement
+        that did not converge.
+    valid : bool
+        True when there are no warnings.
     """
 
     def __init__(self, **kw):
@@ -64,31 +79,11 @@ class CollapseResult:
 
     # -- construction -------------------------------------------------------
     @classmethod
-    def _from_fit(cls, problem, fit, samples, settings):
-        from .fit import _derived_all, _propagate
+    def _from_fit(cls, problem, fit, samples, settings, errors):
+        """Build the result of an optimisation; ``errors`` from :func:`.uncertainty.parameter_errors`."""
         params = problem.params
-        free = [public_name(n) for n in problem.free]
         values = dict(fit.values)
-        # errors of free parameters from the covariance; of expression parameters by propagation
-        stderr = {}
-        if fit.covar is not None:
-            diag = np.sqrt(np.clip(np.diag(fit.covar), 0, None))
-            stderr.update(dict(zip(free, diag)))
-        exprs = [public_name(n) for n, p in params.items() if p.expr]
-        if exprs:
-            prop = _propagate(problem, fit, lambda v: {k: v[k] for k in exprs})
-            stderr.update({k: e for k, (_, e) in prop.items()})
-        for name in values:
-            stderr.setdefault(name, float("nan") if name in free else 0.0)
-        if fit.covar is not None and free:
-            d = np.sqrt(np.diag(fit.covar))
-            with np.errstate(invalid="ignore", divide="ignore"):
-                corr = fit.covar / np.outer(d, d)
-            correlations = pd.DataFrame(corr, index=free, columns=free)
-            covariance = pd.DataFrame(fit.covar, index=free, columns=free)
-        else:
-            correlations = covariance = pd.DataFrame(index=free, columns=free, dtype=float)
-        derived = _propagate(problem, fit, _derived_all(problem))
+        stderr, covariance, correlations, derived = errors
 
         curves, collapsed, s_total, s_n, comp_quality = [], [], 0.0, 0, {}
         for comp, frozen in zip(problem.components, fit.frozen):
@@ -140,10 +135,10 @@ class CollapseResult:
             if name not in at_bound and np.any(np.isclose(values[name], (lo, hi), rtol=0,
                                                           atol=1e-6 * (1 + abs(values[name])))):
                 at_bound.append(name)
-        boot_err = None
-        if samples is not None and len(samples) > 1:
-            boot_err = {k: float(samples[k].std(ddof=1)) for k in samples.columns}
+        boot_err = bootstrap_errors(samples)
         init = fit.extras.get("init", {})
+        unpinned = unidentifiable(problem, fit, stderr)
+        warnings = _warnings(problem, fit, values, stderr, at_bound, unpinned)
         return cls(
             observables=[c.key for c in problem.components],
             forms={c.key: c.form.name for c in problem.components},
@@ -156,10 +151,12 @@ class CollapseResult:
             correlations=correlations, covariance=covariance, quality=quality,
             component_quality=comp_quality, n_points=int(sum(q["n_points"] for q in comp_quality.values())),
             n_rows=int(sum(c.data.n_table_rows for c in problem.components)),
+            n_duplicates_dropped=int(sum(c.data.n_duplicates_dropped for c in problem.components)),
             derived=derived, master_curves=pd.concat(curves, ignore_index=True),
             collapsed=pd.concat(collapsed, ignore_index=True), bootstrap=samples,
             n_bootstrap_failed=(settings.get("bootstrap", 0) - (0 if samples is None else len(samples))),
-            settings=settings, at_bound=at_bound, success=bool(fit.minimizer.success),
+            settings=settings, at_bound=at_bound, unidentifiable=unpinned, warnings=warnings,
+            valid=not warnings, success=bool(fit.minimizer.success),
             nfev=int(fit.minimizer.nfev), init_values=init)
 
     # -- output -------------------------------------------------------------
@@ -181,7 +178,10 @@ class CollapseResult:
             "correlations": corr,
             "quality": {k: (_clean(v) if isinstance(v, (int, float)) else v) for k, v in self.quality.items()},
             "n_points": self.n_points, "n_rows": self.n_rows,
-            "at_bound": list(self.at_bound), "success": self.success,
+            "n_duplicates_dropped": self.n_duplicates_dropped,
+            "valid": self.valid, "at_bound": list(self.at_bound),
+            "unidentifiable": list(self.unidentifiable), "warnings": list(self.warnings),
+            "success": self.success,
             "settings": _jsonable(self.settings),
         }
 
@@ -194,12 +194,15 @@ class CollapseResult:
         """A fit report in the style of lmfit's ``fit_report``."""
         q = self.quality
         lines = [f"[[Collapse fit: {', '.join(self.forms.values())}]]",
-                 f"    n_points           = {self.n_points} (of {self.n_rows} table rows; the rest outside the windows)",
+                 f"    n_points           = {self.n_points} (of {self.n_rows} table rows; "
+                 + (f"{self.n_duplicates_dropped} exact copies dropped, " if self.n_duplicates_dropped else "")
+                 + "the rest outside the windows)",
                  f"    objective          = {q['objective']}",
                  f"    chi-square         = {q['chi2']:.6g}",
                  f"    degrees of freedom = {q['dof']}",
                  f"    reduced chi-square = {q['redchi']:.6g}",
                  f"    Houdayer-Hartmann S = {q['S']:.6g}",
+                 f"    valid              = {self.valid}" + ("" if self.valid else " (see [[Warnings]])"),
                  f"    error scale        = {q['error_scale']:.4g} (covariance multiplied by max(1, redchi);"
                  " by redchi when the table had no errors)"]
         if len(self.observables) > 1:
@@ -222,6 +225,8 @@ class CollapseResult:
                 line += f" (init = {self.init_values.get(name, value):.6g})"
             if name in self.at_bound:
                 line += " AT BOUND"
+            if name in self.unidentifiable:
+                line += " UNIDENTIFIABLE"
             lines.append(line)
         if self.derived:
             lines.append("[[Derived exponents]]")
@@ -241,6 +246,9 @@ class CollapseResult:
         if self.bootstrap is not None:
             lines.append(f"[[Bootstrap]] {len(self.bootstrap)} parametric refits"
                          + (f", {self.n_bootstrap_failed} failed" if self.n_bootstrap_failed else ""))
+        if self.warnings:
+            lines.append("[[Warnings]] the fit is NOT valid:")
+            lines.extend(f"    - {w}" for w in self.warnings)
         return "\n".join(lines)
 
     def __repr__(self):
@@ -303,6 +311,32 @@ class CollapseResult:
             axis.set_title(f"{key}: {cen} = {self.values[cen]:.5g}", fontsize=9)
             axis.legend(title="phi", fontsize=6, title_fontsize=7, ncol=2, loc="best")
         return axes[0] if len(axes) == 1 else axes
+
+
+def _warnings(problem, fit, values, stderr, at_bound, unpinned):
+    """One sentence per reason not to trust the fit's numbers (empty: the fit is valid)."""
+    out = []
+    for name in at_bound:
+        par = problem.params[internal_name(name)]
+        lo, hi = fit.extras.get("admissible", {}).get(name, (par.min, par.max))
+        out.append(f"{name} = {values[name]:.6g} is on the edge of its range [{lo:.6g}, {hi:.6g}]: "
+                   "the best value may lie outside, and its error is not meaningful")
+    for name in unpinned:
+        par = problem.params[internal_name(name)]
+        out.append(f"{name} is not pinned by the data (error {stderr.get(name, float('nan')):.3g} "
+                   f"for a range of width {par.max - par.min:.3g}, or no covariance): its value "
+                   "reflects the bounds and the start, not the data")
+    for comp in problem.components:
+        if len(np.unique(comp.data.log_x)) == 1:
+            out.append(f"{comp.key}: every row has the same rate, so only the shape of the master "
+                       f"polynomial in ln|dphi| decides {comp.pmap[comp.form.center]}")
+        elif (np.unique(comp.data.phi, return_counts=True)[1] == 1).all():
+            out.append(f"{comp.key}: every phi has a single rate (one point per curve), so no "
+                       "two curves overlap and only the form of the master polynomial ties "
+                       "them together")
+    if not fit.minimizer.success:
+        out.append(f"the local refinement did not converge: {fit.minimizer.message}")
+    return out
 
 
 def _jsonable(obj):

@@ -2,6 +2,7 @@
 
 import math
 import numbers
+import os
 import warnings
 
 import numpy as np
@@ -16,6 +17,7 @@ from . import _kernels as K
 from .calculator import SoftDisks
 from .recording import Recordings, check_record_args
 from .pairs import PairList, empty_pair_arrays, evaluate_contacts, pair_capacity, pair_list
+from .recording import Recordings, check_record_args
 from .stability import MAX_DISPLACEMENT_PER_STEP, MAX_STEPS, MAX_STRAIN_PER_STEP, auto_time_step, \
     check_step_count, check_time_step, contact_pairs, euler_limit, instability
 
@@ -36,6 +38,36 @@ _DISPLACEMENT_CHECK_STEPS = 1000
 
 #: List builds between two verifications of a failed Gershgorin bound.
 _CHECK_SKIP = 20
+
+#: Fewer disks than this per thread: the fixed cost of a parallel region
+#: (microseconds) outweighs the work, so fewer threads are used.
+_MIN_DISKS_PER_THREAD = 4096
+
+
+def _threads_for(requested, n, load=None, cores=None, own=0):
+    """Threads the compiled loop uses for ``requested`` threads and n disks.
+
+    At most one per ``_MIN_DISKS_PER_THREAD`` disks and at most numba's
+    pool; and one unless the machine has a free core for each: the 1-minute
+    load average less ``own`` (the threads this driver ran on last, part of
+    that average) plus the threads must not exceed the cores (a parallel
+    region waits for its slowest, descheduled thread: 190 ns per
+    particle-step measured at N = 65536 with two threads beside a load of
+    1.8 on two cores).  The trajectory does not depend on the choice.
+    """
+    t = max(1, min(int(requested), K.numba.config.NUMBA_NUM_THREADS, n // _MIN_DISKS_PER_THREAD))
+    if t > 1:
+        load = os.getloadavg()[0] if load is None else load
+        cores = (os.cpu_count() or 1) if cores is None else cores
+        if max(0.0, load - own) + t > cores + 0.5:
+            t = 1
+    return t
+
+
+def _fast_pair_arrays(capacity):
+    """Pair arrays (i, j, ox, nb, sr) of the compiled loop: unsigned indices (see _kernels)."""
+    i, j, ox, nb, sr = empty_pair_arrays(capacity)
+    return (i.astype(np.uint32), j.astype(np.uint32), ox, nb, sr)
 
 
 def _radius_source(atoms):
@@ -74,25 +106,23 @@ class _FastState:
         self.iscr = np.empty(n, np.int64)
         rcut = 2.0 * float(self.radii.max()) + skin
         self.cell_start = np.empty(int(Lx / rcut + 2) * int(Ly / rcut + 2) + 1, np.int64)
-        self.pairs = empty_pair_arrays(pair_capacity(n, skin))
+        self.set_pair_capacity(pair_capacity(n, skin))
         self.fstate = np.array([xy, strain, strain])
         self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         self.istate[K.NEED_REBUILD] = 1
-        self.scratch = None
+        self.counts = None
         self.set_threads(threads)
 
-    def set_threads(self, threads):
-        """Per-thread force buffers of the threaded step (a dummy for one thread), if not there.
+    def set_pair_capacity(self, capacity):
+        """New (empty) pair arrays and the per-pair force scratch of that capacity."""
+        self.pairs = _fast_pair_arrays(capacity)
+        self.factors = (np.empty(capacity), np.empty(capacity))
 
-        A change of shape discards forces already evaluated (the threaded
-        loop keeps them in these buffers, the serial one in ``forces``):
-        the loop evaluates them again.
-        """
-        shape = (threads, self.pos.shape[0], 2) if threads > 1 else (1, 1, 2)
-        if self.scratch is None or self.scratch.shape != shape:
-            self.scratch = np.zeros(shape)
-            self.forces[:] = 0.0
-            self.istate[K.FORCES_VALID] = 0
+    def set_threads(self, threads):
+        """Per-block scratch of the loop's two parallel passes (one block per thread)."""
+        if self.counts is None or self.counts.shape[0] != threads:
+            self.counts = np.zeros((threads, 3), np.int64)
+            self.vir = np.zeros((threads, 3))
 
     def to_original_order(self, a):
         out = np.empty_like(a)
@@ -121,7 +151,7 @@ class _FastState:
         self.ref = np.array(d["ref"], dtype=np.float64)
         self.perm = np.array(d["perm"], dtype=np.int64)
         m = len(d["pairs"][0])
-        self.pairs = empty_pair_arrays(max(m + 16, pair_capacity(len(self.perm), skin)))
+        self.set_pair_capacity(max(m + 16, pair_capacity(len(self.perm), skin)))
         for dst, src in zip(self.pairs, d["pairs"]):
             dst[:m] = src
         self.fstate = np.array(d["fstate"], dtype=np.float64)
@@ -182,7 +212,9 @@ class OverdampedShear(MolecularDynamics):
     trajectory, logfile, loginterval, append_trajectory
         As for any ASE ``MolecularDynamics``.
     threads : int
-        Threads of the compiled loop (opt-in; default 1).
+        Threads of the compiled loop at most (opt-in; default 1).  Fewer
+        are used below 4096 disks per thread and on a machine too busy to
+        give them a core each; the trajectory is the same for any number.
     skin : float
         Verlet skin, d0 (0.2 is about optimal at phi = 0.84, rate 1e-4; any
         value gives the same trajectory up to round-off).
@@ -504,7 +536,6 @@ class OverdampedShear(MolecularDynamics):
 
     def _prepare_fast(self):
         if self._state_is_current():
-            self._state.set_threads(self.threads)     # dyn.threads may have changed
             return
         atoms = self.atoms
         if self._state is not None:
@@ -525,16 +556,21 @@ class OverdampedShear(MolecularDynamics):
         rmax = float(st.radii.max())
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
         records = self._recordings()
-        rec = records.kernel_arrays(len(st.perm), self.threads)
-        previous = K.set_threads(self.threads) if self.threads > 1 else None
+        rec = records.kernel_arrays(len(st.perm))
+        threads = _threads_for(self.threads, len(st.perm), own=self._threads_used)
+        self._threads_used = threads
+        st.set_threads(threads)
+        # one thread runs serial kernels and never starts numba's threading layer (OpenMP
+        # does not survive fork()); several must not take every thread of numba's pool
+        previous = K.set_threads(threads) if threads > 1 else None
         try:
             while True:
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
                     todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
-                    st.fscr, st.iscr, st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate,
-                    Lx, Ly, k, alpha, self.dt, self.eta, self.rate, self.skin, 2.0 * rmax,
-                    self.threads, self.check_stability, *rec)
+                    st.fscr, st.iscr, st.cell_start, *st.pairs, *st.factors, st.counts,
+                    st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
+                    self.skin, 2.0 * rmax, self.check_stability, *rec, st.vir)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
@@ -543,7 +579,7 @@ class OverdampedShear(MolecularDynamics):
                     if steps == 0:
                         break
                 elif status == K.STATUS_OVERFLOW:
-                    st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
+                    st.set_pair_capacity(int(st.istate[K.NEEDED] * 1.25) + 16)
                 elif status == K.STATUS_CHECK:
                     self._verify_stability(st.pair_list(Lx, Ly), k, alpha)
                     # stable after all: re-verify only every few builds (the bound is loose)
@@ -710,6 +746,7 @@ class OverdampedShear(MolecularDynamics):
 
     # ------------------------------------------------------------------ recording
     _records = None
+    _threads_used = 0          # threads of the last compiled call (part of the load average)
 
     def _recordings(self):
         if self._records is None:

@@ -14,6 +14,7 @@ import numbers
 import numpy as np
 
 from ..errors import InputError
+from ..system import stress_from_virial
 from . import _kernels as K
 
 #: What ``OverdampedShear.record`` can sample, and the kernel's code for it.
@@ -121,12 +122,6 @@ def check_record_args(kind, interval, callback, batch):
     return kind, int(interval), int(batch)
 
 
-def stress_from_virial(txx, tyy, txy, area):
-    """(p, sigma) from virial sums, as the driver's ``frame()`` computes them."""
-    txx, tyy, txy = txx / area, tyy / area, txy / area
-    return 0.5 * (txx + tyy), -txy
-
-
 class Recordings:
     """The recorders of one driver and the buffers of the compiled loop."""
 
@@ -147,13 +142,13 @@ class Recordings:
         return bool(self.recorders)
 
     # ---------------------------------------------------------------- compiled path
-    def kernel_arrays(self, n, threads):
-        """The ``rec_* .. vir`` arguments of :func:`._kernels.run_steps` (buffers reused)."""
+    def kernel_arrays(self, n):
+        """The ``rec_* .. rd_vals`` arguments of :func:`._kernels.run_steps` (buffers reused)."""
         rs_cap = max([r.batch for r in self.recorders if r.code == K.REC_STRESS], default=1)
         rd_cap = max([r.batch for r in self.recorders if r.code == K.REC_DISPLACEMENT], default=0)
         if rd_cap:
             rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (16 * max(n, 1))))
-        shape = (len(self.recorders), rs_cap, rd_cap, n, threads)
+        shape = (len(self.recorders), rs_cap, rd_cap, n)
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
             self._buffers = [
@@ -164,7 +159,6 @@ class Recordings:
                 np.empty(rs_cap, np.int64), np.empty(rs_cap, np.int64), np.empty((rs_cap, 4)),
                 np.empty(rd_rows, np.int64), np.empty(rd_rows, np.int64), np.empty(rd_rows),
                 np.empty((rd_rows, n if rd_cap else 0, 2)),
-                np.empty((max(threads, 1), 3)),
             ]
             self._shape = shape
         b = self._buffers
@@ -175,13 +169,15 @@ class Recordings:
     def drain(self, area, dt):
         """Hand the rows the compiled loop wrote to the recorders; reset the buffers."""
         (_, _, rec_next, fill, rs_steps, rs_mask, rs_vals, rd_steps, rd_mask, rd_strain,
-         rd_vals, _) = self._buffers
+         rd_vals) = self._buffers
         for r, nxt in zip(self.recorders, rec_next):
             r.next = int(nxt)
         m = int(fill[K.REC_STRESS])
         if m:
-            p, sigma = stress_from_virial(rs_vals[:m, K.REC_TXX], rs_vals[:m, K.REC_TYY],
-                                          rs_vals[:m, K.REC_TXY], area)
+            # the one virial -> (p, sigma) rule, row by row (a batch is at most a few dozen)
+            p, sigma = (np.array(v) for v in zip(*(
+                stress_from_virial(row, area)[:2]
+                for row in rs_vals[:m, [K.REC_TXX, K.REC_TYY, K.REC_TXY]])))
             self._dispatch(K.REC_STRESS, rs_steps[:m], rs_mask[:m], dt,
                            strain=rs_vals[:m, K.REC_STRAIN], pressure=p, shear_stress=sigma)
         m = int(fill[K.REC_DISPLACEMENT])
