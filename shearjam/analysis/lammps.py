@@ -31,16 +31,21 @@ Image flags need no such care: LAMMPS updates them at a flip so that
 import io
 import itertools
 import os
+import shutil
 import warnings
 
 import numpy as np
 
+from .._atomic import atomic_open
 from ..errors import InputError, TrajectoryError
 from ..frame import Frame
 
 #: column names understood, per role (first match wins)
 _POSITION_COLUMNS = (("x", "y", "wrapped"), ("xu", "yu", "unwrapped"),
                      ("xs", "ys", "scaled"), ("xsu", "ysu", "scaled-unwrapped"))
+#: columns with a Frame field; the others are kept per atom in ``info['columns']``
+_KNOWN = frozenset({"id", "type", "x", "y", "z", "xu", "yu", "zu", "xs", "ys", "zs", "xsu", "ysu",
+                    "zsu", "ix", "iy", "iz", "vx", "vy", "vz", "radius", "diameter"})
 
 
 class TiltStrain:
@@ -138,31 +143,79 @@ def iter_lammps_dump(path, *, timestep=None, rate=None, velocities="total"):
         Rows sorted by id; ``ids``, ``image`` (when ix iy or unwrapped
         coordinates are dumped), ``velocities`` and ``radii`` filled when
         present; ``strain`` from the tilt history (see module notes);
-        ``info['types']`` holds the atom types.
+        ``info['types']`` holds the atom types and ``info['columns']`` the
+        other per-atom columns by name (e.g. ``c_s[4]``).
 
     Raises
     ------
     TrajectoryError
-        On a truncated or corrupt frame, naming its index; the frames before
-        it have already been yielded.
+        On a truncated or corrupt frame (a ``.gz`` file that is not gzip or
+        ends early included), or a timestep that does not increase, naming
+        the file and the frame's index; the frames before it have already
+        been yielded.
     """
     if velocities not in ("total", "nonaffine"):
         raise InputError("velocities must be 'total' or 'nonaffine'")
     path = os.fspath(path)
     if path.endswith(".gz"):
-        import gzip
-        handle = gzip.open(path, "rb")
+        handle = _GzipLines(path)
     else:
         handle = open(path, "rb")
     with handle:
         yield from _iter_frames(handle, path, timestep, rate, velocities)
 
 
+class _GzipLines:
+    """A gzip file read line by line whose decompression faults are TrajectoryErrors.
+
+    ``gzip`` raises ``BadGzipFile`` (not gzip), ``EOFError`` (truncated) or
+    ``zlib.error`` (corrupt) from inside ``readline``; the reader reports them
+    as one line naming the file and the frame being read.
+    """
+
+    def __init__(self, path):
+        import gzip
+        self.path = path
+        self.frame = 0
+        self._file = gzip.open(path, "rb")
+
+    def _fault(self, exc):
+        what = {"BadGzipFile": "is not a gzip file", "EOFError": "is truncated (the gzip stream "
+                "ends early)"}.get(type(exc).__name__, "is corrupt")
+        return TrajectoryError(f"{self.path}: frame {self.frame}: the file {what} "
+                               f"({type(exc).__name__}: {exc})", frame=self.frame)
+
+    def readline(self):
+        import zlib
+        try:
+            return self._file.readline()
+        except (OSError, EOFError, zlib.error) as exc:
+            raise self._fault(exc) from None
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        line = self.readline()
+        if not line:
+            raise StopIteration
+        return line
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._file.close()
+
+
 def _iter_frames(handle, path, timestep, rate, velocities):
     frame = 0
     ids_first = None
+    previous_step = None
     tilt_strain = TiltStrain()
     while True:
+        if isinstance(handle, _GzipLines):
+            handle.frame = frame
         line = handle.readline()
         if not line:
             return
@@ -178,6 +231,14 @@ def _iter_frames(handle, path, timestep, rate, velocities):
             natoms = int(_readline(handle, frame, path, "atom count"))
         except (ValueError, IndexError):
             raise TrajectoryError(f"{path}: frame {frame}: malformed header", frame=frame) from None
+        if previous_step is not None and step <= previous_step:
+            # a restarted run appended to an old dump, or files concatenated out of order:
+            # time would run backwards (or stand still) and every observable be wrong
+            raise TrajectoryError(
+                f"{path}: frame {frame}: timestep {step} does not follow timestep {previous_step} "
+                "of the frame before (timesteps must increase; was a restarted run appended, or "
+                "were files joined out of order?)", frame=frame)
+        previous_step = step
         header = _readline(handle, frame, path, "box").decode()
         if not header.startswith("ITEM: BOX BOUNDS"):
             raise TrajectoryError(f"{path}: frame {frame}: expected 'ITEM: BOX BOUNDS'", frame=frame)
@@ -220,7 +281,8 @@ def _iter_frames(handle, path, timestep, rate, velocities):
             radii = data[:, col["radius"]].copy()
         elif "diameter" in col:
             radii = 0.5 * data[:, col["diameter"]]
-        info = {"source": path}
+        info = {"source": path,
+                "columns": {name: data[:, k] for name, k in col.items() if name not in _KNOWN}}
         if "type" in col:
             info["types"] = data[:, col["type"]].astype(np.int64)
         yield Frame(positions=positions, box=(lx, ly, xy),
@@ -235,8 +297,14 @@ def _parse_block(block, ncol):
 
     The C parser of pandas on single-space separated columns (what LAMMPS
     writes, often with a trailing space) is about twice as fast as numpy's
-    text parser, which is the fallback for any other layout.
+    text parser on large blocks, which is the fallback for any other layout;
+    below ~100 kB (a few thousand atoms) pandas' fixed cost per call (~3 ms)
+    dominates, and numpy's parser is used first.
     """
+    if len(block) < _SMALL_BLOCK:
+        values = _numpy_parse(block)
+        if values.size and values.size % ncol == 0:
+            return values
     try:
         import pandas as pd
         table = pd.read_csv(io.BytesIO(block), sep=" ", header=None, dtype=float,
@@ -247,6 +315,13 @@ def _parse_block(block, ncol):
             return np.ascontiguousarray(table).reshape(-1)
     except (ValueError, IndexError, pd.errors.ParserError, pd.errors.EmptyDataError):
         pass
+    return _numpy_parse(block)
+
+
+_SMALL_BLOCK = 100_000       # bytes
+
+
+def _numpy_parse(block):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -292,12 +367,10 @@ def write_lammps_dump(path, frames, *, append=False):
     The file is written to a temporary name and renamed at the end.
     """
     path = os.fspath(path)
-    tmp = f"{path}.tmp{os.getpid()}"
-    mode = "ab" if append else "wb"
-    if append and os.path.exists(path):
-        import shutil
-        shutil.copyfile(path, tmp)
-    with open(tmp, mode) as out:
+    with atomic_open(path, "wb") as out:
+        if append and os.path.exists(path):
+            with open(path, "rb") as old:
+                shutil.copyfileobj(old, out)
         for fr in frames:
             n = fr.n_particles
             lx, ly, xy = (float(v) for v in fr.box)
@@ -324,4 +397,3 @@ def write_lammps_dump(path, frames, *, append=False):
                        f"ITEM: BOX BOUNDS xy xz yz pp pp pp\n{xlo_b!r} {xhi_b!r} {xy!r}\n"
                        f"0.0 {ly!r} 0.0\n-0.5 0.5 0.0\nITEM: ATOMS {' '.join(cols)}\n").encode())
             np.savetxt(out, np.column_stack(table), fmt=" ".join(fmt))
-    os.replace(tmp, path)

@@ -214,8 +214,9 @@ class TransverseMSD(Accumulator):
             off &= later
             if off.any():
                 bad = int(np.argmax(off))
-                raise InputError(f"frames are not equally spaced in strain: frame {k[bad]} at "
-                                 f"{g[bad] - self._g0:.6g}, expected {k[bad] * self._dg:.6g}")
+                raise InputError(f"frames are not equally spaced in strain: this frame is at "
+                                 f"strain {g[bad] - self._g0:.6g} after the first steady frame, "
+                                 f"expected {k[bad] * self._dg:.6g}")
         # at most m - 1 lags per level, and levels above 0 are reached ever more rarely
         size = g.size * (self.m - 1) * 2 + (self.m - 1) * _MAX_LEVELS
         origins = np.empty(size, np.int64)
