@@ -8,10 +8,12 @@ from ..errors import InputError
 class StrainAxis:
     """Strain of each frame and whether it is past the transient.
 
-    The frame's own accumulated strain when it carries one (our driver, LAMMPS
-    dumps through the tilt history); otherwise ``rate * time`` when a rate is
-    given and frames carry times.  The first ``discard_strain`` (relative to
-    the first frame seen) is transient.  Frames without a time get
+    ``rate * time`` when a rate is given and frames carry times, else the
+    frames' accumulated strain.  (Not the other way round: the strain a text
+    dump's tilt history gives is only as precise as the dump's digits, which
+    can break the MSD's equal-spacing check where ``rate * time`` is exact.)
+    The first ``discard_strain`` (relative to the first frame seen) is
+    transient.  Frames without a time get
     ``time = index * timestep`` when ``timestep`` (t0 between frames) is given.
     When frames carry neither, and ``discard_strain`` is 0, the strain is NaN.
     """
@@ -33,10 +35,10 @@ class StrainAxis:
         if not np.isfinite(time) and self.timestep is not None:
             time = self._seen * self.timestep
         self._seen += 1
-        if np.isfinite(strain):
-            return float(strain)
         if self.rate is not None and np.isfinite(time):
             return self.rate * time
+        if np.isfinite(strain):
+            return float(strain)
         if self.discard_strain == 0:
             return float("nan")
         raise InputError("frames carry neither time (with rate=) nor accumulated strain; "
@@ -63,7 +65,10 @@ class StrainAxis:
         time = np.asarray(time, dtype=float)
         if strain.size == 0:
             return np.zeros(0, bool), strain
-        if np.all(np.isfinite(strain)):
+        if self.rate is not None and np.all(np.isfinite(time)):
+            self._seen += strain.size
+            g = self.rate * time
+        elif self.rate is None and np.all(np.isfinite(strain)):
             self._seen += strain.size
             g = strain.copy()
         else:

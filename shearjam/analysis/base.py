@@ -5,8 +5,8 @@ objects one at a time (``update``) and, when the observable is cheap and
 frequent, batches of samples recorded inside the driver's compiled loop
 (``update_batch``).  What they all repeat lives here:
 
-- the strain of each frame, taken from the frame (``frame.strain``) and only
-  when it has none from ``rate * time`` (:class:`~shearjam.analysis._steady.StrainAxis`);
+- the strain of each frame (:class:`~shearjam.analysis._steady.StrainAxis`:
+  ``rate * time`` with a rate and frame times, else ``frame.strain``, as before);
 - the steady-state cut (the first ``discard_strain`` is left out);
 - the check that the frame carries the fields the observable reads
   (``requires``), with a one-line error naming the missing field.
@@ -28,7 +28,7 @@ class Accumulator:
     Parameters
     ----------
     rate : float, optional
-        Shear rate, 1/t0 (used for the strain only when frames carry none).
+        Shear rate, 1/t0 (strain = rate * time when frames carry times).
     discard_strain : float
         Strain at the start (relative to the first frame seen) left out as
         transient, default 1.
