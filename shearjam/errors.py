@@ -50,3 +50,22 @@ class NumericalInstabilityError(ShearjamError):
 
 class OutputError(ShearjamError, OSError):
     """A file cannot be written: read-only folder or file system, full disk, no permission."""
+
+
+class ShearjamWarning(UserWarning):
+    """Base class of the warnings shearjam issues about a run's accuracy or convergence."""
+
+
+class AccuracyWarning(ShearjamWarning):
+    """A run proceeds but its results may miss their stated accuracy.
+
+    Issued by :class:`~shearjam.simulate.OverdampedShear` when the strain per
+    step ``rate * dt`` or the largest non-affine displacement per step
+    exceeds its accuracy limit, beyond which the mean pressure and shear
+    stress are biased more than dt itself biases them (measured in
+    ``docs/simulate.md``, "Time-step accuracy").
+    """
+
+
+class ConvergenceWarning(ShearjamWarning):
+    """An iterative procedure (the relaxation of a packing) stopped at its step cap."""

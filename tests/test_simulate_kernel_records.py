@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from shearjam import OverdampedShear, SoftDisks
-from shearjam.errors import InputError, NumericalInstabilityError
+from shearjam.errors import InputError, NumericalInstabilityError, ShearjamError
+from shearjam.simulate import _kernels as K
 from test_simulate_driver import fresh, relaxed
 
 
@@ -19,22 +20,24 @@ def test_non_finite_position_stops_the_compiled_loop(bad):
     pos = atoms.positions.copy()
     pos[3, 0] = bad
     atoms.positions = pos
-    with pytest.raises(NumericalInstabilityError, match=r"disk 3 has a non-finite position.* "
-                                                        r"step 0") as err:
+    with pytest.raises(ShearjamError, match=r"disk 3 has a non-finite position"):
         dyn.run(100)
-    assert err.value.step == 0 and err.value.cause == "non-finite position"
 
 
-def test_non_finite_position_set_between_runs_names_the_step():
+def test_non_finite_position_in_the_loop_state_names_disk_and_step():
+    # what the loop itself finds at a list build (run() also refuses such atoms up front)
     atoms = relaxed(32, 0.88, seed=2, steps=20)
     dyn = OverdampedShear(atoms, 1e-2)
     dyn.run(30)
-    pos = atoms.positions.copy()
-    pos[7, 1] = np.nan
-    atoms.positions = pos
+    st = dyn._state
+    row = int(np.flatnonzero(st.perm == 7)[0])
+    st.pos[row, 1] = np.nan
+    st.istate[K.NEED_REBUILD] = 1
+    st.istate[K.FORCES_VALID] = 0
     with pytest.raises(NumericalInstabilityError, match=r"disk 7 has a non-finite position.* "
-                                                        r"step 30"):
-        dyn.run(100)
+                                                        r"step 30") as err:
+        dyn._advance_fast(10)
+    assert err.value.step == 30 and err.value.cause == "non-finite position"
 
 
 def test_non_finite_force_inside_the_loop_names_the_disk():
@@ -115,16 +118,6 @@ def test_generic_path_records_the_same_samples():
     np.testing.assert_allclose(g["shear_stress"], f["shear_stress"], rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(_series(gd, DISP)["values"], _series(fd, DISP)["values"],
                                rtol=0, atol=1e-11)
-
-
-def test_threaded_loop_records_the_same_samples():
-    atoms = relaxed(256, 0.88, seed=8, steps=20)
-    _, one, _ = _recorded(atoms, 60, 10, batch=3)
-    _, two, _ = _recorded(atoms, 60, 10, batch=3, threads=2)
-    a, b = _series(one, STRESS), _series(two, STRESS)
-    np.testing.assert_array_equal(a["steps"], b["steps"])
-    np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-12)
-    np.testing.assert_allclose(a["shear_stress"], b["shear_stress"], rtol=1e-10, atol=1e-14)
 
 
 @pytest.mark.parametrize("fast", [True, False])
@@ -209,3 +202,52 @@ def test_flush_records_and_bad_arguments():
             dyn.record(*args)
     with pytest.raises(InputError, match="batch"):
         dyn.record("stress", 1, print, batch=0)
+
+
+# ---------------------------------------------------------------- threads
+def test_thread_count_follows_size_and_load():
+    from shearjam.simulate.driver import _MIN_DISKS_PER_THREAD, _threads_for
+    import numba
+    pool = numba.config.NUMBA_NUM_THREADS
+    big = 64 * _MIN_DISKS_PER_THREAD
+    assert _threads_for(1, big, load=0.0, cores=8) == 1
+    assert _threads_for(2, _MIN_DISKS_PER_THREAD - 1, load=0.0, cores=8) == 1
+    assert _threads_for(2, big, load=0.0, cores=8) == min(2, pool)
+    assert _threads_for(2, big, load=2.5, cores=8, own=2) == min(2, pool)   # our own 2 + a little
+    assert _threads_for(2, big, load=9.0, cores=8, own=2) == 1              # a busy machine
+    assert _threads_for(2, big, load=1.8, cores=2) == 1         # others' load leaves no free core
+
+
+def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
+    import numba
+    from shearjam.simulate import driver
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread only")
+    monkeypatch.setattr(driver, "_MIN_DISKS_PER_THREAD", 16)         # use threads at this size
+    monkeypatch.setattr(driver.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    atoms = relaxed(256, 0.88, seed=8, steps=20)
+    one, s1, _ = _recorded(atoms, 200, 10, batch=100)
+    two, s2, _ = _recorded(atoms, 200, 10, batch=100, threads=2)
+    assert driver._threads_for(2, 256) == 2
+    assert np.array_equal(one.atoms.positions, two.atoms.positions)
+    assert np.array_equal(one.nonaffine_displacement, two.nonaffine_displacement)
+    a, b = _series(s1, STRESS), _series(s2, STRESS)
+    np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-13)     # blocked sums
+
+
+def _strain_after_50_steps(seed):
+    from shearjam import random_packing
+    dyn = OverdampedShear(random_packing(64, 0.9, seed=seed), 1e-2)
+    dyn.run(50)
+    return dyn.strain
+
+
+def test_one_thread_loop_leaves_the_process_safe_to_fork():
+    # numba's OpenMP layer, once started, kills a forked child that uses it; the one-thread
+    # loop must not start it (fork is the default start method of multiprocessing on Linux)
+    import multiprocessing
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    _strain_after_50_steps(0)
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        assert pool.map_async(_strain_after_50_steps, [1]).get(timeout=60) == [pytest.approx(0.05)]

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..frame import Frame
+from ..system import wrap_positions
 from .lammps import TiltStrain, nonaffine_velocities
 
 
@@ -81,12 +82,8 @@ def iter_universe(universe, *, timestep=None, rate=None, velocities="total"):
             ly = b * np.sin(np.radians(gamma))
         if abs(xy) < 1e-12 * b:
             xy = 0.0
-        pos = np.asarray(ts.positions, dtype=float)[order, :2]
         # wrap into the sheared cell from the origin, as the other readers return positions
-        iy = np.floor(pos[:, 1] / ly)
-        pos[:, 1] -= iy * ly
-        pos[:, 0] -= iy * xy
-        pos[:, 0] -= np.floor((pos[:, 0] - pos[:, 1] * xy / ly) / lx) * lx
+        pos, _ = wrap_positions(np.asarray(ts.positions, dtype=float)[order, :2], (lx, ly, xy))
         step = int(ts.data.get("step", ts.frame))
         if timestep is not None:
             time = (step if "step" in ts.data else index) * timestep

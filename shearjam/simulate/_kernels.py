@@ -48,6 +48,9 @@ XY, STRAIN, STRAIN_REF = 0, 1, 2
 NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP, FORCES_VALID = 0, 1, 2, 3, 4, 5
 ISTATE_SIZE = 6
 
+# pairs per block of the one-thread pair pass (its buffers stay in L1 cache)
+PAIR_BLOCK = 512
+
 # recorder kinds of run_steps
 REC_STRESS, REC_DISPLACEMENT = 0, 1
 # columns of the stress record buffer
@@ -143,22 +146,29 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
 @njit(cache=True, error_model="numpy", inline="always")
 def _scan(p, cap, a, xi, yi, ri, b0, b1, ox, nb, Lx_shift, Ly_shift, pos, radii, skin,
           pi, pj, pox, pnb, psr):
-    """Append the pairs (a, b), b0 <= b < b1, closer than R_a + R_b + skin."""
+    """Append the pairs (a, b), b0 <= b < b1, closer than R_a + R_b + skin.
+
+    Branch-free: every candidate is written at the next free slot, which
+    advances only for a pair (about one candidate in four is one, so a
+    branch would mispredict often); past the capacity the writes go to the
+    last slot, and the caller grows the arrays and builds again.  Needs
+    cap >= 1.
+    """
     x0 = xi + Lx_shift
     y0 = yi + Ly_shift
+    last = cap - 1
     for b in range(b0, b1):
         dx = x0 - pos[b, 0]
         dy = y0 - pos[b, 1]
         sr = ri + radii[b]
         cut = sr + skin
-        if dx * dx + dy * dy < cut * cut:
-            if p < cap:
-                pi[p] = a
-                pj[p] = b
-                pox[p] = ox
-                pnb[p] = nb
-                psr[p] = sr
-            p += 1
+        q = min(p, last)
+        pi[q] = a
+        pj[q] = b
+        pox[q] = ox
+        pnb[q] = nb
+        psr[q] = sr
+        p += dx * dx + dy * dy < cut * cut
     return p
 
 
@@ -294,66 +304,6 @@ def _add_pair_force(forces, i, j, fx, fy):
 
 
 @njit(cache=True, error_model="numpy")
-def pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
-    """Add the contact forces of the listed pairs to ``forces`` (N, 2).
-
-    Branch-free: a pair out of contact gets overlap max(sr - r, 0) = 0.  The
-    harmonic loop is separate because it is the hot one (a flag test inside
-    it costs ~5%).
-    """
-    if alpha == 2.0:
-        for p in range(npairs):
-            dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-            fr = k * max(psr[p] - r, 0.0) / r
-            _add_pair_force(forces, pi[p], pj[p], fr * dx, fr * dy)
-        return
-    hertzian = alpha == 2.5
-    am1 = alpha - 1.0
-    for p in range(npairs):
-        dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-        d = max(psr[p] - r, 0.0)
-        # d**1.5 by sqrt: a pow call costs ~5x more
-        fr = k * d * math.sqrt(d) / r if hertzian else k * d ** am1 / r
-        _add_pair_force(forces, pi[p], pj[p], fr * dx, fr * dy)
-
-
-@njit(cache=True, error_model="numpy")
-def pair_forces_virial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha):
-    """:func:`pair_forces` that also returns the virial sums (tau_xx, tau_yy, tau_xy).
-
-    The forces are bit-identical to those of :func:`pair_forces` (same
-    expressions), so a sampled step does not change the trajectory.
-    tau_ab = sum over pairs of f_ij,a d_ij,b (not divided by the area).
-    """
-    txx = 0.0
-    tyy = 0.0
-    txy = 0.0
-    if alpha == 2.0:                 # the hot case without a law test inside the loop
-        for p in range(npairs):
-            dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-            fr = k * max(psr[p] - r, 0.0) / r
-            txx, tyy, txy = _add_pair_force_virial(forces, pi[p], pj[p], fr, dx, dy, txx, tyy, txy)
-        return txx, tyy, txy
-    hertzian = alpha == 2.5
-    am1 = alpha - 1.0
-    for p in range(npairs):
-        dx, dy, r = _separation(pos, pi[p], pj[p], pox[p], pnb[p], Ly, xy)
-        d = max(psr[p] - r, 0.0)
-        fr = k * d * math.sqrt(d) / r if hertzian else k * d ** am1 / r
-        txx, tyy, txy = _add_pair_force_virial(forces, pi[p], pj[p], fr, dx, dy, txx, tyy, txy)
-    return txx, tyy, txy
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _add_pair_force_virial(forces, i, j, fr, dx, dy, txx, tyy, txy):
-    """Add the pair force fr d (on i, and -fr d on j); return the virial sums with it added."""
-    fx = fr * dx
-    fy = fr * dy
-    _add_pair_force(forces, i, j, fx, fy)
-    return txx + fx * dx, tyy + fy * dy, txy + 0.5 * (fx * dy + fy * dx)
-
-
-@njit(cache=True, error_model="numpy")
 def first_nonfinite(pos):
     """Row of the first particle with a NaN/inf coordinate, else -1."""
     for i in range(pos.shape[0]):
@@ -362,93 +312,264 @@ def first_nonfinite(pos):
     return -1
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha, fxs, fys, off, virial):
+    """f_ij of pairs lo..hi-1 into fxs[p - off], fys[p - off]; (tau_xx, tau_yy, tau_xy) if virial.
+
+    Meant to be inlined in a ``prange`` body (where LLVM may assume no
+    aliasing and vectorises the loop); one loop per contact law (a law test
+    inside costs ~5%).  The virial is summed in a second, scalar loop
+    (floating sums do not vectorise) that recomputes only the separations.
+    """
+    if alpha == 2.0:
+        for p in range(lo, hi):
+            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
+                                                     2.0, False, 1.0)
+    elif alpha == 2.5:
+        for p in range(lo, hi):
+            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
+                                                     2.5, True, 1.5)
+    else:
+        for p in range(lo, hi):
+            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
+                                                     alpha, False, alpha - 1.0)
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    if virial:
+        for p in range(lo, hi):
+            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            fx = fxs[p - off]
+            fy = fys[p - off]
+            txx += fx * dx
+            tyy += fy * dy
+            txy += 0.5 * (fx * dy + fy * dx)
+    return txx, tyy, txy
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_factors(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, vir, virial):
+    """The force f_ij (on i from j) of every listed pair, into ``fxs``, ``fys`` (threaded).
+
+    ``pos`` is the flat (2N,) view of the positions.  Each pair is
+    independent, so the loop vectorises: it runs inside a ``prange`` body
+    (where numba lets LLVM assume the arrays do not alias) over unsigned
+    bounds and unsigned pair indices (no negative-index wrap-around code),
+    one block per row of ``vir``.  With ``virial`` each block also sums its
+    tau_ab = sum f_ij,a d_ij,b into its row of ``vir`` (nblock, 3).  The
+    values are those of the scalar expressions, whatever the number of blocks.
+    """
+    nblock = vir.shape[0]
+    m = np.uint64(npairs)
+    for b in prange(nblock):
+        lo = m * np.uint64(b) // np.uint64(nblock)
+        hi = m * np.uint64(b + 1) // np.uint64(nblock)
+        vir[b, 0], vir[b, 1], vir[b, 2] = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly,
+                                                        xy, k, alpha, fxs, fys, np.uint64(0),
+                                                        virial)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
+                        vir, virial):
+    """:func:`pair_forces_serial` in a prange body, where the force loop vectorises.
+
+    Not used by :func:`run_steps`: a prange starts numba's threading layer
+    (OpenMP, which does not survive fork()) even on one thread, and a process
+    that only ever runs one thread must stay safe to fork.  Kept so that
+    ``benchmarks/bench_passes.py`` measures what vectorisation would gain.
+
+    Blocks of ``fxs.shape[0]`` pairs: their forces (vectorised) go to the
+    small buffers ``fxs``, ``fys`` (which stay in L1 cache, so nothing per
+    pair goes to memory and back at large N), then are scattered in pair
+    order.  Same values and order of additions as the threaded passes.
+    ``pos``, ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial.
+    """
+    for _ in prange(1):             # a prange body: LLVM may assume no aliasing
+        vir[0, 0], vir[0, 1], vir[0, 2] = _blocked_pass(pos, forces, pi, pj, pox, pnb, psr,
+                                                        npairs, Ly, xy, k, alpha, fxs, fys, virial)
+
+
 @njit(cache=True, error_model="numpy")
-def _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, umax2, bad):
-    """Move particles lo..hi-1 by their forces and clear them.
+def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, vir, virial):
+    """One-thread pair pass without a parallel region: each pair's force scattered at once.
 
-    Accumulates the non-affine displacement; returns the running maximum of
-    |du|^2 since the list build and the index of a particle whose step was
-    not below sqrt(lim2) or whose new position is not finite, else ``bad``
-    unchanged.
+    Same values and order of additions as the vectorised passes.  Outside a
+    prange body LLVM cannot rule out aliasing and does not vectorise the
+    force loop, so a buffer would only add traffic: the loop is fused and
+    scalar (unsigned indices and flat (2N,) views of ``pos`` and ``forces``
+    still save the wrap-around and stride code).  Used when the loop runs on
+    one thread, so that a process that only ever runs one thread never
+    starts numba's OpenMP layer, which does not survive fork().  ``vir``
+    (1, 3) gets the virial sums when ``virial``.
     """
+    m = np.uint64(npairs)
+    one = np.uint64(1)
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    if virial:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
+                                 alpha - 1.0)
+            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+            txx += fx * dx
+            tyy += fy * dy
+            txy += 0.5 * (fx * dy + fy * dx)
+    elif alpha == 2.0:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0, False, 1.0)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+    elif alpha == 2.5:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5, True, 1.5)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+    else:
+        for p in range(m):
+            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, False,
+                                 alpha - 1.0)
+            _scatter_one(forces, pi, pj, p, fx, fy, one)
+    vir[0, 0] = txx
+    vir[0, 1] = tyy
+    vir[0, 2] = txy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scatter_one(forces, pi, pj, p, fx, fy, one):
+    """forces_i += f, forces_j -= f for pair p (flat (2N,) forces)."""
+    i = np.uint64(2) * np.uint64(pi[p])
+    j = np.uint64(2) * np.uint64(pj[p])
+    forces[i] += fx
+    forces[i + one] += fy
+    forces[j] -= fx
+    forces[j + one] -= fy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _blocked_pass(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, virial):
+    """Forces of blocks of ``fxs.shape[0]`` pairs, each scattered right away; the virial sums."""
+    m = np.uint64(npairs)
+    size = np.uint64(fxs.shape[0])
+    nblocks = (m + size - np.uint64(1)) // size
+    txx = 0.0
+    tyy = 0.0
+    txy = 0.0
+    for blk in range(nblocks):
+        lo = blk * size
+        hi = min(lo + size, m)
+        bxx, byy, bxy = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha,
+                                      fxs, fys, lo, virial)
+        txx += bxx
+        tyy += byy
+        txy += bxy
+        _scatter_range(forces, pi, pj, fxs, fys, lo, hi, lo)
+    return txx, tyy, txy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy):
+    """d_ij of pair p from the flat (2N,) positions (as :func:`_separation`)."""
+    i = np.uint64(2) * np.uint64(pi[p])
+    j = np.uint64(2) * np.uint64(pj[p])
+    dx = pos[i] - pos[j] + pox[p] + pnb[p] * xy
+    dy = pos[i + np.uint64(1)] - pos[j + np.uint64(1)] + pnb[p] * Ly
+    return dx, dy
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
+    """(f_x, f_y) of pair p (zero out of contact; branch-free)."""
+    dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+    r = math.sqrt(dx * dx + dy * dy)
+    d = max(psr[p] - r, 0.0)
+    if alpha == 2.0:
+        fr = k * d / r
+    elif hertzian:
+        fr = k * d * math.sqrt(d) / r      # d**1.5 by sqrt: a pow call costs ~5x more
+    else:
+        fr = k * d ** am1 / r
+    return fr * dx, fr * dy
+
+
+@njit(cache=True, error_model="numpy")
+def scatter_pair_forces(forces, pi, pj, fxs, fys, npairs):
+    """forces_i += f_ij, forces_j -= f_ij over the pairs, in pair order (serial).
+
+    One fixed order of additions: the forces do not depend on the number of
+    threads.  ``forces`` is the flat (2N,) view.
+    """
+    _scatter_range(forces, pi, pj, fxs, fys, np.uint64(0), np.uint64(npairs), np.uint64(0))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scatter_range(forces, pi, pj, fxs, fys, lo, hi, off):
+    """Scatter pairs lo..hi-1 (forces in fxs[p - off]) into the flat (2N,) ``forces``."""
+    one = np.uint64(1)
+    for p in range(lo, hi):
+        _scatter_one(forces, pi, pj, p, fxs[p - off], fys[p - off], one)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def move(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
+    """Move every particle by its force, clear the forces, count the Verlet test.
+
+    Arrays are flat (2N,) views of the (N, 2) ones: with (N, 2) indexing the
+    row stride is a run-time value and LLVM does not vectorise the stores.
+    r += c F + dstrain y e_x, the non-affine displacement nad += c F.  Per
+    block (row of ``counts``, (nblock, 3)): the number of particles whose
+    displacement since the list build du has |du|^2 >= far2, the number
+    whose step was not below sqrt(lim2) or whose new position is not finite,
+    and the largest such index (-1: none).  Counts and an integer max, not a
+    float max, so the loop vectorises (prange body, unsigned bounds).
+    """
+    nblock = counts.shape[0]
+    n = np.uint64(pos.shape[0] // 2)
+    for b in prange(nblock):
+        lo = n * np.uint64(b) // np.uint64(nblock)
+        hi = n * np.uint64(b + 1) // np.uint64(nblock)
+        counts[b, 0], counts[b, 1], counts[b, 2] = _move_range(pos, forces, nad, ref, c, dstrain,
+                                                               lim2, far2, lo, hi)
+
+
+@njit(cache=True, error_model="numpy")
+def move_serial(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
+    """:func:`move` without a parallel region (one thread; see :func:`pair_forces_serial`)."""
+    counts[0, 0], counts[0, 1], counts[0, 2] = _move_range(pos, forces, nad, ref, c, dstrain, lim2,
+                                                           far2, np.uint64(0),
+                                                           np.uint64(pos.shape[0] // 2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
+    """The move of particles lo..hi-1; returns (n far, n bad, worst bad index or -1)."""
+    one = np.uint64(1)
+    nfar = 0
+    nbad = 0
+    worst = 0
     for i in range(lo, hi):
-        ux = c * forces[i, 0]
-        uy = c * forces[i, 1]
-        forces[i, 0] = 0.0
-        forces[i, 1] = 0.0
-        x = pos[i, 0] + (ux + dstrain * pos[i, 1])
-        y = pos[i, 1] + uy
-        pos[i, 0] = x
-        pos[i, 1] = y
-        nad[i, 0] += ux
-        nad[i, 1] += uy
-        # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test, no branch
-        if not ux * ux + uy * uy + 0.0 * (x + y) < lim2:
-            bad = i
-        ex = nad[i, 0] - ref[i, 0]
-        ey = nad[i, 1] - ref[i, 1]
-        umax2 = max(umax2, ex * ex + ey * ey)
-    return umax2, bad
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces_threads(pos, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, virial,
-                        vir):
-    """Threaded pair pass: fixed chunks of pairs into per-chunk force buffers.
-
-    ``scratch`` (nchunk, N, 2) receives the partial forces (summed by
-    :func:`update_threads`); with ``virial`` each chunk's virial sums go to
-    row t of ``vir`` (nchunk, 3).  Chunks are fixed, so the result does not
-    depend on thread scheduling.
-    """
-    nchunk = scratch.shape[0]
-    n = pos.shape[0]
-    for t in prange(nchunk):
-        buf = scratch[t]
-        for i in range(n):
-            buf[i, 0] = 0.0
-            buf[i, 1] = 0.0
-        lo = npairs * t // nchunk
-        hi = npairs * (t + 1) // nchunk
-        if virial:
-            vir[t, 0], vir[t, 1], vir[t, 2] = pair_forces_virial(
-                pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi], hi - lo,
-                Ly, xy, k, alpha)
-        else:
-            pair_forces(pos, buf, pi[lo:hi], pj[lo:hi], pox[lo:hi], pnb[lo:hi], psr[lo:hi],
-                        hi - lo, Ly, xy, k, alpha)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def update_threads(pos, forces, scratch, nad, ref, c, dstrain, lim2):
-    """Threaded move: fixed chunks of particles sum the buffers of
-    :func:`pair_forces_threads` (in chunk order) and move (:func:`_update_rows`).
-
-    Returns what :func:`_update_rows` returns, combined over chunks.
-    """
-    nchunk = scratch.shape[0]
-    n = pos.shape[0]
-    umax = np.zeros(nchunk)
-    bads = np.full(nchunk, -1, np.int64)
-    for t in prange(nchunk):
-        lo = n * t // nchunk
-        hi = n * (t + 1) // nchunk
-        for i in range(lo, hi):
-            fx = 0.0
-            fy = 0.0
-            for u in range(nchunk):
-                fx += scratch[u, i, 0]
-                fy += scratch[u, i, 1]
-            forces[i, 0] = fx
-            forces[i, 1] = fy
-        umax[t], bads[t] = _update_rows(lo, hi, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
-    umax2 = 0.0
-    bad = -1
-    for t in range(nchunk):
-        umax2 = max(umax2, umax[t])
-        if bads[t] >= 0:
-            bad = bads[t]
-    return umax2, bad
+        ix = np.uint64(2) * i
+        iy = ix + one
+        ux = c * forces[ix]
+        uy = c * forces[iy]
+        forces[ix] = 0.0
+        forces[iy] = 0.0
+        x = pos[ix] + (ux + dstrain * pos[iy])
+        y = pos[iy] + uy
+        pos[ix] = x
+        pos[iy] = y
+        ex = nad[ix] + ux
+        ey = nad[iy] + uy
+        nad[ix] = ex
+        nad[iy] = ey
+        ex -= ref[ix]
+        ey -= ref[iy]
+        nfar += np.int64(ex * ex + ey * ey >= far2)
+        # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test
+        bad = np.int64(not ux * ux + uy * uy + 0.0 * (x + y) < lim2)
+        nbad += bad
+        worst = max(worst, bad * np.int64(i + one))    # a product: a select would not vectorise
+    return nfar, nbad, worst - 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -611,8 +732,8 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf,
-              scratch, pi, pj, pox, pnb, psr, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, threads, check,
+              pi, pj, pox, pnb, psr, fxs, fys, counts, fstate, istate,
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
               rd_steps, rd_mask, rd_strain, rd_vals, vir):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
@@ -641,7 +762,14 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     and the mask of due recorders; displacement rows (strain, nad in
     original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
-    ``vir`` (threads, 3) is scratch.
+
+    One step is a vectorised pass over the pairs (:func:`pair_factors`), a
+    serial scatter of the pair forces in pair order and a vectorised move
+    (:func:`move`); the two passes run in ``vir.shape[0] ==
+    counts.shape[0]`` blocks, on as many numba threads as are set.  The
+    result does not depend on the number of blocks or threads.  ``fxs``,
+    ``fys`` (pair capacity), ``counts`` (nblock, 3) and ``vir`` (nblock, 3)
+    are scratch.
 
     With ``check``, every list build also bounds the largest Hessian
     eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
@@ -660,6 +788,10 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     dxy = rate * dt * Ly
     c = dt / eta
     lim2 = srmax * srmax
+    pos_flat = pos.reshape(-1)
+    forces_flat = forces.reshape(-1)
+    nad_flat = nad.reshape(-1)
+    ref_flat = ref.reshape(-1)
     done = 0
     while True:
         if istate[FORCES_VALID] == 0:
@@ -686,23 +818,22 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             npairs = istate[NPAIRS]
             g = step0 + done
             smask, dmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
+            if vir.shape[0] == 1:
+                pair_forces_serial(pos_flat, forces_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy,
+                                   k, alpha, vir, smask != 0)
+            else:
+                pair_factors(pos_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
+                             vir, smask != 0)
+                scatter_pair_forces(forces_flat, pi, pj, fxs, fys, npairs)
+            istate[FORCES_VALID] = 1
             txx = 0.0
             tyy = 0.0
             txy = 0.0
-            if threads > 1:
-                pair_forces_threads(pos, scratch, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
-                                    smask != 0, vir)
-                if smask != 0:
-                    for t in range(scratch.shape[0]):
-                        txx += vir[t, 0]
-                        tyy += vir[t, 1]
-                        txy += vir[t, 2]
-            elif smask != 0:
-                txx, tyy, txy = pair_forces_virial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly,
-                                                   xy, k, alpha)
-            else:
-                pair_forces(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha)
-            istate[FORCES_VALID] = 1
+            if smask != 0:
+                for t in range(vir.shape[0]):
+                    txx += vir[t, 0]
+                    tyy += vir[t, 1]
+                    txy += vir[t, 2]
             full = False
             if smask != 0:
                 row = rec_fill[REC_STRESS]
@@ -728,21 +859,30 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                 return STATUS_RECORDS, done, -1
         if done == nsteps:
             return STATUS_OK, done, -1
-        if threads > 1:
-            umax2, bad = update_threads(pos, forces, scratch, nad, ref, c, dstrain, lim2)
+        # Verlet criterion of the new configuration, 2 |du| + |d gamma| (srmax + skin) < skin,
+        # as a count of the disks with |du|^2 >= far2
+        far = 0.5 * (skin - abs(strain + dstrain - fstate[STRAIN_REF]) * (srmax + skin))
+        far2 = far * far if far > 0.0 else 0.0
+        if counts.shape[0] == 1:
+            move_serial(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
         else:
-            umax2, bad = _update_rows(0, n, pos, forces, nad, ref, c, dstrain, lim2, 0.0, -1)
+            move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
         istate[FORCES_VALID] = 0
         done += 1
         xy += dxy
         strain += dstrain
         fstate[XY] = xy
         fstate[STRAIN] = strain
+        nfar = 0
+        bad = -1
+        for t in range(counts.shape[0]):
+            nfar += counts[t, 0]
+            bad = max(bad, counts[t, 2])
         if bad >= 0:
             if math.isfinite(pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
                 return STATUS_RUNAWAY, done, bad
             return STATUS_NONFINITE, done, bad
-        if 2.0 * math.sqrt(umax2) + abs(strain - fstate[STRAIN_REF]) * (srmax + skin) >= skin:
+        if nfar > 0:
             istate[NEED_REBUILD] = 1
 
 
