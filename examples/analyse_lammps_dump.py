@@ -1,4 +1,6 @@
-"""Analyse a LAMMPS dump of a sheared run: MSD and D/rate, C(x) and xi, the figures.
+"""
+Analyse a LAMMPS dump of a sheared run: MSD and D/rate, C(x) and xi, the figures.
+=================================================================================
 
 Without a file argument, writes a synthetic dump first: particles doing random
 walks of known diffusivity D on top of the affine shear flow, in a box whose
@@ -35,7 +37,7 @@ def synthetic_dump(path, quick):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").strip().partition("\n")[0])
     parser.add_argument("file", nargs="?")
     parser.add_argument("--rate", type=float)
     parser.add_argument("--timestep", type=float)

@@ -1,4 +1,6 @@
-"""Fit phi_J and the critical exponents to a table of flow curves.
+"""
+Fit phi_J and the critical exponents to a table of flow curves.
+===============================================================
 
 Makes a synthetic table (the kind of table an experiment or another code
 would give: phi, rate, value, error; ragged rates), writes it as CSV, reads
@@ -23,7 +25,7 @@ from shearjam.collapse import fit_collapse, fit_joint_collapse, synthetic_table 
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").strip().partition("\n")[0])
     ap.add_argument("--quick", action="store_true", help="smaller tables, no bootstrap")
     ap.add_argument("--out", default=None, help="folder for the CSV and figure (default: a temp dir)")
     args = ap.parse_args(argv)

@@ -1,4 +1,6 @@
-"""Run a small phi x rate sweep from Python and fit the pressure collapse.
+"""
+Run a small phi x rate sweep from Python and fit the pressure collapse.
+=======================================================================
 
     python examples/run_small_sweep.py [--out small-sweep] [--quick]
 
@@ -11,7 +13,7 @@ from shearjam.sweep import Sweep, run_sweep
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").strip().partition("\n")[0])
     parser.add_argument("--out", default="small-sweep")
     parser.add_argument("--quick", action="store_true", help="a tiny grid (seconds), used by the tests")
     args = parser.parse_args()

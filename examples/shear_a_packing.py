@@ -1,4 +1,6 @@
-"""Shear a random packing of soft disks and follow its stress on the fly.
+"""
+Shear a random packing of soft disks and follow its stress on the fly.
+======================================================================
 
     python examples/shear_a_packing.py            # N = 2048, strain 2
     python examples/shear_a_packing.py --quick    # N = 256, strain 0.2 (seconds)
@@ -6,7 +8,7 @@
 Builds a bidisperse packing at phi = 0.86, relaxes it at rate 0, shears it at
 rate 1e-3 with an on-the-fly accumulator (the same protocol the analysis
 observables use), and writes ``stress_strain.csv`` and ``stress_strain.png``
-into the current folder.
+into the current folder (or ``--out DIR``).
 """
 
 import argparse
@@ -39,9 +41,10 @@ class StressLog:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").strip().partition("\n")[0])
     parser.add_argument("--quick", action="store_true", help="tiny system, short run")
     parser.add_argument("--rate", type=float, default=1e-3, help="shear rate, 1/t0")
+    parser.add_argument("--out", default=".", help="folder for the CSV and the figure")
     args = parser.parse_args()
     n, strain = (256, 0.2) if args.quick else (2048, 2.0)
 
@@ -56,9 +59,10 @@ def main():
     wall = time.perf_counter() - t0
 
     table = log.to_frame()
-    tmp = "stress_strain.csv.tmp"
-    table.to_csv(tmp, index=False)
-    os.replace(tmp, "stress_strain.csv")
+    os.makedirs(args.out, exist_ok=True)
+    csv = os.path.join(args.out, "stress_strain.csv")
+    table.to_csv(csv + ".tmp", index=False)
+    os.replace(csv + ".tmp", csv)
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot(table.strain, table.shear_stress, label=r"shear stress $\sigma$")
     ax.plot(table.strain, table.pressure, label="pressure $p$")
@@ -67,14 +71,14 @@ def main():
     ax.set_title(f"N = {n}, phi = 0.86, rate = {args.rate:g}")
     ax.legend()
     fig.tight_layout()
-    fig.savefig("stress_strain.png", dpi=120)
+    fig.savefig(os.path.join(args.out, "stress_strain.png"), dpi=120)
 
     late = table[table.strain > strain / 2]
     print(f"{dyn.nsteps} steps in {wall:.2f} s ({wall / (n * dyn.nsteps) * 1e9:.1f} ns per "
           f"particle-step, {dyn.n_rebuilds} list builds)")
     print(f"mean over the second half: p = {late.pressure.mean():.4g} k, "
           f"sigma = {late.shear_stress.mean():.4g} k")
-    print("wrote stress_strain.csv and stress_strain.png")
+    print(f"wrote stress_strain.csv and stress_strain.png in {args.out}")
 
 
 if __name__ == "__main__":
