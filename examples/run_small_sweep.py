@@ -8,6 +8,7 @@ The sweep is resumable: run it again and finished scenes are reused.
 """
 
 import argparse
+import sys
 
 from shearjam.sweep import Sweep, run_sweep
 
@@ -25,7 +26,8 @@ def main():
     sweep = Sweep(base={"n": n, "observables": ["stress"], "warmup_strain": 0.5,
                         "stress_interval": 0.05, "relax_steps": 2000},
                   phi=phis, rate=rates, seeds=[1], production_strain=strain)
-    table = run_sweep(sweep, args.out, workers=1, progress=not args.quick)
+    # a progress bar only on a terminal: in a log (or a gallery page) it is noise
+    table = run_sweep(sweep, args.out, workers=1, progress=not args.quick and sys.stderr.isatty())
     print(table[["phi", "rate", "pressure", "pressure_err", "shear_stress", "shear_stress_err"]]
           .to_string(index=False))
 
