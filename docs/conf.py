@@ -22,6 +22,7 @@ if str(ROOT) not in sys.path:
 sys.path.insert(0, str(DOCS))                # gallery_argv, named below by its import path
 
 import shearjam  # noqa: E402
+from numpydoc.xref import DEFAULT_LINKS  # noqa: E402
 from sphinx.pycode import ModuleAnalyzer  # noqa: E402
 
 project = "shearjam"
@@ -116,6 +117,9 @@ numpydoc_xref_param_type = True
 # only the names below become links; free-text types ("path", "tuple of float") stay text
 numpydoc_xref_ignore = "all"
 numpydoc_xref_aliases = {
+    # numpydoc's defaults point at the Python and NumPy inventories, which are not here
+    # (they would print as "python:float"): builtins and numpy terms stay plain words
+    **{word: word for word in DEFAULT_LINKS},
     "Frame": "shearjam.frame.Frame",
     "Scene": "shearjam.sweep.Scene",
     "Sweep": "shearjam.sweep.Sweep",
@@ -130,8 +134,6 @@ numpydoc_validation_checks = set()
 # Third-party types named in docstrings and signatures.  There is no network at build time,
 # so no intersphinx inventory: these stay plain text instead of links.
 nitpick_ignore_regex = [
-    # numpydoc's default aliases point at the Python and NumPy inventories (python:int, ...)
-    (r".*", r"(python|numpy):.*"),
     (r"py:.*", r"(numpy|np|pandas|pd|ase|lmfit|matplotlib|dask|distributed|scipy|MDAnalysis"
                r"|tidynamics|numba|pathlib|os|typing|collections|dataclasses|concurrent)(\..*)?"),
     (r"py:.*", r"(ndarray|DataFrame|Series|Atoms|Axes|Figure|Parameters|Path|Client)"),
