@@ -6,7 +6,7 @@ Makes a synthetic table (the kind of table an experiment or another code
 would give: phi, rate, value, error; ragged rates), writes it as CSV, reads
 it back and fits the two-branch scaling collapse of the pressure and the
 diffusion coefficient, each alone and jointly (sharing phi_J), then saves the
-collapse figure.  Replace the CSV by your own table.
+collapse figure.  Replace the CSV by your own table.  Run it::
 
     python examples/fit_collapse_from_table.py [--quick] [--out DIR]
 """

@@ -2,9 +2,12 @@
 Run a small phi x rate sweep from Python and fit the pressure collapse.
 =======================================================================
 
-    python examples/run_small_sweep.py [--out small-sweep] [--quick]
+A phi x rate grid of scenes (N = 256, 6 packing fractions, 3 rates; ``--quick``:
+N = 32, 4 x 2), their pressure and shear stress in one table, and the pressure
+collapse fitted to it.  The sweep is resumable: run it again and finished scenes
+are reused.  Run it::
 
-The sweep is resumable: run it again and finished scenes are reused.
+    python examples/run_small_sweep.py [--out small-sweep] [--quick]
 """
 
 import argparse

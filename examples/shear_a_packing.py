@@ -2,13 +2,13 @@
 Shear a random packing of soft disks and follow its stress on the fly.
 ======================================================================
 
-    python examples/shear_a_packing.py            # N = 2048, strain 2
-    python examples/shear_a_packing.py --quick    # N = 256, strain 0.2 (seconds)
-
 Builds a bidisperse packing at phi = 0.86, relaxes it at rate 0, shears it at
 rate 1e-3 with an on-the-fly accumulator (the same protocol the analysis
 observables use), and writes ``stress_strain.csv`` and ``stress_strain.png``
-into the current folder (or ``--out DIR``).
+into the current folder (or ``--out DIR``).  Run it::
+
+    python examples/shear_a_packing.py            # N = 2048, strain 2
+    python examples/shear_a_packing.py --quick    # N = 256, strain 0.2 (seconds)
 """
 
 import argparse
