@@ -6,7 +6,7 @@ Full build (from the repository root; examples run in full, a few minutes)::
 
 Quick build (examples in their ``--quick`` form; what tests/test_docs_build.py runs)::
 
-    SHEARJAM_DOCS_QUICK=1 python -m sphinx -W -n -b html docs docs/_build/html
+    SHEARJAM_DOCS_QUICK=1 python -m sphinx -W -n -b html -j 1 docs docs/_build/html-quick
 """
 
 import importlib
@@ -16,9 +16,7 @@ from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
-if str(ROOT) not in sys.path:
-    # build against this checkout, not whatever shearjam is installed
-    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT))                # this checkout's shearjam, not an installed one
 sys.path.insert(0, str(DOCS))                # gallery_argv, named below by its import path
 
 import shearjam  # noqa: E402
@@ -42,8 +40,7 @@ extensions = [
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "README.md", "auto_examples/*.ipynb", "auto_examples/*.py",
-                    "auto_examples/*.zip", "auto_examples/*.json"]
+exclude_patterns = ["_build"]
 nitpicky = True
 
 # ---- MyST: the hand-written pages are Markdown ------------------------------------------
