@@ -128,14 +128,12 @@ numpydoc_xref_aliases = {
 }
 numpydoc_validation_checks = set()
 
-# Third-party types named in docstrings and signatures.  There is no network at build time,
-# so no intersphinx inventory: these stay plain text instead of links.
+# References to third-party objects (today: the ASE base classes of SoftDisks and
+# OverdampedShear, shown by :show-inheritance:).  The build needs no network, so it has no
+# intersphinx inventories: these stay plain text instead of links.
 nitpick_ignore_regex = [
-    (r"py:.*", r"(numpy|np|pandas|pd|ase|lmfit|matplotlib|dask|distributed|scipy|MDAnalysis"
-               r"|tidynamics|numba|pathlib|os|typing|collections|dataclasses|concurrent)(\..*)?"),
-    (r"py:.*", r"(ndarray|DataFrame|Series|Atoms|Axes|Figure|Parameters|Path|Client)"),
-    (r"py:class", r"(int|float|str|bool|dict|list|tuple|set|frozenset|object|callable"
-                  r"|Exception|ValueError|RuntimeError|TypeError|KeyError|OSError)"),
+    (r"py:.*", r"(numpy|pandas|ase|lmfit|matplotlib|dask|distributed|scipy|MDAnalysis"
+               r"|tidynamics|numba)(\..*)?"),
 ]
 
 # ---- the example gallery: examples/ executed, figures and output on each page ----------
