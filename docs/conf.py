@@ -50,7 +50,7 @@ myst_heading_anchors = 3
 # ---- API: autosummary stubs from each package's __all__, numpydoc docstrings ----------
 autosummary_generate = True
 autosummary_ignore_module_all = False        # a package's public surface is its __all__
-autosummary_imported_members = False   # modules without __all__: only what they define
+autosummary_imported_members = False       # modules without __all__: only what they define
 #: the packages and modules whose public surface the API pages document (api/index.md)
 PUBLIC_MODULES = ["shearjam.simulate", "shearjam.analysis", "shearjam.collapse", "shearjam.sweep",
                   "shearjam.frame", "shearjam.system", "shearjam.errors"]
