@@ -51,6 +51,8 @@ def test_every_example_page_shows_its_output(built):
         assert figures, f"{name}: its gallery page shows no figure"
         page = (built / "auto_examples" / f"{name}.html").read_text()
         assert f"sphx_glr_{name}_001.png" in page
+    # the gallery passed --quick: the tutorial printed its quick system size
+    assert "128 disks" in (built / "auto_examples" / "tutorial.html").read_text()
 
 
 def test_api_pages_cover_the_public_surface(built):
