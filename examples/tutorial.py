@@ -15,8 +15,8 @@ makes:
 Units throughout: lengths in the mean diameter d0, times in t0 = eta/k,
 stresses in k.  Run it yourself from a clone of the repository::
 
-    python examples/tutorial.py            # N = 512 (half a minute)
-    python examples/tutorial.py --quick    # N = 128 (seconds)
+    python examples/tutorial.py            # N = 512 (about ten seconds)
+    python examples/tutorial.py --quick    # N = 128 (a few seconds)
 
 The collapse of step 3 needs a grid of many scenes (the committed reference data set
 took hours); the tutorial fits that table, ``data/reference/results.csv``, which has
@@ -26,7 +26,7 @@ the same columns as the table your own sweep writes (see :doc:`/sweeps`).
 # %%
 # Options
 # -------
-# ``--quick`` runs a small, short version (what the tests and the quick
+# ``--quick`` runs a smaller system (what the tests and the quick
 # documentation build use); ``--out`` is where figures are saved.
 
 import argparse
@@ -41,7 +41,7 @@ from shearjam.analysis import FlowCurve, TransverseMSD, VelocityCorrelation
 from shearjam.collapse import fit_collapse
 
 parser = argparse.ArgumentParser(description="the shearjam tutorial")
-parser.add_argument("--quick", action="store_true", help="N = 128 and a short run (seconds)")
+parser.add_argument("--quick", action="store_true", help="N = 128 instead of 512")
 parser.add_argument("--out", default=".", help="folder for the figures")
 parser.add_argument("--table", default=None,
                     help="table of (phi, rate, observables) to fit; default: the reference data")
@@ -49,13 +49,15 @@ args = parser.parse_args()
 if args.table is None:
     args.table = Path(__file__).resolve().parent.parent / "data" / "reference" / "results.csv"
 os.makedirs(args.out, exist_ok=True)
-n, production_strain = (128, 8.0) if args.quick else (512, 8.0)
+n = 128 if args.quick else 512
+production_strain = 8.0
 
 # %%
 # 1. A packing
 # ------------
-# :func:`shearjam.simulate.random_packing` gives an ``ase.Atoms`` of ``n`` disks,
-# half of diameter ratio 1.4 to the other half, at packing fraction ``phi``.
+# ``shearjam.random_packing`` (:func:`shearjam.simulate.random_packing`) gives an
+# ``ase.Atoms`` of ``n`` disks at packing fraction ``phi``, half of them 1.4 times
+# the diameter of the other half (mean diameter d0 = 1).
 # Positions are random, so disks overlap: a run at rate 0 of the overdamped
 # driver relaxes the overlaps.  :class:`shearjam.simulate.SoftDisks` is the ASE
 # calculator of the harmonic contact force (``alpha = 2``, stiffness ``k``).
@@ -109,7 +111,8 @@ fig.savefig(os.path.join(args.out, "tutorial_observables.png"), dpi=100)
 # one-sigma errors.  A sweep over phi x rate (:func:`shearjam.sweep.run_sweep`,
 # or ``shearjam sweep`` from the shell) writes such rows to ``results.csv``.
 # Here is our row next to the reference data set's row at the same phi and
-# rate (N = 1024 there, so expect agreement within a few errors, not exactly):
+# rate (N = 1024 there, another packing and a longer run: expect close values,
+# within a few errors, not equal ones):
 
 table = pd.read_csv(args.table)
 ours = pd.DataFrame([{"phi": phi, "rate": rate, "n": n, **msd.scalars(), **corr.scalars(),
