@@ -98,7 +98,7 @@ class TransverseMSD:
     -----
     Frames must be equally spaced in strain (checked).  ``requires`` is
     ``{"nonaffine_displacement"}``: its y component is the unwrapped
-    transverse displacement (see :mod:`shearjam.analysis.trajectory`).
+    transverse displacement (see :class:`~shearjam.analysis.Unwrapper`).
 
     Examples
     --------

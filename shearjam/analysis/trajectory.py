@@ -237,7 +237,7 @@ class Trajectory:
     pass; a one-shot iterator source can be iterated once).  ``n_frames`` and
     ``n_particles`` are known after a full pass.  Each pass fills what the
     reader options add (radii, stresses) and runs the checks of
-    :mod:`~shearjam.analysis.reader_options` (rate against the tilt
+    ``shearjam.analysis.reader_options`` (rate against the tilt
     history, velocity convention).
     """
 
@@ -327,7 +327,7 @@ def read_trajectory(source, *, format=None, timestep=None, rate=None, velocities
     velocities : {"total", "nonaffine"}, optional
         What velocities in files and Atoms hold (default ``"total"``; frames
         from our driver already carry non-affine velocities).  A
-        :class:`~shearjam.analysis.reader_options.VelocityConventionWarning`
+        ``shearjam.analysis.reader_options.VelocityConventionWarning``
         is given when the slope of v_x against y contradicts it.
     box, time, strain, image : array_like, optional
         For array input: the box ``(Lx, Ly, xy)`` (one, or one per frame; a
@@ -339,7 +339,7 @@ def read_trajectory(source, *, format=None, timestep=None, rate=None, velocities
         per particle.
     data_file : path, optional
         LAMMPS data file to take radii from (see
-        :func:`~shearjam.analysis.lammps_log.radii_from_data_file`).
+        ``shearjam.analysis.lammps_log.radii_from_data_file``).
     lammps_log : path, optional
         LAMMPS log whose thermo rows give each frame's pressure and shear
         stress, matched by step.

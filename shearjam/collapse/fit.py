@@ -607,8 +607,8 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
     observable : str or ScalingForm
         ``'diffusion'`` (value = D/rate; params phi_J, nu, lambda),
         ``'length'`` (xi; phi_J, nu, lambda), ``'pressure'``, ``'stress'``
-        (phi_J, kappa, mu), ``'two-branch'`` (phi_J, a, b: Y = y|dphi|^-a,
-        X = rate|dphi|^-b), ``'finite-size'`` (rho_c, nu, zeta; phi_col = rho,
+        (phi_J, kappa, mu), ``'two-branch'`` (phi_J, a, b: ``Y = y|dphi|^-a``,
+        ``X = rate|dphi|^-b``), ``'finite-size'`` (rho_c, nu, zeta; phi_col = rho,
         rate_col = L), or a :class:`~shearjam.collapse.forms.ScalingForm`.
     phi_col, rate_col, value_col, error_col : str
         Column names.  ``error_col`` is the one-sigma error of the value;
@@ -625,7 +625,7 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
     rate_min, rate_max : float, optional
         Rate window, inclusive (the paper leaves out rate = 0.1 / t0).
     dphi_window : (float or None, float or None) or 'auto'
-        Keep points with min <= |phi - phi_J| <= max, following phi_J.
+        Keep points with ``min <= |phi - phi_J| <= max``, following phi_J.
         'auto': (1e-3, None) for two-branch forms, where points at phi_J are
         singular (X -> infinity); no window for the other forms.
     form : {'two-branch', 'branch-free'}
@@ -640,7 +640,7 @@ def fit_collapse(table, observable, *, phi_col="phi", rate_col="rate", value_col
         Demand that the two master curves meet at the large-X end of their
         common range (plastic flow).
     correction : int, optional
-        Add a correction to scaling, ln Y = ln F_pm(X) + |dphi|^omega Q_pm(ln X),
+        Add a correction to scaling, ``ln Y = ln F_pm(X) + |dphi|^omega Q_pm(ln X)``,
         with Q a polynomial of this degree per branch (0: a constant per
         branch) and a new parameter ``omega`` (default 1 in [0.3, 3]).
     search : {'de', 'multistart', 'local'}

@@ -110,7 +110,7 @@ class ScalingForm:
 
 
 class TwoBranchForm(ScalingForm):
-    """Y = y |dphi|^(-a), X = x |dphi|^(-b), one master curve per sign of dphi.
+    """``Y = y |dphi|^(-a)``, ``X = x |dphi|^(-b)``, one master curve per sign of dphi.
 
     Parameters
     ----------
@@ -144,7 +144,7 @@ class TwoBranchForm(ScalingForm):
         self.x_label, self.y_label = labels or ("x |dphi|^-b", "y |dphi|^-a")
 
     def exponents(self, p):
-        """(a, b) of Y = y |dphi|^-a, X = x |dphi|^-b."""
+        """(a, b) of ``Y = y |dphi|^-a``, ``X = x |dphi|^-b``."""
         return self.a_sign * p[self.a_name], p[self.b_name]
 
     def coordinates(self, p, data):
@@ -169,10 +169,10 @@ class BranchFreeForm(ScalingForm):
 
     Same parameters (and values) as the two-branch form it is built from;
     the master curve ln H is one function of the signed variable
-    z = dphi / x^(1/b).  H has power-law tails for |z| -> infinity (the
+    z = dphi / x^(1/b).  H has power-law tails for ``|z| -> infinity`` (the
     small-X regimes of both branches) and is smooth through z = 0 (plastic
     flow), so ln H is fitted as a polynomial of w = asinh(z / z0), which is
-    ~ +-ln|z| in the tails and linear near 0; z0 = exp(mean ln|z|), a smooth
+    ``~ +-ln|z|`` in the tails and linear near 0; ``z0 = exp(mean ln|z|)``, a smooth
     function of the parameters, sets the scale.
     """
 
@@ -189,7 +189,7 @@ class BranchFreeForm(ScalingForm):
         self.y_label = f"y rate^({'+' if two_branch.a_sign < 0 else '-'}{a_name}/{b_name})"
 
     def scaling_variable(self, p, data):
-        """(z, z0): z = dphi / x^(1/b) and its scale z0 = exp(mean ln|z|)."""
+        """(z, z0): z = dphi / x^(1/b) and its scale ``z0 = exp(mean ln|z|)``."""
         _, b = self.two_branch.exponents(p)
         z = (data.phi - p[self.center]) * np.exp(-data.log_x / b)
         with np.errstate(divide="ignore"):

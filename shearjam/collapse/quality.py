@@ -76,7 +76,7 @@ def fit_master(u, v, sigma, branch, degree=4, meet=False, corr=None, corr_degree
         end of their common u range (plastic flow: both branches meet at
         large X).  The correction terms are not constrained.
     corr : ndarray, optional
-        Correction-to-scaling variable c_i (e.g. |dphi_i|^omega): the model
+        Correction-to-scaling variable c_i (e.g. ``|dphi_i|^omega``): the model
         becomes v = P_branch(u) + c Q_branch(u), with Q a polynomial of
         degree ``corr_degree`` per branch, solved linearly like P.
     corr_degree : int

@@ -44,7 +44,7 @@ def scaling_function(X, branch, *, z, slopes, crossover=100.0, amplitude=1.0):
     Parameters
     ----------
     X : array_like
-        Scaling variable rate / |dphi|^b (> 0).
+        Scaling variable ``rate / |dphi|^b`` (> 0).
     branch : array_like of bool
         True above jamming (dphi > 0).
     z : float
@@ -71,8 +71,8 @@ def synthetic_table(observable="diffusion", *, phi_J=0.8433, exponents=None,
     Parameters
     ----------
     observable : {'diffusion', 'length', 'pressure', 'stress'}
-        Which form: y = D/rate or xi (Y = |dphi|^nu y, X = rate/|dphi|^lambda),
-        or p, sigma (Y = y / |dphi|^kappa, X = rate / |dphi|^mu).
+        Which form: y = D/rate or xi (``Y = |dphi|^nu y``, ``X = rate/|dphi|^lambda``),
+        or p, sigma (``Y = y / |dphi|^kappa``, ``X = rate / |dphi|^mu``).
     phi_J : float
         True jamming packing fraction.
     exponents : dict, optional
@@ -93,7 +93,7 @@ def synthetic_table(observable="diffusion", *, phi_J=0.8433, exponents=None,
     ragged : bool
         Draw different rates for each curve.
     correction : (float, float), optional
-        (c, omega): multiply y by a correction to scaling (1 + c |dphi|^omega),
+        (c, omega): multiply y by a correction to scaling ``(1 + c |dphi|^omega)``,
         which the scaling form does not describe (tests of misspecification).
     seed : int or numpy.random.Generator, optional
         Makes the table reproducible.

@@ -29,7 +29,7 @@ class SoftDisks(Calculator):
 
     Two disks i, j with radii R_i, R_j at separation d_ij = r_i - r_j (the
     nearest image, or every image that touches in tiny boxes) overlap by
-    delta = R_i + R_j - |d_ij|.  While delta > 0 they repel with
+    delta = R_i + R_j - ``|d_ij|``.  While delta > 0 they repel with
 
     .. math::  f_{ij} = k\, \delta^{\alpha-1}\, \hat d_{ij},
                \qquad U = \frac{k}{\alpha} \delta^\alpha ,

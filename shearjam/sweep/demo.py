@@ -91,7 +91,7 @@ def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, se
         Output folder: ``sweep/`` (the scenes, ``results.csv``), ``figures/``,
         ``fits.json``, ``summary.txt``.  A rerun reuses finished scenes.
     quick : bool
-        Run :data:`QUICK_SWEEP` instead of :data:`DEMO_SWEEP`.
+        Run ``QUICK_SWEEP`` instead of ``DEMO_SWEEP``.
     workers : int, optional
         Parallel scenes (default: min(2, number of CPUs)).
     progress : bool
