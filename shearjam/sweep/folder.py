@@ -131,7 +131,7 @@ def load_result(folder, verify=True):
     ----------
     folder : str or os.PathLike
     verify : bool
-        Check the result (:func:`verify_result`): a damaged scene raises
+        Check the result (``verify_result``): a damaged scene raises
         instead of being trusted.
 
     Raises
