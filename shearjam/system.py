@@ -22,7 +22,7 @@ is ``atoms.info['shear_strain']``.  The geometry of that cell -- tilt
 reduction, wrapping with image flags, nearest images -- is written once here
 (:func:`reduce_tilt`, :func:`wrap_positions`, :func:`nearest_image`) for
 every Python caller; the simulator's compiled loop has bit-identical numba
-twins in :mod:`shearjam.simulate._kernels` (tested to agree).
+twins in ``shearjam.simulate._kernels`` (tested to agree).
 """
 
 import math
@@ -196,8 +196,8 @@ def wrap_positions(positions, box):
 def nearest_image(d, box):
     """Nearest-image separations of ``d`` (..., 2) in the sheared cell ``box = (Lx, Ly, xy)``.
 
-    The row image first (|d_y| <= Ly/2, shifting x by the tilt), then the
-    column image (|d_x| <= Lx/2).
+    The row image first (``|d_y| <= Ly/2``, shifting x by the tilt), then the
+    column image (``|d_x| <= Lx/2``).
     """
     lx, ly, xy = box
     d = np.array(d, dtype=float, copy=True)

@@ -65,7 +65,7 @@ class CollapseResult:
         where the collapse is defined.
     unidentifiable : list of str
         Free parameters the data cannot pin (see
-        :func:`shearjam.collapse.uncertainty.unidentifiable`).
+        ``shearjam.collapse.uncertainty.unidentifiable``).
     warnings : list of str
         One sentence per reason not to trust the numbers: a parameter at a
         bound or unidentifiable, a table with a single rate, a refinement

@@ -9,7 +9,7 @@
   athermal dynamics under Lees-Edwards simple shear, with a compiled fast path;
 - :func:`check_time_step` -- the driver's explicit-Euler stability test of a
   time step for a configuration, without running it; :func:`auto_time_step`
-  -- the step ``dt="auto"`` picks (both in :mod:`.stability`, the driver's
+  -- the step ``dt="auto"`` picks (both in ``shearjam.simulate.stability``, the driver's
   stability and accuracy policy).
 
 See ``docs/simulate.md`` for the model, units and conventions.

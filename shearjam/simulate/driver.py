@@ -160,7 +160,7 @@ class OverdampedShear(MolecularDynamics):
         2 k z for harmonic disks with z contacts); dt = 0.1 is safe for k = 1.
         ``"auto"``: :func:`~shearjam.simulate.stability.auto_time_step` of
         the starting configuration (a quarter of its Euler limit, at most
-        0.01 / |rate|).  A strain per step rate dt above 0.01, or a
+        ``0.01 / |rate|``).  A strain per step rate dt above 0.01, or a
         non-affine step above 0.05 d0, gives an
         :class:`~shearjam.errors.AccuracyWarning` (docs/simulate.md).
     eta : float

@@ -36,7 +36,7 @@ class RelaxResult:
     steps : int
         Steps taken (force evaluations for FIRE).
     max_force : float
-        Largest force on a disk, max_i |F_i|, at the end, k d0 (NaN if no step ran).
+        Largest force on a disk, ``max_i |F_i|``, at the end, k d0 (NaN if no step ran).
     force_tol : float
         The tolerance asked for, k d0.
     converged : bool
@@ -58,14 +58,14 @@ class RelaxResult:
 
 
 def max_force(atoms):
-    """Largest force on a disk, max_i |F_i| (the norm, as ASE's ``fmax``), k d0."""
+    """Largest force on a disk, ``max_i |F_i|`` (the norm, as ASE's ``fmax``), k d0."""
     f = atoms.get_forces()[:, :2]
     return float(np.sqrt(np.einsum("ij,ij->i", f, f).max())) if len(f) else 0.0
 
 
 def relax(atoms, *, force_tol=1e-6, max_steps=20000, method="overdamped", dt=0.1, eta=1.0,
           check_every=500, warn=True):
-    """Relax ``atoms`` at zero shear rate until max_i |F_i| < ``force_tol`` or ``max_steps``.
+    """Relax ``atoms`` at zero shear rate until ``max_i |F_i| < force_tol`` or ``max_steps``.
 
     Parameters
     ----------

@@ -211,7 +211,7 @@ def auto_time_step(atoms, *, rate=0.0, k=None, alpha=None, eta=1.0, fraction=AUT
     """The time step ``dt="auto"`` picks: stable for the current contacts, accurate for ``rate``.
 
     dt = min(fraction 2 eta / max(lambda_max, AUTO_LAMBDA_FLOOR k),
-    MAX_STRAIN_PER_STEP / |rate|), lambda_max the largest eigenvalue of the
+    ``MAX_STRAIN_PER_STEP / |rate|``), lambda_max the largest eigenvalue of the
     contact Hessian of ``atoms`` (Lanczos, as :func:`check_time_step`).
     The floor keeps a dilute start from getting a step that its first
     collisions make unstable; the driver still checks every list build.

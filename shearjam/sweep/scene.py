@@ -93,7 +93,7 @@ class Scene:
         d0 rate (paper: 10).
     allow_large_strain_step : bool
         Run although the strain per step rate dt exceeds
-        :data:`shearjam.simulate.stability.MAX_STRAIN_PER_STEP` (mean p and
+        ``shearjam.simulate.stability.MAX_STRAIN_PER_STEP`` (mean p and
         sigma then miss their 1% accuracy; docs/simulate.md).  Default: refuse.
     max_steps : int
         Refuse a scene of more warm-up plus production steps than this
