@@ -2,6 +2,7 @@
 
 import math
 import numbers
+import os
 import warnings
 
 import numpy as np
@@ -15,6 +16,7 @@ from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, ge
 from . import _kernels as K
 from .calculator import SoftDisks
 from .pairs import PairList, empty_pair_arrays, evaluate_contacts, pair_capacity, pair_list
+from .recording import Recordings, check_record_args
 from .stability import MAX_DISPLACEMENT_PER_STEP, MAX_STEPS, MAX_STRAIN_PER_STEP, auto_time_step, \
     check_step_count, check_time_step, contact_pairs, euler_limit, instability
 
@@ -35,6 +37,36 @@ _DISPLACEMENT_CHECK_STEPS = 1000
 
 #: List builds between two verifications of a failed Gershgorin bound.
 _CHECK_SKIP = 20
+
+#: Fewer disks than this per thread: the fixed cost of a parallel region
+#: (microseconds) outweighs the work, so fewer threads are used.
+_MIN_DISKS_PER_THREAD = 4096
+
+
+def _threads_for(requested, n, load=None, cores=None, own=0):
+    """Threads the compiled loop uses for ``requested`` threads and n disks.
+
+    At most one per ``_MIN_DISKS_PER_THREAD`` disks and at most numba's
+    pool; and one unless the machine has a free core for each: the 1-minute
+    load average less ``own`` (the threads this driver ran on last, part of
+    that average) plus the threads must not exceed the cores (a parallel
+    region waits for its slowest, descheduled thread: 190 ns per
+    particle-step measured at N = 65536 with two threads beside a load of
+    1.8 on two cores).  The trajectory does not depend on the choice.
+    """
+    t = max(1, min(int(requested), K.numba.config.NUMBA_NUM_THREADS, n // _MIN_DISKS_PER_THREAD))
+    if t > 1:
+        load = os.getloadavg()[0] if load is None else load
+        cores = (os.cpu_count() or 1) if cores is None else cores
+        if max(0.0, load - own) + t > cores + 0.5:
+            t = 1
+    return t
+
+
+def _fast_pair_arrays(capacity):
+    """Pair arrays (i, j, ox, nb, sr) of the compiled loop: unsigned indices (see _kernels)."""
+    i, j, ox, nb, sr = empty_pair_arrays(capacity)
+    return (i.astype(np.uint32), j.astype(np.uint32), ox, nb, sr)
 
 
 def _radius_source(atoms):
@@ -73,18 +105,23 @@ class _FastState:
         self.iscr = np.empty(n, np.int64)
         rcut = 2.0 * float(self.radii.max()) + skin
         self.cell_start = np.empty(int(Lx / rcut + 2) * int(Ly / rcut + 2) + 1, np.int64)
-        self.pairs = empty_pair_arrays(pair_capacity(n, skin))
+        self.set_pair_capacity(pair_capacity(n, skin))
         self.fstate = np.array([xy, strain, strain])
         self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         self.istate[K.NEED_REBUILD] = 1
-        self.scratch = None
+        self.counts = None
         self.set_threads(threads)
 
+    def set_pair_capacity(self, capacity):
+        """New (empty) pair arrays and the per-pair force scratch of that capacity."""
+        self.pairs = _fast_pair_arrays(capacity)
+        self.factors = (np.empty(capacity), np.empty(capacity))
+
     def set_threads(self, threads):
-        """Per-thread force buffers of the threaded step (a dummy for one thread), if not there."""
-        shape = (threads, self.pos.shape[0], 2) if threads > 1 else (1, 1, 2)
-        if self.scratch is None or self.scratch.shape != shape:
-            self.scratch = np.zeros(shape)
+        """Per-block scratch of the loop's two parallel passes (one block per thread)."""
+        if self.counts is None or self.counts.shape[0] != threads:
+            self.counts = np.zeros((threads, 3), np.int64)
+            self.vir = np.zeros((threads, 3))
 
     def to_original_order(self, a):
         out = np.empty_like(a)
@@ -99,10 +136,13 @@ class _FastState:
 
     def to_dict(self):
         m = int(self.istate[K.NPAIRS])
+        # forces are not saved: the resumed loop evaluates them again, bit for bit
+        istate = self.istate.copy()
+        istate[K.FORCES_VALID] = 0
         return {"pos": self.pos.copy(), "nad": self.nad.copy(), "ref": self.ref.copy(),
                 "radii": self.radii.copy(), "perm": self.perm.copy(),
                 "pairs": tuple(a[:m].copy() for a in self.pairs),
-                "fstate": self.fstate.copy(), "istate": self.istate.copy()}
+                "fstate": self.fstate.copy(), "istate": istate}
 
     @classmethod
     def from_dict(cls, d, Lx, Ly, threads, skin):
@@ -110,11 +150,14 @@ class _FastState:
         self.ref = np.array(d["ref"], dtype=np.float64)
         self.perm = np.array(d["perm"], dtype=np.int64)
         m = len(d["pairs"][0])
-        self.pairs = empty_pair_arrays(max(m + 16, pair_capacity(len(self.perm), skin)))
+        self.set_pair_capacity(max(m + 16, pair_capacity(len(self.perm), skin)))
         for dst, src in zip(self.pairs, d["pairs"]):
             dst[:m] = src
         self.fstate = np.array(d["fstate"], dtype=np.float64)
-        self.istate = np.array(d["istate"], dtype=np.int64)
+        self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
+        saved = np.array(d["istate"], dtype=np.int64)[:K.ISTATE_SIZE]
+        self.istate[:len(saved)] = saved
+        self.istate[K.FORCES_VALID] = 0
         return self
 
 
@@ -168,7 +211,9 @@ class OverdampedShear(MolecularDynamics):
     trajectory, logfile, loginterval, append_trajectory
         As for any ASE ``MolecularDynamics``.
     threads : int
-        Threads of the compiled loop (opt-in; default 1).
+        Threads of the compiled loop at most (opt-in; default 1).  Fewer
+        are used below 4096 disks per thread and on a machine too busy to
+        give them a core each; the trajectory is the same for any number.
     skin : float
         Verlet skin, d0 (0.2 is about optimal at phi = 0.84, rate 1e-4; any
         value gives the same trajectory up to round-off).
@@ -343,11 +388,17 @@ class OverdampedShear(MolecularDynamics):
         self._check_stability()
         self._check_strain_step()
         if not self.fast:
-            yield from super().irun(steps)
+            for done in super().irun(steps):
+                if done:
+                    self.flush_records()
+                yield done
             self._check_displacement_step()
             return
         self.max_steps = self.nsteps + steps
         self._prepare_fast()
+        self._advance_fast(0)          # forces (and samples due) of the current configuration
+        if self.nsteps == self.max_steps:
+            self.flush_records()
         if self.nsteps == 0:
             self.log()
             self.call_observers()
@@ -355,6 +406,8 @@ class OverdampedShear(MolecularDynamics):
         while self.nsteps < self.max_steps:
             target = min(self.max_steps, self._next_event())
             self._advance_fast(target - self.nsteps)
+            if self.nsteps == self.max_steps:
+                self.flush_records()
             self.log()
             self.call_observers()
             if self.nsteps == self.max_steps:
@@ -482,7 +535,6 @@ class OverdampedShear(MolecularDynamics):
 
     def _prepare_fast(self):
         if self._state_is_current():
-            self._state.set_threads(self.threads)     # dyn.threads may have changed
             return
         atoms = self.atoms
         if self._state is not None:
@@ -496,44 +548,68 @@ class OverdampedShear(MolecularDynamics):
         self._sync_atoms()
 
     def _advance_fast(self, steps):
+        """Take ``steps`` compiled steps (0: only evaluate the current forces and samples)."""
         st = self._state
         k, alpha = self._contact_law()
         Lx, Ly, _ = get_box(self.atoms)
         rmax = float(st.radii.max())
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
-        previous = K.set_threads(self.threads) if self.threads > 1 else None
+        records = self._recordings()
+        rec = records.kernel_arrays(len(st.perm))
+        threads = _threads_for(self.threads, len(st.perm), own=self._threads_used)
+        self._threads_used = threads
+        st.set_threads(threads)
+        # one thread runs serial kernels and never starts numba's threading layer (OpenMP
+        # does not survive fork()); several must not take every thread of numba's pool
+        previous = K.set_threads(threads) if threads > 1 else None
         try:
-            while steps > 0:
+            while True:
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
-                    todo, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm, st.fscr, st.iscr,
-                    st.cell_start, st.scratch, *st.pairs, st.fstate, st.istate, Lx, Ly, k, alpha,
-                    self.dt, self.eta, self.rate, self.skin, 2.0 * rmax, self.threads,
-                    self.check_stability)
+                    todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
+                    st.fscr, st.iscr, st.cell_start, *st.pairs, *st.factors, st.counts,
+                    st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
+                    self.skin, 2.0 * rmax, self.check_stability, *rec, st.vir)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
-                if status == K.STATUS_OVERFLOW:
-                    st.pairs = empty_pair_arrays(int(st.istate[K.NEEDED] * 1.25) + 16)
-                    continue
-                if status == K.STATUS_CHECK:
+                records.drain(Lx * Ly, self.dt)
+                if status == K.STATUS_OK:
+                    if steps == 0:
+                        break
+                elif status == K.STATUS_OVERFLOW:
+                    st.set_pair_capacity(int(st.istate[K.NEEDED] * 1.25) + 16)
+                elif status == K.STATUS_CHECK:
                     self._verify_stability(st.pair_list(Lx, Ly), k, alpha)
                     # stable after all: re-verify only every few builds (the bound is loose)
                     st.istate[K.CHECK_SKIP] = _CHECK_SKIP
-                    continue
-                if status != K.STATUS_OK:
+                elif status != K.STATUS_RECORDS:
                     self._sync_atoms()
-                    wid = int(st.perm[worst])
-                    if status == K.STATUS_NONFINITE:
-                        self._raise(self.nsteps, "non-finite forces or positions (NaN/inf)")
-                    u = st.nad[worst] - st.ref[worst]
-                    self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
-                                f"in one step (runaway overlaps; displacement since the last list "
-                                f"build {math.hypot(*u):.3g} d0)")
+                    self._raise_fast_fault(status, worst)
         finally:
             if previous is not None:
                 K.set_threads(previous)
         self._sync_atoms()
+
+    def _raise_fast_fault(self, status, worst):
+        """The error of a compiled-loop fault ``status`` at state row ``worst``."""
+        st = self._state
+        wid = int(st.perm[worst])
+        if status == K.STATUS_BAD_POSITION:
+            cause = f"disk {wid} has a non-finite position (NaN/inf)"
+            raise NumericalInstabilityError(
+                f"{cause} at step {self.nsteps} (strain {self._strain:.6g}): the positions given "
+                "to the driver, or set in atoms between runs, contain NaN/inf",
+                step=self.nsteps, cause="non-finite position")
+        if status == K.STATUS_NONFINITE:
+            if np.all(np.isfinite(st.nad[worst])):
+                self._raise(self.nsteps, f"disk {wid} reached a non-finite position (NaN/inf)")
+            self._raise(self.nsteps, f"non-finite force on disk {wid} (NaN/inf; non-finite "
+                        "positions or forces)")
+        u = st.nad[worst] - st.ref[worst]
+        self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
+                    f"in one step (runaway overlaps; displacement since the last list "
+                    f"build {math.hypot(*u):.3g} d0)")
 
     def _display_tilt(self):
         Lx, Ly, _ = get_box(self.atoms)
@@ -667,12 +743,123 @@ class OverdampedShear(MolecularDynamics):
         self.attach(lambda: accumulator.update(self.frame(requires)), interval=int(interval))
         return accumulator
 
+    # ------------------------------------------------------------------ recording
+    _records = None
+    _threads_used = 0          # threads of the last compiled call (part of the load average)
+
+    def _recordings(self):
+        if self._records is None:
+            self._records = Recordings()
+        return self._records
+
+    def record(self, kind, interval, callback, *, batch=64):
+        """Sample ``kind`` every ``interval`` steps inside the step loop, in batches.
+
+        On the compiled path the samples are taken inside the numba loop,
+        with no Python call per sample: the stress is summed in the pair pass
+        of the sampled step (the forces of that configuration), the
+        displacement copied from the loop's state.  On the generic path the
+        same samples are built in Python (from :meth:`frame`).  Values equal
+        those of ``frame()`` at the same step, to rounding.
+
+        Timing is that of ``observe``/``attach``: steps that are multiples of
+        ``interval`` (from step 0 of the first run on; registered later, from
+        the next multiple).  ``callback(batch)`` receives a
+        :class:`~shearjam.simulate.recording.RecordBatch` when ``batch``
+        samples are there, and the samples waiting are always delivered
+        (flushed) before any Python observer runs, at the end of every
+        :meth:`run`/:meth:`irun`, by :meth:`state_dict` and by
+        :meth:`flush_records`: a checkpoint loses none, and a callback sees
+        every sample of steps up to s before the Python observers of step s.
+        A sample at the last step of a run is delivered by the end of that
+        run.  Recorders are not part of :meth:`state_dict`; register them
+        again after :meth:`from_state_dict` and they continue after the saved
+        step.
+
+        Parameters
+        ----------
+        kind : {"stress", "nonaffine_displacement"}
+            ``"stress"``: the virial pressure p = (tau_xx + tau_yy)/2 and shear
+            stress sigma = -tau_xy, k/d0, with tau_ab = (1/(Lx Ly))
+            sum_{i<j} f_ij,a r_ij,b (batch attributes ``pressure``,
+            ``shear_stress``).  ``"nonaffine_displacement"``: the unwrapped
+            non-affine displacement since step 0, d0 (``values``, (B, N, 2),
+            rows in the atoms' order).
+        interval : int
+            Steps between samples (positive).
+        callback : callable
+            Called with each batch (which also has ``steps``, ``strain``,
+            ``time`` (t0) arrays).  It may keep the arrays.
+        batch : int
+            Samples per delivered batch (positive; the last one of a flush may
+            be shorter).  For displacements the loop's own buffer is capped at
+            32 MB and larger batches are assembled in Python.
+
+        Returns
+        -------
+        Recorder
+            The registration (its ``next`` attribute is the next step due).
+
+        Examples
+        --------
+        >>> from shearjam import random_packing, OverdampedShear
+        >>> dyn = OverdampedShear(random_packing(32, 0.9, seed=0), rate=1e-2)
+        >>> stress = []
+        >>> _ = dyn.record("stress", 10, stress.append, batch=4)
+        >>> dyn.run(50)
+        True
+        >>> [b.steps.tolist() for b in stress]
+        [[0, 10, 20, 30], [40, 50]]
+        """
+        kind, interval, batch = check_record_args(kind, interval, callback, batch)
+        return self._recordings().add(kind, interval, callback, batch, self.nsteps)
+
+    def flush_records(self):
+        """Deliver every recorded sample still waiting in a partial batch."""
+        if self._records:
+            self._records.flush(self.dt)
+
+    def _observers_due(self):
+        return any((interval > 0 and self.nsteps % interval == 0)
+                   or (interval <= 0 and self.nsteps == abs(interval))
+                   for _, interval, _, _ in self.observers)
+
+    def _record_generic(self):
+        """Generic path: the samples due at this step, built from :meth:`frame`."""
+        due = self._records.due(self.nsteps)
+        if not due:
+            return
+        kinds = {r.kind for r in due}
+        fields = set()
+        if "stress" in kinds:
+            fields |= {"pressure", "shear_stress"}
+        if "nonaffine_displacement" in kinds:
+            fields.add("nonaffine_displacement")
+        fr = self.frame(fields)
+        rows = {"steps": np.array([self.nsteps], np.int64), "strain": np.array([self._strain])}
+        for r in due:
+            if r.kind == "stress":
+                r.add(dict(rows, pressure=np.array([fr.pressure]),
+                           shear_stress=np.array([fr.shear_stress])), self.dt)
+            else:
+                r.add(dict(rows, values=fr.nonaffine_displacement[None]), self.dt)
+
+    def call_observers(self):
+        """Record (generic path), deliver waiting samples if an observer is due, call observers."""
+        if self._records and not self.fast:
+            self._record_generic()
+        if self._observers_due():
+            self.flush_records()
+        super().call_observers()
+
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self):
         """A picklable snapshot from which :meth:`from_state_dict` continues bit for bit.
 
-        Observers, trajectory and log files are not part of it.
+        Observers, recorders, trajectory and log files are not part of it;
+        samples recorded so far are delivered (:meth:`flush_records`) first.
         """
+        self.flush_records()
         atoms = self.atoms
         calc = atoms.calc
         k, alpha = self._contact_law() if isinstance(calc, SoftDisks) else (None, None)
