@@ -765,7 +765,7 @@ class OverdampedShear(MolecularDynamics):
         Timing is that of ``observe``/``attach``: steps that are multiples of
         ``interval`` (from step 0 of the first run on; registered later, from
         the next multiple).  ``callback(batch)`` receives a
-        :class:`~shearjam.simulate.recording.RecordBatch` when ``batch``
+        ``shearjam.simulate.recording.RecordBatch`` when ``batch``
         samples are there, and the samples waiting are always delivered
         (flushed) before any Python observer runs, at the end of every
         :meth:`run`/:meth:`irun`, by :meth:`state_dict` and by
