@@ -1,17 +1,23 @@
-"""Run a small phi x rate sweep from Python and fit the pressure collapse.
+"""
+Run a small phi x rate sweep from Python and fit the pressure collapse.
+=======================================================================
+
+A phi x rate grid of scenes (N = 256, 6 packing fractions, 3 rates; ``--quick``:
+N = 32, 4 x 2), their pressure and shear stress in one table, and the pressure
+collapse fitted to it.  The sweep is resumable: run it again and finished scenes
+are reused.  Run it::
 
     python examples/run_small_sweep.py [--out small-sweep] [--quick]
-
-The sweep is resumable: run it again and finished scenes are reused.
 """
 
 import argparse
+import sys
 
 from shearjam.sweep import Sweep, run_sweep
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").strip().partition("\n")[0])
     parser.add_argument("--out", default="small-sweep")
     parser.add_argument("--quick", action="store_true", help="a tiny grid (seconds), used by the tests")
     args = parser.parse_args()
@@ -23,7 +29,8 @@ def main():
     sweep = Sweep(base={"n": n, "observables": ["stress"], "warmup_strain": 0.5,
                         "stress_interval": 0.05, "relax_steps": 2000},
                   phi=phis, rate=rates, seeds=[1], production_strain=strain)
-    table = run_sweep(sweep, args.out, workers=1, progress=not args.quick)
+    # a progress bar only on a terminal: in a log (or a gallery page) it is noise
+    table = run_sweep(sweep, args.out, workers=1, progress=not args.quick and sys.stderr.isatty())
     print(table[["phi", "rate", "pressure", "pressure_err", "shear_stress", "shear_stress_err"]]
           .to_string(index=False))
 

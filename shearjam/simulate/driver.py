@@ -204,7 +204,7 @@ class OverdampedShear(MolecularDynamics):
         2 k z for harmonic disks with z contacts); dt = 0.1 is safe for k = 1.
         ``"auto"``: :func:`~shearjam.simulate.stability.auto_time_step` of
         the starting configuration (a quarter of its Euler limit, at most
-        0.01 / |rate|).  A strain per step rate dt above 0.01, or a
+        ``0.01 / |rate|``).  A strain per step rate dt above 0.01, or a
         non-affine step above 0.05 d0, gives an
         :class:`~shearjam.errors.AccuracyWarning` (docs/simulate.md).
     eta : float
@@ -766,7 +766,7 @@ class OverdampedShear(MolecularDynamics):
         Timing is that of ``observe``/``attach``: steps that are multiples of
         ``interval`` (from step 0 of the first run on; registered later, from
         the next multiple).  ``callback(batch)`` receives a
-        :class:`~shearjam.simulate.recording.RecordBatch` when ``batch``
+        ``shearjam.simulate.recording.RecordBatch`` when ``batch``
         samples are there, and the samples waiting are always delivered
         (flushed) before any Python observer runs, at the end of every
         :meth:`run`/:meth:`irun`, by :meth:`state_dict` and by
