@@ -53,6 +53,7 @@ autosummary_ignore_module_all = False        # a package's public surface is its
 autosummary_imported_members = False       # modules without __all__: only what they define
 #: the packages and modules whose public surface the API pages document (api/index.md)
 PUBLIC_MODULES = ["shearjam.simulate", "shearjam.analysis", "shearjam.collapse", "shearjam.sweep",
+                  "shearjam.analysis.observables", "shearjam.analysis.convergence",
                   "shearjam.frame", "shearjam.system", "shearjam.errors"]
 
 

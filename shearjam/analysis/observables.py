@@ -9,14 +9,14 @@ analyze``, the sweep figures and ``shearjam export-lammps`` all read this
 registry; adding an observable is one :func:`register` call (see
 ``docs/analysis.md``).
 
-==========  ==========================  ==================  ==========================
-name        accumulator                 interval parameter  series file
-==========  ==========================  ==================  ==========================
-``msd``     :class:`TransverseMSD`      ``msd_interval``    ``msd.csv``
-``corr``    :class:`VelocityCorrelation` ``corr_interval``  ``corr.csv``
-``stress``  :class:`FlowCurve`          ``stress_interval`` ``stress.csv``
-``mobile``  :class:`MobileClusters`     ``mobile_interval`` ``mobile.csv``, ``snapshot.npz``
-==========  ==========================  ==================  ==========================
+==========  ===================================  ===================  ==================================
+name        accumulator                          interval parameter   series file
+==========  ===================================  ===================  ==================================
+``msd``     :class:`TransverseMSD`               ``msd_interval``     ``msd.csv``
+``corr``    :class:`VelocityCorrelation`         ``corr_interval``    ``corr.csv``
+``stress``  :class:`FlowCurve`                   ``stress_interval``  ``stress.csv``
+``mobile``  :class:`MobileClusters`              ``mobile_interval``  ``mobile.csv``, ``snapshot.npz``
+==========  ===================================  ===================  ==================================
 
 The registry is a process-wide table (like matplotlib's colormap registry):
 an observable registered by a program is seen by every scene it runs in

@@ -34,8 +34,8 @@ class FlowCurve(Accumulator):
     Notes
     -----
     On our driver the stresses can be summed inside the compiled loop
-    (``record_kind = "stress"``): :meth:`update_batch` takes those batches
-    and gives the same series as :meth:`update` on the frames.
+    (``record_kind = "stress"``): ``update_batch()`` takes those batches
+    and gives the same series as ``update()`` on the frames.
     """
 
     #: What the default ``stress="auto"`` reads (``"virial"``: radii and contacts instead).
