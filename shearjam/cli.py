@@ -3,12 +3,16 @@
 Each sub-command lives with its part (``shearjam/<part>/cli.py``) and exposes
 ``add_arguments(parser)`` and ``run(args) -> int``.  Errors derived from
 :class:`shearjam.errors.ShearjamError` (and ``ValueError`` raised on bad input)
-become one line on stderr and exit status 2, never a traceback.
+become one line on stderr and exit status 2, never a traceback.  Warnings of
+shearjam's own (:class:`shearjam.errors.ShearjamWarning`) are one line each
+too, ``shearjam COMMAND: warning: ...``; other libraries' warnings keep
+Python's format.
 """
 
 import argparse
 import importlib
 import sys
+import warnings
 
 # sub-command -> (module, one-line help); imported only when used.
 _COMMANDS = {
@@ -46,9 +50,19 @@ def main(argv=None):
     if args.command is None:
         parser.print_help()
         return 2
-    from .errors import ShearjamError
+    from .errors import ShearjamError, ShearjamWarning
+    default_show = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, ShearjamWarning):
+            print(f"shearjam {args.command}: warning: {message}", file=sys.stderr)
+        else:
+            default_show(message, category, filename, lineno, file, line)
+
     try:
-        return int(importlib.import_module(_COMMANDS[args.command][0]).run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            return int(importlib.import_module(_COMMANDS[args.command][0]).run(args) or 0)
     except (ShearjamError, ValueError, FileNotFoundError) as exc:
         print(f"shearjam {args.command}: error: {exc}", file=sys.stderr)
         return 2
