@@ -229,6 +229,9 @@ def _cli(args, capsys):
 
 
 def _one_line(err):
+    # shearjam's own warnings (e.g. a relaxation cap) are one line each and may precede the error
+    err = "".join(line for line in err.splitlines(keepends=True)
+                  if not line.startswith("shearjam ") or ": warning: " not in line)
     return err.count("\n") == 1 and "Traceback" not in err
 
 
