@@ -492,9 +492,10 @@ class OverdampedShear(MolecularDynamics):
         """Warn when a sheared run moves a disk by more than MAX_DISPLACEMENT_PER_STEP in one step.
 
         The generic path records the largest step it took; the compiled loop
-        does not keep its forces, so they are evaluated once here (the step
-        the run would take next), at most once per _DISPLACEMENT_CHECK_STEPS
-        steps so that many short runs do not pay for it each time.
+        ends every call with the forces of its last configuration (the step
+        the run would take next), which are read here, at most once per
+        _DISPLACEMENT_CHECK_STEPS steps; they are evaluated afresh only if the
+        atoms changed since.
         """
         if self.rate == 0.0 or "displacement" in self._warned:    # a relaxation: only its end matters
             return
@@ -505,7 +506,12 @@ class OverdampedShear(MolecularDynamics):
             self._displacement_checked_at = self.nsteps
             if not isinstance(self.atoms.calc, SoftDisks) or not len(self.atoms):
                 return
-            f = evaluate_contacts(self._current_pairs(), *self._contact_law(), contacts=False)["forces"]
+            st = self._state
+            if self._state_is_current() and st.istate[K.FORCES_VALID]:
+                f = st.forces                   # cell order: the maximum does not care
+            else:
+                f = evaluate_contacts(self._current_pairs(), *self._contact_law(),
+                                      contacts=False)["forces"]
             umax = math.sqrt(float(np.max(np.einsum("ij,ij->i", f, f)))) * self.dt / self.eta
         else:
             umax, self._max_step_displacement = self._max_step_displacement, 0.0
