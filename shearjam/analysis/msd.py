@@ -176,6 +176,7 @@ class TransverseMSD(Accumulator):
         self._max_blocks = int(max_blocks)
         self._g0 = None          # strain axis value of the first kept frame
         self._dg = None
+        self._g_prev = None      # strain axis value of the last kept frame
         self._k = 0              # kept frames so far
         self._buffers = None
         self._ring_layout = "particle-major"
@@ -188,6 +189,7 @@ class TransverseMSD(Accumulator):
         if state.get("_buffers") is not None and "_ring_layout" not in state:
             state["_buffers"] = np.ascontiguousarray(state["_buffers"].transpose(0, 2, 1))
         state["_ring_layout"] = "particle-major"
+        state.setdefault("_g_prev", None)      # pickled before the spacing was checked frame to frame
         self.__dict__.update(state)
 
     def _missing_hint(self, name):
@@ -223,7 +225,7 @@ class TransverseMSD(Accumulator):
             # each frame one spacing after the previous one; checked locally, because strains
             # read from float32 files (GSD) carry ~1e-7 relative rounding, which a check against
             # g0 + k dg would accumulate (a missing or repeated frame is off by a whole dg)
-            previous = np.concatenate([[self.__dict__.get("_g_prev", self._g0)], g[:-1]])
+            previous = np.concatenate([[self._g0 if self._g_prev is None else self._g_prev], g[:-1]])
             expected = previous + self._dg
             off = np.abs(g - expected) > 1e-3 * self._dg + 1e-6 * np.abs(expected)
             off &= later
@@ -275,7 +277,7 @@ class TransverseMSD(Accumulator):
 
     def _spacing(self):
         """Strain per frame: the mean over the run (a single difference of float32 strains is ~1e-6 off)."""
-        last = self.__dict__.get("_g_prev")
+        last = self._g_prev
         if last is not None and self._k > 1 and last > self._g0:
             return (last - self._g0) / (self._k - 1)
         return self._dg
