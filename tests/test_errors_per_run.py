@@ -112,3 +112,7 @@ def test_xi_has_a_finite_calibrated_error_from_30_frames():
     scatter = xis.std(ddof=1)
     assert 0.5 < errs.mean() / scatter < 2.0, (errs.mean(), scatter)
     assert np.mean(np.abs(xis - 10.0) < halves) >= 0.8
+    # run by run, not only on average: jackknife replicates that chose their own parabola
+    # bins gave 11 % of such runs an error > 2x the scatter
+    ratio = errs / scatter
+    assert np.mean((ratio >= 0.5) & (ratio <= 2.0)) >= 15 / 16, np.round(ratio, 2)

@@ -220,13 +220,18 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x):
     no_xi = MeanError(nan, nan, nan, nan, int(n_b))
     if n_b < 4:
         return np.full(x.size, nan), no_xi
+    c_full, xi_full = _curve(total, nframes, x)
+    # every replicate fits its parabola over the bins the full sample chose: a replicate
+    # that chose its own bins (its lowest bin moved by one) jumped by ~0.1 bin, i.e. its
+    # pseudo-value by ~0.1 n_b bins, and those jumps made 11 % of 30-frame errors > 2x the
+    # true scatter (benchmarks/calibrate_errors.py, docs/errors.md)
+    fit_bins = _fit_bins(c_full)
     jk_c, jk_xi = [], []
     for b in range(n_b):
-        cb, xib = _curve(total - sums[b], nframes - frame_counts[b], x)
+        cb, xib = _curve(total - sums[b], nframes - frame_counts[b], x, fit_bins)
         jk_c.append(cb)
         jk_xi.append(xib)
     jk_c, jk_xi = np.array(jk_c), np.array(jk_xi)
-    c_full, xi_full = _curve(total, nframes, x)
     c_err = np.full(x.size, nan)
     for k in range(1, x.size):
         if np.all(np.isfinite(jk_c[:, k])):
@@ -237,21 +242,36 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x):
     return c_err, series_error(n_b * xi_full - (n_b - 1) * jk_xi)
 
 
-def _curve(total, nframes, x):
-    """Normalised C(x)/C(0) and xi (parabolic minimum) from pooled sums."""
+def _curve(total, nframes, x, fit_bins=None):
+    """Normalised C(x)/C(0) and xi (parabolic minimum, over ``fit_bins`` if given) from pooled sums."""
     sv, sn, self_sum = total
     c0 = self_sum[0] / nframes
     with np.errstate(invalid="ignore", divide="ignore"):
         c = np.where(sn > 0, sv / np.where(sn > 0, sn, 1.0), np.nan) / c0
     c[0] = 1.0
-    return c, _minimum(c, x)
+    return c, _minimum(c, x, fit_bins)
 
 
 #: half-width of the parabola that locates xi, as a fraction of the lowest bin's position
 FIT_FRACTION = 0.2
 
 
-def _minimum(c, x):
+def _fit_bins(c):
+    """Lowest bin ``k`` of c over x > 0 and the bins of its parabola, or None (no negative minimum).
+
+    The bins are ``k`` and ``max(1, round(0.2 k))`` either side (fewer at the
+    ends, only finite values).
+    """
+    inner = np.where(np.isfinite(c[1:]), c[1:], np.inf)
+    k = int(np.argmin(inner)) + 1
+    if not c[k] < 0:
+        return None
+    half_width = max(1, int(round(FIT_FRACTION * k)))
+    sel = np.arange(max(1, k - half_width), min(c.size, k + half_width + 1))
+    return k, half_width, sel[np.isfinite(c[sel])]
+
+
+def _minimum(c, x, fit_bins=None):
     """Position of the negative minimum of c over x > 0, refined by a parabola.
 
     The parabola is a least-squares fit to the lowest bin ``k`` and
@@ -259,14 +279,14 @@ def _minimum(c, x):
     bottom of the well, where C is parabolic, but over more than three bins,
     whose noise made the three-point vertex jump between bins (4x the scatter
     on a standing wave of xi = 10, and errors a jackknife could not follow;
-    benchmarks/calibrate_errors.py).
+    benchmarks/calibrate_errors.py).  ``fit_bins`` (from :func:`_fit_bins` of
+    another curve) fixes the bins, as the jackknife replicates do.
     """
-    inner = np.where(np.isfinite(c[1:]), c[1:], np.inf)
-    k = int(np.argmin(inner)) + 1
-    if not c[k] < 0:
-        return float("nan")
-    half_width = max(1, int(round(FIT_FRACTION * k)))
-    sel = np.arange(max(1, k - half_width), min(c.size, k + half_width + 1))
+    if fit_bins is None:
+        fit_bins = _fit_bins(c)
+        if fit_bins is None:
+            return float("nan")
+    k, half_width, sel = fit_bins
     sel = sel[np.isfinite(c[sel])]
     if sel.size < 3:
         return float(x[k])
