@@ -30,6 +30,7 @@ Prints a markdown table, then a JSON object as the last line.
 
     python benchmarks/calibrate_errors.py                 # 60 runs per row
     python benchmarks/calibrate_errors.py --runs 100 --only D_over_rate
+    python benchmarks/calibrate_errors.py --runs 400 --first-seed 5000 --rows xi-short
 """
 
 import argparse
@@ -133,6 +134,9 @@ def summarise(values, errs, halfs, truth):
            "cover_2err": float(np.mean(finite & (np.abs(values - truth) <= 2 * errs)))}
     out["cover_ci95"] = (float(np.mean(np.isfinite(halfs) & (np.abs(values - truth) <= halfs)))
                          if np.isfinite(halfs).any() else float("nan"))
+    # binomial standard error of the coverage: 0.018 at 150 runs, so a calibrated 95 % interval
+    # lands inside 0.93-0.97 in only ~74 % of 150-run rows; 0.011 at 400 runs
+    out["cover_ci95_sd"] = float(np.sqrt(0.95 * 0.05 / values.size))
     out["pass"] = bool(out["in_0.5_2"] >= 0.9 and 0.93 <= out["cover_ci95"] <= 0.97)
     return out
 
@@ -161,17 +165,19 @@ def main(argv=None):
     ap.add_argument("--first-seed", type=int, default=0, help="seed of the first run (default 0)")
     ap.add_argument("--only", nargs="*", default=None,
                     help="observables to run (D_over_rate, D_over_rate200, xi, stress); default all")
+    ap.add_argument("--rows", nargs="*", default=None, help=f"row names to run (of {', '.join(ROWS)})")
     args = ap.parse_args(argv)
-    rows = [r for r in ROWS if args.only is None or ROWS[r][0] in args.only]
+    rows = [r for r in ROWS if (args.only is None or ROWS[r][0] in args.only)
+            and (args.rows is None or r in args.rows)]
     t0 = time.perf_counter()
     results = calibrate(rows, args.runs, args.first_seed)
     print(f"shearjam from {shearjam.__file__}")
     print("| row | length | truth | mean | scatter | mean err / scatter | err in [0.5,2] x scatter "
-          "| within ci95 | within 2 err | runs with error |")
+          "| within ci95 (+- binomial sd) | within 2 err | runs with error |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, r in results.items():
         print(f"| {name} | {r['length']} | {r['truth']:.4g} | {r['mean']:.4g} | {r['scatter']:.3g} | "
-              f"{r['ratio']:.2f} | {r['in_0.5_2']:.2f} | {r['cover_ci95']:.2f} | {r['cover_2err']:.2f} "
+              f"{r['ratio']:.2f} | {r['in_0.5_2']:.2f} | {r['cover_ci95']:.3f} +- {r['cover_ci95_sd']:.3f} | {r['cover_2err']:.2f} "
               f"| {r['finite']:.2f} |")
     print(json.dumps({"benchmark": "calibrate_errors", "runs": args.runs, "first_seed": args.first_seed,
                       "shearjam": shearjam.__file__, "wall_s": round(time.perf_counter() - t0, 1),

@@ -51,3 +51,15 @@ def test_bad_target_is_refused(tmp_path):
 
 def test_relative_errors_of_no_accumulators_is_empty():
     assert relative_errors({}) == {}
+
+
+def test_progress_text_shows_each_error_and_the_projected_time_to_the_target():
+    # 4 % after strain 10, at 3 wall seconds per strain: 2 % needs strain 40, 30 strain more = 90 s
+    text = runner._errors_text({"pressure": 0.04, "xi": 0.01}, 0.02, 10.0, 3.0, 100.0)
+    assert "pressure 4%" in text and "xi 1%" in text
+    assert "strain ~40" in text and "~90 s" in text
+    # beyond the production strain: the run ends there, in (30 - 10) * 3 s = 60 s
+    text = runner._errors_text({"pressure": 0.04}, 0.02, 10.0, 3.0, 30.0)
+    assert "beyond the production strain 30" in text and "~60 s" in text
+    assert "reached" in runner._errors_text({"pressure": 0.01}, 0.02, 10.0, 3.0, 50.0)
+    assert runner._duration(7200) == "2 h" and runner._duration(5) == "5 s"

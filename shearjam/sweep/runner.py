@@ -133,6 +133,8 @@ def _run_locked(scene, out_dir, progress, target_error=None):
             if phase == "production":
                 _sample(driver, scene, accumulators)
             errors_text = ""
+            # wall seconds per production step of this session, for the projected time to the target
+            t_phase, steps_at_phase = time.perf_counter(), state["phase_steps_done"]
             while state["phase_steps_done"] < phase_steps and not state.get("target_reached"):
                 block = min(_block_steps(scene), phase_steps - state["phase_steps_done"])
                 driver.run(block)
@@ -146,7 +148,9 @@ def _run_locked(scene, out_dir, progress, target_error=None):
                     if phase == "production" and target_error is not None:
                         rel = relative_errors(accumulators)
                         state["target_reached"] = bool(rel) and all(r <= target_error for r in rel.values())
-                        errors_text = _errors_text(rel, target_error, done * scene.dt * scene.rate)
+                        per_step = (time.perf_counter() - t_phase) / max(1, done - steps_at_phase)
+                        errors_text = _errors_text(rel, target_error, done * scene.dt * scene.rate,
+                                                   per_step / (scene.dt * scene.rate), scene.production_strain)
                     state.update(driver=driver.state_dict(), accumulators=accumulators,
                                  wall_s=wall_before + time.perf_counter() - t_start)
                     save_checkpoint(out_dir, state, scene, classes)
@@ -185,15 +189,54 @@ def relative_errors(accumulators):
     return out
 
 
-def _errors_text(rel, target, strain):
-    """Progress-bar text: relative errors and the strain projected to reach the target (1/sqrt law)."""
+def _errors_text(rel, target, strain, wall_per_strain=float("nan"), production_strain=float("inf")):
+    """Progress-bar text: each relative error, and the strain and wall time projected to the target.
+
+    Parameters
+    ----------
+    rel : dict
+        ``{scalar: relative error}`` now.
+    target : float
+        Target relative error.
+    strain : float
+        Production strain done.
+    wall_per_strain : float
+        Wall seconds per unit production strain (this session's pace).
+    production_strain : float
+        Where the run ends anyway.
+
+    Notes
+    -----
+    The projection uses the 1/sqrt(strain) law of the slowest scalar: the
+    target is reached at ``strain (worst / target)^2``; the run stops at
+    ``production_strain`` if that comes first (then the text says so).
+    """
     if not rel:
         return ""
     worst = max(rel.values())
     parts = " ".join(f"{k} {100 * v:.2g}%" for k, v in rel.items())
     if np.isfinite(worst) and worst > target:
-        parts += f" -> target at production strain ~{strain * (worst / target) ** 2:.3g}"
+        at = strain * (worst / target) ** 2
+        stop = min(at, production_strain)
+        left = (stop - strain) * wall_per_strain
+        when = f" in ~{_duration(left)}" if np.isfinite(left) else ""
+        if at <= production_strain:
+            parts += f" -> {100 * target:.2g}% at production strain ~{at:.3g}{when}"
+        else:
+            parts += (f" -> {100 * target:.2g}% at strain ~{at:.3g}, beyond the production strain "
+                      f"{production_strain:.3g} (ends{when})")
+    elif np.isfinite(worst):
+        parts += f" -> {100 * target:.2g}% reached"
     return " | " + parts
+
+
+def _duration(seconds):
+    """``'42 s'``, ``'3.5 min'``, ``'2.1 h'``, ``'1.6 d'``."""
+    seconds = max(0.0, float(seconds))
+    for unit, size in (("d", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.2g} {unit}"
+    return f"{seconds:.2g} s"
 
 
 def _checkpoint_classes(scene):

@@ -1,0 +1,153 @@
+"""Seed-to-seed scatter against the reported per-run error, on our simulator at N = 1024.
+
+For each (phi, rate), ``--seeds`` independent scenes (own packing, own
+seed) are run with the same settings; for D/rate, xi, p and sigma the
+standard deviation of the estimates over the seeds is compared with the mean
+error the runs report (``ratio = scatter / mean_err``; 1 = calibrated).
+
+How well 8 seeds can tell: the scatter of 8 values is itself uncertain by
+about 27 % (its square is sigma^2 chi^2_7 / 7), so a perfectly calibrated
+error gives a ratio inside [1/1.3, 1.3] in only ~66 % of rows; each row's 68 %
+interval of the ratio (from chi^2_7) is printed with it.  Pooling the four
+(phi, rate) rows of one observable, ``sum (v_i - mean)^2 / mean_err^2`` is
+chi^2 with 28 degrees of freedom: ``pooled_ratio`` is known to about 13 %.
+
+    python benchmarks/calibrate_on_simulator.py                  # ~5 CPU-minutes
+    python benchmarks/calibrate_on_simulator.py --quick          # seconds (N = 64, 3 seeds)
+    python benchmarks/calibrate_on_simulator.py --out docs/errors/simulator.json
+
+Prints a markdown table per observable pooled and per row, then a JSON object
+as the last line (also written to ``--out``).
+"""
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+from scipy import stats
+
+from shearjam.sweep.runner import run_scene
+from shearjam.sweep.scene import Scene
+
+SCALARS = ("D_over_rate", "xi", "pressure", "shear_stress")
+
+FULL = dict(n=1024, seeds=8, phis=(0.80, 0.88), rates=(1e-2, 1e-3),
+            warmup_strain={1e-2: 10.0, 1e-3: 10.0}, production_strain={1e-2: 40.0, 1e-3: 20.0})
+QUICK = dict(n=64, seeds=3, phis=(0.88,), rates=(5e-2,),
+             warmup_strain={5e-2: 1.0}, production_strain={5e-2: 4.0})
+
+
+def scene(n, phi, rate, seed, warmup_strain, production_strain):
+    """The scene of one seed (dt 0.1, the paper's, and the library's default samplings)."""
+    return Scene(n=n, phi=phi, rate=rate, seed=seed, dt=0.1, warmup_strain=warmup_strain,
+                 production_strain=production_strain, observables=("msd", "corr", "stress"),
+                 relax_steps=2000, checkpoint_strain=production_strain)
+
+
+def ratio_interval(ratio, dof, level=0.68):
+    """Interval of the true scatter/error ratio given a measured one with ``dof`` degrees of freedom."""
+    lo, hi = stats.chi2.ppf([0.5 + 0.5 * level, 0.5 - 0.5 * level], dof)
+    return float(ratio * np.sqrt(dof / lo)), float(ratio * np.sqrt(dof / hi))
+
+
+def run_point(cfg, phi, rate, work):
+    """Scalars of every seed at one (phi, rate): list of dicts (observables and wall seconds)."""
+    runs = []
+    for seed in range(cfg["seeds"]):
+        sc = scene(cfg["n"], phi, rate, seed, cfg["warmup_strain"][rate], cfg["production_strain"][rate])
+        res = run_scene(sc, os.path.join(work, f"{sc.name}"), progress=False)
+        runs.append(dict(res["observables"], wall_s=res["provenance"]["wall_s"]))
+    return runs
+
+
+def summarise(runs, phi, rate):
+    rows = []
+    for name in SCALARS:
+        v = np.array([r.get(name, np.nan) for r in runs], float)
+        e = np.array([r.get(f"{name}_err", np.nan) for r in runs], float)
+        ok = np.isfinite(v) & np.isfinite(e)
+        k = int(ok.sum())
+        row = {"phi": phi, "rate": rate, "observable": name, "seeds": k}
+        if k > 1:
+            scatter = float(np.std(v[ok], ddof=1))
+            mean_err = float(np.mean(e[ok]))
+            ratio = scatter / mean_err
+            lo, hi = ratio_interval(ratio, k - 1)
+            row.update(mean=float(np.mean(v[ok])), scatter=scatter, mean_err=mean_err,
+                       ratio=ratio, ratio_lo68=lo, ratio_hi68=hi,
+                       chi2=float(np.sum((v[ok] - v[ok].mean()) ** 2) / mean_err ** 2), dof=k - 1,
+                       within_1_3=bool(1 / 1.3 <= ratio <= 1.3))
+        rows.append(row)
+    return rows
+
+
+def pooled(rows):
+    out = []
+    for name in SCALARS:
+        mine = [r for r in rows if r["observable"] == name and "chi2" in r]
+        if not mine:
+            continue
+        chi2, dof = sum(r["chi2"] for r in mine), sum(r["dof"] for r in mine)
+        ratio = float(np.sqrt(chi2 / dof))
+        lo, hi = ratio_interval(ratio, dof)
+        out.append({"observable": name, "rows": len(mine), "dof": dof, "pooled_ratio": ratio,
+                    "ratio_lo68": lo, "ratio_hi68": hi,
+                    "rows_within_1_3": sum(r["within_1_3"] for r in mine)})
+    return out
+
+
+def _md(rows, keys):
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    for r in rows:
+        cells = []
+        for k in keys:
+            x = r.get(k, "")
+            cells.append(f"{x:.3g}" if isinstance(x, float) else str(x))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="N = 64, 3 seeds, one state point (seconds)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per state point (default 8)")
+    ap.add_argument("--out", default=None, help="also write the JSON object to this file")
+    args = ap.parse_args(argv)
+    cfg = dict(QUICK if args.quick else FULL)
+    if args.seeds is not None:
+        cfg["seeds"] = args.seeds
+    t0 = time.perf_counter()
+    rows, walls = [], {}
+    with tempfile.TemporaryDirectory() as work:
+        for phi in cfg["phis"]:
+            for rate in cfg["rates"]:
+                t1 = time.perf_counter()
+                runs = run_point(cfg, phi, rate, work)
+                walls[f"{phi}_{rate}"] = round(time.perf_counter() - t1, 1)
+                rows += summarise(runs, phi, rate)
+                print(f"# phi {phi} rate {rate}: {walls[f'{phi}_{rate}']} s", file=sys.stderr)
+    pool = pooled(rows)
+    print(f"N = {cfg['n']}, {cfg['seeds']} seeds per (phi, rate), dt 0.1; warm-up / production strain "
+          f"per rate: {cfg['warmup_strain']} / {cfg['production_strain']}\n")
+    print(_md(pool, ["observable", "rows", "dof", "pooled_ratio", "ratio_lo68", "ratio_hi68", "rows_within_1_3"]))
+    print()
+    print(_md(rows, ["phi", "rate", "observable", "seeds", "mean", "scatter", "mean_err", "ratio",
+                     "ratio_lo68", "ratio_hi68", "within_1_3"]))
+    result = {"benchmark": "calibrate_on_simulator", "config": {k: (v if not isinstance(v, dict) else
+                                                                   {str(a): b for a, b in v.items()})
+                                                               for k, v in cfg.items()},
+              "wall_s": round(time.perf_counter() - t0, 1), "point_wall_s": walls,
+              "pooled": pool, "rows": rows}
+    line = json.dumps(result)
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(line + "\n")
+    print(line)
+
+
+if __name__ == "__main__":
+    main()
