@@ -36,7 +36,7 @@ from shearjam.sweep.scene import Scene
 SCALARS = ("D_over_rate", "xi", "pressure", "shear_stress")
 
 FULL = dict(n=1024, seeds=8, phis=(0.80, 0.88), rates=(1e-2, 1e-3),
-            warmup_strain={1e-2: 10.0, 1e-3: 10.0}, production_strain={1e-2: 40.0, 1e-3: 20.0})
+            warmup_strain={1e-2: 10.0, 1e-3: 10.0}, production_strain={1e-2: 160.0, 1e-3: 20.0})
 QUICK = dict(n=64, seeds=3, phis=(0.88,), rates=(5e-2,),
              warmup_strain={5e-2: 1.0}, production_strain={5e-2: 4.0})
 
@@ -80,7 +80,8 @@ def summarise(runs, phi, rate):
             row.update(mean=float(np.mean(v[ok])), scatter=scatter, mean_err=mean_err,
                        ratio=ratio, ratio_lo68=lo, ratio_hi68=hi,
                        chi2=float(np.sum((v[ok] - v[ok].mean()) ** 2) / mean_err ** 2), dof=k - 1,
-                       within_1_3=bool(1 / 1.3 <= ratio <= 1.3))
+                       within_1_3=bool(1 / 1.3 <= ratio <= 1.3),
+                       values=[float(x) for x in v], errors=[float(x) for x in e])
         rows.append(row)
     return rows
 
@@ -116,8 +117,13 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="N = 64, 3 seeds, one state point (seconds)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per state point (default 8)")
     ap.add_argument("--out", default=None, help="also write the JSON object to this file")
+    ap.add_argument("--phis", type=float, nargs="*", default=None, help="state points' phi (default 0.80 0.88)")
+    ap.add_argument("--rates", type=float, nargs="*", default=None, help="rates (default 1e-2 1e-3)")
     args = ap.parse_args(argv)
     cfg = dict(QUICK if args.quick else FULL)
+    for key in ("phis", "rates"):
+        if getattr(args, key) is not None:
+            cfg[key] = tuple(getattr(args, key))
     if args.seeds is not None:
         cfg["seeds"] = args.seeds
     t0 = time.perf_counter()

@@ -3,19 +3,27 @@
 Sections (each a table in docs/errors.md, figures in docs/errors/):
 
 1. per-run calibration on synthetic runs of known truth (``benchmarks/calibrate_errors.py``'s
-   rows, and its stored run against main's estimators, ``--baseline JSON``);
-2. on our simulator: seed-to-seed scatter of D/rate, xi, p, sigma over seeds
-   against the mean reported error, at two phi and two rates;
-3. systematic error against the time step (dt -> 0 extrapolation, linear in dt);
-4. D/rate against the upper end of its window (one long run, re-evaluated);
-5. an example convergence record (error against strain and wall seconds).
+   rows; stored earlier runs with ``--previous``, ``--xi-before``, ``--baseline``);
+2. on our simulator at N = 1024: seed-to-seed scatter of D/rate, xi, p, sigma over 8 seeds
+   against the mean reported error, at two phi and two rates
+   (``benchmarks/calibrate_on_simulator.py``, ``--simulator JSON``), and inside one run (N = 64);
+3. systematic error against the time step (dt -> 0 extrapolation, linear in dt; N = 64);
+4. D/rate against the upper end of its window (one long run, re-evaluated; N = 64);
+5. an example convergence record (error against strain and wall seconds);
+6. runs that stop at a target error against their pilot's prediction
+   (``benchmarks/check_target_error.py``, ``--target JSON``);
+7-9. against N (1024-8192), warm-up strain, and the collapse parameters against the
+   core-hours of a sweep (``benchmarks/systematics.py``, ``--systematics JSON``).
 
-Small systems and strains so the whole report runs in minutes on a shared
-2-core machine; the sizes used are printed in the report.
+Sections 2 and 6 run their scripts' ``--quick`` modes when no JSON is given; 7-9 are
+left out without one.  What made docs/errors.md::
 
-    python benchmarks/error_report.py                       # rewrites docs/errors.md
+    python benchmarks/error_report.py --calibration docs/errors/calibration_now.json \
+        --xi-before docs/errors/calibration_xi_before_fix.json \
+        --previous docs/errors/calibration_session1.json --baseline docs/errors/calibration_before.json \
+        --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
+        --target docs/errors/target_error.json --systematics docs/errors/systematics.json
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
-    python benchmarks/error_report.py --baseline before.json --calibration after.json
 
 Prints a summary and a JSON object as the last line.
 """
@@ -34,6 +42,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 import calibrate_errors  # noqa: E402  (benchmarks/ is not a package)
+import calibrate_on_simulator  # noqa: E402
+import check_target_error  # noqa: E402
 
 from shearjam.sweep.runner import run_scene  # noqa: E402
 from shearjam.sweep.scene import Scene  # noqa: E402
@@ -58,24 +68,6 @@ def _run(scene, work):
     res = run_scene(scene, os.path.join(work, f"{scene.name}_dt{scene.dt}_strain{scene.production_strain}"),
                     progress=False)
     return res["observables"], res["provenance"]["wall_s"]
-
-
-def seed_scatter(cfg, work):
-    rows = []
-    for phi in cfg["phis"]:
-        for rate in cfg["rates"]:
-            obs = [_run(_scene(cfg["n"], phi, rate, s, cfg["production_strain"]), work)[0]
-                   for s in range(cfg["seeds"])]
-            for name in SCALARS:
-                v = np.array([o.get(name, np.nan) for o in obs], float)
-                e = np.array([o.get(f"{name}_err", np.nan) for o in obs], float)
-                ok = np.isfinite(v) & np.isfinite(e)
-                scatter = float(np.std(v[ok], ddof=1)) if ok.sum() > 1 else np.nan
-                rows.append({"phi": phi, "rate": rate, "observable": name, "seeds": int(ok.sum()),
-                             "mean": float(np.mean(v[ok])) if ok.any() else np.nan,
-                             "scatter": scatter, "mean_err": float(np.mean(e[ok])) if ok.any() else np.nan,
-                             "scatter_over_err": scatter / float(np.mean(e[ok])) if ok.sum() > 1 else np.nan})
-    return pd.DataFrame(rows)
 
 
 def segment_check(cfg, work):
@@ -181,9 +173,34 @@ def _md(table, floatfmt=".4g"):
     return "\n".join(lines)
 
 
+def _last_json(path):
+    with open(path) as fh:
+        return json.loads(fh.read().strip().splitlines()[-1])
+
+
+def _capture(main, argv):
+    """Run a benchmark's main() and return its JSON last line."""
+    import contextlib
+    import io
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        main(argv)
+    return json.loads(buf.getvalue().strip().splitlines()[-1])
+
+
+def _sim_tables(sim):
+    keys = ["phi", "rate", "observable", "seeds", "mean", "scatter", "mean_err", "ratio", "ratio_lo68",
+            "ratio_hi68", "within_1_3"]
+    rows = pd.DataFrame([{k: r.get(k, np.nan) for k in keys} for r in sim["rows"]])
+    pooled = pd.DataFrame(sim["pooled"])
+    return pooled, rows
+
+
 def _cal_table(rows):
-    t = pd.DataFrame([dict(row=k, **{c: v[c] for c in ("length", "truth", "mean", "scatter", "ratio",
-                                                          "in_0.5_2", "cover_ci95", "cover_2err", "finite")})
+    t = pd.DataFrame([dict(row=k, runs=v.get("runs"),
+                           **{c: v.get(c, np.nan) for c in ("length", "truth", "mean", "scatter", "ratio",
+                                                            "in_0.5_2", "cover_ci95", "cover_ci95_sd",
+                                                            "cover_2err", "finite")})
                       for k, v in rows.items()])
     return t
 
@@ -195,6 +212,12 @@ def main(argv=None):
                     help="folder of errors.md and errors/ figures (default docs/)")
     ap.add_argument("--calibration", help="JSON last line of calibrate_errors.py (else it is run here)")
     ap.add_argument("--baseline", help="JSON last line of calibrate_errors.py run against main's estimators")
+    ap.add_argument("--previous", help="JSON of calibrate_errors.py from the previous estimators (last session)")
+    ap.add_argument("--xi-before", help="JSON of calibrate_errors.py --rows xi-short before the xi fix, same seeds")
+    ap.add_argument("--simulator", help="JSON of calibrate_on_simulator.py (else its --quick mode is run here)")
+    ap.add_argument("--simulator-short", help="JSON of calibrate_on_simulator.py at shorter production strains")
+    ap.add_argument("--target", help="JSON of check_target_error.py (else its --quick mode is run here)")
+    ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else FULL
     t0 = time.perf_counter()
@@ -203,9 +226,14 @@ def main(argv=None):
         cal = json.loads(open(args.calibration).read().strip().splitlines()[-1])["rows"]
     else:
         cal = calibrate_errors.calibrate(list(cfg["cal_rows"]), cfg["cal_runs"])
-    base = json.loads(open(args.baseline).read().strip().splitlines()[-1])["rows"] if args.baseline else None
+    base = _last_json(args.baseline)["rows"] if args.baseline else None
+    previous = _last_json(args.previous)["rows"] if args.previous else None
+    xi_before = _last_json(args.xi_before)["rows"] if args.xi_before else None
+    sim = _last_json(args.simulator) if args.simulator else _capture(calibrate_on_simulator.main, ["--quick"])
+    sim_short = _last_json(args.simulator_short) if args.simulator_short else None
+    target = _last_json(args.target) if args.target else _capture(check_target_error.main, ["--quick"])
+    syst = _last_json(args.systematics) if args.systematics else None
     with tempfile.TemporaryDirectory() as work:
-        scatter = seed_scatter(cfg, work)
         segments, blocking_curve, seg_scene = segment_check(cfg, work)
         dts, extrap, dt_scene = dt_scan(cfg, work)
         window, win_scene, win_res = window_scan(cfg, work)
@@ -219,32 +247,53 @@ def main(argv=None):
     fig.savefig(os.path.join(args.out, figures["convergence"]), dpi=110)
     plt.close(fig)
 
+    cmd = "python benchmarks/error_report.py" + "".join(f" {a}" for a in (argv or sys.argv[1:]))
     lines = ["# Errors against run time", "",
-             "Generated by `python benchmarks/error_report.py" + "".join(f" {a}" for a in (argv or sys.argv[1:]))
-             + "`"
-             f" ({time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s on a shared 2-core machine). "
-             "How each error is computed: [analysis.md](analysis.md).", "",
+             f"Generated by `{cmd}` ({time.strftime('%Y-%m-%d')}, {time.perf_counter() - t0:.0f} s on a shared "
+             "2-core machine; the stored JSON files in docs/errors/ are the last lines of the benchmark "
+             "scripts named in each section). How each error is computed: [analysis.md](analysis.md).", "",
              "## 1. Per-run calibration on synthetic runs of known truth", "",
-             "Made by `python benchmarks/calibrate_errors.py --runs 150` and `... --runs 150 --only "
-             "D_over_rate200` (the JSON last lines are stored in docs/errors/calibration_after.json; the same "
-             "commands with `PYTHONPATH=/work/main`, i.e. main at 176b7cb, gave calibration_before.json). "
-             "Rows: see the script's docstring; `D_over_rate-200walkers` is the case of issue 10. `in_0.5_2`: fraction "
-             "of runs whose reported error is within [0.5, 2] x the true run-to-run scatter (asked >= 0.90); "
-             "`cover_ci95`: fraction whose 95 % Student-t interval contains the truth (asked 0.93-0.97); "
-             "`cover_2err`: the same with +-2 errors.", "", "After (this branch):", "",
-             _md(_cal_table(cal), ".3g"), ""]
+             "`python benchmarks/calibrate_errors.py` (rows: see its docstring; `D_over_rate-200walkers` is "
+             "the case of issue 10). `in_0.5_2`: fraction of runs whose reported error is within [0.5, 2] x "
+             "the true run-to-run scatter (asked >= 0.90); `cover_ci95`: fraction whose 95 % Student-t "
+             "interval contains the truth (asked 0.93-0.97), with `cover_ci95_sd`, its binomial standard "
+             "error sqrt(0.95 x 0.05 / runs): 0.018 at 150 runs, so a perfectly calibrated interval lands "
+             "inside 0.93-0.97 in only ~74 % of 150-run rows; 0.011 at 400 runs. `cover_2err`: +-2 errors.",
+             "", "Now (this branch; fresh seeds 5000 on; 400 runs for the three rows that missed last time, "
+             "150 for the others; docs/errors/calibration_now.json):", "", _md(_cal_table(cal), ".3g"), ""]
+    if xi_before:
+        lines += ["xi at 30 frames before and after the jackknife fix (every replicate now fits its parabola "
+                  "over the bins the full sample chose), same 400 seeds "
+                  "(docs/errors/calibration_xi_before_fix.json):", "",
+                  _md(_cal_table(xi_before), ".3g"), ""]
+    if previous:
+        lines += ["Previous session's table (seeds 0-149, 150 runs; D/rate estimator unchanged since: the D rows "
+                  "that read 0.90-0.91 there read 0.938 +- 0.011 and 0.945 +- 0.011 on 400 fresh seeds, so "
+                  "that miss was the 150-run coverage's own scatter, 2-3 binomial sd; "
+                  "docs/errors/calibration_session1.json):", "", _md(_cal_table(previous), ".3g"), ""]
     if base:
-        lines += ["Before (main's estimators, same script with `PYTHONPATH=/work/main`; main has no "
-                  "Student-t intervals, so `cover_ci95` is nan):", "", _md(_cal_table(base), ".3g"), ""]
+        lines += ["Before issue 10 (main at 176b7cb, no Student-t intervals so `cover_ci95` is nan; "
+                  "docs/errors/calibration_before.json):", "", _md(_cal_table(base), ".3g"), ""]
+    pooled, simrows = _sim_tables(sim)
+    cfg_sim = sim["config"]
     lines += ["## 2. Seed-to-seed scatter on our simulator", "",
-              f"N = {cfg['n']}, warm-up strain 1, production strain {cfg['production_strain']}, "
-              f"{cfg['seeds']} seeds per (phi, rate), dt = 0.1. `scatter_over_err` = standard deviation over "
-              "seeds / mean reported error (1 = calibrated; with 8 seeds the scatter itself is known to "
-              "about +-25 %).", "", _md(scatter, ".3g"), "",
-              "Passing the factor-1.3 criterion: "
-              f"{int((np.abs(np.log(scatter.scatter_over_err)) <= np.log(1.3)).sum())} of "
-              f"{int(np.isfinite(scatter.scatter_over_err).sum())} rows.", "",
-              "### 2b. The same check inside one run", "",
+              f"`python benchmarks/calibrate_on_simulator.py` (docs/errors/simulator.json): N = {cfg_sim['n']}, "
+              f"{cfg_sim['seeds']} seeds per (phi, rate), dt 0.1, warm-up / production strain per rate "
+              f"{cfg_sim['warmup_strain']} / {cfg_sim['production_strain']}. `ratio` = standard deviation of "
+              "the seeds' values / mean reported error (1 = calibrated). With 8 seeds the scatter is itself "
+              "uncertain by ~27 % (`ratio_lo68`-`ratio_hi68`: its 68 % interval from chi^2_7), so even a "
+              "perfect error lands inside [1/1.3, 1.3] in only ~66 % of rows; the pooled ratio over the four "
+              "rows of an observable (chi^2 with 28 dof) is known to ~13 %.", "",
+              _md(pooled, ".3g"), "", _md(simrows, ".3g"), ""]
+    if sim_short:
+        p2, r2 = _sim_tables(sim_short)
+        lines += [f"The same with production strain {sim_short['config']['production_strain']} "
+                  "(docs/errors/simulator_production40.json): at phi 0.80, rate 1e-2 the stress and D/rate "
+                  "have a slow component (autocorrelation of p ~0.2 from strain 0.5 to 5, blocking curve of a "
+                  "200-strain run still rising at blocks of 20 strain) that a 40-strain run cannot see, and one "
+                  "seed (2) sat low in p, sigma and D/rate for its whole run: ratios 2-3. At 160 strain (above) "
+                  "they are calibrated.", "", _md(p2, ".3g"), "", _md(r2, ".3g"), ""]
+    lines += ["### 2b. Inside one run (N = 64)", "",
               f"phi = {', '.join(map(str, seg_scene[0]))}, rate = {seg_scene[1]}, N = {cfg['n']}, seed 0: one run "
               f"of production strain {seg_scene[2]} each, its stress series cut into 8 segments, each analysed "
               "as a run of its own.", "",
@@ -262,31 +311,73 @@ def main(argv=None):
     lines += ["## 4. D/rate against the upper end of its window", "",
               f"One run: phi = {win_scene[0]}, rate = {win_scene[1]}, N = {cfg['n']}, production strain "
               f"{win_scene[2]}; the same accumulator re-evaluated with window (1, hi).", "", _md(window, ".4g"), "",
-              "## 5. Convergence record of that run", "", f"![convergence]({figures['convergence']})", "",
-              "## Known limits", "",
+              "## 5. Convergence record of that run", "", f"![convergence]({figures['convergence']})", ""]
+    trows = pd.DataFrame([{k: r[k] for k in ("case", "target", "seed", "pilot_strain", "predicted_strain", "limiting",
+                                             "stopped_strain", "stop_over_predicted", "within_20pct", "worst",
+                                             "worst_rel_err", "errors_at_target")} for r in target["rows"]])
+    lines += ["## 6. Runs that stop at a target error", "",
+              f"`python benchmarks/check_target_error.py` (docs/errors/target_error.json): N = {target['n']}, "
+              f"phi = {target['phi']}, rate = {target['rate']}. A pilot's convergence.csv predicts the strain "
+              "(`predict_strain`, the 1/sqrt(strain) law, as `shearjam sweep --estimate --target-error`); a "
+              "fresh seed then runs with `target_error` and a production strain 4x the prediction. Asked: stop "
+              "within 20 % of the prediction (`within_20pct`) with every final relative error at most the "
+              "target (`errors_at_target`).", "", _md(trows, ".3g"), "",
+              ("Met in every row." if bool(trows.within_20pct.all() and trows.errors_at_target.all()) else
+               f"Met in {int((trows.within_20pct & trows.errors_at_target).sum())} of {len(trows)} rows.") + " "
+              "In the full run (N = 1024) it was not met, for three reasons, measured: (i) the stop strain goes as the error squared, so the "
+              "~10-20 % scatter of a per-run error (20-60 blocks) is 20-40 % in the strain, in the pilot's "
+              "prediction and again in the stop; (ii) at this state point the stress has a slow component "
+              "(section 2) that short pilots do not see, so their errors, and the predicted strains, are low "
+              "(the 0.5 % runs stopped at 1.8-2.2x the prediction); (iii) D/rate's error does not fall as "
+              "1/sqrt(strain) while its window is capped at a quarter of the run (it widens instead, towards "
+              "gamma = 100), so a pilot cannot predict it with that law and the msd runs reached the production "
+              "limit with D/rate above the target.", ""]
+    if syst:
+        sz, wu, co = syst["size"], syst["warmup"], syst["collapse"]
+        skeys = ["n"] + [c for k in SCALARS for c in (k, f"{k}_err", f"{k}_dev_sigma")]
+        lines += ["## 7. Systematic error against N", "",
+                  f"`python benchmarks/systematics.py` (docs/errors/systematics.json): phi {sz['phi']}, rate "
+                  f"{sz['rate']}, warm-up {sz['warmup']}, production strain {sz['production']}, seed 0. "
+                  "`*_dev_sigma` = (value - value at the largest N) / combined error.", "",
+                  _md(pd.DataFrame(sz["rows"])[skeys], ".4g"), "",
+                  "## 8. Systematic error against the warm-up strain", "",
+                  f"N {wu['n']}, phi {wu['phi']}, rate {wu['rate']}, production strain {wu['production']}, "
+                  f"mean over {wu['seeds']} seeds and the error of that mean.", "",
+                  _md(pd.DataFrame(wu["rows"])[["warmup_strain"] + [c for k in SCALARS for c in (k, f"{k}_err")]],
+                      ".4g"), "",
+                  "## 9. Collapse parameters against the core-hours of a sweep", "",
+                  "Synthetic D/rate collapse data (`shearjam.collapse.synthetic_table`: 130 points on 11 curves, "
+                  f"rates 1e-7 to 1e-2, truth {co['truth']}), with the per-point relative error of the measured "
+                  "law rel_err = 0.03 sqrt(10 / (strain x seeds)) (3 % at strain 10, one seed), fitted with "
+                  "`fit_collapse`. Core-hours = sum over points of strain x seeds / (rate dt) steps x N = 1024 x "
+                  f"{co['cost_per_particle_step_s']:.3g} s per particle-step (measured in section 7, wall time of "
+                  "whole scenes on the shared machine). `*_rms_error`: rms deviation from the truth over the "
+                  "draws; `*_mean_stderr`: the mean error the fit reports.", "",
+                  _md(pd.DataFrame(co["rows"]), ".3g"), ""]
+    else:
+        lines += ["## 7-9. Against N, warm-up strain, and the collapse against core-hours", "",
+                  "Not run here: pass `--systematics JSON` from `python benchmarks/systematics.py`.", ""]
+    lines += ["## Known limits", "",
               "- Per-run errors rest on the correlations a run can see. A series correlated over times "
-              "comparable to the run (section 2b: a blocking curve still rising at the longest blocks) gets "
-              "errors that are too small, by the factor in section 2b, and no single-run estimator can "
-              "detect it; use several seeds (their scatter) or longer runs.",
-              "- Where the segments of one run are calibrated but the seeds scatter more (section 2 against "
-              "2b), the runs differ by something that lasts longer than a run (the packing, the transient "
-              "after the warm-up): quote the seed-to-seed scatter.",
+              "comparable to the run (section 2b; phi 0.80, rate 1e-2 at 40 strain in section 2) gets errors "
+              "that are too small and no single-run estimator can detect it; run longer or use several seeds.",
               "- The D/rate error assumes a diffusive MSD in the window (the independent-walker covariance "
-              "scaled by one measured factor). Where Delta^2/(2 gamma) still falls across the window "
-              "(section 4), D/rate depends on the window and its error is too small.",
-              "- Stopping at a target error (`shearjam run --target-error`) stops at the first checkpoint "
-              "where the estimated errors are below the target; since the estimates scatter, the true "
-              "error at the stop is somewhat larger than the target on average.", "",
-              "## Not measured here", "",
-              "Against N (1024 to 8192) and warm-up strain, and the collapse parameters against the core-hours "
-              "of a sweep, are not in this report yet (too long for the shared machine this was written on).", ""]
+              "scaled by one factor measured at the window's first lag). Where the MSD is not yet diffusive "
+              "there (phi 0.88, rate 1e-2 in section 2), the factor is too large and so is the error (ratio "
+              "0.44).",
+              "- The xi error (jackknife over time blocks) is right on the synthetic standing wave but about 2x "
+              "too large on our simulator at 3 of 4 state points (section 2, pooled ratio below 1): the "
+              "pseudo-values are uncorrelated and their plain standard error agrees with the reported one, so "
+              "the excess is the jackknife's own (its variance estimate is biased upward for a non-linear "
+              "statistic); not resolved.",
+              "- Stopping at a target error stops at the first checkpoint where the estimated errors are "
+              "below the target (section 6).", ""]
     with open(os.path.join(args.out, "errors.md"), "w") as fh:
         fh.write("\n".join(lines))
     summary = {"benchmark": "error_report", "quick": bool(args.quick), "wall_s": round(time.perf_counter() - t0, 1),
-               "seed_scatter_over_err": {f"{r.observable}@phi{r.phi}_rate{r.rate:g}": r.scatter_over_err
-                                         for r in scatter.itertuples()},
+               "simulator_pooled_ratio": {r["observable"]: r["pooled_ratio"] for r in sim["pooled"]},
+               "target_within_20pct": [r["within_20pct"] for r in target["rows"]],
                "dt_extrapolation": extrap, "out": os.path.abspath(os.path.join(args.out, "errors.md"))}
-    print(_md(scatter, ".3g"))
     print(json.dumps(summary, default=float))
 
 

@@ -15,10 +15,13 @@ def test_quick_report_writes_every_section(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     text = (tmp_path / "errors.md").read_text()
     for heading in ("## 1. Per-run calibration", "## 2. Seed-to-seed scatter", "## 3. Systematic error against the time step",
-                    "## 4. D/rate against the upper end", "## 5. Convergence record"):
+                    "## 4. D/rate against the upper end", "## 5. Convergence record",
+                    "## 6. Runs that stop at a target error", "## Known limits"):
         assert heading in text, heading
     assert (tmp_path / "errors" / "convergence.png").stat().st_size > 1000
     assert summary["quick"] and set(summary["dt_extrapolation"]) >= {"pressure", "shear_stress"}
+    # the simulator check (calibrate_on_simulator.py --quick) pooled a ratio per observable
+    assert set(summary["simulator_pooled_ratio"]) >= {"pressure", "shear_stress"}
     # the pressure of a stable run is finite and the dt -> 0 value is near the measured ones
     p0 = summary["dt_extrapolation"]["pressure"]["dt0"]
     assert 0 < p0 < 1

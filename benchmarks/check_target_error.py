@@ -1,0 +1,101 @@
+"""Does a run with a target error stop where its pilot said, with its errors at the target?
+
+For each case: a short pilot scene writes its ``convergence.csv``; the strain
+at which every requested scalar reaches the relative error ``target`` is
+predicted from it (:func:`shearjam.analysis.convergence.predict_strain`,
+the law ``rel_err = A / sqrt(strain)``, as ``shearjam sweep --estimate
+--target-error`` does); then the same scene (another seed: a fresh run, as a
+sweep would make) runs with ``target_error`` and a production strain far
+beyond the prediction, checkpointing every ``--checkpoint`` strain, and
+stops at the first checkpoint where all its errors are at the target.
+
+Asked (issue 10): the stop within 20 % of the predicted strain, and every
+final relative error at most the target.  The stop is read at checkpoints,
+so it is known to ``checkpoint / predicted`` (a few %); the errors a run
+reports scatter by ~10-15 % (blocking over 20-60 blocks), and the stop
+strain, which goes as the error squared, by twice that.
+
+    python benchmarks/check_target_error.py              # ~2 CPU-minutes, N = 1024
+    python benchmarks/check_target_error.py --quick      # seconds, N = 64
+
+Prints a markdown table and a JSON object as the last line.
+"""
+
+import argparse
+import json
+import os
+import tempfile
+import time
+
+import numpy as np
+import pandas as pd
+
+from shearjam.analysis.convergence import predict_strain
+from shearjam.sweep.runner import run_scene
+from shearjam.sweep.scene import Scene
+
+#: (label, observables, target relative error)
+CASES_FULL = [("stress", ("stress",), 0.01), ("stress", ("stress",), 0.005),
+              ("msd+corr+stress", ("msd", "corr", "stress"), 0.01)]
+CASES_QUICK = [("stress", ("stress",), 0.03)]
+
+
+def scene(n, phi, rate, seed, observables, production_strain, checkpoint_strain):
+    return Scene(n=n, phi=phi, rate=rate, seed=seed, dt=0.1, warmup_strain=2.0,
+                 production_strain=production_strain, observables=observables, relax_steps=2000,
+                 checkpoint_strain=checkpoint_strain)
+
+
+def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, work, seed=0):
+    pilot_dir = os.path.join(work, f"pilot_{label}_{target}")
+    run_scene(scene(n, phi, rate, seed, observables, pilot_strain, pilot_strain), pilot_dir, progress=False)
+    pred = predict_strain(pd.read_csv(os.path.join(pilot_dir, "convergence.csv")), target)
+    limit = 4.0 * pred["strain"]
+    t0 = time.perf_counter()
+    res = run_scene(scene(n, phi, rate, seed + 100, observables, limit, checkpoint),
+                    os.path.join(work, f"target_{label}_{target}"), progress=False, target_error=target)
+    wall = time.perf_counter() - t0
+    prov, obs = res["provenance"], res["observables"]
+    stopped = prov["production_steps_done"] * 0.1 * rate
+    rel = {k: obs[f"{k}_err"] / abs(obs[k]) for k in obs
+           if f"{k}_err" in obs and f"{k}_n_eff" in obs and np.isfinite(obs.get(f"{k}_err", np.nan))}
+    worst = max(rel, key=rel.get)
+    return {"case": label, "target": target, "pilot_strain": pilot_strain,
+            "predicted_strain": pred["strain"], "limiting": pred["limiting"],
+            "predicted_wall_s": pred["strain"] * pred["seconds_per_strain"],
+            "stopped_strain": stopped, "stop_over_predicted": stopped / pred["strain"],
+            "within_20pct": bool(abs(stopped / pred["strain"] - 1) <= 0.2),
+            "target_reached": bool(prov["target_reached"]), "worst": worst, "worst_rel_err": rel[worst],
+            "errors_at_target": bool(all(v <= target for v in rel.values())),
+            "wall_s": round(wall, 1), "rel_errors": rel}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="N = 64, one case (seconds)")
+    ap.add_argument("--seeds", type=int, default=2, help="independent pilot/target pairs per case (default 2)")
+    args = ap.parse_args(argv)
+    n, phi, rate = (64, 0.84, 5e-2) if args.quick else (1024, 0.84, 1e-2)
+    cases = CASES_QUICK if args.quick else CASES_FULL
+    pilot, checkpoint = (2.0, 0.5) if args.quick else (8.0, 1.0)
+    seeds = 1 if args.quick else args.seeds
+    t0 = time.perf_counter()
+    rows = []
+    with tempfile.TemporaryDirectory() as work:
+        for label, observables, target in cases:
+            for s in range(seeds):
+                rows.append(dict(check(n, phi, rate, label, observables, target, pilot, checkpoint,
+                                       os.path.join(work, f"s{s}"), seed=s), seed=s))
+    keys = ["case", "target", "seed", "pilot_strain", "predicted_strain", "limiting", "stopped_strain",
+            "stop_over_predicted", "within_20pct", "worst", "worst_rel_err", "errors_at_target", "wall_s"]
+    print(f"N = {n}, phi = {phi}, rate = {rate}, dt 0.1, warm-up 2, pilot production strain {pilot}, "
+          f"checkpoints every {checkpoint} strain\n")
+    print("| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
+    for r in rows:
+        print("| " + " | ".join(f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + " |")
+    print(json.dumps({"benchmark": "check_target_error", "n": n, "phi": phi, "rate": rate,
+                      "wall_s": round(time.perf_counter() - t0, 1), "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()
