@@ -17,6 +17,7 @@ strain, which goes as the error squared, by twice that.
 
     python benchmarks/check_target_error.py              # ~2 CPU-minutes, N = 1024
     python benchmarks/check_target_error.py --quick      # seconds, N = 64
+    python benchmarks/check_target_error.py --pilot 16 --cases stress --seeds 3
 
 Prints a markdown table and a JSON object as the last line.
 """
@@ -74,10 +75,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 64, one case (seconds)")
     ap.add_argument("--seeds", type=int, default=2, help="independent pilot/target pairs per case (default 2)")
+    ap.add_argument("--pilot", type=float, default=None, help="pilot production strain (default 8; quick 2)")
+    ap.add_argument("--cases", nargs="*", default=None, help="case labels to run (default all)")
     args = ap.parse_args(argv)
     n, phi, rate = (64, 0.84, 5e-2) if args.quick else (1024, 0.84, 1e-2)
     cases = CASES_QUICK if args.quick else CASES_FULL
     pilot, checkpoint = (2.0, 0.5) if args.quick else (8.0, 1.0)
+    if args.pilot is not None:
+        pilot = args.pilot
+    if args.cases is not None:
+        cases = [c for c in cases if c[0] in args.cases]
     seeds = 1 if args.quick else args.seeds
     t0 = time.perf_counter()
     rows = []

@@ -22,7 +22,8 @@ left out without one.  What made docs/errors.md::
         --xi-before docs/errors/calibration_xi_before_fix.json \
         --previous docs/errors/calibration_session1.json --baseline docs/errors/calibration_before.json \
         --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
-        --target docs/errors/target_error.json --systematics docs/errors/systematics.json
+        --target docs/errors/target_error.json docs/errors/target_error_pilot16.json \\
+        --systematics docs/errors/systematics.json
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
 
 Prints a summary and a JSON object as the last line.
@@ -106,18 +107,19 @@ def segment_check(cfg, work):
 
 
 def dt_scan(cfg, work):
-    from shearjam.errors import NumericalInstabilityError
+    from shearjam.errors import InputError, NumericalInstabilityError
     from shearjam.sweep.runner import check_stability
     rows = []
     phi, rate = cfg["phis"][-1], cfg["rates"][-1]
     for dt in cfg["dts"]:
-        scene = _scene(cfg["n"], phi, rate, 0, cfg["dt_strain"], dt=dt)
         try:
+            scene = _scene(cfg["n"], phi, rate, 0, cfg["dt_strain"], dt=dt)
             check_stability(scene)
-        except NumericalInstabilityError as exc:
-            rows.append({"dt": dt, "stable": False, "note": str(exc).split(";")[0]})
+            obs, wall = _run(scene, work)
+        except (NumericalInstabilityError, InputError) as exc:
+            # unstable, or refused by the strain-per-step accuracy limit
+            rows.append({"dt": dt, "stable": False, "note": str(exc).split(";")[0].split(":")[0]})
             continue
-        obs, wall = _run(scene, work)
         row = {"dt": dt, "stable": True, "wall_s": wall}
         for name in SCALARS:
             row[name], row[f"{name}_err"] = obs.get(name, np.nan), obs.get(f"{name}_err", np.nan)
@@ -216,7 +218,7 @@ def main(argv=None):
     ap.add_argument("--xi-before", help="JSON of calibrate_errors.py --rows xi-short before the xi fix, same seeds")
     ap.add_argument("--simulator", help="JSON of calibrate_on_simulator.py (else its --quick mode is run here)")
     ap.add_argument("--simulator-short", help="JSON of calibrate_on_simulator.py at shorter production strains")
-    ap.add_argument("--target", help="JSON of check_target_error.py (else its --quick mode is run here)")
+    ap.add_argument("--target", nargs="+", help="JSON(s) of check_target_error.py (else its --quick mode is run here)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else FULL
@@ -231,7 +233,11 @@ def main(argv=None):
     xi_before = _last_json(args.xi_before)["rows"] if args.xi_before else None
     sim = _last_json(args.simulator) if args.simulator else _capture(calibrate_on_simulator.main, ["--quick"])
     sim_short = _last_json(args.simulator_short) if args.simulator_short else None
-    target = _last_json(args.target) if args.target else _capture(check_target_error.main, ["--quick"])
+    if args.target:
+        runs = [_last_json(path) for path in args.target]
+        target = dict(runs[0], rows=[r for run in runs for r in run["rows"]])
+    else:
+        target = _capture(check_target_error.main, ["--quick"])
     syst = _last_json(args.systematics) if args.systematics else None
     with tempfile.TemporaryDirectory() as work:
         segments, blocking_curve, seg_scene = segment_check(cfg, work)
@@ -316,7 +322,8 @@ def main(argv=None):
                                              "stopped_strain", "stop_over_predicted", "within_20pct", "worst",
                                              "worst_rel_err", "errors_at_target")} for r in target["rows"]])
     lines += ["## 6. Runs that stop at a target error", "",
-              f"`python benchmarks/check_target_error.py` (docs/errors/target_error.json): N = {target['n']}, "
+              f"`python benchmarks/check_target_error.py` and `... --pilot 16 --cases stress --seeds 3` "
+              f"(docs/errors/target_error.json, target_error_pilot16.json): N = {target['n']}, "
               f"phi = {target['phi']}, rate = {target['rate']}. A pilot's convergence.csv predicts the strain "
               "(`predict_strain`, the 1/sqrt(strain) law, as `shearjam sweep --estimate --target-error`); a "
               "fresh seed then runs with `target_error` and a production strain 4x the prediction. Asked: stop "
@@ -327,8 +334,10 @@ def main(argv=None):
               "In the full run (N = 1024) it was not met, for three reasons, measured: (i) the stop strain goes as the error squared, so the "
               "~10-20 % scatter of a per-run error (20-60 blocks) is 20-40 % in the strain, in the pilot's "
               "prediction and again in the stop; (ii) at this state point the stress has a slow component "
-              "(section 2) that short pilots do not see, so their errors, and the predicted strains, are low "
-              "(the 0.5 % runs stopped at 1.8-2.2x the prediction); (iii) D/rate's error does not fall as "
+              "(section 2) that short runs do not see, so their errors are low and then fall slower than "
+              "1/sqrt(strain) as the run grows long enough to see it: one target run reported 0.88 % at "
+              "strain 5 but needed strain 79, not 20, for 0.5 %; the target runs stopped at 1.6-2.6x the "
+              "prediction (a 16-strain pilot did no better than an 8-strain one); (iii) D/rate's error does not fall as "
               "1/sqrt(strain) while its window is capped at a quarter of the run (it widens instead, towards "
               "gamma = 100), so a pilot cannot predict it with that law and the msd runs reached the production "
               "limit with D/rate above the target.", ""]
@@ -340,6 +349,9 @@ def main(argv=None):
                   f"{sz['rate']}, warm-up {sz['warmup']}, production strain {sz['production']}, seed 0. "
                   "`*_dev_sigma` = (value - value at the largest N) / combined error.", "",
                   _md(pd.DataFrame(sz["rows"])[skeys], ".4g"), "",
+                  "Largest |dev_sigma| per observable: " + ", ".join(
+                      f"{k} {np.nanmax(np.abs(pd.DataFrame(sz['rows'])[f'{k}_dev_sigma'])):.2g}" for k in SCALARS)
+                  + " (one seed per N: a size effect would have to exceed the statistical error to show).", "",
                   "## 8. Systematic error against the warm-up strain", "",
                   f"N {wu['n']}, phi {wu['phi']}, rate {wu['rate']}, production strain {wu['production']}, "
                   f"mean over {wu['seeds']} seeds and the error of that mean.", "",
@@ -353,7 +365,10 @@ def main(argv=None):
                   f"{co['cost_per_particle_step_s']:.3g} s per particle-step (measured in section 7, wall time of "
                   "whole scenes on the shared machine). `*_rms_error`: rms deviation from the truth over the "
                   "draws; `*_mean_stderr`: the mean error the fit reports.", "",
-                  _md(pd.DataFrame(co["rows"]), ".3g"), ""]
+                  _md(pd.DataFrame(co["rows"]), ".3g"), "",
+                  "Slope of log(rms error) against log(core-hours): " + ", ".join(
+                      f"{k} {np.polyfit(np.log([r['core_hours'] for r in co['rows']]), np.log([r[f'{k}_rms_error'] for r in co['rows']]), 1)[0]:.2f}"
+                      for k in ("phi_J", "nu", "lambda")) + " (-0.5 = error as 1/sqrt(cost)).", ""]
     else:
         lines += ["## 7-9. Against N, warm-up strain, and the collapse against core-hours", "",
                   "Not run here: pass `--systematics JSON` from `python benchmarks/systematics.py`.", ""]
@@ -365,11 +380,17 @@ def main(argv=None):
               "scaled by one factor measured at the window's first lag). Where the MSD is not yet diffusive "
               "there (phi 0.88, rate 1e-2 in section 2), the factor is too large and so is the error (ratio "
               "0.44).",
-              "- The xi error (jackknife over time blocks) is right on the synthetic standing wave but about 2x "
-              "too large on our simulator at 3 of 4 state points (section 2, pooled ratio below 1): the "
-              "pseudo-values are uncorrelated and their plain standard error agrees with the reported one, so "
-              "the excess is the jackknife's own (its variance estimate is biased upward for a non-linear "
-              "statistic); not resolved.",
+              "- The D/rate error factor is measured at the window's first lag (gamma ~ 1) and assumed the same "
+              "at every lag; on our simulator it is not (one run each, N = 1024, rate 1e-2, 160 strain: 2.4 at "
+              "gamma 1 falling to 1.2 at gamma 4 for phi 0.88; 7.0 falling to 3.1 for phi 0.80), because "
+              "Delta^2/(2 gamma) is still falling there. Hence errors 2x too large at phi 0.88, rate 1e-2 "
+              "(section 2); at phi 0.80 the larger first-lag factor happens to offset the slow component.",
+              "- The xi error (jackknife over time blocks) is right on the synthetic standing wave (section 1) "
+              "and on the simulator at production strain 40 (ratios 1.05, 1.21 at rate 1e-2), but at 160 strain "
+              "the seeds scattered 5-9x less than at 40 while the errors halved as they should, giving ratios "
+              "0.43-0.50, and 0.41 at phi 0.88, rate 1e-3. Within one run the pseudo-values are uncorrelated "
+              "and their blocking curve is flat (the reported error is their plain standard error). Not "
+              "explained; 8 seeds are too few to settle it.",
               "- Stopping at a target error stops at the first checkpoint where the estimated errors are "
               "below the target (section 6).", ""]
     with open(os.path.join(args.out, "errors.md"), "w") as fh:
