@@ -1,10 +1,13 @@
-"""D/rate against xi with errors in both variables (scipy.odr), against known truth."""
+"""D/rate against xi with errors in both variables (orthogonal distance regression), against known truth."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from scipy.optimize import minimize
+
 from shearjam.analysis import fit_diffusion_vs_xi
+from shearjam.analysis.relations import fit_line_both_errors
 from shearjam.errors import InputError
 
 
@@ -50,3 +53,21 @@ def test_too_few_points_and_rate_cut():
     with pytest.raises(InputError, match="at least 3 points"):
         fit_diffusion_vs_xi(table, rate_max=1e-3)
     assert fit_diffusion_vs_xi(table, rate_max=1e-2)["n_points"] == 3
+
+
+def test_line_fit_is_the_minimum_of_the_full_orthogonal_objective():
+    """The effective-variance line equals the minimum over line and every x shift jointly."""
+    rng = np.random.default_rng(3)
+    x = np.linspace(0.0, 3.0, 9) + rng.normal(0, 0.1, 9)
+    y = 0.4 + 1.3 * x + rng.normal(0, 0.2, 9)
+    sx, sy = rng.uniform(0.05, 0.2, 9), rng.uniform(0.1, 0.3, 9)
+    a, b, cov, chi2 = fit_line_both_errors(x, y, sx, sy, 0.0)
+
+    def joint(p):
+        dx = p[2:]
+        return np.sum((y - p[0] - p[1] * (x + dx)) ** 2 / sy ** 2 + dx ** 2 / sx ** 2)
+
+    brute = minimize(joint, np.r_[0.0, 1.0, np.zeros(9)], method="BFGS", options={"gtol": 1e-10})
+    assert a == pytest.approx(brute.x[0], abs=1e-6) and b == pytest.approx(brute.x[1], abs=1e-6)
+    assert chi2 == pytest.approx(brute.fun, rel=1e-8)
+    assert cov[0, 0] > 0 and cov[1, 1] > 0
