@@ -57,6 +57,9 @@ def run_in_pool(todo, out_dir, runner, workers, settle, failed):
     queue = list(todo)
     breaks = {}
     while queue:
+        # the pool's workers are the children started after this point (public API only:
+        # the executor does not expose its processes)
+        before = {child.pid for child in multiprocessing.active_children()}
         pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
                                       initargs=(os.getpid(),))
         running = {}
@@ -85,12 +88,12 @@ def run_in_pool(todo, out_dir, runner, workers, settle, failed):
                     else:
                         settle(scene, future.result)
         except BaseException:
-            _stop(pool)
+            _stop(pool, before)
             raise
         if not lost:
             pool.shutdown(wait=True)
             continue
-        _stop(pool)
+        _stop(pool, before)
         for scene in reversed(lost):
             breaks[scene.name] = breaks.get(scene.name, 0) + 1
             if breaks[scene.name] >= MAX_POOL_BREAKS:
@@ -109,9 +112,14 @@ def _next_scene(queue, running, breaks):
     return None
 
 
-def _stop(pool):
-    """Stop every worker of ``pool`` now (SIGTERM, then SIGKILL), dropping queued work."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())
+def _stop(pool, children_before):
+    """Stop every worker of ``pool`` now (SIGTERM, then SIGKILL), dropping queued work.
+
+    The workers are this process's children that were not in ``children_before``
+    (a set of pids taken just before the pool was made).
+    """
+    processes = [child for child in multiprocessing.active_children()
+                 if child.pid not in children_before]
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         with contextlib.suppress(Exception):
