@@ -9,6 +9,11 @@ seeds, with the seed-to-seed standard error, and, against the plateau (the
 mean over the last window), the relative bias a scene would carry if it
 measured from strain 1 over the reference data's production strain.
 
+It also prints the layering order parameter (:func:`layering`) at the end
+of each window: where p and sigma decay, the disks order into layers
+parallel to the flow (shear-induced layering), which slide over each other
+at lower stress.
+
 The transient is physical, not a property of this code: LAMMPS running the
 exported deck from the same start shows the same decay (for phi 0.84, rate
 0.1, N = 1024 over 4 seeds, mean p in strain 0-50 / 350-400 was 0.0397 /
@@ -44,8 +49,24 @@ def relaxed(n, phi, seed):
     return atoms
 
 
-def stress_against_strain(start, rate, dt, strain, sample_strain):
-    """p and sigma sampled every ``sample_strain`` inside the compiled loop, from strain 0."""
+def layering(atoms):
+    """Layers parallel to the flow: max over n of S(k = 2 pi n / Ly along y) / N.
+
+    About 1/N for a liquid; O(1) when the disks sit in flat layers that slide
+    over each other (shear-induced layering, spacing about d0).
+    """
+    y = atoms.get_positions()[:, 1]
+    ly = atoms.cell.array[1, 1]
+    ky = 2 * np.pi * np.arange(1, int(ly / 0.5)) / ly
+    s_of_k = np.abs(np.exp(1j * np.outer(ky, y)).sum(axis=1)) ** 2 / len(atoms)
+    return float(s_of_k.max() / len(atoms))
+
+
+def stress_against_strain(start, rate, dt, strain, sample_strain, layer_strains=()):
+    """p and sigma sampled every ``sample_strain`` inside the compiled loop, from strain 0.
+
+    Also returns :func:`layering` at each strain of ``layer_strains``.
+    """
     atoms = start.copy()
     atoms.calc = SoftDisks()
     dyn = OverdampedShear(atoms, rate, dt=dt)
@@ -57,9 +78,16 @@ def stress_against_strain(start, rate, dt, strain, sample_strain):
         g.extend(batch.strain)
 
     dyn.record("stress", max(1, int(round(sample_strain / (rate * dt)))), keep)
-    dyn.run(int(round(strain / (rate * dt))))
+    layers, done = [], 0
+    for target in list(layer_strains) + [strain]:
+        steps = int(round(target / (rate * dt))) - done
+        if steps > 0:
+            dyn.run(steps)
+            done += steps
+        if target != strain or len(layers) < len(layer_strains):
+            layers.append(layering(atoms))
     dyn.flush_records()
-    return np.asarray(g), np.asarray(p), np.asarray(s)
+    return np.asarray(g), np.asarray(p), np.asarray(s), np.asarray(layers[:len(layer_strains)])
 
 
 def window_means(g, v, edges):
@@ -70,17 +98,19 @@ def study(n, phi, rate, seeds, strain, dt):
     edges = np.unique(np.r_[0.0, 1.0, np.geomspace(2.0, strain, 8)])
     # the plateau is the last window; the windows before it show the approach
     prod = REFERENCE_PRODUCTION.get(rate, 10.0)
-    pw, sw, p_ref, s_ref = [], [], [], []
+    pw, sw, p_ref, s_ref, lay = [], [], [], [], []
     t0 = time.perf_counter()
     for seed in seeds:
-        g, p, s = stress_against_strain(relaxed(n, phi, seed), rate, dt, strain,
-                                        sample_strain=min(0.05, strain / 2000))
+        g, p, s, layer = stress_against_strain(relaxed(n, phi, seed), rate, dt, strain,
+                                               sample_strain=min(0.05, strain / 2000),
+                                               layer_strains=edges[1:])
+        lay.append(layer)
         pw.append(window_means(g, p, edges))
         sw.append(window_means(g, s, edges))
         ref = (g > 1.0) & (g <= 1.0 + prod)   # the reference scene's own production window
         p_ref.append(p[ref].mean())
         s_ref.append(s[ref].mean())
-    pw, sw = np.array(pw), np.array(sw)
+    pw, sw, lay = np.array(pw), np.array(sw), np.array(lay)
     k = len(seeds)
     bias = {}
     for name, windows, ref_window in (("pressure", pw, p_ref), ("shear_stress", sw, s_ref)):
@@ -96,6 +126,7 @@ def study(n, phi, rate, seeds, strain, dt):
             "pressure": pw.mean(0).tolist(), "pressure_err": (pw.std(0, ddof=1) / np.sqrt(k)).tolist(),
             "shear_stress": sw.mean(0).tolist(),
             "shear_stress_err": (sw.std(0, ddof=1) / np.sqrt(k)).tolist(),
+            "layering_at_window_end": lay.mean(0).tolist(),
             "reference_window": [1.0, 1.0 + prod], "bias": bias, "wall_s": wall}
 
 
@@ -123,7 +154,7 @@ def main(argv=None):
             for i in range(len(e) - 1):
                 print(f"  strain {e[i]:7.1f}-{e[i + 1]:<7.1f} p {r['pressure'][i]:.5f} "
                       f"+- {r['pressure_err'][i]:.5f}   sigma {r['shear_stress'][i]:.5f} "
-                      f"+- {r['shear_stress_err'][i]:.5f}")
+                      f"+- {r['shear_stress_err'][i]:.5f}   layering {r['layering_at_window_end'][i]:.3f}")
             for name, b in r["bias"].items():
                 print(f"  {name}: strain {r['reference_window'][0]:g}-{r['reference_window'][1]:g} "
                       f"against the last window: {100 * b['relative_bias']:+.1f} "
