@@ -17,7 +17,7 @@ at lower stress.
 The transient is physical, not a property of this code: LAMMPS running the
 exported deck from the same start shows the same decay (for phi 0.84, rate
 0.1, N = 1024 over 4 seeds, mean p in strain 0-50 / 350-400 was 0.0397 /
-0.0330 in LAMMPS and 0.0398 / 0.0336 here; see docs/errors.md).
+0.0338 in LAMMPS and 0.0398 / 0.0337 here; see docs/errors.md).
 
 Usage::
 
