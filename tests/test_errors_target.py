@@ -61,5 +61,6 @@ def test_progress_text_shows_each_error_and_the_projected_time_to_the_target():
     # beyond the production strain: the run ends there, in (30 - 10) * 3 s = 60 s
     text = runner._errors_text({"pressure": 0.04}, 0.02, 10.0, 3.0, 30.0)
     assert "beyond the production strain 30" in text and "~60 s" in text
+    assert "~90 s at this pace" in text
     assert "reached" in runner._errors_text({"pressure": 0.01}, 0.02, 10.0, 3.0, 50.0)
     assert runner._duration(7200) == "2 h" and runner._duration(5) == "5 s"

@@ -223,7 +223,9 @@ def _errors_text(rel, target, strain, wall_per_strain=float("nan"), production_s
         if at <= production_strain:
             parts += f" -> {100 * target:.2g}% at production strain ~{at:.3g}{when}"
         else:
-            parts += (f" -> {100 * target:.2g}% at strain ~{at:.3g}, beyond the production strain "
+            full = (at - strain) * wall_per_strain
+            at_pace = f" (~{_duration(full)} at this pace)" if np.isfinite(full) else ""
+            parts += (f" -> {100 * target:.2g}% at strain ~{at:.3g}{at_pace}, beyond the production strain "
                       f"{production_strain:.3g} (ends{when})")
     elif np.isfinite(worst):
         parts += f" -> {100 * target:.2g}% reached"
