@@ -81,6 +81,8 @@ def summarise(runs, phi, rate):
                        ratio=ratio, ratio_lo68=lo, ratio_hi68=hi,
                        chi2=float(np.sum((v[ok] - v[ok].mean()) ** 2) / mean_err ** 2), dof=k - 1,
                        within_1_3=bool(1 / 1.3 <= ratio <= 1.3),
+                       # one run with an ill-defined value (a flat xi minimum) can dominate the mean error
+                       ratio_median_err=scatter / float(np.median(e[ok])),
                        values=[float(x) for x in v], errors=[float(x) for x in e])
         rows.append(row)
     return rows

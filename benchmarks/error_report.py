@@ -194,6 +194,9 @@ def _sim_tables(sim):
     keys = ["phi", "rate", "observable", "seeds", "mean", "scatter", "mean_err", "ratio", "ratio_lo68",
             "ratio_hi68", "within_1_3"]
     rows = pd.DataFrame([{k: r.get(k, np.nan) for k in keys} for r in sim["rows"]])
+    # scatter / median reported error: robust to one run whose error is huge (a flat xi minimum)
+    rows["ratio_median_err"] = [r["scatter"] / float(np.median(r["errors"])) if r.get("errors") else np.nan
+                                for r in sim["rows"]]
     pooled = pd.DataFrame(sim["pooled"])
     return pooled, rows
 
@@ -390,7 +393,17 @@ def main(argv=None):
               "the seeds scattered 5-9x less than at 40 while the errors halved as they should, giving ratios "
               "0.43-0.50, and 0.41 at phi 0.88, rate 1e-3. Within one run the pseudo-values are uncorrelated "
               "and their blocking curve is flat (the reported error is their plain standard error). Not "
-              "explained; 8 seeds are too few to settle it.",
+              "explained; 8 seeds are too few to settle it. At phi 0.88, rate 1e-3 the row's mean error is "
+              "dominated by one seed (error 1.95 against a scatter of 0.15; another 0.41): a flat minimum, "
+              "where jackknife replicates whose parabola is flat or clipped jump; against the median error "
+              "(`ratio_median_err`) that row reads 1.2.",
+              "- xi depends on which bins its parabola is fitted over: at phi 0.80, rate 1e-2 (production 40) "
+              "the seeds' xi were 1.2395-1.2497 (five), 1.264, 1.291 and 1.296 "
+              "(docs/errors/simulator_phi080_rate1e-2_production40.json, per-seed values), presumably as the "
+              "lowest bin is 1.0 or 1.5 d0 (a well centred near 1.25, between two 0.5-wide bins, fitted by a "
+              "three-point parabola over either side): a systematic of up to ~0.045 d0 (4 %), larger than the "
+              "statistical error of a 160-strain run (not verified bin by bin; finer bins or a fit over more "
+              "bins would show it).",
               "- Stopping at a target error stops at the first checkpoint where the estimated errors are "
               "below the target (section 6).", ""]
     with open(os.path.join(args.out, "errors.md"), "w") as fh:
