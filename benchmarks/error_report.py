@@ -12,7 +12,7 @@ Sections (each a table in docs/errors.md, figures in docs/errors/):
 5. an example convergence record (error against strain and wall seconds);
 6. runs that stop at a target error against their pilot's prediction
    (``benchmarks/check_target_error.py``, ``--target JSON``);
-7-9. against N (1024-8192), warm-up strain, and the collapse parameters against the
+7-9. against N (1024-8192), dt at N = 1024, warm-up strain, and the collapse parameters against the
    core-hours of a sweep (``benchmarks/systematics.py``, ``--systematics JSON``).
 
 Sections 2 and 6 run their scripts' ``--quick`` modes when no JSON is given; 7-9 are
@@ -355,7 +355,18 @@ def main(argv=None):
                   "Largest |dev_sigma| per observable: " + ", ".join(
                       f"{k} {np.nanmax(np.abs(pd.DataFrame(sz['rows'])[f'{k}_dev_sigma'])):.2g}" for k in SCALARS)
                   + " (one seed per N: a size effect would have to exceed the statistical error to show).", "",
-                  "## 8. Systematic error against the warm-up strain", "",
+                  ]
+        if "dt" in syst:
+            dtd = syst["dt"]
+            lines += ["### 7b. Against the time step at N = 1024", "",
+                      f"`python benchmarks/systematics.py --studies dt`: N {dtd['n']}, phi {dtd['phi']}, rate "
+                      f"{dtd['rate']}, warm-up 1, production strain {dtd['production']}, seed 0 (section 3's scan "
+                      "at a realistic size).", "",
+                      _md(pd.DataFrame(dtd["rows"]).drop(columns=["wall_s"], errors="ignore"), ".4g"), "",
+                      "Linear extrapolation to dt -> 0 and the bias of dt = 0.1:", "",
+                      _md(pd.DataFrame([dict(observable=k, **v) for k, v in dtd["extrapolation"].items()]), ".3g"),
+                      ""]
+        lines += ["## 8. Systematic error against the warm-up strain", "",
                   f"N {wu['n']}, phi {wu['phi']}, rate {wu['rate']}, production strain {wu['production']}, "
                   f"mean over {wu['seeds']} seeds and the error of that mean.", "",
                   _md(pd.DataFrame(wu["rows"])[["warmup_strain"] + [c for k in SCALARS for c in (k, f"{k}_err")]],

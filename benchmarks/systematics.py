@@ -9,6 +9,10 @@ Three studies (tables in docs/errors.md, through ``error_report.py --systematics
 ``warmup``
     the same scalars against the warm-up strain discarded before production
     (N = 1024, two seeds each, mean and the error of that mean).
+``dt``
+    p, sigma, D/rate and xi against the time step (0.4 ... 0.025 where stable and allowed),
+    the dt -> 0 extrapolation and the bias of the paper's dt = 0.1, at N = 1024
+    (``error_report.dt_scan``, which section 3 of docs/errors.md runs at N = 64).
 ``collapse``
     the error of phi_J, nu and lambda of the D/rate collapse against the
     total core-hours of a sweep.  Synthetic data (:func:`shearjam.collapse.synthetic_table`,
@@ -116,6 +120,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--draws", type=int, default=8, help="synthetic sweeps per size (default 8)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--studies", nargs="*", default=["size", "warmup", "dt", "collapse"],
+                    help="which studies to run (default all)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     if args.quick:
@@ -124,23 +130,39 @@ def main(argv=None):
     else:
         sizes, warmups, phi, rate, prod, seeds, sweeps, draws = (1024, 2048, 4096, 8192), (0.5, 1, 2, 5, 10, 20), \
             0.84, 1e-2, 10.0, 2, [(10.0, 1), (40.0, 1), (40.0, 4), (160.0, 4), (160.0, 16)], args.draws
+    out = {"benchmark": "systematics"}
     with tempfile.TemporaryDirectory() as work:
-        size = size_scan(work, sizes, phi, rate, 2.0, prod)
-        warm = warmup_scan(work, warmups, sizes[0], phi, rate, prod, seeds)
-    cost = float(np.median([r["wall_s"] / r["particle_steps"] for r in size]))
-    coll, truth = collapse_cost(sweeps, draws, cost)
-    print(f"size scan: phi {phi}, rate {rate}, warm-up 2, production {prod}, seed 0")
-    print(_md(size, ["n"] + [c for k in SCALARS for c in (k, f"{k}_err", f"{k}_dev_sigma")] + ["wall_s"]))
-    print(f"\nwarm-up scan: N {sizes[0]}, phi {phi}, rate {rate}, production {prod}, {seeds} seeds")
-    print(_md(warm, ["warmup_strain"] + [c for k in SCALARS for c in (k, f"{k}_err")]))
-    print(f"\ncollapse against sweep cost (synthetic, truth {truth}); cost {cost:.3g} s per particle-step")
-    keys = ["strain", "seeds", "point_rel_err", "core_hours"] + [f"{k}_{s}" for k in ("phi_J", "nu", "lambda")
-                                                                for s in ("rms_error", "mean_stderr")]
-    print(_md(coll, keys))
-    out = {"benchmark": "systematics", "wall_s": round(time.perf_counter() - t0, 1),
-           "size": {"phi": phi, "rate": rate, "warmup": 2.0, "production": prod, "rows": size},
-           "warmup": {"n": sizes[0], "phi": phi, "rate": rate, "production": prod, "seeds": seeds, "rows": warm},
-           "collapse": {"truth": truth, "cost_per_particle_step_s": cost, "rows": coll}}
+        if "size" in args.studies or "collapse" in args.studies:
+            size = size_scan(work, sizes, phi, rate, 2.0, prod)
+            print(f"size scan: phi {phi}, rate {rate}, warm-up 2, production {prod}, seed 0")
+            print(_md(size, ["n"] + [c for k in SCALARS for c in (k, f"{k}_err", f"{k}_dev_sigma")] + ["wall_s"]))
+            out["size"] = {"phi": phi, "rate": rate, "warmup": 2.0, "production": prod, "rows": size}
+        if "warmup" in args.studies:
+            warm = warmup_scan(work, warmups, sizes[0], phi, rate, prod, seeds)
+            print(f"\nwarm-up scan: N {sizes[0]}, phi {phi}, rate {rate}, production {prod}, {seeds} seeds")
+            print(_md(warm, ["warmup_strain"] + [c for k in SCALARS for c in (k, f"{k}_err")]))
+            out["warmup"] = {"n": sizes[0], "phi": phi, "rate": rate, "production": prod, "seeds": seeds,
+                             "rows": warm}
+        if "dt" in args.studies:
+            import sys
+            sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+            import error_report
+            dts = (0.2, 0.1) if args.quick else (0.4, 0.2, 0.1, 0.05, 0.025)
+            table, extrap, _ = error_report.dt_scan(dict(n=sizes[0], phis=(phi,), rates=(rate,), dts=dts,
+                                                         dt_strain=prod), work)
+            print(f"\ndt scan: N {sizes[0]}, phi {phi}, rate {rate}, warm-up 1, production {prod}, seed 0")
+            print(table.to_string(index=False))
+            out["dt"] = {"n": sizes[0], "phi": phi, "rate": rate, "production": prod,
+                         "rows": json.loads(table.to_json(orient="records")), "extrapolation": extrap}
+    if "collapse" in args.studies:
+        cost = float(np.median([r["wall_s"] / r["particle_steps"] for r in size]))
+        coll, truth = collapse_cost(sweeps, draws, cost)
+        print(f"\ncollapse against sweep cost (synthetic, truth {truth}); cost {cost:.3g} s per particle-step")
+        keys = ["strain", "seeds", "point_rel_err", "core_hours"] + [f"{k}_{s}" for k in ("phi_J", "nu", "lambda")
+                                                                    for s in ("rms_error", "mean_stderr")]
+        print(_md(coll, keys))
+        out["collapse"] = {"truth": truth, "cost_per_particle_step_s": cost, "rows": coll}
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
     line = json.dumps(out)
     if args.out:
         with open(args.out, "w") as fh:
