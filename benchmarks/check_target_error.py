@@ -7,7 +7,13 @@ the law ``rel_err = A / sqrt(strain)``, as ``shearjam sweep --estimate
 --target-error`` does); then the same scene (another seed: a fresh run, as a
 sweep would make) runs with ``target_error`` and a production strain far
 beyond the prediction, checkpointing every ``--checkpoint`` strain, and
-stops at the first checkpoint where all its errors are at the target.
+stops at the first checkpoint where every error is at the target, both the
+current one and the smoothed one (the same law fitted to the run's own
+convergence records, :func:`shearjam.sweep.runner.target_status`).  The
+D/rate window is fixed at (1, 2) strain in both runs (``max_msd_strain``
+2: a target run fixes its window at the start, and the pilot's 8 strain
+support exactly that window), and the pilot's D/rate records below strain
+8 (narrower windows) are left out of its prediction.
 
 Asked (issue 10): the stop within 20 % of the predicted strain, and every
 final relative error at most the target.  The stop is read at checkpoints,
@@ -41,16 +47,20 @@ CASES_FULL = [("stress", ("stress",), 0.01), ("stress", ("stress",), 0.005),
 CASES_QUICK = [("stress", ("stress",), 0.03)]
 
 
+MSD_WINDOW_HI = 2.0
+
+
 def scene(n, phi, rate, seed, observables, production_strain, checkpoint_strain):
     return Scene(n=n, phi=phi, rate=rate, seed=seed, dt=0.1, warmup_strain=2.0,
                  production_strain=production_strain, observables=observables, relax_steps=2000,
-                 checkpoint_strain=checkpoint_strain)
+                 checkpoint_strain=checkpoint_strain, max_msd_strain=MSD_WINDOW_HI)
 
 
 def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, work, seed=0):
     pilot_dir = os.path.join(work, f"pilot_{label}_{target}")
     run_scene(scene(n, phi, rate, seed, observables, pilot_strain, pilot_strain), pilot_dir, progress=False)
-    pred = predict_strain(pd.read_csv(os.path.join(pilot_dir, "convergence.csv")), target)
+    pred = predict_strain(pd.read_csv(os.path.join(pilot_dir, "convergence.csv")), target,
+                          min_strain={"D_over_rate": 4 * MSD_WINDOW_HI})
     limit = 4.0 * pred["strain"]
     t0 = time.perf_counter()
     res = run_scene(scene(n, phi, rate, seed + 100, observables, limit, checkpoint),
@@ -68,13 +78,14 @@ def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, wo
             "within_20pct": bool(abs(stopped / pred["strain"] - 1) <= 0.2),
             "target_reached": bool(prov["target_reached"]), "worst": worst, "worst_rel_err": rel[worst],
             "errors_at_target": bool(all(v <= target for v in rel.values())),
+            "stopped_by": "target" if prov["target_reached"] else "production_strain",
             "wall_s": round(wall, 1), "rel_errors": rel}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 64, one case (seconds)")
-    ap.add_argument("--seeds", type=int, default=2, help="independent pilot/target pairs per case (default 2)")
+    ap.add_argument("--seeds", type=int, default=4, help="independent pilot/target pairs per case (default 4)")
     ap.add_argument("--pilot", type=float, default=None, help="pilot production strain (default 8; quick 2)")
     ap.add_argument("--cases", nargs="*", default=None, help="case labels to run (default all)")
     args = ap.parse_args(argv)
@@ -94,13 +105,21 @@ def main(argv=None):
                 rows.append(dict(check(n, phi, rate, label, observables, target, pilot, checkpoint,
                                        os.path.join(work, f"s{s}"), seed=s), seed=s))
     keys = ["case", "target", "seed", "pilot_strain", "predicted_strain", "limiting", "stopped_strain",
-            "stop_over_predicted", "within_20pct", "worst", "worst_rel_err", "errors_at_target", "wall_s"]
+            "stop_over_predicted", "within_20pct", "stopped_by", "worst", "worst_rel_err", "errors_at_target",
+            "wall_s"]
     print(f"N = {n}, phi = {phi}, rate = {rate}, dt 0.1, warm-up 2, pilot production strain {pilot}, "
           f"checkpoints every {checkpoint} strain\n")
     print("| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
     for r in rows:
         print("| " + " | ".join(f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k]) for k in keys) + " |")
-    print(json.dumps({"benchmark": "check_target_error", "n": n, "phi": phi, "rate": rate,
+    ratios = np.array([r["stop_over_predicted"] for r in rows])
+    summary = {"rows": len(rows), "within_20pct": int(sum(r["within_20pct"] for r in rows)),
+               "errors_at_target": int(sum(r["errors_at_target"] for r in rows)),
+               "stopped_by_target": int(sum(r["target_reached"] for r in rows)),
+               "median_ratio": float(np.median(ratios)), "rms_log_ratio": float(np.sqrt(np.mean(np.log(ratios) ** 2)))}
+    print(f"\nwithin 20 %: {summary['within_20pct']} of {len(rows)}; errors at target: "
+          f"{summary['errors_at_target']}; median stop/predicted {summary['median_ratio']:.3g}")
+    print(json.dumps({"benchmark": "check_target_error", "n": n, "phi": phi, "rate": rate, "summary": summary,
                       "wall_s": round(time.perf_counter() - t0, 1), "rows": rows}))
 
 

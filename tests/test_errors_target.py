@@ -64,3 +64,81 @@ def test_progress_text_shows_each_error_and_the_projected_time_to_the_target():
     assert "~90 s at this pace" in text
     assert "reached" in runner._errors_text({"pressure": 0.01}, 0.02, 10.0, 3.0, 50.0)
     assert runner._duration(7200) == "2 h" and runner._duration(5) == "5 s"
+
+
+def test_per_scalar_targets_stop_on_the_named_scalars_only(tmp_path):
+    scene = Scene(**SCENE)
+    res = run_scene(scene, tmp_path / "d", progress=False, target_error={"pressure": 0.05})
+    prov, obs = res["provenance"], res["observables"]
+    assert prov["target_reached"] and prov["target_error"] == {"pressure": 0.05}
+    assert obs["pressure_err"] / abs(obs["pressure"]) <= 0.05
+    # the same target for both scalars cannot stop earlier than for pressure alone
+    both = run_scene(scene, tmp_path / "e", progress=False, target_error=0.05)
+    assert both["provenance"]["production_steps_done"] >= prov["production_steps_done"]
+
+
+@pytest.mark.parametrize("target, match", [({"xi": 0.05}, "'xi', not an error-carrying scalar"),
+                                           ({"pressure": 0}, "pressure must be a positive"),
+                                           ({"pressure": "x"}, "pressure must be a positive"),
+                                           ({}, "names no scalar"), (float("nan"), "positive")])
+def test_bad_per_scalar_targets_are_refused_in_one_line(tmp_path, target, match):
+    with pytest.raises(InputError, match=match):
+        run_scene(Scene(**SCENE), tmp_path / "f", progress=False, target_error=target)
+    assert not (tmp_path / "f").exists()
+
+
+def test_cli_parses_one_number_or_name_value_pairs():
+    from shearjam.sweep.cli_run import parse_target_error
+    assert parse_target_error("0.03") == 0.03
+    assert parse_target_error("D_over_rate=0.03, pressure=0.01") == {"D_over_rate": 0.03, "pressure": 0.01}
+    for bad, match in (("-1", "positive"), ("pressure=abc", "pressure must be"), ("=0.1", "NAME=REL"),
+                       ("pressure=0.1,pressure=0.2", "twice"), ("pressure", "positive")):
+        with pytest.raises(ValueError, match=match):
+            parse_target_error(bad)
+
+
+class _FakeResult:
+    def __init__(self, rel_now, rows):
+        import pandas as pd
+        self._s = {"pressure": 1.0, "pressure_err": rel_now, "pressure_n_eff": 10.0}
+        self.convergence = pd.DataFrame(
+            [["pressure", g, 0.0, 1.0, r, r, 10.0] for g, r in rows], columns=runner_columns())
+
+    def scalars(self):
+        return self._s
+
+
+class _FakeAcc:
+    def __init__(self, res):
+        self._res = res
+
+    def result(self):
+        return self._res
+
+
+def runner_columns():
+    from shearjam.analysis.convergence import COLUMNS
+    return COLUMNS
+
+
+def test_stop_needs_the_smoothed_error_too_not_one_low_estimate():
+    # records on the law 0.1 / sqrt(strain), then a noisy low current error at strain 8 (0.02 < 0.025):
+    # the fitted law there is ~0.027, above the target, so the run goes on
+    rows = [(1.0, 0.1), (2.0, 0.0707), (4.0, 0.05), (8.0, 0.02)]
+    status = runner.target_status({"stress": _FakeAcc(_FakeResult(0.02, rows))}, {"pressure": 0.025})
+    assert status["rel_err"]["pressure"] == pytest.approx(0.02)
+    assert 0.025 < status["smoothed"]["pressure"] < 0.0354
+    assert not status["reached"]
+    # on the law all along: 0.1 / sqrt(16) = 0.025 reaches it
+    rows = [(1.0, 0.1), (2.0, 0.0707), (4.0, 0.05), (8.0, 0.0354), (16.0, 0.025)]
+    assert runner.target_status({"stress": _FakeAcc(_FakeResult(0.025, rows))}, {"pressure": 0.0251})["reached"]
+    # a targeted scalar with no result yet is not reached
+    assert not runner.target_status({}, {"pressure": 0.5})["reached"]
+
+
+def test_target_run_fixes_the_d_window_at_a_quarter_of_the_production_strain():
+    scene = Scene(**dict(SCENE, observables=("msd",), production_strain=40.0, max_msd_strain=100.0))
+    assert runner.msd_window_hi(scene) == 100.0
+    assert runner.msd_window_hi(scene, {"D_over_rate": 0.05}) == 10.0
+    assert runner.make_accumulators(scene, {"D_over_rate": 0.05})["msd"].window == (1.0, 10.0)
+    assert runner.msd_window_hi(Scene(**dict(SCENE, observables=("msd",), max_msd_strain=3.0)), 0.1) == 3.0

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-__all__ = ["COLUMNS", "ConvergenceMixin", "plot_convergence", "predict_strain", "headline"]
+__all__ = ["COLUMNS", "ConvergenceMixin", "plot_convergence", "predict_strain", "fit_amplitude", "headline"]
 
 COLUMNS = ["observable", "strain", "wall_s", "estimate", "err", "rel_err", "n_eff"]
 
@@ -133,20 +133,52 @@ class ConvergenceMixin:
         return plot_convergence(self.convergence, axes=axes, relative=relative)
 
 
+def fit_amplitude(strain, rel_err, min_strain=1.0):
+    """Amplitude ``A`` of the law ``rel_err = A / sqrt(strain)`` fitted to convergence rows.
+
+    In log space with the slope fixed at -1/2, each row weighted by its strain
+    (the early rows rest on few blocks); rows below ``min_strain`` or without a
+    finite positive error are left out.
+
+    Parameters
+    ----------
+    strain, rel_err : array_like
+        Steady strain and relative error of the rows of one observable.
+    min_strain : float
+        Rows at smaller strain are left out.
+
+    Returns
+    -------
+    float
+        ``A`` (relative error at unit strain), NaN without a usable row.
+    """
+    g = np.asarray(strain, dtype=float)
+    r = np.asarray(rel_err, dtype=float)
+    ok = (g >= min_strain) & np.isfinite(r) & (r > 0) & (g > 0)
+    if not ok.any():
+        return float("nan")
+    return float(np.exp(np.average(np.log(r[ok]) + 0.5 * np.log(g[ok]), weights=g[ok])))
+
+
 def predict_strain(convergence, target, min_strain=1.0):
     """Steady strain at which every observable's relative error reaches ``target``.
 
     Fits ``rel_err = A / sqrt(strain)`` (the law of a mean over independent
-    stretches of the run) to the records at ``strain >= min_strain``, in log
-    space with the slope fixed, giving the later records more weight (each
-    record's weight is its strain: the early ones rest on few blocks).
+    stretches of the run) to all the records at ``strain >= min_strain``
+    (:func:`fit_amplitude`: log space, slope fixed, each record weighted by its
+    strain) and solves ``A / sqrt(strain) = target``.
 
     Parameters
     ----------
     convergence : pandas.DataFrame
         A ``.convergence`` table or a scene's ``convergence.csv`` (a pilot run).
-    target : float
-        Relative error wanted.
+    target : float or dict
+        Relative error wanted, for every observable, or ``{observable: target}``
+        (observables not named are left out).
+    min_strain : float or dict
+        Records below this steady strain are left out; a dict gives it per
+        observable (default 1.0 for those not named), e.g. 4 x the upper end of
+        the D/rate window, below which D/rate used a narrower window.
 
     Returns
     -------
@@ -157,13 +189,12 @@ def predict_strain(convergence, target, min_strain=1.0):
     """
     per = {}
     for name, grp in convergence.groupby("observable", sort=False):
-        grp = grp[(grp.strain >= min_strain) & np.isfinite(grp.rel_err) & (grp.rel_err > 0)]
-        if grp.empty:
-            per[name] = float("nan")
+        want = target.get(name) if isinstance(target, dict) else target
+        if want is None:
             continue
-        w = grp.strain.to_numpy(float)
-        log_a = np.average(np.log(grp.rel_err.to_numpy(float)) + 0.5 * np.log(w), weights=w)
-        per[name] = float((np.exp(log_a) / target) ** 2)
+        lo = min_strain.get(name, 1.0) if isinstance(min_strain, dict) else min_strain
+        amp = fit_amplitude(grp.strain, grp.rel_err, lo)
+        per[name] = float((amp / want) ** 2)
     finite = {k: v for k, v in per.items() if np.isfinite(v)}
     limiting = max(finite, key=finite.get) if finite else None
     last = convergence.iloc[-1] if len(convergence) else None

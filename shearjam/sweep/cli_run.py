@@ -5,6 +5,7 @@ Parameters may come from a scene file, from flags, or both (flags win)::
     shearjam run scene.toml --out runs/phi0.84
     shearjam run --n 512 --phi 0.84 --rate 1e-3 --production-strain 5 --out runs/x
     shearjam run scene.toml --out runs/y --target-error 0.03   # stop at 3 % relative errors
+    shearjam run scene.toml --out runs/z --target-error D_over_rate=0.03,pressure=0.01
 """
 
 import sys
@@ -19,10 +20,45 @@ def add_arguments(parser):
     parser.add_argument("scene", nargs="?", help="scene file (TOML); flags override its values")
     parser.add_argument("--out", required=True, help="output folder (created; a rerun resumes)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    parser.add_argument("--target-error", type=float, metavar="REL",
-                        help="end production once every observable's relative error is at most REL "
-                             "(checked at checkpoints; at most production_strain)")
+    parser.add_argument("--target-error", metavar="REL",
+                        help="end production once every error-carrying scalar's relative error is at most "
+                             "REL, or per scalar: NAME=REL,NAME=REL (e.g. D_over_rate=0.03,pressure=0.01); "
+                             "checked at checkpoints; at most production_strain")
     add_scene_flags(parser)
+
+
+def parse_target_error(text):
+    """``'0.03'`` -> 0.03; ``'D_over_rate=0.03,pressure=0.01'`` -> ``{name: 0.03, ...}``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the bad part (the CLI prints it and exits with 2).
+    """
+    import math
+
+    def number(value, what):
+        try:
+            rel = float(value)
+        except ValueError:
+            rel = float("nan")
+        if not (math.isfinite(rel) and rel > 0):
+            raise ValueError(f"{what} must be a positive relative error, got {value!r}")
+        return rel
+
+    text = text.strip()
+    if "=" not in text:
+        return number(text, "--target-error")
+    out = {}
+    for part in text.split(","):
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"--target-error wants NAME=REL pairs separated by commas, got {part!r}")
+        if name in out:
+            raise ValueError(f"--target-error names {name} twice")
+        out[name] = number(value.strip(), f"--target-error {name}")
+    return out
 
 
 def add_scene_flags(parser):
@@ -51,11 +87,12 @@ def scene_from_args(args):
 def run(args):
     """Run the scene; return the exit status (130 after Ctrl-C, with how to resume)."""
     from .runner import run_scene, check_stability
+    target = getattr(args, "target_error", None)
+    target = parse_target_error(target) if target is not None else None
     scene = scene_from_args(args)
     check_stability(scene)
     try:
-        result = run_scene(scene, args.out, progress=not args.no_progress,
-                           target_error=getattr(args, "target_error", None))
+        result = run_scene(scene, args.out, progress=not args.no_progress, target_error=target)
     except KeyboardInterrupt:
         print(f"shearjam run: interrupted; run the same command again to resume {args.out} from its "
               "last checkpoint", file=sys.stderr)

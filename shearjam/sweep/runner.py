@@ -58,13 +58,22 @@ def run_scene(scene, out_dir, progress=True, target_error=None):
     progress : bool
         Show a tqdm progress bar on stderr (strain done, steps/s, ETA, and
         with ``target_error`` the current relative errors).
-    target_error : float, optional
-        Relative error (e.g. 0.03) at which production ends early: checked at
-        each checkpoint boundary, it stops once every error-carrying scalar of
-        the scene's observables (D/rate, xi, p, sigma, mobile fraction) has
-        ``err / |value| <= target_error``, or at ``production_strain``.  The
-        check depends only on the accumulators at the boundary, so a resumed
-        run stops at the same step as an uninterrupted one.
+    target_error : float or dict, optional
+        Relative error (e.g. 0.03) at which production ends early, for every
+        error-carrying scalar of the scene's observables (D/rate, xi, p,
+        sigma, mobile fraction), or ``{scalar: relative error}`` for the named
+        ones only (e.g. ``{"D_over_rate": 0.03, "pressure": 0.01}``).  Checked
+        at each checkpoint boundary (:func:`target_status`): production stops
+        once, for every targeted scalar, both its current relative error and
+        the smoothed one (the law ``A / sqrt(strain)`` fitted to all its
+        convergence records) are at most its target; otherwise it runs to
+        ``production_strain``.  In such a run the D/rate window is fixed from
+        the start at ``(1, min(max_msd_strain, production_strain / 4))``, the
+        window the full run supports, and D/rate counts as reached only once
+        the run is long enough for that whole window, so its estimator does
+        not change as the run grows.  The check depends only on the
+        accumulators at the boundary, so a resumed run stops at the same step
+        as an uninterrupted one.
 
     Returns
     -------
@@ -84,10 +93,9 @@ def run_scene(scene, out_dir, progress=True, target_error=None):
     shearjam.errors.OutputError
         The folder cannot be written (read-only, disk full, no permission).
     """
-    if target_error is not None and not (np.isfinite(target_error) and target_error > 0):
-        raise InputError(f"target_error must be a positive relative error, got {target_error}")
     if not isinstance(scene, Scene):
         scene = Scene.from_toml(scene)
+    target_error = check_target_error(target_error, scene)
     out_dir = os.fspath(out_dir)
     make_folder(out_dir)
     check_scene_folder(scene, out_dir)
@@ -109,7 +117,7 @@ def _run_locked(scene, out_dir, progress, target_error=None):
         atomic_write_text(os.path.join(out_dir, SCENE_FILE), scene.to_toml())
 
     ckpt_path = os.path.join(out_dir, CHECKPOINT_FILE)
-    classes = _checkpoint_classes(scene)
+    classes = _checkpoint_classes(scene, target_error)
     state = load_checkpoint(out_dir, scene, classes)
     if state is not None and state.get("format") != _CHECKPOINT_FORMAT:
         raise InputError(f"{ckpt_path} was written by another shearjam version; remove it to restart")
@@ -129,7 +137,7 @@ def _run_locked(scene, out_dir, progress, target_error=None):
             if _PHASES.index(phase) < _PHASES.index(state["phase"]):
                 continue
             if phase == "production" and accumulators is None:
-                accumulators = make_accumulators(scene)
+                accumulators = make_accumulators(scene, target_error)
             if phase == "production":
                 _sample(driver, scene, accumulators)
             errors_text = ""
@@ -146,10 +154,10 @@ def _run_locked(scene, out_dir, progress, target_error=None):
                 crossed = done // scene.checkpoint_steps != (done - block) // scene.checkpoint_steps
                 if crossed or done == phase_steps:
                     if phase == "production" and target_error is not None:
-                        rel = relative_errors(accumulators)
-                        state["target_reached"] = bool(rel) and all(r <= target_error for r in rel.values())
+                        status = target_status(accumulators, target_error, msd_window_hi(scene, target_error))
+                        state["target_reached"] = status["reached"]
                         per_step = (time.perf_counter() - t_phase) / max(1, done - steps_at_phase)
-                        errors_text = _errors_text(rel, target_error, done * scene.dt * scene.rate,
+                        errors_text = _errors_text(status["rel_err"], target_error, done * scene.dt * scene.rate,
                                                    per_step / (scene.dt * scene.rate), scene.production_strain)
                     state.update(driver=driver.state_dict(), accumulators=accumulators,
                                  wall_s=wall_before + time.perf_counter() - t_start)
@@ -162,7 +170,7 @@ def _run_locked(scene, out_dir, progress, target_error=None):
         bar.close()
 
     wall = wall_before + time.perf_counter() - t_start
-    result = _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed)
+    result = _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed, target_error)
     # The result is safely on disk; the checkpoint is now only a cost.
     try:
         os.unlink(ckpt_path)
@@ -189,6 +197,124 @@ def relative_errors(accumulators):
     return out
 
 
+def check_target_error(target_error, scene):
+    """``target_error`` as ``{scalar: relative error}`` over the scene's error-carrying scalars.
+
+    Parameters
+    ----------
+    target_error : None, float or dict
+        One relative error for every scalar, or ``{scalar: relative error}``.
+    scene : Scene
+
+    Returns
+    -------
+    dict or None
+
+    Raises
+    ------
+    shearjam.errors.InputError
+        A target that is not a positive finite number, or a scalar that none
+        of the scene's observables gives with an error (the known ones named).
+    """
+    if target_error is None:
+        return None
+    from ..analysis import observables as reg
+    known = [name for obs in scene.observables for name in reg.get(obs).scalars
+             if f"{name}_err" in reg.get(obs).scalars and f"{name}_n_eff" in reg.get(obs).scalars]
+    items = target_error.items() if isinstance(target_error, dict) else [(name, target_error) for name in known]
+    out = {}
+    for name, value in items:
+        if name not in known:
+            raise InputError(f"target_error names {name!r}, not an error-carrying scalar of the scene's "
+                             f"observables {','.join(scene.observables)} (known: {', '.join(known)})")
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            value = float("nan")
+        if not (np.isfinite(value) and value > 0):
+            raise InputError(f"target_error for {name} must be a positive relative error, got {target_error}")
+        out[name] = value
+    if not out:
+        raise InputError(f"target_error names no scalar (known: {', '.join(known) or 'none'})")
+    return out
+
+
+def msd_window_hi(scene, target_error=None):
+    """Upper end (strain) of the D/rate window: fixed at the full run's cap in a target-error run.
+
+    ``min(max_msd_strain, production_strain / min_blocks)`` with the
+    estimator's ``min_blocks`` (4), the window an uninterrupted run of the
+    whole ``production_strain`` would use; without a target the estimator is
+    given ``max_msd_strain`` and caps it at what the run supports.
+    """
+    if target_error is None:
+        return float(scene.max_msd_strain)
+    from ..analysis.msd import TransverseMSD
+    min_blocks = TransverseMSD.__init__.__kwdefaults__["min_blocks"]
+    hi = min(scene.max_msd_strain, scene.production_strain / min_blocks)
+    # a run too short for any lag past the window's lower end 1: D/rate stays capped (never reached)
+    return float(hi if hi > 1.0 else scene.max_msd_strain)
+
+
+def target_status(accumulators, targets, d_window_hi=float("inf")):
+    """Whether every targeted scalar has reached its target, from its current and smoothed error.
+
+    Parameters
+    ----------
+    accumulators : dict
+        The scene's accumulators.
+    targets : dict
+        ``{scalar: target relative error}`` (:func:`check_target_error`).
+    d_window_hi : float
+        Upper end of the D/rate window (strain): D/rate counts only once its
+        window is not capped, and its convergence records below
+        ``min_blocks x d_window_hi`` (a narrower window) are left out of the fit.
+
+    Returns
+    -------
+    dict
+        ``reached`` (bool), ``rel_err`` ``{scalar: current relative error}``,
+        ``smoothed`` ``{scalar: A / sqrt(strain)}``, the law fitted to all the
+        scalar's convergence records (:func:`~shearjam.analysis.convergence.fit_amplitude`).
+
+    Notes
+    -----
+    The stop needs both: the smoothed error, because a run's own error
+    scatters by 10-20 % from one record to the next and stopping at the first
+    time a noisy estimate crosses the target stops early; the current one,
+    so that the error reported at the stop is at most the target.
+    """
+    from ..analysis.convergence import fit_amplitude, headline
+    rel, smoothed, reached = {}, {}, bool(targets)
+    seen = set()
+    for acc in (accumulators or {}).values():
+        try:
+            res = acc.result()
+        except InputError:          # no steady frame yet
+            continue
+        scalars = res.scalars()
+        conv = getattr(res, "convergence", None)
+        for name, value, err, _ in headline(scalars):
+            if name not in targets:
+                continue
+            seen.add(name)
+            rel[name] = abs(err / value) if value and np.isfinite(err) else float("inf")
+            lo = 1.0
+            if name == "D_over_rate":
+                lo = max(lo, 4.0 * d_window_hi * (1 - 1e-9))
+                if scalars.get("D_over_rate_window_capped", False):
+                    rel[name] = float("inf")     # not yet the estimator the run is meant to have
+            rows = conv[conv.observable == name] if conv is not None else None
+            if rows is not None and len(rows) and np.isfinite(rel[name]):
+                g = float(rows.strain.iloc[-1])
+                smoothed[name] = fit_amplitude(rows.strain, rows.rel_err, lo) / np.sqrt(g)
+            else:
+                smoothed[name] = float("nan")
+            ok = rel[name] <= targets[name] and smoothed[name] <= targets[name]
+            reached = reached and bool(ok)
+    return {"reached": reached and seen == set(targets), "rel_err": rel, "smoothed": smoothed}
+
+
 def _errors_text(rel, target, strain, wall_per_strain=float("nan"), production_strain=float("inf")):
     """Progress-bar text: each relative error, and the strain and wall time projected to the target.
 
@@ -196,8 +322,8 @@ def _errors_text(rel, target, strain, wall_per_strain=float("nan"), production_s
     ----------
     rel : dict
         ``{scalar: relative error}`` now.
-    target : float
-        Target relative error.
+    target : float or dict
+        Target relative error, or ``{scalar: target}``.
     strain : float
         Production strain done.
     wall_per_strain : float
@@ -208,27 +334,31 @@ def _errors_text(rel, target, strain, wall_per_strain=float("nan"), production_s
     Notes
     -----
     The projection uses the 1/sqrt(strain) law of the slowest scalar: the
-    target is reached at ``strain (worst / target)^2``; the run stops at
+    target is reached at ``strain (worst error / its target)^2``; the run stops at
     ``production_strain`` if that comes first (then the text says so).
     """
     if not rel:
         return ""
-    worst = max(rel.values())
+    targets = target if isinstance(target, dict) else {k: target for k in rel}
+    ratios = {k: v / targets[k] for k, v in rel.items() if k in targets}
+    worst = max(ratios.values()) if ratios else float("nan")
     parts = " ".join(f"{k} {100 * v:.2g}%" for k, v in rel.items())
-    if np.isfinite(worst) and worst > target:
-        at = strain * (worst / target) ** 2
+    shown = (f"{100 * target:.2g}%" if not isinstance(target, dict)
+             else "targets" if len(set(targets.values())) > 1 else f"{100 * next(iter(targets.values())):.2g}%")
+    if np.isfinite(worst) and worst > 1:
+        at = strain * worst ** 2
         stop = min(at, production_strain)
         left = (stop - strain) * wall_per_strain
         when = f" in ~{_duration(left)}" if np.isfinite(left) else ""
         if at <= production_strain:
-            parts += f" -> {100 * target:.2g}% at production strain ~{at:.3g}{when}"
+            parts += f" -> {shown} at production strain ~{at:.3g}{when}"
         else:
             full = (at - strain) * wall_per_strain
             at_pace = f" (~{_duration(full)} at this pace)" if np.isfinite(full) else ""
-            parts += (f" -> {100 * target:.2g}% at strain ~{at:.3g}{at_pace}, beyond the production strain "
+            parts += (f" -> {shown} at strain ~{at:.3g}{at_pace}, beyond the production strain "
                       f"{production_strain:.3g} (ends{when})")
     elif np.isfinite(worst):
-        parts += f" -> {100 * target:.2g}% reached"
+        parts += f" -> {shown} reached"
     return " | " + parts
 
 
@@ -241,11 +371,11 @@ def _duration(seconds):
     return f"{seconds:.2g} s"
 
 
-def _checkpoint_classes(scene):
+def _checkpoint_classes(scene, target_error=None):
     """The classes a checkpoint of ``scene`` may hold: its accumulators' and their helpers'."""
     from ..analysis._steady import StrainAxis
     from ..analysis.blocks import BlockSums
-    return {StrainAxis, BlockSums} | {type(acc) for acc in make_accumulators(scene).values()}
+    return {StrainAxis, BlockSums} | {type(acc) for acc in make_accumulators(scene, target_error).values()}
 
 
 def check_stability(scene):
@@ -322,22 +452,23 @@ def _block_steps(scene):
     return max(1, min(int(2.5e7 / scene.n), scene.checkpoint_steps))
 
 
-def make_accumulators(scene):
+def make_accumulators(scene, target_error=None):
     """The on-the-fly accumulators of the scene's observables, keyed by observable name.
 
     Built by the observable registry (:mod:`shearjam.analysis.observables`)
     from the scene's parameters.  The warm-up has already been run and
     discarded, so no accumulator discards anything more (``discard_strain=0``).
+    With ``target_error`` the D/rate window is fixed (:func:`msd_window_hi`).
     """
     from ..analysis import observables as reg
-    return reg.make_accumulators(scene.observables, scene_settings(scene))
+    return reg.make_accumulators(scene.observables, scene_settings(scene, target_error))
 
 
-def scene_settings(scene):
+def scene_settings(scene, target_error=None):
     """The :class:`~shearjam.analysis.observables.Settings` of a scene's accumulators."""
     from ..analysis.observables import Settings
     return Settings(rate=scene.rate, discard_strain=0.0, seed=scene.seed, stiffness=scene.k,
-                    mobile_threshold=scene.mobile_threshold, msd_window=(1.0, scene.max_msd_strain))
+                    mobile_threshold=scene.mobile_threshold, msd_window=(1.0, msd_window_hi(scene, target_error)))
 
 
 def _sample(driver, scene, accumulators, compiled=True):
@@ -347,14 +478,14 @@ def _sample(driver, scene, accumulators, compiled=True):
                   compiled=compiled)
 
 
-def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
+def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed, target_error=None):
     from .._version import __version__
     from ..analysis import observables as reg
     from .atomic import atomic_write_bytes, atomic_write_csv
     L = float(driver.atoms.cell[0, 0])
     observables = {"L": L}
     series_files = []
-    settings = scene_settings(scene)
+    settings = scene_settings(scene, target_error)
     convergence = []
     for name, acc in (accumulators or {}).items():
         entry = reg.get(name)
@@ -382,6 +513,7 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed):
         "strain": float(driver.strain), "wall_s": float(wall), "resumed": bool(resumed),
         "production_steps_done": int(state["phase_steps_done"]) if state["phase"] == "production" else 0,
         "target_reached": bool(state.get("target_reached", False)),
+        "target_error": target_error,
         "series": series_files, "checksums": file_checksums(out_dir, series_files),
     }
     result = {"scene": scene.to_dict(), "provenance": provenance, "observables": observables}
