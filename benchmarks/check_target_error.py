@@ -24,6 +24,7 @@ strain, which goes as the error squared, by twice that.
     python benchmarks/check_target_error.py              # ~2 CPU-minutes, N = 1024
     python benchmarks/check_target_error.py --quick      # seconds, N = 64
     python benchmarks/check_target_error.py --pilot 16 --cases stress --seeds 3
+    python benchmarks/check_target_error.py --pilot 128 --cases stress --targets 0.003   # ~6 CPU-minutes
 
 Prints a markdown table and a JSON object as the last line.
 """
@@ -88,6 +89,8 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=4, help="independent pilot/target pairs per case (default 4)")
     ap.add_argument("--pilot", type=float, default=None, help="pilot production strain (default 8; quick 2)")
     ap.add_argument("--cases", nargs="*", default=None, help="case labels to run (default all)")
+    ap.add_argument("--targets", nargs="*", type=float, default=None,
+                    help="target relative errors, replacing each chosen case's own")
     args = ap.parse_args(argv)
     n, phi, rate = (64, 0.84, 5e-2) if args.quick else (1024, 0.84, 1e-2)
     cases = CASES_QUICK if args.quick else CASES_FULL
@@ -96,6 +99,8 @@ def main(argv=None):
         pilot = args.pilot
     if args.cases is not None:
         cases = [c for c in cases if c[0] in args.cases]
+    if args.targets is not None:
+        cases = list({(label, obs, t): None for label, obs, _ in cases for t in args.targets})
     seeds = 1 if args.quick else args.seeds
     t0 = time.perf_counter()
     rows = []

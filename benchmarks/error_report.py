@@ -22,7 +22,8 @@ left out without one.  What made docs/errors.md::
         --xi-before docs/errors/calibration_xi_before_fix.json \
         --previous docs/errors/calibration_session1.json --baseline docs/errors/calibration_before.json \
         --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
-        --target docs/errors/target_error.json docs/errors/target_error_pilot16.json \\
+        --target docs/errors/target_error.json docs/errors/target_error_pilot128.json \\
+        --xi-segments docs/errors/xi_segments.json \\
         --systematics docs/errors/systematics.json
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
 
@@ -210,6 +211,17 @@ def _cal_table(rows):
     return t
 
 
+def _long_pilot_text(by_pilot, trows):
+    """What the longest pilot's rows show (one sentence), from the section-6 tables."""
+    longest = by_pilot.pilot_strain.max()
+    rows = trows[trows.pilot_strain == longest]
+    return (f"With a pilot long enough to see them ({longest:.3g} strain) the law holds: {int(rows.within_20pct.sum())} "
+            f"of {len(rows)} stops within 20 % (stop/predicted {', '.join(f'{v:.2f}' for v in rows.stop_over_predicted)}), "
+            f"{int(rows.errors_at_target.sum())} of {len(rows)} with every error at the target; what is left is the "
+            f"noise of the runs' own errors (the pilots of one state point predicted "
+            f"{rows.predicted_strain.min():.3g}-{rows.predicted_strain.max():.3g} strain), doubled in the strain. ")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes (seconds), for the tests")
@@ -222,6 +234,7 @@ def main(argv=None):
     ap.add_argument("--simulator", help="JSON of calibrate_on_simulator.py (else its --quick mode is run here)")
     ap.add_argument("--simulator-short", help="JSON of calibrate_on_simulator.py at shorter production strains")
     ap.add_argument("--target", nargs="+", help="JSON(s) of check_target_error.py (else its --quick mode is run here)")
+    ap.add_argument("--xi-segments", help="JSON of xi_segments_on_simulator.py (section 2a; else left out)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else FULL
@@ -242,6 +255,7 @@ def main(argv=None):
     else:
         target = _capture(check_target_error.main, ["--quick"])
     syst = _last_json(args.systematics) if args.systematics else None
+    xiseg = _last_json(args.xi_segments) if args.xi_segments else None
     with tempfile.TemporaryDirectory() as work:
         segments, blocking_curve, seg_scene = segment_check(cfg, work)
         dts, extrap, dt_scene = dt_scan(cfg, work)
@@ -302,6 +316,52 @@ def main(argv=None):
                   "200-strain run still rising at blocks of 20 strain) that a 40-strain run cannot see, and one "
                   "seed (2) sat low in p, sigma and D/rate for its whole run: ratios 2-3. At 160 strain (above) "
                   "they are calibrated.", "", _md(p2, ".3g"), "", _md(r2, ".3g"), ""]
+    if xiseg:
+        seg = pd.DataFrame([dict(w, **{k: v for k, v in a.items() if k != "segments"})
+                            for w, a in zip(xiseg["within_run"], xiseg["across_seeds"])])
+        seg.insert(1, "segment_strain", xiseg["production_strain"] / seg.segments)
+        bc = xiseg["bin_choice"]
+        bins = pd.DataFrame([{"fit": k, "bins_x": ", ".join(f"{b:.3g}" for b in v["bins_x"]), "mean_xi": v["mean"],
+                              "scatter": v["scatter"]} for k, v in xiseg["bin_choice"].items()])
+        lines += ["### 2a. xi on the simulator: where the errors are too large", "",
+                  f"`python benchmarks/xi_segments_on_simulator.py` (docs/errors/xi_segments.json): N = "
+                  f"{xiseg['n']}, phi {xiseg['phi']}, rate {xiseg['rate']}, {xiseg['seeds']} seeds x "
+                  f"{xiseg['production_strain']} strain (the row of section 2 with ratio 0.43), each run's 50 "
+                  "time blocks of C(x) kept and the parabola's bins fixed (x = "
+                  f"{', '.join(f'{b:.3g}' for b in xiseg['bin_choice']['three_bins_from_k']['bins_x'])}, the bins "
+                  f"every run chose). Whole runs: xi scatter {xiseg['whole_run_scatter']:.3g} over seeds against a "
+                  f"mean jackknife error {xiseg['mean_err']:.3g} (ratio {xiseg['ratio']:.2f}). Each run cut into "
+                  "2, 5, 10 segments: `ratio_sd` = the segments' scatter about their run's mean over what the "
+                  "run's pseudo-values predict (1 = the jackknife right about its own run); `segment_sd` the "
+                  "scatter of one segment over seeds; `mean_of_segments_sd` that of the mean of a run's segments, "
+                  "against `independent_mean_sd` = segment_sd / sqrt(segments); `mean_pair_corr` the correlation, "
+                  "over seeds, of two segments of one run.", "", _md(seg, ".3g"), "",
+                  f"Pseudo-value autocorrelation (lags 1-12, pooled over seeds): {xiseg['pseudo_value_rho']}.", "",
+                  "What this rules out and what it finds: the jackknife over frames does not treat correlated "
+                  "blocks as independent (the pseudo-values are uncorrelated at lags 1-12, and a run's segments "
+                  f"scatter about its mean as its pseudo-values say, ratio_sd {seg.ratio_sd.min():.2f}-{seg.ratio_sd.max():.2f}), and the "
+                  "parabola is not badly conditioned here (every run picks the same three bins, whose curvature "
+                  "is far from zero; fixing the bins changes no value). What differs is between runs: a segment "
+                  "of 16-32 strain scatters over seeds as its error says, but the halves of a 160-strain run "
+                  f"are anticorrelated (mean correlation {seg.mean_pair_corr.iloc[0]:.2f} over {xiseg['seeds']} seeds), so whole runs agree {1 / xiseg['ratio']:.1f}x better than "
+                  "independent halves would: xi's fluctuations fall faster than 1/sqrt(strain) beyond ~30 "
+                  f"strain (segment scatter {', '.join(f'{v:.2g}' for v in seg.segment_sd[::-1])}, {xiseg['whole_run_scatter']:.2g} at "
+                  f"{', '.join(f'{v:.3g}' for v in seg.segment_strain[::-1])}, {xiseg['production_strain']:.3g} strain). A single "
+                  "run cannot see a correlation at half its length (its blocking has 2 blocks there), so the "
+                  f"error stays conservative, {1 / xiseg['ratio']:.1f}x at {xiseg['production_strain']:.3g} strain. The cause of the anticorrelation is not "
+                  "found (8 seeds; a quasi-periodic component of period ~100 strain would do it).", "",
+                  "The bin choice, on the same runs (whole-run xi with the parabola over the other bins):", "",
+                  _md(bins, ".4g"), "",
+                  f"so the value depends on the fit by more than its error: by "
+                  f"{abs(bc['three_bins_from_k']['mean'] - bc['three_bins_from_k_plus_1']['mean']):.3g} between the "
+                  f"two three-bin choices (which of the two deepest bins is taken as the lowest: the bin-choice "
+                  f"systematic of section 2 at production 40, where three of eight seeds took the other one), and "
+                  f"by {abs(bc['four_bins']['mean'] - bc['three_bins_from_k']['mean']):.3g} for a least-squares "
+                  "parabola over the four bins around the minimum, which the asymmetric well (C rises steeply "
+                  "towards x = 0.5, slowly beyond 1.5) pulls outwards. With 0.5-wide bins the minimum of C is "
+                  "located only to this accuracy at this state point; finer bins (`bin_width`) or a fit to a "
+                  "model of the well's shape would be the fix. Not changed here (the estimator's calibration, "
+                  "section 1, is for these bins, and the corr settings belong to the observable registry).", ""]
     lines += ["### 2b. Inside one run (N = 64)", "",
               f"phi = {', '.join(map(str, seg_scene[0]))}, rate = {seg_scene[1]}, N = {cfg['n']}, seed 0: one run "
               f"of production strain {seg_scene[2]} each, its stress series cut into 8 segments, each analysed "
@@ -321,29 +381,38 @@ def main(argv=None):
               f"One run: phi = {win_scene[0]}, rate = {win_scene[1]}, N = {cfg['n']}, production strain "
               f"{win_scene[2]}; the same accumulator re-evaluated with window (1, hi).", "", _md(window, ".4g"), "",
               "## 5. Convergence record of that run", "", f"![convergence]({figures['convergence']})", ""]
-    trows = pd.DataFrame([{k: r[k] for k in ("case", "target", "seed", "pilot_strain", "predicted_strain", "limiting",
-                                             "stopped_strain", "stop_over_predicted", "within_20pct", "worst",
-                                             "worst_rel_err", "errors_at_target")} for r in target["rows"]])
+    tkeys = ("case", "target", "seed", "pilot_strain", "predicted_strain", "limiting", "stopped_strain",
+             "stop_over_predicted", "within_20pct", "stopped_by", "worst", "worst_rel_err", "errors_at_target")
+    trows = pd.DataFrame([{k: r.get(k, "target" if r.get("target_reached") else "production_strain")
+                           for k in tkeys} for r in target["rows"]])
+    by_pilot = trows.groupby(["pilot_strain", "target"], sort=True).agg(
+        rows=("seed", "size"), within_20pct=("within_20pct", "sum"), errors_at_target=("errors_at_target", "sum"),
+        median_stop_over_predicted=("stop_over_predicted", "median")).reset_index()
     lines += ["## 6. Runs that stop at a target error", "",
-              f"`python benchmarks/check_target_error.py` and `... --pilot 16 --cases stress --seeds 3` "
-              f"(docs/errors/target_error.json, target_error_pilot16.json): N = {target['n']}, "
-              f"phi = {target['phi']}, rate = {target['rate']}. A pilot's convergence.csv predicts the strain "
-              "(`predict_strain`, the 1/sqrt(strain) law, as `shearjam sweep --estimate --target-error`); a "
-              "fresh seed then runs with `target_error` and a production strain 4x the prediction. Asked: stop "
-              "within 20 % of the prediction (`within_20pct`) with every final relative error at most the "
-              "target (`errors_at_target`).", "", _md(trows, ".3g"), "",
-              ("Met in every row." if bool(trows.within_20pct.all() and trows.errors_at_target.all()) else
-               f"Met in {int((trows.within_20pct & trows.errors_at_target).sum())} of {len(trows)} rows.") + " "
-              "In the full run (N = 1024) it was not met, for three reasons, measured: (i) the stop strain goes as the error squared, so the "
-              "~10-20 % scatter of a per-run error (20-60 blocks) is 20-40 % in the strain, in the pilot's "
-              "prediction and again in the stop; (ii) at this state point the stress has a slow component "
-              "(section 2) that short runs do not see, so their errors are low and then fall slower than "
-              "1/sqrt(strain) as the run grows long enough to see it: one target run reported 0.88 % at "
-              "strain 5 but needed strain 79, not 20, for 0.5 %; the target runs stopped at 1.6-2.6x the "
-              "prediction (a 16-strain pilot did no better than an 8-strain one); (iii) D/rate's error does not fall as "
-              "1/sqrt(strain) while its window is capped at a quarter of the run (it widens instead, towards "
-              "gamma = 100), so a pilot cannot predict it with that law and the msd runs reached the production "
-              "limit with D/rate above the target.", ""]
+              "`python benchmarks/check_target_error.py` (pilot 8 strain, 4 seeds per case; "
+              "docs/errors/target_error.json) and `... --pilot 128 --cases stress --targets 0.003` "
+              f"(docs/errors/target_error_pilot128.json): N = {target['n']}, phi = {target['phi']}, "
+              f"rate = {target['rate']}. A pilot's convergence.csv predicts the strain (`predict_strain`: "
+              "A/sqrt(strain) fitted to all its records from strain 1, as `shearjam sweep --estimate "
+              "--target-error`); a fresh seed then runs with `target_error` and a production strain 4x the "
+              "prediction, and stops at the first checkpoint where every error, current and smoothed (the same "
+              "law fitted to its own records), is at the target; D/rate's window is (1, 2) in both runs. "
+              "Asked: stop within 20 % of the prediction (`within_20pct`) with every final relative error at "
+              "most the target (`errors_at_target`).", "", _md(trows, ".3g"), "",
+              "Per pilot length and target:", "", _md(by_pilot, ".3g"), "",
+              "What it shows: the stop rule does what it says (the final errors are at the target wherever the "
+              "run stopped by the target), but an 8-strain pilot under-predicts the strain by ~2x (median "
+              "stop/predicted above): at phi 0.84, rate 1e-2 the stress has correlations longer than the pilot, "
+              "which its blocking cannot see, so A = rel_err sqrt(strain) is not constant: for the shear stress "
+              "of one run each (seeds 0 and 1, 256 strain, `shearjam run --n 1024 --phi 0.84 --rate 1e-2 "
+              "--warmup-strain 2 --production-strain 256 --observables stress --relax-steps 2000`, its "
+              "convergence.csv) A was 0.022-0.033 at strains 1-32, 0.032 at 64, 0.041-0.046 at 128-256. "
+              + _long_pilot_text(by_pilot, trows) +
+              "Before "
+              "this change (stop at the first checkpoint where the current error alone was at the target, "
+              "D/rate window growing with the run; docs/errors/target_error_pilot16.json, kept, 16-strain "
+              "pilots; the 8-strain table is in the git history of this page) the stops were 0.54-2.6x the prediction and the msd runs "
+              "never reached their target.", ""]
     if syst:
         sz, wu, co = syst["size"], syst["warmup"], syst["collapse"]
         skeys = ["n"] + [c for k in SCALARS for c in (k, f"{k}_err", f"{k}_dev_sigma")]
@@ -403,8 +472,8 @@ def main(argv=None):
               "and on the simulator at production strain 40 (ratios 1.05, 1.21 at rate 1e-2), but at 160 strain "
               "the seeds scattered 5-9x less than at 40 while the errors halved as they should, giving ratios "
               "0.43-0.50, and 0.41 at phi 0.88, rate 1e-3. Within one run the pseudo-values are uncorrelated "
-              "and their blocking curve is flat (the reported error is their plain standard error). Not "
-              "explained; 8 seeds are too few to settle it. At phi 0.88, rate 1e-3 the row's mean error is "
+              "and a run's segments scatter as its error says; between runs the halves of a 160-strain run "
+              "are anticorrelated, which no single run can see (section 2a); cause not found. At phi 0.88, rate 1e-3 the row's mean error is "
               "dominated by one seed (error 1.95 against a scatter of 0.15; another 0.41): a flat minimum, "
               "where jackknife replicates whose parabola is flat or clipped jump; against the median error "
               "(`ratio_median_err`) that row reads 1.2.",
@@ -415,8 +484,10 @@ def main(argv=None):
               "three-point parabola over either side): a systematic of up to ~0.045 d0 (4 %), larger than the "
               "statistical error of a 160-strain run (not verified bin by bin; finer bins or a fit over more "
               "bins would show it).",
-              "- Stopping at a target error stops at the first checkpoint where the estimated errors are "
-              "below the target (section 6).", ""]
+              "- A target-error run can stop only as well as its errors can be trusted: a run shorter than "
+              "the slowest correlation of its series reports errors that are too small and then fall slower "
+              "than 1/sqrt(strain); its pilot must be longer than that correlation for the prediction to "
+              "hold (section 6).", ""]
     with open(os.path.join(args.out, "errors.md"), "w") as fh:
         fh.write("\n".join(lines))
     summary = {"benchmark": "error_report", "quick": bool(args.quick), "wall_s": round(time.perf_counter() - t0, 1),
