@@ -34,9 +34,9 @@ import sys
 import numpy as np
 import pandas as pd
 
-from .._atomic import atomic_write_json
+from .._atomic import atomic_write_csv, atomic_write_json
 from ..errors import InputError
-from .folder import RESULT_FILE, collect_results, file_checksums, load_result
+from .folder import RESULT_FILE, RESULTS_FILE, collect_results, file_checksums, load_result
 
 __all__ = ["msd_value", "xi_from_correlation", "reanalyse_scene", "reanalyse_sweep", "RECOMPUTED"]
 
@@ -227,7 +227,9 @@ def reanalyse_sweep(sweep_dir, revision=None, write=True):
             if not same:
                 rows.append({"scene": name, "scalar": key, "before": old, "after": new})
     if write:
-        collect_results(sweep_dir)
+        table = collect_results(sweep_dir, write=False)
+        keys = [k for k in ("phi", "rate", "seed") if k in table]
+        atomic_write_csv(os.path.join(sweep_dir, RESULTS_FILE), table.sort_values(keys, kind="stable"))
     return pd.DataFrame(rows, columns=["scene", "scalar", "before", "after"])
 
 
