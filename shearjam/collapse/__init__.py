@@ -13,6 +13,7 @@ numba), so it serves tables from experiments and other codes.  See
 docs/collapse.md for the forms, the objective and the calibration of errors.
 """
 
+from .compare import PHI_J_LITERATURE, CollapseComparison, fit_collapse_both, fit_joint_collapse_both
 from .errors import CollapseInputError
 from .fit import fit_collapse, fit_joint_collapse, scan_windows
 from .forms import (FORMS, BranchFreeForm, FiniteSizeForm, ScalingForm, TwoBranchForm,
@@ -23,6 +24,7 @@ from .synthetic import scaling_function, synthetic_table
 
 __all__ = [
     "CollapseInputError", "CollapseResult", "fit_collapse", "fit_joint_collapse", "scan_windows",
+    "fit_collapse_both", "fit_joint_collapse_both", "CollapseComparison", "PHI_J_LITERATURE",
     "ScalingForm", "TwoBranchForm", "BranchFreeForm", "FiniteSizeForm", "FORMS", "get_form",
     "fit_master", "houdayer_hartmann", "synthetic_table", "scaling_function",
 ]

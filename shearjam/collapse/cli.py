@@ -12,7 +12,10 @@ With ``--json`` the last line of stdout is one JSON object: each parameter as
 ``{"value": v, "stderr": e}`` under its name (phi_J, nu, lambda, or phi_J,
 kappa, mu), plus ``quality``, ``n_points``, ``derived`` and the flags
 ``valid`` (false when any warning applies), ``at_bound``,
-``unidentifiable`` and ``warnings`` (one sentence each).
+``unidentifiable`` and ``warnings`` (one sentence each).  With
+``--phi-j-held [PHI_J]`` the fit is made a second time with phi_J held at
+PHI_J (default 0.8433, the paper's value), both are printed, and the JSON
+object carries the held fit under ``phi_J_held`` (same keys).
 """
 
 import json
@@ -61,6 +64,9 @@ def add_arguments(parser):
     parser.add_argument("--duplicates", choices=["refuse", "drop"], default="refuse",
                         help="rows repeating another row exactly: refuse (default) or drop the copies; "
                              "rows with the same (phi, rate) and different values are always refused")
+    parser.add_argument("--phi-j-held", nargs="?", type=float, const=0.8433, default=None, metavar="PHI_J",
+                        help="also fit with phi_J held at PHI_J (default 0.8433, the literature value the "
+                             "paper holds) and print both fits; with --json the held fit is under 'phi_J_held'")
     parser.add_argument("--plot", metavar="OUT.png", default=None, help="write the collapse figure")
     parser.add_argument("--json", action="store_true", help="last stdout line: a JSON object of the results")
 
@@ -132,6 +138,21 @@ def run(args):
                               meet=args.meet, correction=args.correction,
                               bootstrap=args.bootstrap, seed=args.seed,
                               duplicates=args.duplicates)
+        held = None
+        if args.phi_j_held is not None:
+            fix = _parse_fix(args.fix)
+            if "phi_J" in fix:
+                raise CollapseInputError("--phi-j-held fits phi_J held besides the free fit: drop --fix phi_J")
+            if args.observable == "finite-size":
+                raise CollapseInputError("--phi-j-held: the finite-size form has no phi_J (its critical point is rho_c)")
+            held = fit_collapse(table, args.observable, phi_col=args.phi_col, rate_col=args.rate_col,
+                                value_col=value_col, error_col=error_col,
+                                fix={**fix, "phi_J": args.phi_j_held},
+                                rate_min=args.rate_min, rate_max=args.rate_max,
+                                dphi_window=dphi_window, form=args.form, degree=degree,
+                                meet=args.meet, correction=args.correction,
+                                bootstrap=args.bootstrap, seed=args.seed,
+                                duplicates=args.duplicates)
         if args.plot:
             _save_plot(result, args.plot)
     except (CollapseInputError, ValueError, OSError) as exc:
@@ -140,6 +161,12 @@ def run(args):
     errors = repr(error_col) if error_col else "none (floor; errors scaled by the reduced chi2)"
     print(f"table {args.data}: value {value_col!r}, error {errors}")
     print(result.report())
+    if held is not None:
+        from .compare import CollapseComparison
+        print(f"[[phi_J held at {args.phi_j_held:g}]]")
+        print(held.report())
+        print("[[Side by side]]")
+        print(CollapseComparison(result, held, args.phi_j_held).report())
     if args.plot:
         print(f"figure written to {args.plot}")
     if args.json:
@@ -149,5 +176,12 @@ def run(args):
                    observable=args.observable, form=args.form, valid=d["valid"],
                    at_bound=d["at_bound"], unidentifiable=d["unidentifiable"],
                    warnings=d["warnings"])
+        if held is not None:
+            h = held.to_dict()
+            out["phi_J_held"] = {**{name: {k: v for k, v in entry.items() if k != "vary"}
+                                    for name, entry in h["params"].items()},
+                                 "quality": h["quality"], "n_points": h["n_points"], "derived": h["derived"],
+                                 "valid": h["valid"], "at_bound": h["at_bound"],
+                                 "unidentifiable": h["unidentifiable"], "warnings": h["warnings"]}
         print(json.dumps(out))
     return 0
