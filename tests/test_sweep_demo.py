@@ -64,3 +64,40 @@ def test_reanalysis_reproduces_a_fresh_run(tmp_path):
     changes = reanalyse_sweep(tmp_path / "sweep", revision="test", write=False)
     after = dict(zip(changes.scalar, changes.after))
     assert after["xi"] == float(last[0]) and after["xi_at_half_box"] is True
+
+
+def test_sweep_target_error_table_plans_per_observable(tmp_path, capsys):
+    """[target_error] per scalar: validated, and --estimate --pilot plans each scene from its own targets."""
+    import numpy as np
+    import pandas as pd
+    import pytest
+    from shearjam.cli import main
+    from shearjam.errors import InputError
+    from shearjam.sweep.sweep import Sweep
+    head = ('[scene]\nn = 32\nwarmup_strain = 1.0\nobservables = ["msd", "stress"]\n'
+            '[grid]\nphi = [0.80, 0.86]\nrate = [1e-2]\nseed = [1]\n[production_strain]\ndefault = 50.0\n')
+    toml = tmp_path / "sweep.toml"
+    toml.write_text(head + "[target_error]\nD_over_rate = 0.03\npressure = 0.01\n")
+    sweep = Sweep.from_toml(toml)
+    assert sweep.target_error == {"D_over_rate": 0.03, "pressure": 0.01}
+    for bad, message in (("xi = 0.05", "'xi' is not an error-carrying scalar"),
+                         ("pressure = -1", "positive relative error"), ("pressure = true", "positive")):
+        (tmp_path / "bad.toml").write_text(head + "[target_error]\n" + bad + "\n")
+        with pytest.raises(InputError, match=message):
+            Sweep.from_toml(tmp_path / "bad.toml")
+    # pilot: rel_err = A / sqrt(strain) with A = 0.3 (D/rate) and 0.05 (pressure), 10 s per strain
+    g = 2.0 ** np.arange(0, 4)
+    conv = pd.concat([pd.DataFrame({"observable": name, "strain": g, "wall_s": 10.0 * g, "estimate": 1.0,
+                                    "err": a / np.sqrt(g), "rel_err": a / np.sqrt(g), "n_eff": g})
+                      for name, a in (("D_over_rate", 0.3), ("pressure", 0.05), ("shear_stress", 9.0))])
+    scene = sweep.scenes()[0]
+    (tmp_path / "pilot" / scene.name).mkdir(parents=True)
+    conv.to_csv(tmp_path / "pilot" / scene.name / "convergence.csv", index=False)
+    assert main(["sweep", str(toml), "--out", str(tmp_path / "o"), "--estimate", "--pilot",
+                 str(tmp_path / "pilot")]) == 0
+    out = capsys.readouterr().out
+    # D/rate needs (0.3/0.03)^2 = 100, pressure (0.05/0.01)^2 = 25; shear_stress has no target
+    row = next(line for line in out.splitlines() if line.strip().startswith(scene.name))
+    assert " D_over_rate " in row and "100" in row
+    # 100 strains at 10 s = 0.278 h needed; planned: capped at 50, plus warm-up 1: 51 x 10 s = 0.142 h
+    assert "0.278 core-hours of production" in out and "0.142 core-hours" in out

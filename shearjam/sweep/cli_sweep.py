@@ -42,14 +42,20 @@ def run(args):
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.target_error is not None and not args.estimate:
         raise ValueError("--target-error needs --estimate (shearjam run --target-error stops one scene)")
-    if args.estimate and args.target_error is not None:
+    if args.estimate and (args.target_error is not None or (sweep.target_error and args.pilot)):
         return _estimate_target(sweep, args)
     if args.estimate:
         table = sweep.cost_table(args.ns_per_particle_step)
         print(table.to_string(index=False))
         print(f"total: {table.steps.sum():.4g} steps, {table.seconds_one_core.sum() / 3600:.3g} core-hours "
-              f"at {args.ns_per_particle_step} ns per particle-step")
+              f"at {args.ns_per_particle_step} ns per particle-step (every scene to its production_strain)")
+        if sweep.target_error:
+            print(f"[target_error] {_targets_text(sweep.target_error)}: add --pilot DIR (folder of pilot "
+                  "runs) to plan each scene's strain from them")
         return 0
+    if sweep.target_error:
+        print(f"shearjam sweep: note: [target_error] plans strains (--estimate --pilot) but does not stop "
+              "scenes; each runs to its production_strain", file=sys.stderr)
     from .runner import check_stability
     scenes = sweep.scenes()
     for scene in scenes:
@@ -83,28 +89,76 @@ def run(args):
     return 0
 
 
+def _targets_text(targets):
+    return ", ".join(f"{k} {100 * v:g}%" for k, v in targets.items())
+
+
+def planned_strain(convergence, targets):
+    """Steady strain at which each targeted scalar reaches its relative error, from a pilot's records.
+
+    Parameters
+    ----------
+    convergence : pandas.DataFrame
+        A pilot scene's ``convergence.csv``.
+    targets : float or dict
+        One relative error for every scalar, or ``{scalar: relative error}``.
+
+    Returns
+    -------
+    dict
+        ``strain`` (the largest over the targeted scalars), ``limiting``,
+        ``per_observable`` ({scalar: strain}) and ``seconds_per_strain``
+        (:func:`shearjam.analysis.convergence.predict_strain`, whose
+        ``rel_err = A / sqrt(strain)`` law gives strain = (A / target)^2).
+    """
+    import numpy as np
+    from ..analysis.convergence import predict_strain
+    pred = predict_strain(convergence, 1.0)          # per scalar: A^2
+    amp2 = pred["per_observable"]
+    if not isinstance(targets, dict):
+        targets = {name: float(targets) for name in amp2}
+    per = {name: amp2.get(name, float("nan")) / t ** 2 for name, t in targets.items()}
+    finite = {k: v for k, v in per.items() if np.isfinite(v)}
+    limiting = max(finite, key=finite.get) if finite else None
+    return {"strain": finite[limiting] if limiting else float("nan"), "limiting": limiting,
+            "per_observable": per, "seconds_per_strain": pred["seconds_per_strain"]}
+
+
 def _estimate_target(sweep, args):
-    """Print each scene's predicted production strain and core-hours to reach ``--target-error``."""
+    """Print each scene's planned production strain and core-hours to reach the target errors.
+
+    Targets: ``--target-error`` (one for every scalar) or the sweep file's
+    ``[target_error]`` table.  ``strain``/``core_hours``: the production
+    needed, at the pilot's wall seconds per strain; ``planned_strain`` /
+    ``planned_core_hours``: capped at the scene's ``production_strain``, with
+    the warm-up counted (what the sweep will actually run).
+    """
     import numpy as np
     import pandas as pd
-    from ..analysis.convergence import predict_strain
-    if not args.target_error > 0:
-        raise ValueError(f"--target-error must be positive, got {args.target_error}")
+    targets = args.target_error if args.target_error is not None else sweep.target_error
+    if not isinstance(targets, dict) and not targets > 0:
+        raise ValueError(f"--target-error must be positive, got {targets}")
     pilot = args.pilot or args.out
     rows = []
     for scene in sweep.scenes():
         path = os.path.join(pilot, scene.name, "convergence.csv")
         row = {"scene": scene.name, "phi": scene.phi, "rate": scene.rate, "seed": scene.seed}
         if os.path.exists(path):
-            pred = predict_strain(pd.read_csv(path), args.target_error)
-            row.update(strain=pred["strain"], limiting=pred["limiting"],
-                       core_hours=pred["strain"] * pred["seconds_per_strain"] / 3600)
+            pred = planned_strain(pd.read_csv(path), targets)
+            planned = min(pred["strain"], scene.production_strain)
+            per_strain = pred["seconds_per_strain"] / 3600
+            row.update(strain=pred["strain"], limiting=pred["limiting"], core_hours=pred["strain"] * per_strain,
+                       planned_strain=planned, planned_core_hours=(planned + scene.warmup_strain) * per_strain)
         else:
-            row.update(strain=np.nan, limiting="no pilot", core_hours=np.nan)
+            row.update(strain=np.nan, limiting="no pilot", core_hours=np.nan, planned_strain=np.nan,
+                       planned_core_hours=np.nan)
         rows.append(row)
     table = pd.DataFrame(rows)
     print(table.to_string(index=False))
     missing = int(table.core_hours.isna().sum())
-    print(f"total: {table.core_hours.sum():.3g} core-hours of production to reach a relative error of "
-          f"{args.target_error:g} (pilot runs in {pilot}; {missing} scene(s) without a pilot record)")
+    what = (f"a relative error of {targets:g}" if not isinstance(targets, dict)
+            else f"the target errors ({_targets_text(targets)})")
+    print(f"total: {table.core_hours.sum():.3g} core-hours of production to reach {what} (pilot runs in "
+          f"{pilot}; {missing} scene(s) without a pilot record); planned, with each scene's strain capped at "
+          f"its production_strain and the warm-up counted: {table.planned_core_hours.sum():.3g} core-hours")
     return 0

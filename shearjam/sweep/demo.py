@@ -14,8 +14,11 @@ import os
 import sys
 import time
 
+import numpy as np
+
 from .atomic import atomic_write_json, atomic_write_text
 from .scene import tomllib
+from .figures import PAPER
 from .sweep import Sweep, run_sweep
 
 __all__ = ["run_demo", "analyse_sweep", "DEMO_SWEEP", "QUICK_SWEEP"]
@@ -120,27 +123,40 @@ def run_demo(out_dir="demo-out", *, quick=False, workers=None, progress=True, se
     return out
 
 
-def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=None, t0=None):
+def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=None, t0=None,
+                  phi_J=None):
     """Fit the collapses and the D-xi relation of a finished sweep and draw every figure.
 
     Works on any sweep folder (the demo's, the reference data's, yours):
-    ``shearjam demo --from-sweep DIR --out OUT``.
+    ``shearjam demo --from-sweep DIR --out OUT``.  Every collapse is fitted
+    twice, with phi_J free and with phi_J held at ``phi_J`` (the paper's
+    0.8433); D/rate and xi also with phi_J held at the flow curves' joint
+    value.  The printed summary shows only the fits the data pin (valid:
+    no parameter on a search bound, none unidentifiable) and says in one
+    line which were left out and why; ``fits.json`` has every fit.
 
     Parameters
     ----------
     sweep_dir : str
         The sweep's output folder (``results.csv`` and the scene folders).
     out_dir : str
-        Where ``figures/``, ``fits.json`` and ``summary.txt`` go.
+        Where ``figures/``, ``fits.json``, ``summary.txt`` and
+        ``diffusion_vs_xi.csv`` go.
     table : pandas.DataFrame, optional
         The per-scene table (default: ``sweep_dir/results.csv``).
     seed : int
         Seed of the fits' global search (same seed, same numbers).
+    phi_J : float, optional
+        The value phi_J is held at (default
+        :data:`shearjam.collapse.PHI_J_LITERATURE`, 0.8433).
     """
     import pandas as pd
-    from .figures import PAPER, aggregate_seeds, fit_diffusion_vs_xi, write_figures
+    from ..collapse import PHI_J_LITERATURE
+    from .figures import PAPER, REGIME, XI_BOX_FRACTION, XI_FLOOR, aggregate_seeds, diffusion_xi_slopes, xi_cut
+    from .figures import write_figures
     stream = stream or sys.stdout
     t0 = time.perf_counter() if t0 is None else t0
+    phi_J = PHI_J_LITERATURE if phi_J is None else float(phi_J)
     if table is None:
         path = os.path.join(sweep_dir, "results.csv")
         if not os.path.exists(path):
@@ -148,53 +164,45 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
         table = pd.read_csv(path)
     os.makedirs(out_dir, exist_ok=True)
     agg = aggregate_seeds(table)
-    fits, fit_dicts, errors = {}, {}, {}
-    for obs, (form, value, err, _names, rate_max) in COLLAPSES.items():
+    agg["xi_cut"] = xi_cut(agg)
+    window = phi_j_window(agg)
+    fits, errors = {}, {}          # key -> CollapseResult; key -> why the fit failed
+    for obs in COLLAPSES:
         try:
-            fits[obs] = fit_collapse_table(agg, form, value, err, rate_max=rate_max, seed=seed)
-            fit_dicts[obs] = fits[obs].to_dict()
+            both = fit_collapse_both_table(agg, obs, phi_J=phi_J, seed=seed, window=window)
         except Exception as exc:  # a failed fit is reported, the other figures are still drawn
-            fits[obs] = None
             errors[obs] = f"{type(exc).__name__}: {exc}"
-    joint = {}
+            continue
+        fits[obs], fits[f"{obs} | phi_J held"] = both.fitted, both.held
     for name, spec in JOINT_FITS.items():
         try:
-            joint[name] = fit_joint_table(agg, spec, seed=seed)
-            fit_dicts[name] = joint[name].to_dict()
+            both = fit_joint_table(agg, spec, seed=seed, phi_J=phi_J, window=window)
         except Exception as exc:
-            errors[name] = f"{type(exc).__name__}: {exc}"
-    # phi_J is best fixed by the flow curves: refit D and xi with it held there
-    conditional = {}
-    if "p+sigma" in joint:
-        phi_j = float(joint["p+sigma"].values["phi_J"])
+            errors[f"joint {name}"] = f"{type(exc).__name__}: {exc}"
+            continue
+        fits[f"joint {name}"], fits[f"joint {name} | phi_J held"] = both.fitted, both.held
+    # phi_J from the flow curves, where it is best fixed: D and xi refitted with it held there
+    if "joint p+sigma" in fits:
+        phi_flow = float(fits["joint p+sigma"].values["phi_J"])
         for obs in ("diffusion", "length"):
-            form, value, err, _names, rate_max = COLLAPSES[obs]
             key = f"{obs} | phi_J(p+sigma)"
             try:
-                conditional[key] = fit_collapse_table(agg, form, value, err, rate_max=rate_max, seed=seed,
-                                                      fix={"phi_J": phi_j})
-                fit_dicts[key] = conditional[key].to_dict()
+                fits[key] = fit_collapse_table(agg, obs, seed=seed, fix={"phi_J": phi_flow})
             except Exception as exc:
                 errors[key] = f"{type(exc).__name__}: {exc}"
-    try:
-        slope = fit_diffusion_vs_xi(agg, rate_max=0.05)
-    except ValueError as exc:
-        slope, errors["D_vs_xi"] = None, str(exc)
-    figures = write_figures(sweep_dir, os.path.join(out_dir, "figures"), table=table, fits=fits, slope=slope)
+    slopes = diffusion_xi_slopes(agg, rate_max=0.05)
+    overall = slopes[(slopes.regime == "all") & (slopes.points == "all")].iloc[0]
+    slope = None if not np.isfinite(overall.slope) else {k: overall[k] for k in overall.index}
+    figures = write_figures(sweep_dir, os.path.join(out_dir, "figures"), table=table,
+                            fits=figure_fits(fits), slope=slope, slopes=slopes)
 
-    window = phi_j_window(agg)
-    lines = comparison_lines(fits, PAPER) + joint_lines(joint, PAPER)
-    for key, fit in conditional.items():
-        lines.append(f"{key}: " + ", ".join(
-            f"{p} = {_fmt_value(fit, p)} (paper {PAPER[p]:.4g})"
-            for p in ("phi_J", "nu", "lambda") if p in fit.values))
-    lines.append(f"(phi_J searched in [{window['min']:.4g}, {window['max']:.4g}]; D and xi fits use rate <= 0.05)")
-    if slope is not None:
-        lines.append("")
-        lines.append("D/rate against xi (rate <= 0.05), log-log fit D/rate = A xi^s:")
-        lines.append(f"  slope s = {slope['slope']:.3f} +- {slope['slope_err']:.3f}   (paper: 1, D ~ d0 xi rate)")
-        lines.append(f"  with s = 1: D/rate = c xi, c = {slope['c']:.4g} +- {slope['c_err']:.2g} d0"
-                     f"   ({slope['n_points']} points, chi2_red of the power law {slope['chi2_red']:.2g})")
+    lines = pinned_lines(fits, PAPER, phi_J)
+    lines.append(f"(phi_J fitted in [{window['min']:.4g}, {window['max']:.4g}] or held at {phi_J:g}; D and xi "
+                 f"fits use rate <= 0.05; xi fits leave out xi < {XI_FLOOR:g} d0 (nearest-neighbour "
+                 f"anticorrelation, {int((agg.xi_cut == 'floor').sum())} points) and xi > L/{1 / XI_BOX_FRACTION:g} "
+                 f"(box-limited, {int((agg.xi_cut == 'box').sum())} points))")
+    lines.append("")
+    lines += slope_lines(slopes, REGIME)
     for obs, msg in errors.items():
         lines.append(f"fit of {obs} failed: {msg}")
     wall = time.perf_counter() - t0
@@ -202,13 +210,20 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
     lines.append(f"{len(table)} scenes; total {wall:.0f} s wall; figures in {os.path.join(out_dir, 'figures')}")
     report = "\n".join(lines)
     print(report, file=stream, flush=True)
-    summary = {"fits": fit_dicts, "fit_errors": errors, "D_vs_xi": slope, "paper": PAPER,
-               "wall_s": wall, "n_scenes": int(len(table)),
+    summary = {"fits": {k: f.to_dict() for k, f in fits.items()}, "fit_errors": errors,
+               "pinned": [k for k, f in fits.items() if f.valid],
+               "left_out": {k: f.warnings for k, f in fits.items() if not f.valid},
+               "phi_J_held": phi_J, "D_vs_xi": slope,
+               "D_vs_xi_by_regime": json_records(slopes), "regime": REGIME,
+               "xi_cut": {"floor_d0": XI_FLOOR, "box_fraction_of_L": XI_BOX_FRACTION,
+                          "points": {k: int(v) for k, v in agg.xi_cut.replace("", "kept").value_counts().items()}},
+               "paper": PAPER, "wall_s": wall, "n_scenes": int(len(table)),
                "figures": [os.path.basename(f) for f in figures], **(extra or {})}
     atomic_write_json(os.path.join(out_dir, "fits.json"), summary)
     atomic_write_text(os.path.join(out_dir, "summary.txt"), report + "\n")
-    return {"fits": fits, "joint": joint, "slope": slope, "figures": figures, "errors": errors,
-            "wall_s": wall, "table": table}
+    atomic_write_text(os.path.join(out_dir, "diffusion_vs_xi.csv"), slopes.to_csv(index=False))
+    return {"fits": fits, "slope": slope, "slopes": slopes, "figures": figures, "errors": errors,
+            "wall_s": wall, "table": table, "aggregated": agg}
 
 
 #: Joint fits: the paper uses one (nu, lambda) for D and xi, and one phi_J for everything.
@@ -218,27 +233,37 @@ JOINT_FITS = {
 }
 
 
-def fit_joint_table(table, spec, seed=0):
-    """Joint collapse of several observables of an aggregated sweep table (shared parameters in ``spec``)."""
-    from ..collapse import fit_joint_collapse
+def json_records(frame):
+    """A table as JSON-ready records (NaN -> None)."""
+    import json
+    return json.loads(frame.to_json(orient="records"))
+
+
+def _obs_table(table, obs):
+    """The rows an observable's collapse uses: finite positive values; xi without the cut points."""
+    _form, value, err, _names, _rmax = COLLAPSES[obs]
+    if obs == "length" and "xi_cut" in table:
+        table = table[table.xi_cut == ""]
+    return _clean_table(table, value, err)
+
+
+def fit_joint_table(table, spec, seed=0, phi_J=None, window=None):
+    """Joint collapse of several observables of an aggregated sweep table (shared parameters in ``spec``).
+
+    With ``phi_J`` given: a :class:`~shearjam.collapse.CollapseComparison`
+    (phi_J fitted and held there); otherwise the free fit only.
+    """
+    from ..collapse import fit_joint_collapse, fit_joint_collapse_both
     observables = {}
     for obs in spec["observables"]:
         form, value, err, _names, rate_max = COLLAPSES[obs]
-        data = _clean_table(table, value, err)
+        data = _obs_table(table, obs)
         observables[obs] = {"table": data, "observable": form, "value_col": value,
                             "error_col": err if err in data else None, "rate_max": rate_max}
-    return fit_joint_collapse(observables, share=spec["share"], seed=seed,
-                              params={"phi_J": phi_j_window(table)})
-
-
-def joint_lines(joint, paper):
-    """Report lines of the joint fits, each shared parameter beside the paper's value."""
-    lines = []
-    for name, fit in joint.items():
-        lines.append(f"joint {name}: " + ", ".join(
-            f"{p} = {_fmt_value(fit, p)} (paper {paper[p]:.4g})"
-            for p in JOINT_FITS[name]["share"] if p in fit.values))
-    return lines
+    params = {"phi_J": window or phi_j_window(table)}
+    if phi_J is None:
+        return fit_joint_collapse(observables, share=spec["share"], seed=seed, params=params)
+    return fit_joint_collapse_both(observables, share=spec["share"], seed=seed, params=params, phi_J=phi_J)
 
 
 def _fmt_err(err):
@@ -246,9 +271,9 @@ def _fmt_err(err):
 
 
 def _fmt_value(fit, name):
-    """``value +- error``, or ``value (fixed)`` for a parameter the fit held fixed."""
+    """``value +- error``, or ``value (held)`` for a parameter the fit held fixed."""
     if not fit.vary.get(name, True):
-        return f"{fit.values[name]:.4f} (fixed)"
+        return f"{fit.values[name]:.4f} (held)"
     text = f"{fit.values[name]:.4f} +- {_fmt_err(fit.stderr.get(name))}"
     # an optimum on a bound has no meaningful curvature error: say so beside it
     return text + " [at bound]" if name in getattr(fit, "at_bound", ()) else text
@@ -260,14 +285,24 @@ def _clean_table(table, value_col, error_col):
     return data[data[value_col] > 0]
 
 
-def fit_collapse_table(table, form, value_col, error_col, rate_max=None, seed=0, fix=None):
-    """Fit one collapse to an aggregated sweep table (thin wrapper of :func:`shearjam.collapse.fit_collapse`)."""
+def fit_collapse_table(table, obs, seed=0, fix=None, window=None):
+    """Fit one collapse (a key of :data:`COLLAPSES`) to an aggregated sweep table."""
     from ..collapse import fit_collapse
-    data = _clean_table(table, value_col, error_col)
-    params = None if fix and "phi_J" in fix else {"phi_J": phi_j_window(table)}
-    return fit_collapse(data, form, value_col=value_col,
-                        error_col=error_col if error_col in data else None,
+    form, value, err, _names, rate_max = COLLAPSES[obs]
+    data = _obs_table(table, obs)
+    params = None if fix and "phi_J" in fix else {"phi_J": window or phi_j_window(table)}
+    return fit_collapse(data, form, value_col=value, error_col=err if err in data else None,
                         rate_max=rate_max, seed=seed, params=params, fix=fix)
+
+
+def fit_collapse_both_table(table, obs, phi_J, seed=0, window=None):
+    """One collapse with phi_J fitted (in the demo's window) and held at ``phi_J``."""
+    from ..collapse import fit_collapse_both
+    form, value, err, _names, rate_max = COLLAPSES[obs]
+    data = _obs_table(table, obs)
+    return fit_collapse_both(data, form, value_col=value, error_col=err if err in data else None,
+                             rate_max=rate_max, seed=seed, params={"phi_J": window or phi_j_window(table)},
+                             phi_J=phi_J)
 
 
 def phi_j_window(table):
@@ -292,27 +327,83 @@ def phi_j_window(table):
     return {"value": 0.5 * (lo + hi), "min": lo, "max": hi}
 
 
-def _param(fit, name):
-    """(value, stderr) of a fitted parameter of a CollapseResult (None if it has no such parameter)."""
-    if name not in fit.values:
-        return None, None
-    return float(fit.values[name]), fit.stderr.get(name)
+def figure_fits(fits):
+    """The fit each collapse figure shows: phi_J fitted if that fit is valid, else phi_J held."""
+    out = {}
+    for obs in COLLAPSES:
+        free, held = fits.get(obs), fits.get(f"{obs} | phi_J held")
+        out[obs] = free if free is not None and (free.valid or held is None or not held.valid) else held
+    return out
 
 
-def comparison_lines(fits, paper):
-    """Table lines: each fitted parameter with its error beside the paper's value."""
-    lines = ["collapse fits (ours +- 1 s.e.)            paper",
-             "----------------------------------------------"]
-    for obs, (form, _v, _e, names, _rmax) in COLLAPSES.items():
-        fit = fits.get(obs)
-        if fit is None:
-            lines.append(f"{obs:10s}  (no fit)")
+def _paper_name(key, param):
+    """The paper's name of a fitted parameter (kappa of the pressure is kappa_p, ...)."""
+    if param in PAPER_NAMES:
+        return param
+    for obs, (_f, _v, _e, names, _r) in COLLAPSES.items():
+        if key.split(" | ")[0] == obs and param in names:
+            return names[param]
+        suffix = f"_{obs}"
+        if param.endswith(suffix) and param[:-len(suffix)] in names:
+            return names[param[:-len(suffix)]]
+    return None
+
+
+#: parameter names the paper's table uses directly
+PAPER_NAMES = ("phi_J", "nu", "lambda")
+
+
+def _reason(fit):
+    """A few words: why a fit is not pinned."""
+    parts = []
+    if fit.at_bound:
+        parts.append(f"{', '.join(fit.at_bound)} on a bound")
+    if fit.unidentifiable:
+        parts.append(f"{', '.join(fit.unidentifiable)} unidentifiable")
+    return "; ".join(parts) or "see fits.json"
+
+
+def pinned_lines(fits, paper, phi_J):
+    """Report lines: the valid fits, each parameter beside the paper's, then one line on the others."""
+    lines = ["collapse fits these data pin (ours +- 1 s.e.; [paper])",
+             "-------------------------------------------------------"]
+    left = []
+    for key, fit in fits.items():
+        if not fit.valid:
+            left.append(f"{key} ({_reason(fit)})")
             continue
-        for ours, theirs in [("phi_J", "phi_J")] + list(names.items()):
-            value, err = _param(fit, ours)
-            if value is None:
-                continue
-            err_text = _fmt_err(err)
-            flag = "  (at a bound)" if ours in getattr(fit, "at_bound", ()) else ""
-            lines.append(f"{obs:10s} {theirs:12s} {value:8.4f} +- {err_text:8s}  {paper[theirs]:.4g}{flag}")
+        mode = key.split(" | ")[1] if " | " in key else "phi_J fitted"
+        if mode == "phi_J held":
+            mode = f"phi_J held at {phi_J:g}"
+        cells = []
+        for name in fit.values:
+            theirs = _paper_name(key, name)
+            ref = f" [{paper[theirs]:.4g}]" if theirs in paper else ""
+            cells.append(f"{theirs or name} = {_fmt_value(fit, name)}{ref}")
+        lines.append(f"{key.split(' | ')[0]:16s} {mode:22s} " + ", ".join(cells)
+                     + f"  (chi2_red {fit.quality['redchi']:.2g})")
+    if left:
+        lines.append(f"left out, not pinned by these data (a parameter on its search bound or "
+                     f"unidentifiable; all in fits.json): {'; '.join(left)}")
+    return lines
+
+
+def slope_lines(slopes, regime):
+    """Report lines of the D/rate-against-xi slopes, overall and per regime."""
+    lines = ["D/rate against xi (rate <= 0.05), log-log fit D/rate = A xi^s (paper: s = 1, D ~ d0 xi rate):",
+             f"  {'regime':20s} {'all points':>26s} {'xi cut':>26s}"]
+    for name, grp in slopes.groupby("regime", sort=False):
+        cells = []
+        for points in ("all", "xi cut"):
+            row = grp[grp.points == points].iloc[0]
+            cells.append("too few points" if not np.isfinite(row.slope) else
+                         f"s = {row.slope:.3f} +- {row.slope_err:.3f} ({int(row.n_points)})")
+        lines.append(f"  {name:20s} {cells[0]:>26s} {cells[1]:>26s}")
+    overall = slopes[(slopes.regime == "all") & (slopes.points == "all")].iloc[0]
+    if np.isfinite(overall.slope):
+        lines.append(f"  slope s = {overall.slope:.3f} +- {overall.slope_err:.3f} over all points; with s = 1: "
+                     f"D/rate = c xi, c = {overall.c:.4g} +- {overall.c_err:.2g} d0 (chi2_red of the power "
+                     f"law {overall.chi2_red:.2g})")
+    lines.append(f"  (plastic: rate >= {regime['x_c']:g} |phi - {regime['phi_J']:g}|^{regime['lambda']:g}, the "
+                 "paper's crossover; quasi-static below/above by the sign of phi - phi_J; (n) points)")
     return lines

@@ -25,11 +25,23 @@ import pandas as pd
 from ..analysis.relations import fit_diffusion_vs_xi
 from ..system import wrap_positions
 
-__all__ = ["write_figures", "aggregate_seeds", "fit_diffusion_vs_xi", "PAPER"]
+__all__ = ["write_figures", "aggregate_seeds", "fit_diffusion_vs_xi", "PAPER", "xi_cut", "assign_regime",
+           "diffusion_xi_slopes", "XI_FLOOR", "XI_BOX_FRACTION", "REGIME"]
 
 #: The paper's values (N = 8192), printed beside our fits.
 PAPER = {"phi_J": 0.8433, "nu": 1.0, "lambda": 4.0, "kappa_p": 1.1, "mu_p": 3.5,
          "kappa_sigma": 1.2, "mu_sigma": 3.3}
+
+#: xi below this (d0): the minimum of C(x) is the nearest-neighbour anticorrelation (the first
+#: neighbour shell, at about 1 d0), not the size of a cluster; it is the high-rate floor of xi
+XI_FLOOR = 1.5
+#: xi above this fraction of the box side L is limited by the box (C(x) is periodic in L, so a
+#: minimum beyond L/4 is shaped by the images; xi at L/2 is not measured at all)
+XI_BOX_FRACTION = 0.25
+#: regimes of D/rate against xi: quasi-static when rate < x_c |phi - phi_J|^lambda, plastic above.
+#: The paper's values (crossover rate/|dphi|^lambda ~ 1e4, phi_J = 0.8433, lambda = 4), fixed in
+#: advance so that the assignment does not depend on the fit it is used to test.
+REGIME = {"phi_J": 0.8433, "lambda": 4.0, "x_c": 1e4}
 
 _VALUE_ERR = [("D_over_rate", "D_over_rate_err"), ("xi", "xi_err"),
               ("pressure", "pressure_err"), ("shear_stress", "shear_stress_err")]
@@ -74,6 +86,83 @@ def aggregate_seeds(table):
         if "L" in group:
             row["L"] = float(group["L"].iloc[0])
         rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def xi_cut(table, floor=XI_FLOOR, box_fraction=XI_BOX_FRACTION):
+    """Why each row's xi is left out of the xi collapse: ``""`` (kept), ``"floor"`` or ``"box"``.
+
+    ``floor``: xi < ``floor`` d0 (the minimum of C(x) is the nearest-neighbour
+    anticorrelation, the high-rate floor of xi); ``box``: xi > ``box_fraction`` L
+    (limited by the box; needs the column ``L``, d0), or flagged ``xi_at_half_box``.
+
+    Returns
+    -------
+    pandas.Series of str, aligned with ``table``.
+    """
+    xi = table["xi"].to_numpy(float)
+    out = np.full(len(table), "", dtype=object)
+    if "L" in table:
+        box = xi > box_fraction * table["L"].to_numpy(float)
+        if "xi_at_half_box" in table:
+            box |= table["xi_at_half_box"].fillna(False).astype(bool).to_numpy()
+        out[box] = "box"
+    out[xi < floor] = "floor"
+    return pd.Series(out, index=table.index, name="xi_cut")
+
+
+def assign_regime(table, phi_J=REGIME["phi_J"], lam=REGIME["lambda"], x_c=REGIME["x_c"]):
+    """Regime of each row: ``"plastic"``, ``"quasi-static below"`` or ``"quasi-static above"``.
+
+    Plastic when rate >= x_c |phi - phi_J|^lam (the crossover of the paper's
+    collapse, rate / |dphi|^lambda ~ 1e4); otherwise quasi-static, below or
+    above jamming by the sign of phi - phi_J.
+
+    Returns
+    -------
+    pandas.Series of str, aligned with ``table``.
+    """
+    dphi = table["phi"].to_numpy(float) - phi_J
+    plastic = table["rate"].to_numpy(float) >= x_c * np.abs(dphi) ** lam
+    out = np.where(plastic, "plastic", np.where(dphi < 0, "quasi-static below", "quasi-static above"))
+    return pd.Series(out, index=table.index, name="regime")
+
+
+def diffusion_xi_slopes(table, rate_max=None, **regime):
+    """Slope of log D/rate against log xi, overall and per regime, with and without the xi cut.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Aggregated sweep table (``phi``, ``rate``, ``D_over_rate``, ``xi``,
+        their errors, ``L``).
+    rate_max : float, optional
+        Leave out faster rates (the paper: rate 0.1).
+    **regime :
+        ``phi_J``, ``lam``, ``x_c`` of :func:`assign_regime`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (``regime``: all / quasi-static below / quasi-static above /
+        plastic, ``points``: all / xi cut): ``n_points``, ``slope``,
+        ``slope_err``, ``c``, ``c_err`` (D/rate = c xi with the slope held at
+        1), ``chi2_red``; NaN with a ``note`` where fewer than 3 points.
+    """
+    from ..errors import InputError
+    t = table if rate_max is None else table[table.rate <= rate_max]
+    t = t.assign(regime=assign_regime(t, **regime), xi_cut=xi_cut(t))
+    rows = []
+    for name in ("all", "quasi-static below", "quasi-static above", "plastic"):
+        sub = t if name == "all" else t[t.regime == name]
+        for points, part in (("all", sub), ("xi cut", sub[sub.xi_cut == ""])):
+            row = {"regime": name, "points": points}
+            try:
+                row.update(fit_diffusion_vs_xi(part))
+            except InputError as exc:
+                row.update(n_points=int(len(part)), slope=np.nan, slope_err=np.nan, c=np.nan, c_err=np.nan,
+                           chi2_red=np.nan, note=str(exc))
+            rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -250,7 +339,7 @@ def diffusion_figure(sweep_dir, table, fit=None):
     _by_phi(ax1, table, "D_over_rate", "D_over_rate_err")
     ax1.set_ylabel("D / rate (d0^2)")
     ax1.set_title("(a) diffusivity over rate", fontsize=9)
-    _collapse_panel(ax2, fit, "(b) collapse of D/rate")
+    _collapse_panel(ax2, fit, "(b) collapse of D/rate" + _held_note(fit))
     fig.tight_layout()
     return fig
 
@@ -270,16 +359,46 @@ def _by_phi(ax, table, value, err):
     ax.legend(fontsize=6, ncol=2, title="phi", title_fontsize=7)
 
 
-def xi_figure(sweep_dir, table, fit=None, slope=None):
-    """Fig. 5: (a) xi collapse, (b) D/rate against xi with the fitted relation."""
+def _mark_cut_in_collapse(ax, fit, table):
+    """Draw the xi points left out of the fit (grey crosses) in the fit's collapse coordinates."""
+    if fit is None or "xi" not in table:
+        return
+    cut = table[xi_cut(table) != ""]
+    cut = _positive(cut, "xi")
+    phi_j, nu, lam = (fit.values.get(k) for k in ("phi_J", "nu", "lambda"))
+    if not len(cut) or None in (phi_j, nu, lam):
+        return
+    dphi = np.abs(cut.phi.to_numpy(float) - phi_j)
+    keep = dphi > 0
+    x = cut.rate.to_numpy(float)[keep] / dphi[keep] ** lam
+    y = cut.xi.to_numpy(float)[keep] * dphi[keep] ** nu
+    ax.plot(x, y, "x", color="0.55", ms=4, label="left out (xi cut)")
+    ax.legend(fontsize=6, ncol=2, title="phi", title_fontsize=7)
+
+
+def xi_figure(sweep_dir, table, fit=None, slope=None, slopes=None):
+    """Fig. 5: (a) xi collapse, (b) D/rate against xi with the fitted relation.
+
+    Points outside the xi cut (xi < XI_FLOOR d0, nearest-neighbour
+    anticorrelation; xi > L/4, box-limited) are drawn as grey crosses in (a)
+    and open symbols in (b), over shaded bands; (a) shows the fit that left
+    them out.
+    """
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    _collapse_panel(ax1, fit, "(a) collapse of xi")
+    _collapse_panel(ax1, fit, "(a) collapse of xi" + _held_note(fit))
+    _mark_cut_in_collapse(ax1, fit, table)
     colors = _colors(table.phi)
     table = _positive(table, "xi", "D_over_rate")
+    table = table.assign(xi_cut=xi_cut(table))
     for phi, g in table.groupby("phi"):
-        ax2.errorbar(g.xi, g.D_over_rate, xerr=g.get("xi_err"), yerr=g.get("D_over_rate_err"), fmt="o",
-                     ms=3, color=colors[phi], label=f"{phi:.3f}", capsize=1.5)
+        for kept, part in ((True, g[g.xi_cut == ""]), (False, g[g.xi_cut != ""])):
+            if not len(part):
+                continue
+            ax2.errorbar(part.xi, part.D_over_rate, xerr=part.get("xi_err"), yerr=part.get("D_over_rate_err"),
+                         fmt="o", ms=3, color=colors[phi], mfc=colors[phi] if kept else "none",
+                         label=f"{phi:.3f}" if kept or not (g.xi_cut == "").any() else None,
+                         capsize=1.5, elinewidth=0.6)
     if _has_data(ax2, table):
         ax2.set_xscale("log")
         ax2.set_yscale("log")
@@ -289,14 +408,34 @@ def xi_figure(sweep_dir, table, fit=None, slope=None):
         xs = np.logspace(np.log10(table.xi.min()), np.log10(table.xi.max()), 20)
         ax2.plot(xs, slope["c"] * xs, "k:", label=f"D/rate = {slope['c']:.3g} xi")
         ax2.plot(xs, np.exp(slope["log_prefactor"]) * xs ** slope["slope"], "k-", lw=0.8,
-                 label=f"fit: slope {slope['slope']:.2f} +- {slope['slope_err']:.2f}")
-    if "L" in table and len(table):
-        # the paper's shaded region: xi beyond half the box is not measured
-        ax2.axvspan(table.L.max() / 2, max(table.L.max(), ax2.get_xlim()[1]), color="0.9", zorder=0)
+                 label=f"fit, all: slope {slope['slope']:.2f} +- {slope['slope_err']:.2f}")
+    if slopes is not None and len(table):
+        row = slopes[(slopes.regime == "all") & (slopes.points == "xi cut")]
+        if len(row) and np.isfinite(row.slope.iloc[0]):
+            r = row.iloc[0]
+            xs = np.logspace(np.log10(XI_FLOOR), np.log10(table.xi.max()), 20)
+            ax2.plot(xs, np.exp(r.log_prefactor) * xs ** r.slope, "-", color="tab:red", lw=0.8,
+                     label=f"fit, xi cut: slope {r.slope:.2f} +- {r.slope_err:.2f}")
+    if len(table):
+        lo, hi = ax2.get_xlim()
+        ax2.axvspan(min(lo, XI_FLOOR), XI_FLOOR, color="0.93", zorder=0)
+        if "L" in table:
+            # the paper's shaded region: xi beyond half the box is not measured; beyond L/4 box-limited
+            big = table.L.max()
+            ax2.axvspan(XI_BOX_FRACTION * big, big / 2, color="0.93", zorder=0)
+            ax2.axvspan(big / 2, max(big, hi), color="0.82", zorder=0)
+        ax2.set_xlim(lo, hi)
     ax2.legend(fontsize=6, ncol=2)
-    ax2.set_title("(b) D/rate against xi", fontsize=9)
+    ax2.set_title("(b) D/rate against xi (open: outside the xi cut)", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def _held_note(fit):
+    """`` (phi_J held at V)`` when the fit held phi_J, else ``""``."""
+    if fit is None or fit.vary.get("phi_J", True):
+        return ""
+    return f" (phi_J held at {fit.values['phi_J']:.4g})"
 
 
 def flow_curves_figure(sweep_dir, table):
@@ -323,13 +462,13 @@ def flow_collapse_figure(sweep_dir, table, fit_p=None, fit_s=None):
     """Fig. 7: collapses of (a) the pressure and (b) the shear stress."""
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    _collapse_panel(ax1, fit_p, "(a) collapse of p")
-    _collapse_panel(ax2, fit_s, "(b) collapse of sigma")
+    _collapse_panel(ax1, fit_p, "(a) collapse of p" + _held_note(fit_p))
+    _collapse_panel(ax2, fit_s, "(b) collapse of sigma" + _held_note(fit_s))
     fig.tight_layout()
     return fig
 
 
-def write_figures(sweep_dir, fig_dir, table=None, fits=None, slope=None, dpi=130):
+def write_figures(sweep_dir, fig_dir, table=None, fits=None, slope=None, slopes=None, dpi=130):
     """Draw every figure of the paper into ``fig_dir``; return the paths written.
 
     Parameters
@@ -343,7 +482,9 @@ def write_figures(sweep_dir, fig_dir, table=None, fits=None, slope=None, dpi=130
     fits : dict, optional
         ``{"diffusion": CollapseResult, "length": ..., "pressure": ..., "stress": ...}``.
     slope : dict, optional
-        The result of :func:`fit_diffusion_vs_xi`.
+        The result of :func:`fit_diffusion_vs_xi` (all points).
+    slopes : pandas.DataFrame, optional
+        The result of :func:`diffusion_xi_slopes` (the xi-cut slope is drawn too).
     """
     from .atomic import atomic_write_bytes
     import io
@@ -358,7 +499,7 @@ def write_figures(sweep_dir, fig_dir, table=None, fits=None, slope=None, dpi=130
         "msd.png": lambda: msd_figure(sweep_dir, table),
         "diffusion.png": lambda: diffusion_figure(sweep_dir, agg, fits.get("diffusion")),
         "correlation.png": lambda: correlation_figure(sweep_dir, table),
-        "xi.png": lambda: xi_figure(sweep_dir, agg, fits.get("length"), slope),
+        "xi.png": lambda: xi_figure(sweep_dir, agg, fits.get("length"), slope, slopes),
         "flow_curves.png": lambda: flow_curves_figure(sweep_dir, agg),
         "flow_collapse.png": lambda: flow_collapse_figure(sweep_dir, agg, fits.get("pressure"),
                                                           fits.get("stress")),

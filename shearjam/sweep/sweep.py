@@ -22,6 +22,20 @@ A sweep file is TOML::
     [limits]
     max_steps = 2_000_000          # production_strain = min(strain, max_steps * rate * dt)
 
+    # Relative one-sigma error wanted per observable (optional).  Used by
+    # ``shearjam sweep FILE --estimate [--pilot DIR]`` to plan each scene's
+    # production strain from pilot runs; production_strain stays the cap.
+    [target_error]
+    D_over_rate = 0.03
+    xi = 0.05
+    pressure = 0.01
+    shear_stress = 0.01
+
+Scenes run to their ``production_strain``: the scene runner's early stop
+(``shearjam run --target-error``) takes one relative error for every
+observable, so a sweep's per-observable targets plan the strain but do not
+stop a run.
+
 Cost model: a scene takes ``steps = strain / (rate dt)`` steps of ~N x 20 ns
 each, so one unit of strain at rate 1e-5 (dt = 0.1) is 10^6 steps: low rates
 are where the time goes, which is why their strain is set separately.
@@ -51,7 +65,7 @@ from .folder import (RESULTS_FILE, SceneBusyError, check_scene_folder, collect_r
                      is_finished, load_result, make_folder, remove_temporaries)
 from .scene import Scene, load_toml
 
-__all__ = ["Sweep", "run_sweep", "collect_results", "flatten_result", "SweepInterrupted"]
+__all__ = ["Sweep", "run_sweep", "collect_results", "flatten_result", "SweepInterrupted", "error_scalars"]
 
 SWEEP_COPY = "sweep.toml"
 
@@ -73,6 +87,9 @@ class Sweep:
         as floats).  Overrides ``base['production_strain']``.
     max_steps : int or None
         Cap on production steps: strain = min(strain, max_steps rate dt).
+    target_error : dict or None
+        Relative one-sigma error wanted per scalar (``D_over_rate``, ``xi``,
+        ``pressure``, ``shear_stress``, ``mobile_fraction``), for planning.
     """
 
     base: dict
@@ -81,6 +98,7 @@ class Sweep:
     seeds: list = field(default_factory=lambda: [1])
     production_strain: object = None
     max_steps: int = None
+    target_error: dict = None
 
     @classmethod
     def from_toml(cls, path):
@@ -90,7 +108,7 @@ class Sweep:
     @classmethod
     def from_dict(cls, data, *, source="sweep"):
         """Build a sweep from the parsed TOML mapping; rejects unknown keys and tables."""
-        allowed = {"scene", "grid", "production_strain", "limits"}
+        allowed = {"scene", "grid", "production_strain", "limits", "target_error"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise InputError(f"{source}: unknown key(s)/table(s) {', '.join(map(repr, unknown))}; "
@@ -132,7 +150,8 @@ class Sweep:
                     rate=[float(r) for r in grid["rate"]], seeds=[int(s) for s in seeds],
                     production_strain=strain, max_steps=max_steps)
         try:
-            sweep.scenes()  # validate every scene now, not hours into the run
+            scenes = sweep.scenes()  # validate every scene now, not hours into the run
+            sweep.target_error = _check_targets(data.get("target_error"), scenes[0].observables)
         except InputError as exc:
             raise InputError(f"{source}: {exc}") from None
         return sweep
@@ -193,6 +212,35 @@ class Sweep:
                          "particle_steps": s.cost,
                          "seconds_one_core": s.cost * ns_per_particle_step * 1e-9})
         return pd.DataFrame(rows)
+
+
+def error_scalars(observables):
+    """Scalars with a statistical error (``name`` and ``name_err``) that ``observables`` report."""
+    from ..analysis import observables as registry
+    out = []
+    for name in observables:
+        scalars = registry.get(name).scalars
+        out += [s for s in scalars if f"{s}_err" in scalars]
+    return out
+
+
+def _check_targets(targets, observables):
+    """The ``[target_error]`` table as {scalar: relative error}, or None; InputError naming a bad entry."""
+    if targets is None:
+        return None
+    if not isinstance(targets, dict) or not targets:
+        raise InputError("[target_error] must be a table of scalar = relative error, e.g. D_over_rate = 0.03")
+    known = error_scalars(observables)
+    out = {}
+    for name, value in targets.items():
+        if name not in known:
+            raise InputError(f"[target_error] {name!r} is not an error-carrying scalar of the observables "
+                             f"{list(observables)}; choose from {', '.join(known)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < value < math.inf):
+            raise InputError(f"[target_error] {name} must be a positive relative error (0.03 for 3 %), "
+                             f"got {value!r}")
+        out[name] = float(value)
+    return out
 
 
 class SweepInterrupted(KeyboardInterrupt):
