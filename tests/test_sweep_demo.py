@@ -101,3 +101,34 @@ def test_sweep_target_error_table_plans_per_observable(tmp_path, capsys):
     assert " D_over_rate " in row and "100" in row
     # 100 strains at 10 s = 0.278 h needed; planned: capped at 50, plus warm-up 1: 51 x 10 s = 0.142 h
     assert "0.278 core-hours of production" in out and "0.142 core-hours" in out
+
+
+def test_committed_campaign_sweep_files_are_the_issue_13_plan():
+    """The campaign's sweep files parse, and carry the grid and targets the plan (data/README.md) states."""
+    import glob
+    from shearjam.sweep.sweep import Sweep
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
+    targets = {"D_over_rate": 0.03, "xi": 0.05, "pressure": 0.01, "shear_stress": 0.01}
+    paper = Sweep.from_toml(os.path.join(root, "paper_size_sweep.toml"))
+    assert paper.base["n"] == 8192 and paper.base["warmup_strain"] == 1.0 and paper.seeds == [1]
+    assert paper.phi == [0.80, 0.82, 0.83, 0.835, 0.84, 0.845, 0.85, 0.86, 0.88, 0.90]
+    assert paper.rate == [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5]
+    slow = Sweep.from_toml(os.path.join(root, "paper_size_slow_sweep.toml"))
+    assert slow.phi == [0.90] and slow.rate == [3e-6, 1e-6] and slow.base["n"] == 8192
+    sizes = []
+    for path in sorted(glob.glob(os.path.join(root, "finite_size_sweep_N*.toml"))):
+        fs = Sweep.from_toml(path)
+        assert fs.phi == [0.80, 0.84, 0.88] and fs.rate == [1e-4, 1e-5] and fs.seeds == [1, 2]
+        sizes.append(fs.base["n"])
+        assert fs.target_error == targets
+    assert sorted(sizes) == [1024, 2048, 4096, 8192, 16384]
+    # the N = 8192 finite-size scenes are the paper-size scenes (copied, then skipped by the sweep)
+    fs8 = {s.name: s for s in Sweep.from_toml(os.path.join(root, "finite_size_sweep_N8192.toml")).scenes()}
+    for scene in paper.scenes():
+        if scene.name in fs8:
+            assert fs8[scene.name] == scene
+    hertz = Sweep.from_toml(os.path.join(root, "hertz_sweep.toml"))
+    ref = Sweep.from_toml(os.path.join(root, "reference_sweep.toml"))
+    assert hertz.base["alpha"] == 2.5 and (hertz.phi, hertz.rate) == (ref.phi, ref.rate)
+    for sweep in (paper, slow, hertz):
+        assert sweep.target_error == targets
