@@ -27,6 +27,23 @@ def test_demo_quick(tmp_path):
         params = summary["fits"][obs]["params"]
         assert 0.80 < params["phi_J"]["value"] < 0.88
         assert params["phi_J"]["stderr"] > 0
+    # every collapse twice: phi_J fitted and held at the paper's 0.8433
+    for obs in ("pressure", "stress"):
+        held = summary["fits"][f"{obs} | phi_J held"]["params"]["phi_J"]
+        assert held == {"value": 0.8433, "stderr": 0.0, "vary": False}
+    # the summary prints only the pinned fits; one line names the rest
+    assert set(summary["pinned"]) == {k for k, f in summary["fits"].items() if f["valid"]}
+    assert set(summary["left_out"]) == {k for k, f in summary["fits"].items() if not f["valid"]}
+    table_lines = proc.stdout.split("-----\n", 1)[1].split("left out", 1)[0].splitlines()
+    printed = [line for line in table_lines if " = " in line]
+    assert len(printed) == len(summary["pinned"]) > 0
+    left = [line for line in proc.stdout.splitlines() if line.startswith("left out")]
+    others = list(summary["left_out"]) + list(summary["fit_errors"])
+    assert len(left) == (1 if others else 0)
+    assert all(k in left[0] for k in others)
+    # D/rate against xi: overall and per regime, with and without the xi cut
+    assert len(summary["D_vs_xi_by_regime"]) == 8 and (out / "diffusion_vs_xi.csv").exists()
+    assert summary["xi_cut"]["floor_d0"] == 1.5 and summary["xi_cut"]["box_fraction_of_L"] == 0.25
     # the printed report puts ours beside the paper's
     assert "paper" in proc.stdout and "0.8433" in proc.stdout
     assert "slope s =" in proc.stdout

@@ -196,15 +196,13 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
     figures = write_figures(sweep_dir, os.path.join(out_dir, "figures"), table=table,
                             fits=figure_fits(fits), slope=slope, slopes=slopes)
 
-    lines = pinned_lines(fits, PAPER, phi_J)
+    lines = pinned_lines(fits, PAPER, phi_J, errors)
     lines.append(f"(phi_J fitted in [{window['min']:.4g}, {window['max']:.4g}] or held at {phi_J:g}; D and xi "
                  f"fits use rate <= 0.05; xi fits leave out xi < {XI_FLOOR:g} d0 (nearest-neighbour "
                  f"anticorrelation, {int((agg.xi_cut == 'floor').sum())} points) and xi > L/{1 / XI_BOX_FRACTION:g} "
                  f"(box-limited, {int((agg.xi_cut == 'box').sum())} points))")
     lines.append("")
     lines += slope_lines(slopes, REGIME)
-    for obs, msg in errors.items():
-        lines.append(f"fit of {obs} failed: {msg}")
     wall = time.perf_counter() - t0
     lines.append("")
     lines.append(f"{len(table)} scenes; total {wall:.0f} s wall; figures in {os.path.join(out_dir, 'figures')}")
@@ -363,8 +361,12 @@ def _reason(fit):
     return "; ".join(parts) or "see fits.json"
 
 
-def pinned_lines(fits, paper, phi_J):
-    """Report lines: the valid fits, each parameter beside the paper's, then one line on the others."""
+def pinned_lines(fits, paper, phi_J, errors=None):
+    """Report lines: the valid fits, each parameter beside the paper's, then one line on the others.
+
+    The others: fits with a parameter on its search bound or unidentifiable,
+    and fits that could not be made at all (``errors``: key -> message).
+    """
     lines = ["collapse fits these data pin (ours +- 1 s.e.; [paper])",
              "-------------------------------------------------------"]
     left = []
@@ -382,9 +384,12 @@ def pinned_lines(fits, paper, phi_J):
             cells.append(f"{theirs or name} = {_fmt_value(fit, name)}{ref}")
         lines.append(f"{key.split(' | ')[0]:16s} {mode:22s} " + ", ".join(cells)
                      + f"  (chi2_red {fit.quality['redchi']:.2g})")
+    for key, msg in (errors or {}).items():
+        short = msg.split(": ", 1)[-1]
+        left.append(f"{key} (not fitted: {short[:90]}{'...' if len(short) > 90 else ''})")
     if left:
         lines.append(f"left out, not pinned by these data (a parameter on its search bound or "
-                     f"unidentifiable; all in fits.json): {'; '.join(left)}")
+                     f"unidentifiable, or too few points to fit; details in fits.json): {'; '.join(left)}")
     return lines
 
 

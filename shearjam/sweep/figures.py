@@ -319,8 +319,19 @@ def correlation_figure(sweep_dir, table):
     """Fig. 4: normalised velocity correlation C(x)/C(0), (a) by phi, (b) by rate."""
     def guide(ax):
         ax.axhline(0, color="0.6", lw=0.6)
-    return _series_panels(sweep_dir, table, _file("corr"), "x", "C_norm", "x (d0)", "C(x)/C(0)",
-                          False, False, guide=guide)
+    fig = _series_panels(sweep_dir, table, _file("corr"), "x", "C_norm", "x (d0)", "C(x)/C(0)",
+                         False, False, guide=guide)
+    # the paper's grey arrow: xi of phi = 0.84 (nearest) at the lowest rate
+    t = _one_seed(table)
+    if "xi" in t and len(t):
+        at = t[t.rate == t.rate.min()]
+        row = at[at.phi == _nearest(at.phi, 0.84)]
+        xi = float(row.xi.iloc[0]) if len(row) else float("nan")
+        if np.isfinite(xi):
+            ax = fig.axes[0]
+            ax.annotate("xi", xy=(xi, 0), xytext=(xi, 0.35), ha="center", fontsize=7, color="0.4",
+                        arrowprops=dict(arrowstyle="->", color="0.5", lw=1.0))
+    return fig
 
 
 def _collapse_panel(ax, fit, title):
@@ -332,6 +343,28 @@ def _collapse_panel(ax, fit, title):
     ax.set_title(title, fontsize=9)
 
 
+def _slope_guide(ax, fit, slope, label, ls=":"):
+    """A line of ``slope`` (log-log) through the collapsed points at the largest X (the plastic end)."""
+    if fit is None or not np.isfinite(slope):
+        return
+    d = fit.collapsed[fit.collapsed.included]
+    d = d[(d.X > 0) & (d.Y_scaling > 0)]
+    if len(d) < 3:
+        return
+    lx = np.log(d.X.to_numpy(float))
+    top = lx >= np.quantile(lx, 0.8)
+    x0, y0 = np.exp(lx[top].mean()), np.exp(np.log(d.Y_scaling.to_numpy(float)[top]).mean())
+    xs = np.exp(np.linspace(lx.max() - 0.5 * (lx.max() - lx.min()), lx.max(), 10))
+    ax.plot(xs, y0 * (xs / x0) ** slope, ls, color="0.3", lw=1.2, label=label)
+    ax.legend(fontsize=6, ncol=2, title="phi", title_fontsize=7)
+
+
+def _ratio(fit, top, bottom):
+    if fit is None or top not in fit.values or bottom not in fit.values:
+        return float("nan")
+    return float(fit.values[top]) / float(fit.values[bottom])
+
+
 def diffusion_figure(sweep_dir, table, fit=None):
     """Fig. 3: (a) D/rate against rate by phi, (b) the collapse |dphi|^nu D/rate vs rate/|dphi|^lambda."""
     plt = _plt()
@@ -340,6 +373,7 @@ def diffusion_figure(sweep_dir, table, fit=None):
     ax1.set_ylabel("D / rate (d0^2)")
     ax1.set_title("(a) diffusivity over rate", fontsize=9)
     _collapse_panel(ax2, fit, "(b) collapse of D/rate" + _held_note(fit))
+    _slope_guide(ax2, fit, -_ratio(fit, "nu", "lambda"), "slope -nu/lambda")
     fig.tight_layout()
     return fig
 
@@ -388,6 +422,12 @@ def xi_figure(sweep_dir, table, fit=None, slope=None, slopes=None):
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
     _collapse_panel(ax1, fit, "(a) collapse of xi" + _held_note(fit))
     _mark_cut_in_collapse(ax1, fit, table)
+    _slope_guide(ax1, fit, -_ratio(fit, "nu", "lambda"), "slope -nu/lambda")
+    if fit is not None and "L" in table and {"phi_J", "nu"} <= set(fit.values):
+        # the paper's shading: beyond the box, |dphi|^nu L/2, for the densest phi
+        phi_max = table.phi.max()
+        edge = abs(phi_max - fit.values["phi_J"]) ** fit.values["nu"] * table.L.max() / 2
+        ax1.axhspan(edge, max(edge * 10, ax1.get_ylim()[1]), color="0.9", zorder=0)
     colors = _colors(table.phi)
     table = _positive(table, "xi", "D_over_rate")
     table = table.assign(xi_cut=xi_cut(table))
@@ -464,6 +504,8 @@ def flow_collapse_figure(sweep_dir, table, fit_p=None, fit_s=None):
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6))
     _collapse_panel(ax1, fit_p, "(a) collapse of p" + _held_note(fit_p))
     _collapse_panel(ax2, fit_s, "(b) collapse of sigma" + _held_note(fit_s))
+    _slope_guide(ax1, fit_p, _ratio(fit_p, "kappa", "mu"), "slope kappa/mu")
+    _slope_guide(ax2, fit_s, _ratio(fit_s, "kappa", "mu"), "slope kappa/mu")
     fig.tight_layout()
     return fig
 
