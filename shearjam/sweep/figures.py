@@ -301,7 +301,8 @@ def _series_panels(sweep_dir, table, fname, xcol, ycol, xlabel, ylabel, logx, lo
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.set_title(title, fontsize=9)
-        ax.legend(fontsize=6, ncol=2, title="phi" if ax is ax1 else "rate", title_fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6, ncol=2, title="phi" if ax is ax1 else "rate", title_fontsize=7)
     fig.tight_layout()
     return fig
 
