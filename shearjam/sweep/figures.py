@@ -527,7 +527,7 @@ def write_figures(sweep_dir, fig_dir, table=None, fits=None, slope=None, slopes=
     slope : dict, optional
         The result of :func:`fit_diffusion_vs_xi` (all points).
     slopes : pandas.DataFrame, optional
-        The result of :func:`diffusion_xi_slopes` (the xi-cut slope is drawn too).
+        The result of ``shearjam.sweep.figures.diffusion_xi_slopes`` (the xi-cut slope is drawn too).
     """
     from .atomic import atomic_write_bytes
     import io
