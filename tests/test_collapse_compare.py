@@ -60,10 +60,11 @@ def _run(*args):
                           capture_output=True, text=True, env=env, timeout=300)
 
 
-def test_cli_phi_j_held(pressure, tmp_path):
+def test_cli_phi_j_held(tmp_path):
     path = tmp_path / "p.csv"
-    pressure.to_csv(path, index=False)
-    out = _run(path, "--observable", "pressure", "--error-col", "value_err", "--phi-j-held", "--json")
+    synthetic_table("pressure", n_points=60, noise=0.02, seed=5).to_csv(path, index=False)
+    out = _run(path, "--observable", "pressure", "--error-col", "value_err", "--degree", "4",
+               "--phi-j-held", "--json")
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["phi_J_held"]["phi_J"] == {"value": 0.8433, "stderr": 0.0}
