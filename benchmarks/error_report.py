@@ -13,7 +13,8 @@ Sections (each a table in docs/errors.md, figures in docs/errors/):
 6. runs that stop at a target error against their pilot's prediction
    (``benchmarks/check_target_error.py``, ``--target JSON``);
 7-9. against N (1024-8192), dt at N = 1024, warm-up strain, and the collapse parameters against the
-   core-hours of a sweep (``benchmarks/systematics.py``, ``--systematics JSON``).
+   core-hours of a sweep (``benchmarks/systematics.py``, ``--systematics JSON``); 10. the
+   high-rate warm-up transient (``benchmarks/check_warmup_transient.py``, ``--warmup JSON``).
 
 Sections 2 and 6 run their scripts' ``--quick`` modes when no JSON is given; 7-9 are
 left out without one.  What made docs/errors.md::
@@ -23,7 +24,7 @@ left out without one.  What made docs/errors.md::
         --previous docs/errors/calibration_session1.json --baseline docs/errors/calibration_before.json \
         --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
         --target docs/errors/target_error.json docs/errors/target_error_pilot16.json \\
-        --systematics docs/errors/systematics.json
+        --systematics docs/errors/systematics.json --warmup docs/errors/warmup_transient.json
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
 
 Prints a summary and a JSON object as the last line.
@@ -201,6 +202,44 @@ def _sim_tables(sim):
     return pooled, rows
 
 
+def _warmup_transient_lines(warmup):
+    """Section 10: the bias of a warm-up of strain 1 at high rates (shear-induced layering)."""
+    table = pd.DataFrame([{
+        "N": r["n"], "phi": r["phi"], "rate": r["rate"], "seeds": len(r["seeds"]),
+        "window": f"{r['reference_window'][0]:g}-{r['reference_window'][1]:g}",
+        "p bias %": 100 * r["bias"]["pressure"]["relative_bias"],
+        "p bias err %": 100 * r["bias"]["pressure"]["relative_bias_err"],
+        "sigma bias %": 100 * r["bias"]["shear_stress"]["relative_bias"],
+        "sigma bias err %": 100 * r["bias"]["shear_stress"]["relative_bias_err"],
+        "layering at strain 1": r["layering_at_window_end"][0],
+        f"layering at strain {r['strain']:g}": r["layering_at_window_end"][-1],
+        "p plateau": r["bias"]["pressure"]["plateau"]} for r in warmup["rows"]])
+    commands = warmup.get("commands", ["python benchmarks/check_warmup_transient.py"])
+    return ["## 10. A warm-up of strain 1 at high rates: shear-induced layering", "",
+            "Each scene discards `warmup_strain` (1, as in the paper: 'shear strain larger than unity') "
+            "from a relaxed random packing. At high rates that is not enough: p and sigma keep falling for a "
+            "strain of order 100 while the disks order into layers parallel to the flow (spacing about "
+            "1 d0) that slide over each other. `layering` is max_n S(k_y = 2 pi n / Ly) / N (about 1/N in a "
+            "liquid). The bias is that of the reference scenes' own window (strain 1 to 1 + production "
+            "strain) against the mean over the last window (strain 104-200), mean over seeds with the "
+            "seed-to-seed standard error (2 seeds at N = 8192: rough errors).", "",
+            "It is the model's physics, not this code's: LAMMPS running the exported deck from the same "
+            "starts (N = 1024, phi 0.84, rate 0.1, 4 seeds) gives mean p 0.0397 over strain 0-50 and "
+            "0.0338 over 350-400, against 0.0398 and 0.0337 here (seed-to-seed errors 0.0002-0.0007). "
+            "Composition bands are absent (variance of the large-disk fraction over 16 slabs along y "
+            "0.5-1.3 times random mixing): it is not demixing.", "",
+            _md(table, ".3g"), "",
+            "- At rate 0.1 every phi is affected, at both sizes; at 3e-2 the fluid side (phi 0.80) strongly "
+            "and phi 0.84 by 1-5 %; at 1e-2 and below the window agrees with the long-strain plateau "
+            "within about 1 %.",
+            "- The committed reference data (N = 1024, warm-up 1) therefore measure the isotropic "
+            "transient, not the steady state, at rate 1e-1 (every phi) and 3e-2 (phi <= 0.84).",
+            "- The paper's scaling describes the disordered flowing state; the paper-size campaign keeps "
+            "warm-up 1 and flags rates >= 3e-2 as transient (data/README.md). The layered steady state "
+            "needs a warm-up strain of 100 or more.", "",
+            "Commands: " + "; ".join(f"`{c}`" for c in commands) + ".", ""]
+
+
 def _cal_table(rows):
     t = pd.DataFrame([dict(row=k, runs=v.get("runs"),
                            **{c: v.get(c, np.nan) for c in ("length", "truth", "mean", "scatter", "ratio",
@@ -223,6 +262,8 @@ def main(argv=None):
     ap.add_argument("--simulator-short", help="JSON of calibrate_on_simulator.py at shorter production strains")
     ap.add_argument("--target", nargs="+", help="JSON(s) of check_target_error.py (else its --quick mode is run here)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
+    ap.add_argument("--warmup", help="JSON of check_warmup_transient.py (the high-rate transient; "
+                                     "docs/errors/warmup_transient.json holds its rows with the commands)")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else FULL
     t0 = time.perf_counter()
@@ -242,6 +283,7 @@ def main(argv=None):
     else:
         target = _capture(check_target_error.main, ["--quick"])
     syst = _last_json(args.systematics) if args.systematics else None
+    warmup = _last_json(args.warmup) if args.warmup else None
     with tempfile.TemporaryDirectory() as work:
         segments, blocking_curve, seg_scene = segment_check(cfg, work)
         dts, extrap, dt_scene = dt_scan(cfg, work)
@@ -383,7 +425,9 @@ def main(argv=None):
                   "Slope of log(rms error) against log(core-hours): " + ", ".join(
                       f"{k} {np.polyfit(np.log([r['core_hours'] for r in co['rows']]), np.log([r[f'{k}_rms_error'] for r in co['rows']]), 1)[0]:.2f}"
                       for k in ("phi_J", "nu", "lambda")) + " (-0.5 = error as 1/sqrt(cost)).", ""]
-    else:
+    if warmup:
+        lines += _warmup_transient_lines(warmup)
+    if not syst:
         lines += ["## 7-9. Against N, warm-up strain, and the collapse against core-hours", "",
                   "Not run here: pass `--systematics JSON` from `python benchmarks/systematics.py`.", ""]
     lines += ["## Known limits", "",
