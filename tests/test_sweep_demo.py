@@ -149,3 +149,32 @@ def test_committed_campaign_sweep_files_are_the_issue_13_plan():
     assert hertz.base["alpha"] == 2.5 and (hertz.phi, hertz.rate) == (ref.phi, ref.rate)
     for sweep in (paper, slow, hertz):
         assert sweep.target_error == targets
+
+
+def test_xi_cut_regimes_and_slopes_on_known_relations():
+    """Per-regime slopes recover the power laws a synthetic table was built with; the cut drops what it says."""
+    import numpy as np
+    import pandas as pd
+    from shearjam.sweep.figures import assign_regime, diffusion_xi_slopes, xi_cut
+    rows = []
+    for phi in (0.80, 0.82, 0.86, 0.88):
+        for k, rate in enumerate(np.logspace(-5, -1.5, 8)):
+            rows.append({"phi": phi, "rate": rate, "xi": 2.0 + 0.7 * k + 10 * (phi - 0.8), "L": 32.0})
+    t = pd.DataFrame(rows)
+    regime = assign_regime(t)
+    # plastic iff rate >= 1e4 |phi - 0.8433|^4
+    np.testing.assert_array_equal(regime == "plastic", t.rate >= 1e4 * np.abs(t.phi - 0.8433) ** 4)
+    assert set(regime[t.phi < 0.8433]) <= {"plastic", "quasi-static below"}
+    # known relations: D/rate = 0.03 xi in plastic flow, 0.01 xi^2 when quasi-static; 1 % errors
+    slope = np.where(regime == "plastic", 1.0, 2.0)
+    pref = np.where(regime == "plastic", 0.03, 0.01)
+    t["D_over_rate"] = pref * t.xi ** slope
+    t["D_over_rate_err"], t["xi_err"] = 0.01 * t.D_over_rate, 0.01 * t.xi
+    t.loc[0, "xi"], t.loc[1, "xi"] = 1.2, 9.0      # one below the floor, one above L/4 = 8
+    assert list(xi_cut(t)[:2]) == ["floor", "box"] and (xi_cut(t)[2:] == "").all()
+    s = diffusion_xi_slopes(t).set_index(["regime", "points"])
+    assert abs(s.loc[("plastic", "xi cut"), "slope"] - 1.0) < 1e-6
+    for side in ("quasi-static below", "quasi-static above"):
+        assert s.loc[(side, "xi cut"), "n_points"] >= 3, side
+        assert abs(s.loc[(side, "xi cut"), "slope"] - 2.0) < 1e-6, side
+    assert s.loc[("all", "xi cut"), "n_points"] == len(t) - 2
