@@ -87,6 +87,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 64, one case (seconds)")
     ap.add_argument("--seeds", type=int, default=4, help="independent pilot/target pairs per case (default 4)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seed of the first pilot (default 0; targets +100)")
     ap.add_argument("--pilot", type=float, default=None, help="pilot production strain (default 8; quick 2)")
     ap.add_argument("--cases", nargs="*", default=None, help="case labels to run (default all)")
     ap.add_argument("--targets", nargs="*", type=float, default=None,
@@ -106,7 +107,7 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as work:
         for label, observables, target in cases:
-            for s in range(seeds):
+            for s in range(args.first_seed, args.first_seed + seeds):
                 rows.append(dict(check(n, phi, rate, label, observables, target, pilot, checkpoint,
                                        os.path.join(work, f"s{s}"), seed=s), seed=s))
     keys = ["case", "target", "seed", "pilot_strain", "predicted_strain", "limiting", "stopped_strain",
