@@ -24,6 +24,7 @@ left out without one.  What made docs/errors.md::
         --previous docs/errors/calibration_session1.json --baseline docs/errors/calibration_before.json \
         --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
         --target docs/errors/target_error.json docs/errors/target_error_pilot128.json \\
+                 docs/errors/target_error_pilot128_seeds4-7.json \\
         --xi-segments docs/errors/xi_segments.json \\
         --systematics docs/errors/systematics.json --warmup docs/errors/warmup_transient.json
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
@@ -254,11 +255,13 @@ def _long_pilot_text(by_pilot, trows):
     """What the longest pilot's rows show (one sentence), from the section-6 tables."""
     longest = by_pilot.pilot_strain.max()
     rows = trows[trows.pilot_strain == longest]
-    return (f"With a pilot long enough to see them ({longest:.3g} strain) the law holds: {int(rows.within_20pct.sum())} "
+    return (f"With a pilot long enough to see them ({longest:.3g} strain) the bias is gone (median stop/predicted "
+            f"{rows.stop_over_predicted.median():.2f}) but the scatter is not: {int(rows.within_20pct.sum())} "
             f"of {len(rows)} stops within 20 % (stop/predicted {', '.join(f'{v:.2f}' for v in rows.stop_over_predicted)}), "
-            f"{int(rows.errors_at_target.sum())} of {len(rows)} with every error at the target; what is left is the "
-            f"noise of the runs' own errors (the pilots of one state point predicted "
-            f"{rows.predicted_strain.min():.3g}-{rows.predicted_strain.max():.3g} strain), doubled in the strain. ")
+            f"{int(rows.errors_at_target.sum())} of {len(rows)} with every error at the target. What is left is the "
+            f"noise of the runs' own errors, doubled in the strain: pilots of one state point, equally long, "
+            f"predicted {rows.predicted_strain.min():.3g}-{rows.predicted_strain.max():.3g} strain. Within 20 % every "
+            "time would need pilot and run errors good to ~5 %, i.e. several hundred independent blocks. ")
 
 
 def main(argv=None):
@@ -432,8 +435,9 @@ def main(argv=None):
         median_stop_over_predicted=("stop_over_predicted", "median")).reset_index()
     lines += ["## 6. Runs that stop at a target error", "",
               "`python benchmarks/check_target_error.py` (pilot 8 strain, 4 seeds per case; "
-              "docs/errors/target_error.json) and `... --pilot 128 --cases stress --targets 0.003` "
-              f"(docs/errors/target_error_pilot128.json): N = {target['n']}, phi = {target['phi']}, "
+              "docs/errors/target_error.json) and `... --pilot 128 --cases stress --targets 0.003` with "
+              "`--first-seed 0` and `4` (docs/errors/target_error_pilot128.json, "
+              f"target_error_pilot128_seeds4-7.json): N = {target['n']}, phi = {target['phi']}, "
               f"rate = {target['rate']}. A pilot's convergence.csv predicts the strain (`predict_strain`: "
               "A/sqrt(strain) fitted to all its records from strain 1, as `shearjam sweep --estimate "
               "--target-error`); a fresh seed then runs with `target_error` and a production strain 4x the "

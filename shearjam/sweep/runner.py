@@ -63,7 +63,7 @@ def run_scene(scene, out_dir, progress=True, target_error=None):
         error-carrying scalar of the scene's observables (D/rate, xi, p,
         sigma, mobile fraction), or ``{scalar: relative error}`` for the named
         ones only (e.g. ``{"D_over_rate": 0.03, "pressure": 0.01}``).  Checked
-        at each checkpoint boundary (:func:`target_status`): production stops
+        at each checkpoint boundary (``target_status``): production stops
         once, for every targeted scalar, both its current relative error and
         the smoothed one (the law ``A / sqrt(strain)`` fitted to all its
         convergence records) are at most its target; otherwise it runs to
