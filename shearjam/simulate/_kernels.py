@@ -33,7 +33,9 @@ import math
 
 import numba
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 STATUS_OK = 0
 STATUS_OVERFLOW = 1       # pair arrays too small: grow them and call again
@@ -390,46 +392,166 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
                                                         npairs, Ly, xy, k, alpha, fxs, fys, virial)
 
 
+def _lane_forces(width, hertzian):
+    """An intrinsic: the forces of ``width`` pairs at once, as one vector of each quantity.
+
+    ``f(k, sr, dx, dy)`` with tuples of ``width`` floats returns the tuple
+    (f_x of each pair, then f_y of each) of :func:`_pair_force`'s expressions
+    evaluated lane by lane: r = sqrt(dx dx + dy dy), d = max(sr - r, 0) (NaN
+    kept, as numba's max), f_r = k d / r (Hertzian: k d sqrt(d) / r),
+    f = f_r (dx, dy).  IEEE sqrt, division, products and sums are correctly
+    rounded per lane, so the values are the scalar ones bit for bit.
+
+    Why an intrinsic: outside a ``prange`` body LLVM neither loop- nor
+    SLP-vectorises a pair loop that stores (it cannot rule out aliasing), and
+    the divider-bound sqrt and divide are most of the pair pass; spelling out
+    the vector operations (llvmlite IR through numba's public ``intrinsic``)
+    gets 4-wide ``vsqrtpd``/``vdivpd`` on one thread without starting numba's
+    threading layer.
+    """
+    lanes = types.UniTuple(types.float64, width)
+    result = types.UniTuple(types.float64, 2 * width)
+
+    def typer(typingctx, k, sr, dx, dy):
+        if not all(isinstance(a, types.UniTuple) and a.count == width for a in (sr, dx, dy)):
+            return None
+        return result(types.float64, lanes, lanes, lanes), codegen
+
+    def codegen(context, builder, signature, args):
+        kk, sr, dx, dy = args
+        vt = ir.VectorType(ir.DoubleType(), width)
+        i32 = ir.IntType(32)
+        name = f"llvm.sqrt.v{width}f64"
+        sqrt = builder.module.globals.get(name) or ir.Function(
+            builder.module, ir.FunctionType(vt, [vt]), name)
+
+        def vector(items):
+            v = ir.Constant(vt, ir.Undefined)
+            for lane, item in enumerate(items):
+                v = builder.insert_element(v, item, ir.Constant(i32, lane))
+            return v
+
+        def lanes_of(t):
+            return vector([builder.extract_value(t, lane) for lane in range(width)])
+
+        vdx = lanes_of(dx)
+        vdy = lanes_of(dy)
+        r = builder.call(sqrt, [builder.fadd(builder.fmul(vdx, vdx), builder.fmul(vdy, vdy))])
+        d = builder.fsub(lanes_of(sr), r)
+        zero = ir.Constant(vt, [0.0] * width)
+        d = builder.select(builder.fcmp_ordered(">", zero, d), zero, d)
+        kv = vector([kk] * width)
+        num = builder.fmul(kv, d)
+        if hertzian:
+            num = builder.fmul(num, builder.call(sqrt, [d]))
+        fr = builder.fdiv(num, r)
+        fx = builder.fmul(fr, vdx)
+        fy = builder.fmul(fr, vdy)
+        out = context.get_constant_undef(result)
+        for lane in range(width):
+            idx = ir.Constant(i32, lane)
+            out = builder.insert_value(out, builder.extract_element(fx, idx), lane)
+            out = builder.insert_value(out, builder.extract_element(fy, idx), width + lane)
+        return out
+
+    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_forces{width}"
+    return intrinsic(typer)
+
+
+_harmonic_forces4 = _lane_forces(4, False)
+_hertzian_forces4 = _lane_forces(4, True)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy):
+    """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
+    one = np.uint64(1)
+    p1 = p + one
+    p2 = p1 + one
+    p3 = p2 + one
+    dx0, dy0 = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+    dx1, dy1 = _pair_separation(pos, pi, pj, pox, pnb, p1, Ly, xy)
+    dx2, dy2 = _pair_separation(pos, pi, pj, pox, pnb, p2, Ly, xy)
+    dx3, dy3 = _pair_separation(pos, pi, pj, pox, pnb, p3, Ly, xy)
+    return (dx0, dx1, dx2, dx3), (dy0, dy1, dy2, dy3), (psr[p], psr[p1], psr[p2], psr[p3])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scatter4(forces, pi, pj, p, f):
+    """Scatter the forces ``f`` (4 f_x, then 4 f_y) of pairs p..p+3, in pair order."""
+    one = np.uint64(1)
+    _scatter_one(forces, pi, pj, p, f[0], f[4], one)
+    _scatter_one(forces, pi, pj, p + one, f[1], f[5], one)
+    _scatter_one(forces, pi, pj, p + np.uint64(2), f[2], f[6], one)
+    _scatter_one(forces, pi, pj, p + np.uint64(3), f[3], f[7], one)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _virial_add(t, fx, fy, dx, dy):
+    """(tau_xx, tau_yy, tau_xy) plus one pair's f_a d_b terms."""
+    return (t[0] + fx * dx, t[1] + fy * dy, t[2] + 0.5 * (fx * dy + fy * dx))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _virial4(t, dx, dy, f):
+    """The virial sums plus those of pairs p..p+3, in pair order."""
+    t = _virial_add(t, f[0], f[4], dx[0], dy[0])
+    t = _virial_add(t, f[1], f[5], dx[1], dy[1])
+    t = _virial_add(t, f[2], f[6], dx[2], dy[2])
+    return _virial_add(t, f[3], f[7], dx[3], dy[3])
+
+
 @njit(cache=True, error_model="numpy")
 def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, vir, virial):
-    """One-thread pair pass without a parallel region: each pair's force scattered at once.
+    """One-thread pair pass without a parallel region: the pair forces, scattered in pair order.
 
-    Same values and order of additions as the vectorised passes.  Outside a
-    prange body LLVM cannot rule out aliasing and does not vectorise the
-    force loop, so a buffer would only add traffic: the loop is fused and
-    scalar (unsigned indices and flat (2N,) views of ``pos`` and ``forces``
-    still save the wrap-around and stride code).  Used when the loop runs on
-    one thread, so that a process that only ever runs one thread never
-    starts numba's OpenMP layer, which does not survive fork().  ``vir``
-    (1, 3) gets the virial sums when ``virial``.
+    Harmonic and Hertzian contacts take the pairs four at a time: separations
+    loaded scalar, the sqrt/divide part 4-wide (:func:`_lane_forces`), the
+    forces scattered pair by pair.  Same values and the same order of
+    additions as the vectorised, threaded passes, so the forces are
+    bit-identical for any thread count.  Other exponents (a pow per pair)
+    stay scalar.  No prange: a process that only ever runs one thread never
+    starts numba's OpenMP layer, which does not survive fork().  ``pos`` and
+    ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial sums
+    tau_ab = sum f_ij,a d_ij,b when ``virial``.
     """
     m = np.uint64(npairs)
     one = np.uint64(1)
-    txx = 0.0
-    tyy = 0.0
-    txy = 0.0
-    if virial:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
-                                 alpha - 1.0)
-            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
-            txx += fx * dx
-            tyy += fy * dy
-            txy += 0.5 * (fx * dy + fy * dx)
+    four = np.uint64(4)
+    m4 = m - m % four
+    t = (0.0, 0.0, 0.0)
+    start = m4
+    # one loop per law and per virial flag (a test inside costs)
+    if alpha == 2.0 and virial:
+        for p in range(np.uint64(0), m4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            f = _harmonic_forces4(k, sr, dx, dy)
+            _scatter4(forces, pi, pj, p, f)
+            t = _virial4(t, dx, dy, f)
     elif alpha == 2.0:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0, False, 1.0)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
+        for p in range(np.uint64(0), m4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            _scatter4(forces, pi, pj, p, _harmonic_forces4(k, sr, dx, dy))
+    elif alpha == 2.5 and virial:
+        for p in range(np.uint64(0), m4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            f = _hertzian_forces4(k, sr, dx, dy)
+            _scatter4(forces, pi, pj, p, f)
+            t = _virial4(t, dx, dy, f)
     elif alpha == 2.5:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5, True, 1.5)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
+        for p in range(np.uint64(0), m4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            _scatter4(forces, pi, pj, p, _hertzian_forces4(k, sr, dx, dy))
     else:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, False,
-                                 alpha - 1.0)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
+        start = np.uint64(0)
+    for p in range(start, m):
+        fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
+                             alpha - 1.0)
+        _scatter_one(forces, pi, pj, p, fx, fy, one)
+        if virial:
+            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            t = _virial_add(t, fx, fy, dx, dy)
+    txx, tyy, txy = t
     vir[0, 0] = txx
     vir[0, 1] = tyy
     vir[0, 2] = txy
