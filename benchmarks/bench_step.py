@@ -19,6 +19,15 @@ state and timed alternately in segments (so machine load hits both alike);
 it prints the ratio recorded / bare for each N.
 
     python benchmarks/bench_step.py --record --n 1024 8192 --steps 2000
+
+With ``--baseline DIR`` (another checkout of shearjam, e.g. the code before a
+change) this checkout and the baseline are timed alternately, ``--reps``
+times each, the baseline by running its own ``benchmarks/bench_step.py``
+with ``PYTHONPATH=DIR`` in a subprocess (this one runs in a subprocess too,
+so both pay the same start-up); the minimum of each and the ratio
+new / baseline are printed with the load average of every timing.
+
+    python benchmarks/bench_step.py --n 8192 --steps 3000 --reps 3 --baseline /tmp/kbase
 """
 
 import argparse
@@ -153,6 +162,37 @@ def measure_recording(n, steps, interval=10, phi=0.84, rate=1e-4, dt=0.1, *, see
     }
 
 
+def run_checkout(tree, n, steps, threads, phi, rate, dt):
+    """bench_step.py of the checkout ``tree`` in a subprocess; returns its JSON dict."""
+    import subprocess
+    from pathlib import Path
+    cmd = [sys.executable, str(Path(tree) / "benchmarks" / "bench_step.py"), "--n", str(n),
+           "--steps", str(steps), "--threads", str(threads), "--phi", str(phi), "--rate",
+           str(rate), "--dt", str(dt)]
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    out = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def measure_against(baseline, n, steps, threads, phi, rate, dt, reps):
+    """This checkout and ``baseline`` alternately, ``reps`` times; dict of both series."""
+    from pathlib import Path
+    here = str(Path(__file__).resolve().parent.parent)
+    series = {"new": [], "baseline": []}
+    for _ in range(reps):
+        for code, tree in (("new", here), ("baseline", baseline)):
+            r = run_checkout(tree, n, steps, threads, phi, rate, dt)
+            series[code].append({key: r[key] for key in (
+                "ns_per_particle_step", "cpu_ns_per_particle_step", "list_builds",
+                "load_avg_1min")})
+    best = {code: min(x["ns_per_particle_step"] for x in v) for code, v in series.items()}
+    return {"n": int(n), "steps": int(steps), "threads": int(threads), "reps": int(reps),
+            "baseline": str(baseline), "series": series,
+            "new_ns_per_particle_step": best["new"],
+            "baseline_ns_per_particle_step": best["baseline"],
+            "ratio_new_over_baseline": best["new"] / best["baseline"]}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, nargs="+", default=[8192], help="number(s) of disks")
@@ -164,6 +204,9 @@ def main(argv=None):
     parser.add_argument("--record", action="store_true",
                         help="measure the cost of record() (stress and displacement) instead")
     parser.add_argument("--interval", type=int, default=10, help="record interval (--record)")
+    parser.add_argument("--baseline", default=None,
+                        help="another shearjam checkout to time alternately with this one")
+    parser.add_argument("--reps", type=int, default=3, help="alternating repetitions (--baseline)")
     args = parser.parse_args(argv)
     if min(args.n) < 2 or args.steps < 1 or args.threads < 1 or args.interval < 1:
         print("bench_step: error: need n >= 2, steps >= 1, threads >= 1, interval >= 1",
@@ -182,8 +225,27 @@ def main(argv=None):
                   f"{r['recorded_cpu_ns_per_particle_step']:.2f} ns: {r['cpu_ratio']:.3f})")
         print(json.dumps({"record_cost": rows}))
         return 0
+    if args.baseline is not None:
+        if args.reps < 1:
+            print("bench_step: error: need reps >= 1", file=sys.stderr)
+            return 2
+        rows = []
+        for n in args.n:
+            r = measure_against(args.baseline, n, args.steps, args.threads, args.phi, args.rate,
+                                args.dt, args.reps)
+            rows.append(r)
+            for code in ("new", "baseline"):
+                text = ", ".join(f"{x['ns_per_particle_step']:.2f} (CPU "
+                                 f"{x['cpu_ns_per_particle_step']:.2f}, {x['list_builds']} builds,"
+                                 f" load {x['load_avg_1min']:.2f})" for x in r["series"][code])
+                print(f"N = {n} {code:8s}: {text}")
+            print(f"N = {n}: min new {r['new_ns_per_particle_step']:.2f} ns, baseline "
+                  f"{r['baseline_ns_per_particle_step']:.2f} ns per particle-step: ratio "
+                  f"{r['ratio_new_over_baseline']:.3f}")
+        print(json.dumps({"against_baseline": rows}))
+        return 0
     if len(args.n) != 1:
-        print("bench_step: error: give one --n without --record", file=sys.stderr)
+        print("bench_step: error: give one --n without --record or --baseline", file=sys.stderr)
         return 2
     r = measure(args.n[0], args.steps, args.threads, args.phi, args.rate, args.dt)
     print(f"N = {r['n']}, {r['steps']} steps, {r['threads']} thread(s), phi = {r['phi']}, "

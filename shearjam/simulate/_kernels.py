@@ -760,6 +760,14 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
             _add_pair_force(out, i, j, hx, hy)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_row_bound(rowsum, i, j, kc, active):
+    """Add the contact stiffness bound kc to rows i and j if ``active`` (else 0)."""
+    kc = kc if active else 0.0
+    rowsum[i] += kc
+    rowsum[j] += kc
+
+
 @njit(cache=True, error_model="numpy")
 def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
     """Upper bound of the largest Hessian eigenvalue (block Gershgorin), k / d0^2.
@@ -772,12 +780,27 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
     for i in range(n):
         rowsum[i] = 0.0
     am1 = alpha - 1.0
-    for p in range(npairs):
-        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
-        if d > 0.0 and i != j:
-            kc = max(am1 * k * d ** (alpha - 2.0), k * d ** am1 / r)
-            rowsum[i] += kc
-            rowsum[j] += kc
+    # one loop per law, without pow for harmonic and Hertzian contacts (a pow call per
+    # pair made this bound cost as much as the rest of a list build); branch-free: a
+    # pair out of contact or with its own image adds 0
+    if alpha == 2.0:
+        for p in range(npairs):
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            d = max(d, 0.0)
+            _add_row_bound(rowsum, i, j, max(k, k * d / r), d > 0.0 and i != j)
+    elif alpha == 2.5:
+        for p in range(npairs):
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            d = max(d, 0.0)
+            sd = math.sqrt(d)
+            _add_row_bound(rowsum, i, j, max(1.5 * k * sd, k * (d * sd) / r),
+                           d > 0.0 and i != j)
+    else:
+        for p in range(npairs):
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            if d > 0.0 and i != j:
+                _add_row_bound(rowsum, i, j, max(am1 * k * d ** (alpha - 2.0),
+                                                 k * d ** am1 / r), True)
     top = 0.0
     for i in range(n):
         top = max(top, rowsum[i])
