@@ -138,6 +138,32 @@ def test_verlet_list_never_misses_a_contact():
     assert worst < 1e-10
 
 
+@pytest.mark.filterwarnings("ignore::shearjam.errors.AccuracyWarning")
+@pytest.mark.parametrize("alpha", [2.0, 2.5])
+def test_verlet_list_never_misses_a_contact_at_large_strain_steps(alpha):
+    # strain 0.02 per step: the affine flow moves the top row by ~0.17 d0 per step (about
+    # the skin) and changes pair separations by up to 0.05 d0, so the criterion (on the
+    # non-affine displacement plus the strain bound) is tested where the affine part
+    # dominates; 256 disks use the cell list, and the run crosses a tilt remap
+    atoms = relaxed(256, 0.9, seed=5, steps=60)
+    atoms.calc = SoftDisks(alpha=alpha)
+    dyn = OverdampedShear(atoms, 0.2, check_stability=False)
+    record = []
+    dyn.attach(lambda: record.append((atoms.positions.copy(), get_box(atoms),
+                                      dyn.nonaffine_displacement)), interval=1)
+    dyn.run(30)
+    L = get_box(atoms)[0]
+    assert dyn.n_rebuilds >= 6 and dyn.strain > 0.55 and L > 3 * 2.53 * 1.5   # cell list at any tilt
+    radii = get_radii(atoms)
+    worst = scale = 0.0
+    for (pos, (L, _, xy), nad), (_, _, nad_next) in zip(record[:-1], record[1:]):
+        used = (nad_next - nad) / dyn.dt * dyn.eta      # the forces the compiled step used
+        _, f, _, _ = brute_force_contacts(pos, radii, L, xy, alpha=alpha, images=1)
+        worst = max(worst, np.abs(used - f).max())
+        scale = max(scale, np.abs(f).max())
+    assert worst < 1e-10 and scale > 0.05
+
+
 def test_fast_path_equals_generic_path_over_1000_steps():
     atoms = relaxed(64, 0.86, seed=3)
     a, b = fresh(atoms), fresh(atoms)
