@@ -4,18 +4,19 @@ Scene: bench_step's (phi = 0.84, rate 1e-4, dt 0.1, 200 relaxation steps,
 50 sheared steps).  On that state the passes of one step are timed in this
 process, alternately, and the minimum over ``--reps`` repetitions is
 reported: the pair forces (``pair_forces_serial``: what the one-thread
-loop runs; ``pair_forces_blocked``: the same in a prange body, vectorised;
-the threaded loop's vectorised pass and serial scatter), the move with the
-Verlet test (serial: one thread; prange: threads), and the pair-list search
-of a rebuild.
+loop runs, harmonic and Hertzian; ``pair_forces_blocked``: the pass in a
+prange body, vectorised by LLVM; the threaded loop's vectorised pass and
+serial scatter), the move with the Verlet test (serial: one thread; prange:
+threads), the pair-list search and the Gershgorin bound of a rebuild.
 
-With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of an older
-checkout, from before the vectorised passes) its fused pair loop
-``pair_forces``, its move ``_update_rows`` and its pair search
-``build_pairs_cells`` are timed in the same
-alternation, on the same state; the forces of both are compared bit for bit.
+With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of another
+checkout) its one-thread pair pass, move, pair search and Gershgorin bound
+are timed in the same alternation, on the same state, and its forces are
+compared with this checkout's bit for bit.  Kernel files of two layouts are
+understood: ``pair_forces_serial``/``move_serial`` (since the vectorised
+passes) and the older ``pair_forces``/``_update_rows``.
 
-    python benchmarks/bench_passes.py --n 8192 --reps 300 --baseline /work/main/shearjam/simulate/_kernels.py
+    python benchmarks/bench_passes.py --n 8192 --reps 300 --baseline /tmp/kbase/shearjam/simulate/_kernels.py
 
 Prints a line per pass and a JSON object as the last line.
 """
@@ -46,9 +47,12 @@ def _load_baseline(path, tmp):
     spec = importlib.util.spec_from_file_location("_kernels_baseline", copy)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    for name in ("pair_forces", "_update_rows", "build_pairs_cells"):
-        if not hasattr(module, name):
-            raise SystemExit(f"bench_passes: error: {path} has no {name} (not a baseline kernel file)")
+    new_layout = ("pair_forces_serial", "move_serial", "build_pairs_cells", "gershgorin")
+    old_layout = ("pair_forces", "_update_rows", "build_pairs_cells")
+    if not (all(hasattr(module, n) for n in new_layout)
+            or all(hasattr(module, n) for n in old_layout)):
+        raise SystemExit(f"bench_passes: error: {path} is not a shearjam kernel file "
+                         f"(needs {', '.join(new_layout)} or {', '.join(old_layout)})")
     return module
 
 
@@ -106,22 +110,55 @@ def measure_passes(n, reps, baseline=None):
     def list_search():
         K.build_pairs_cells(pos, st.radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin, *search)
 
-    passes = {"pair_forces_serial": serial, "pair_forces_blocked": blocked,
+    def serial_hertzian():
+        forces[:] = 0.0
+        K.pair_forces_serial(flat, forces.reshape(-1), pi, pj, pox, pnb, psr, m, Ly, xy, 1.0,
+                             2.5, vir, False)
+
+    rowsum = np.empty(n)
+
+    def gershgorin():
+        K.gershgorin(pos, pi, pj, pox, pnb, psr, m, Ly, xy, 1.0, 2.0, rowsum)
+
+    passes = {"pair_forces_serial": serial, "pair_forces_serial_hertzian": serial_hertzian,
+              "gershgorin": gershgorin, "pair_forces_blocked": blocked,
               "pair_factors_vectorised": vectorised, "scatter": scatter, "zero_forces": zero,
               "move_serial": move_serial, "move": move, "list_search": list_search}
     if baseline is not None:
-        pi32, pj32 = pi.astype(np.int32), pj.astype(np.int32)
         old_forces = np.zeros((n, 2))
         old_moved = [a.copy() for a in moved]
+        old_search = [a.copy() for a in search]
+        if hasattr(baseline, "pair_forces_serial"):
+            def baseline_pair_forces():
+                old_forces[:] = 0.0
+                baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb, psr, m,
+                                            Ly, xy, 1.0, 2.0, vir, False)
 
-        def baseline_pair_forces():
-            old_forces[:] = 0.0
-            baseline.pair_forces(pos, old_forces, pi32, pj32, pox, pnb, psr, m, Ly, xy, 1.0, 2.0)
+            def baseline_pair_forces_hertzian():
+                old_forces[:] = 0.0
+                baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb, psr, m,
+                                            Ly, xy, 1.0, 2.5, vir, False)
 
-        def baseline_move():
-            baseline._update_rows(0, n, *old_moved, 0.1, 1e-5, 1.0, 0.0, -1)
+            def baseline_move():
+                baseline.move_serial(*(a.reshape(-1) for a in old_moved), 0.1, 1e-5, 1.0, 0.01,
+                                     counts)
 
-        old_search = [a.astype(np.int32) for a in search[:2]] + [a.copy() for a in search[2:]]
+            def baseline_gershgorin():
+                baseline.gershgorin(pos, pi, pj, pox, pnb, psr, m, Ly, xy, 1.0, 2.0, rowsum)
+
+            passes.update(baseline_pair_forces_hertzian=baseline_pair_forces_hertzian,
+                          baseline_gershgorin=baseline_gershgorin)
+        else:
+            pi32, pj32 = pi.astype(np.int32), pj.astype(np.int32)
+            old_search = [a.astype(np.int32) for a in search[:2]] + old_search[2:]
+
+            def baseline_pair_forces():
+                old_forces[:] = 0.0
+                baseline.pair_forces(pos, old_forces, pi32, pj32, pox, pnb, psr, m, Ly, xy, 1.0,
+                                     2.0)
+
+            def baseline_move():
+                baseline._update_rows(0, n, *old_moved, 0.1, 1e-5, 1.0, 0.0, -1)
 
         def baseline_list_search():
             baseline.build_pairs_cells(pos, st.radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin,
@@ -130,7 +167,7 @@ def measure_passes(n, reps, baseline=None):
         passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
                       baseline_list_search=baseline_list_search)
         baseline_pair_forces()
-        blocked()
+        serial()
         if not np.array_equal(old_forces, forces):
             raise SystemExit("bench_passes: the baseline's forces differ from this checkout's")
     for f in passes.values():

@@ -251,3 +251,50 @@ def test_one_thread_loop_leaves_the_process_safe_to_fork():
     _strain_after_50_steps(0)
     with multiprocessing.get_context("fork").Pool(1) as pool:
         assert pool.map_async(_strain_after_50_steps, [1]).get(timeout=60) == [pytest.approx(0.05)]
+
+
+_PASSES_AGREE = r"""
+import numpy as np
+from shearjam import random_packing
+from shearjam.simulate import _kernels as K
+from shearjam.simulate.pairs import pair_list
+from shearjam.system import get_box, get_radii
+
+atoms = random_packing(300, 0.9, seed=4)
+Lx, Ly, xy = get_box(atoms)
+plist = pair_list(atoms.positions, get_radii(atoms), Lx, Ly, xy + 0.3, skin=0.2)
+pos = plist.pos.reshape(-1)
+pi, pj = plist.i.astype(np.uint32), plist.j.astype(np.uint32)
+n, m = len(plist.pos), plist.n_pairs - 3          # a count of pairs that is not a multiple of 4
+assert m % 4 != 0
+fxs, fys = np.empty(m), np.empty(m)
+for alpha in (2.0, 2.5, 3.0):
+    for virial in (False, True):
+        one, vir1 = np.zeros(2 * n), np.zeros((1, 3))
+        K.pair_forces_serial(pos, one, pi, pj, plist.ox, plist.nb, plist.sr, m, Ly, plist.xy,
+                             1.3, alpha, vir1, virial)
+        two, vir2 = np.zeros(2 * n), np.zeros((3, 3))
+        K.pair_factors(pos, pi, pj, plist.ox, plist.nb, plist.sr, m, Ly, plist.xy, 1.3, alpha,
+                       fxs, fys, vir2, virial)
+        K.scatter_pair_forces(two, pi, pj, fxs, fys, m)
+        assert np.abs(one).max() > 1e-3
+        assert np.array_equal(one, two), (alpha, virial)
+        if virial:
+            np.testing.assert_allclose(vir1[0], vir2.sum(axis=0), rtol=1e-13, atol=1e-14)
+print("agree")
+"""
+
+
+def test_one_thread_pair_pass_equals_the_threaded_passes_bit_for_bit():
+    # the 4-wide one-thread pass (numba intrinsic) against the prange pass and the serial
+    # scatter of the threaded loop, harmonic, Hertzian and a pow law, with and without the
+    # virial; in a child process, since the prange pass starts numba's OpenMP layer (the
+    # fork test needs this process free of it)
+    import os
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", _PASSES_AGREE], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]

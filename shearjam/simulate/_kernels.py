@@ -379,7 +379,8 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
     Not used by :func:`run_steps`: a prange starts numba's threading layer
     (OpenMP, which does not survive fork()) even on one thread, and a process
     that only ever runs one thread must stay safe to fork.  Kept so that
-    ``benchmarks/bench_passes.py`` measures what vectorisation would gain.
+    ``benchmarks/bench_passes.py`` compares the hand-vectorised one-thread
+    pass with what LLVM's own vectorisation gives.
 
     Blocks of ``fxs.shape[0]`` pairs: their forces (vectorised) go to the
     small buffers ``fxs``, ``fys`` (which stay in L1 cache, so nothing per
@@ -908,11 +909,14 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
 
-    One step is a vectorised pass over the pairs (:func:`pair_factors`), a
-    serial scatter of the pair forces in pair order and a vectorised move
-    (:func:`move`); the two passes run in ``vir.shape[0] ==
-    counts.shape[0]`` blocks, on as many numba threads as are set.  The
-    result does not depend on the number of blocks or threads.  ``fxs``,
+    One step is a pass over the pairs, its forces scattered in pair order,
+    and a vectorised move.  With one block (``vir.shape[0] ==
+    counts.shape[0] == 1``) both are serial kernels (:func:`pair_forces_serial`,
+    its sqrt and divide 4-wide, and :func:`move_serial`), which never start
+    numba's threading layer; with several, a vectorised ``prange`` pass
+    (:func:`pair_factors`), a serial scatter and :func:`move` run on as
+    many numba threads as are set.  The result does not depend on the
+    number of blocks or threads.  ``fxs``,
     ``fys`` (pair capacity), ``counts`` (nblock, 3) and ``vir`` (nblock, 3)
     are scratch.
 
