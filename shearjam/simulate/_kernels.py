@@ -809,13 +809,19 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
 
 
 @njit(cache=True, error_model="numpy")
-def _gather(a, order, scratch):
-    n = order.shape[0]
-    for col in range(a.shape[1]):
-        for i in range(n):
-            scratch[i] = a[order[i], col]
-        for i in range(n):
-            a[i, col] = scratch[i]
+def _gather_rows(a, order, scratch):
+    """a[i] = a[order[i]] for the rows of an (N, 2) array, through ``scratch`` (N, 2).
+
+    Rows at a time (both columns per read): at large N each pass over an
+    array is a pass over memory.
+    """
+    for i in range(order.shape[0]):
+        o = order[i]
+        scratch[i, 0] = a[o, 0]
+        scratch[i, 1] = a[o, 1]
+    for i in range(order.shape[0]):
+        a[i, 0] = scratch[i, 0]
+        a[i, 1] = scratch[i, 1]
 
 
 @njit(cache=True, error_model="numpy")
@@ -845,17 +851,18 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
         else np.empty(ncell + 1, np.int64)
     order = iscr[:n]
     cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
-    col = fscr[:, 0]
-    _gather(pos, order, col)
-    _gather(nad, order, col)
+    _gather_rows(pos, order, fscr)
+    # ref is the gathered nad (the reference of the next Verlet test) and the scratch
     for i in range(n):
-        ref[i, 0] = nad[i, 0]
-        ref[i, 1] = nad[i, 1]
-        col[i] = radii[order[i]]
+        o = order[i]
+        ref[i, 0] = nad[o, 0]
+        ref[i, 1] = nad[o, 1]
+        fscr[i, 0] = radii[o]
+        fscr[i, 1] = perm[o]
     for i in range(n):
-        radii[i] = col[i]
-        fscr[i, 1] = perm[order[i]]
-    for i in range(n):
+        nad[i, 0] = ref[i, 0]
+        nad[i, 1] = ref[i, 1]
+        radii[i] = fscr[i, 0]
         perm[i] = np.int64(fscr[i, 1])
     return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin,
                              pi, pj, pox, pnb, psr), xy
