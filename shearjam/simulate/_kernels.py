@@ -463,6 +463,107 @@ _harmonic_forces4 = _lane_forces(4, False)
 _hertzian_forces4 = _lane_forces(4, True)
 
 
+def _pair_step4(hertzian):
+    """An intrinsic: the whole pair-pass step of pairs p..p+3, as LLVM vector IR.
+
+    ``f(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)`` (flat (2N,)
+    ``forces`` and ``pos``, pair arrays as in :func:`run_steps`, ``p`` an
+    unsigned pair index) loads each pair's (x_i, y_i) and (x_j, y_j) as one
+    2-wide load each, forms d = (r_i - r_j) + (ox, 0) + nb (xy, Ly) 2-wide
+    (the same operations in the same order as :func:`_pair_separation`:
+    (y_i - y_j) is never -0, so adding 0 changes nothing), transposes the
+    four separations into d_x and d_y vectors, computes the forces 4-wide as
+    :func:`_lane_forces` does, and scatters each pair's (f_x, f_y) in pair
+    order as one 2-wide read-modify-write on i, then on j.  Per element the
+    operations are those of the scalar pass, so the forces are bit-identical;
+    per pair it issues about half the instructions (loads, scatter updates
+    and the separation maths go two or four at a time), which is what bounds
+    the scalar pass.  Memory accesses stay in program order (LLVM cannot
+    prove that ``forces`` and ``pos`` do not alias, and need not).
+    """
+    def typer(typingctx, forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k):
+        sig = types.none(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
+        return sig, codegen
+
+    def codegen(context, builder, signature, args):
+        forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k = args
+        t = signature.args
+        dbl = ir.DoubleType()
+        i32 = ir.IntType(32)
+        i64 = ir.IntType(64)
+        v2 = ir.VectorType(dbl, 2)
+        v4 = ir.VectorType(dbl, 4)
+
+        def data(ty, val):
+            return context.make_array(ty)(context, builder, value=val).data
+
+        fdat, pdat, idat, jdat, sdat, odat, ndat = (data(ty, v) for ty, v in zip(t[:7], args[:7]))
+
+        def c32(x):
+            return ir.Constant(i32, x)
+
+        def shuffle(a, b, mask):
+            return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
+
+        def vec2_at(base, index2):
+            ptr = builder.gep(base, [index2], inbounds=True)
+            return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
+
+        undef2 = ir.Constant(v2, ir.Undefined)
+        xyLy = builder.insert_element(builder.insert_element(undef2, xy, c32(0)), Ly, c32(1))
+        zero2 = ir.Constant(v2, [0.0, 0.0])
+        seps = []
+        rows = []
+        one64 = ir.Constant(i64, 1)
+        for lane in range(4):
+            q = builder.add(p, ir.Constant(i64, lane))
+            i = builder.shl(builder.zext(builder.load(builder.gep(idat, [q], inbounds=True)), i64), one64)
+            j = builder.shl(builder.zext(builder.load(builder.gep(jdat, [q], inbounds=True)), i64), one64)
+            ox = builder.load(builder.gep(odat, [q], inbounds=True))
+            nb = builder.load(builder.gep(ndat, [q], inbounds=True))
+            _, ri = vec2_at(pdat, i)
+            _, rj = vec2_at(pdat, j)
+            nbv = builder.insert_element(undef2, nb, c32(0))
+            nbv = shuffle(nbv, nbv, [0, 0])
+            d = builder.fsub(ri, rj)
+            d = builder.fadd(d, builder.insert_element(zero2, ox, c32(0)))
+            d = builder.fadd(d, builder.fmul(nbv, xyLy))
+            seps.append(d)
+            rows.append((i, j))
+        a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
+        b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
+        dx = shuffle(a, b, [0, 2, 4, 6])
+        dy = shuffle(a, b, [1, 3, 5, 7])
+        sr = builder.load(builder.bitcast(builder.gep(sdat, [p], inbounds=True), v4.as_pointer()), align=8)
+        name = "llvm.sqrt.v4f64"
+        sqrt = builder.module.globals.get(name) or ir.Function(builder.module, ir.FunctionType(v4, [v4]), name)
+        r = builder.call(sqrt, [builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))])
+        dd = builder.fsub(sr, r)
+        zero4 = ir.Constant(v4, [0.0] * 4)
+        dd = builder.select(builder.fcmp_ordered(">", zero4, dd), zero4, dd)
+        kv = builder.insert_element(ir.Constant(v4, ir.Undefined), k, c32(0))
+        kv = shuffle(kv, kv, [0, 0, 0, 0])
+        num = builder.fmul(kv, dd)
+        if hertzian:
+            num = builder.fmul(num, builder.call(sqrt, [dd]))
+        fr = builder.fdiv(num, r)
+        fx = builder.fmul(fr, dx)
+        fy = builder.fmul(fr, dy)
+        for lane, (i, j) in enumerate(rows):
+            f = shuffle(fx, fy, [lane, lane + 4])
+            ptr, fi = vec2_at(fdat, i)
+            builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+            ptr, fj = vec2_at(fdat, j)
+            builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+        return context.get_dummy_value()
+
+    return intrinsic(typer)
+
+
+_harmonic_step4 = _pair_step4(False)
+_hertzian_step4 = _pair_step4(True)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy):
     """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
@@ -506,9 +607,12 @@ def _virial4(t, dx, dy, f):
 def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, vir, virial):
     """One-thread pair pass without a parallel region: the pair forces, scattered in pair order.
 
-    Harmonic and Hertzian contacts take the pairs four at a time: separations
-    loaded scalar, the sqrt/divide part 4-wide (:func:`_lane_forces`), the
-    forces scattered pair by pair.  Same values and the same order of
+    Harmonic and Hertzian contacts take the pairs four at a time: without
+    the virial each group is one :func:`_pair_step4` (loads, separations,
+    forces and scatter as vector IR); on sampled steps (the virial) the
+    separations are loaded scalar, the sqrt/divide part is 4-wide
+    (:func:`_lane_forces`) and the forces are scattered pair by pair, the
+    virial summed in pair order.  Same values and the same order of
     additions as the vectorised, threaded passes, so the forces are
     bit-identical for any thread count.  Other exponents (a pow per pair)
     stay scalar.  No prange: a process that only ever runs one thread never
@@ -531,8 +635,7 @@ def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, al
             t = _virial4(t, dx, dy, f)
     elif alpha == 2.0:
         for p in range(np.uint64(0), m4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
-            _scatter4(forces, pi, pj, p, _harmonic_forces4(k, sr, dx, dy))
+            _harmonic_step4(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
     elif alpha == 2.5 and virial:
         for p in range(np.uint64(0), m4, four):
             dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
@@ -541,8 +644,7 @@ def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, al
             t = _virial4(t, dx, dy, f)
     elif alpha == 2.5:
         for p in range(np.uint64(0), m4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
-            _scatter4(forces, pi, pj, p, _hertzian_forces4(k, sr, dx, dy))
+            _hertzian_step4(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
     else:
         start = np.uint64(0)
     for p in range(start, m):
