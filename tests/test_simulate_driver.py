@@ -153,7 +153,8 @@ def test_verlet_list_never_misses_a_contact_at_large_strain_steps(alpha):
                                       dyn.nonaffine_displacement)), interval=1)
     dyn.run(30)
     L = get_box(atoms)[0]
-    assert dyn.n_rebuilds >= 6 and dyn.strain > 0.55 and L > 3 * 2.53 * 1.5   # cell list at any tilt
+    # L > 3 cut-offs at the largest tilt: the cell list is used throughout
+    assert dyn.n_rebuilds >= 6 and dyn.strain > 0.55 and L > 3 * 2.53 * 1.5
     radii = get_radii(atoms)
     worst = scale = 0.0
     for (pos, (L, _, xy), nad), (_, _, nad_next) in zip(record[:-1], record[1:]):

@@ -393,15 +393,41 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
                                                         npairs, Ly, xy, k, alpha, fxs, fys, virial)
 
 
+def _emit_pair_forces(builder, dx, dy, sr, k, hertzian):
+    """LLVM IR of (f_x, f_y) vectors from d_x, d_y, R_i + R_j vectors and the scalar k.
+
+    :func:`_pair_force`'s expressions lane by lane: r = sqrt(dx dx + dy dy),
+    d = max(sr - r, 0) (NaN kept, as numba's max), f_r = k d / r (Hertzian:
+    k d sqrt(d) / r), f = f_r (dx, dy).
+    """
+    vt = dx.type
+    width = vt.count
+    name = f"llvm.sqrt.v{width}f64"
+    sqrt = builder.module.globals.get(name) or ir.Function(
+        builder.module, ir.FunctionType(vt, [vt]), name)
+    i32 = ir.IntType(32)
+    r = builder.call(sqrt, [builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))])
+    d = builder.fsub(sr, r)
+    zero = ir.Constant(vt, [0.0] * width)
+    d = builder.select(builder.fcmp_ordered(">", zero, d), zero, d)
+    kv = builder.insert_element(ir.Constant(vt, ir.Undefined), k, ir.Constant(i32, 0))
+    kv = builder.shuffle_vector(kv, kv, ir.Constant(ir.VectorType(i32, width), [0] * width))
+    num = builder.fmul(kv, d)
+    if hertzian:
+        num = builder.fmul(num, builder.call(sqrt, [d]))
+    fr = builder.fdiv(num, r)
+    return builder.fmul(fr, dx), builder.fmul(fr, dy)
+
+
 def _lane_forces(width, hertzian):
     """An intrinsic: the forces of ``width`` pairs at once, as one vector of each quantity.
 
     ``f(k, sr, dx, dy)`` with tuples of ``width`` floats returns the tuple
     (f_x of each pair, then f_y of each) of :func:`_pair_force`'s expressions
-    evaluated lane by lane: r = sqrt(dx dx + dy dy), d = max(sr - r, 0) (NaN
-    kept, as numba's max), f_r = k d / r (Hertzian: k d sqrt(d) / r),
-    f = f_r (dx, dy).  IEEE sqrt, division, products and sums are correctly
-    rounded per lane, so the values are the scalar ones bit for bit.
+    evaluated lane by lane (:func:`_emit_pair_forces`).  Used on sampled
+    steps, where the separations are needed for the virial.  IEEE sqrt,
+    division, products and sums are correctly rounded per lane, so the
+    values are the scalar ones bit for bit.
 
     Why an intrinsic: outside a ``prange`` body LLVM neither loop- nor
     SLP-vectorises a pair loop that stores (it cannot rule out aliasing), and
@@ -422,9 +448,6 @@ def _lane_forces(width, hertzian):
         kk, sr, dx, dy = args
         vt = ir.VectorType(ir.DoubleType(), width)
         i32 = ir.IntType(32)
-        name = f"llvm.sqrt.v{width}f64"
-        sqrt = builder.module.globals.get(name) or ir.Function(
-            builder.module, ir.FunctionType(vt, [vt]), name)
 
         def vector(items):
             v = ir.Constant(vt, ir.Undefined)
@@ -435,19 +458,8 @@ def _lane_forces(width, hertzian):
         def lanes_of(t):
             return vector([builder.extract_value(t, lane) for lane in range(width)])
 
-        vdx = lanes_of(dx)
-        vdy = lanes_of(dy)
-        r = builder.call(sqrt, [builder.fadd(builder.fmul(vdx, vdx), builder.fmul(vdy, vdy))])
-        d = builder.fsub(lanes_of(sr), r)
-        zero = ir.Constant(vt, [0.0] * width)
-        d = builder.select(builder.fcmp_ordered(">", zero, d), zero, d)
-        kv = vector([kk] * width)
-        num = builder.fmul(kv, d)
-        if hertzian:
-            num = builder.fmul(num, builder.call(sqrt, [d]))
-        fr = builder.fdiv(num, r)
-        fx = builder.fmul(fr, vdx)
-        fy = builder.fmul(fr, vdy)
+        fx, fy = _emit_pair_forces(builder, lanes_of(dx), lanes_of(dy), lanes_of(sr), kk,
+                                   hertzian)
         out = context.get_constant_undef(result)
         for lane in range(width):
             idx = ir.Constant(i32, lane)
@@ -505,6 +517,9 @@ def _pair_step4(hertzian):
         def shuffle(a, b, mask):
             return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
 
+        def load_at(base, index):
+            return builder.load(builder.gep(base, [index], inbounds=True))
+
         def vec2_at(base, index2):
             ptr = builder.gep(base, [index2], inbounds=True)
             return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
@@ -517,10 +532,10 @@ def _pair_step4(hertzian):
         one64 = ir.Constant(i64, 1)
         for lane in range(4):
             q = builder.add(p, ir.Constant(i64, lane))
-            i = builder.shl(builder.zext(builder.load(builder.gep(idat, [q], inbounds=True)), i64), one64)
-            j = builder.shl(builder.zext(builder.load(builder.gep(jdat, [q], inbounds=True)), i64), one64)
-            ox = builder.load(builder.gep(odat, [q], inbounds=True))
-            nb = builder.load(builder.gep(ndat, [q], inbounds=True))
+            i = builder.shl(builder.zext(load_at(idat, q), i64), one64)     # 2 i as uint64
+            j = builder.shl(builder.zext(load_at(jdat, q), i64), one64)
+            ox = load_at(odat, q)
+            nb = load_at(ndat, q)
             _, ri = vec2_at(pdat, i)
             _, rj = vec2_at(pdat, j)
             nbv = builder.insert_element(undef2, nb, c32(0))
@@ -534,21 +549,9 @@ def _pair_step4(hertzian):
         b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
         dx = shuffle(a, b, [0, 2, 4, 6])
         dy = shuffle(a, b, [1, 3, 5, 7])
-        sr = builder.load(builder.bitcast(builder.gep(sdat, [p], inbounds=True), v4.as_pointer()), align=8)
-        name = "llvm.sqrt.v4f64"
-        sqrt = builder.module.globals.get(name) or ir.Function(builder.module, ir.FunctionType(v4, [v4]), name)
-        r = builder.call(sqrt, [builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))])
-        dd = builder.fsub(sr, r)
-        zero4 = ir.Constant(v4, [0.0] * 4)
-        dd = builder.select(builder.fcmp_ordered(">", zero4, dd), zero4, dd)
-        kv = builder.insert_element(ir.Constant(v4, ir.Undefined), k, c32(0))
-        kv = shuffle(kv, kv, [0, 0, 0, 0])
-        num = builder.fmul(kv, dd)
-        if hertzian:
-            num = builder.fmul(num, builder.call(sqrt, [dd]))
-        fr = builder.fdiv(num, r)
-        fx = builder.fmul(fr, dx)
-        fy = builder.fmul(fr, dy)
+        sr = builder.load(builder.bitcast(builder.gep(sdat, [p], inbounds=True), v4.as_pointer()),
+                          align=8)
+        fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
         for lane, (i, j) in enumerate(rows):
             f = shuffle(fx, fy, [lane, lane + 4])
             ptr, fi = vec2_at(fdat, i)
