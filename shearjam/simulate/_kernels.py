@@ -730,12 +730,41 @@ def scatter_pair_forces(forces, pi, pj, fxs, fys, npairs):
     _scatter_range(forces, pi, pj, fxs, fys, np.uint64(0), np.uint64(npairs), np.uint64(0))
 
 
+@intrinsic
+def _scatter_pair2(typingctx, forces, pi, pj, p, fx, fy):
+    """forces_i += (f_x, f_y), then forces_j -= (f_x, f_y), each as one 2-wide update.
+
+    ``forces`` is the flat (2N,) view, ``p`` an unsigned pair index.  Per
+    element the operations of :func:`_scatter_one`, in its order (i before
+    j, so i == j gives the same), with half the instructions.
+    """
+    sig = types.none(forces, pi, pj, p, fx, fy)
+
+    def codegen(context, builder, signature, args):
+        fdat, idat, jdat = (context.make_array(ty)(context, builder, value=v).data
+                            for ty, v in zip(signature.args[:3], args[:3]))
+        _, _, _, q, x, y = args
+        i64 = ir.IntType(64)
+        v2 = ir.VectorType(ir.DoubleType(), 2)
+        f = ir.Constant(v2, ir.Undefined)
+        f = builder.insert_element(f, x, ir.Constant(ir.IntType(32), 0))
+        f = builder.insert_element(f, y, ir.Constant(ir.IntType(32), 1))
+        for rows, add in ((idat, True), (jdat, False)):
+            row = builder.zext(builder.load(builder.gep(rows, [q], inbounds=True)), i64)
+            ptr = builder.bitcast(builder.gep(fdat, [builder.shl(row, ir.Constant(i64, 1))],
+                                              inbounds=True), v2.as_pointer())
+            old = builder.load(ptr, align=8)
+            builder.store(builder.fadd(old, f) if add else builder.fsub(old, f), ptr, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _scatter_range(forces, pi, pj, fxs, fys, lo, hi, off):
     """Scatter pairs lo..hi-1 (forces in fxs[p - off]) into the flat (2N,) ``forces``."""
-    one = np.uint64(1)
     for p in range(lo, hi):
-        _scatter_one(forces, pi, pj, p, fxs[p - off], fys[p - off], one)
+        _scatter_pair2(forces, pi, pj, p, fxs[p - off], fys[p - off])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
