@@ -481,9 +481,9 @@ def _pair_step4(hertzian):
     ``f(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)`` (flat (2N,)
     ``forces`` and ``pos``, pair arrays as in :func:`run_steps`, ``p`` an
     unsigned pair index) loads each pair's (x_i, y_i) and (x_j, y_j) as one
-    2-wide load each, forms d = (r_i - r_j) + (ox, 0) + nb (xy, Ly) 2-wide
+    2-wide load each, forms d = (r_i - r_j) + (ox, -0) + nb (xy, Ly) 2-wide
     (the same operations in the same order as :func:`_pair_separation`:
-    (y_i - y_j) is never -0, so adding 0 changes nothing), transposes the
+    adding -0 to d_y changes nothing), transposes the
     four separations into d_x and d_y vectors, computes the forces 4-wide as
     :func:`_lane_forces` does, and scatters each pair's (f_x, f_y) in pair
     order as one 2-wide read-modify-write on i, then on j.  Per element the
@@ -526,7 +526,8 @@ def _pair_step4(hertzian):
 
         undef2 = ir.Constant(v2, ir.Undefined)
         xyLy = builder.insert_element(builder.insert_element(undef2, xy, c32(0)), Ly, c32(1))
-        zero2 = ir.Constant(v2, [0.0, 0.0])
+        # -0.0 is the exact identity of IEEE addition (+0.0 would turn -0 into +0)
+        zero2 = ir.Constant(v2, [-0.0, -0.0])
         seps = []
         rows = []
         one64 = ir.Constant(i64, 1)
