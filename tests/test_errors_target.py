@@ -64,6 +64,9 @@ def test_progress_text_shows_each_error_and_the_projected_time_to_the_target():
     assert "~90 s at this pace" in text
     assert "reached" in runner._errors_text({"pressure": 0.01}, 0.02, 10.0, 3.0, 50.0)
     assert runner._duration(7200) == "2 h" and runner._duration(5) == "5 s"
+    # no error yet (D/rate before its window is supported): shown as '-', no projection
+    text = runner._errors_text({"D_over_rate": float("inf"), "pressure": 0.01}, 0.02, 1.0, 3.0, 50.0)
+    assert "D_over_rate -" in text and "strain ~" not in text and "reached" not in text
 
 
 def test_per_scalar_targets_stop_on_the_named_scalars_only(tmp_path):

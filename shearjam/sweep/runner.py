@@ -342,7 +342,8 @@ def _errors_text(rel, target, strain, wall_per_strain=float("nan"), production_s
     targets = target if isinstance(target, dict) else {k: target for k in rel}
     ratios = {k: v / targets[k] for k, v in rel.items() if k in targets}
     worst = max(ratios.values()) if ratios else float("nan")
-    parts = " ".join(f"{k} {100 * v:.2g}%" for k, v in rel.items())
+    # inf: no error yet (e.g. D/rate before the run supports its fixed window)
+    parts = " ".join(f"{k} {100 * v:.2g}%" if np.isfinite(v) else f"{k} -" for k, v in rel.items())
     shown = (f"{100 * target:.2g}%" if not isinstance(target, dict)
              else "targets" if len(set(targets.values())) > 1 else f"{100 * next(iter(targets.values())):.2g}%")
     if np.isfinite(worst) and worst > 1:
