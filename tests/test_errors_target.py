@@ -145,3 +145,27 @@ def test_target_run_fixes_the_d_window_at_a_quarter_of_the_production_strain():
     assert runner.msd_window_hi(scene, {"D_over_rate": 0.05}) == 10.0
     assert runner.make_accumulators(scene, {"D_over_rate": 0.05})["msd"].window == (1.0, 10.0)
     assert runner.msd_window_hi(Scene(**dict(SCENE, observables=("msd",), max_msd_strain=3.0)), 0.1) == 3.0
+
+
+def test_a_sweep_passes_its_target_table_to_every_scene(tmp_path):
+    """A sweep file's [target_error] stops its scenes as run_scene(target_error=...) does."""
+    from shearjam.sweep import Sweep, run_sweep
+
+    toml = tmp_path / "sweep.toml"
+    toml.write_text(
+        "[scene]\nn = 32\nwarmup_strain = 0.5\nobservables = ['stress']\nrelax_steps = 500\n"
+        "checkpoint_strain = 1.0\n"
+        "[grid]\nphi = [0.86]\nrate = [5e-2]\nseed = [4]\n"
+        "[production_strain]\ndefault = 40.0\n"
+        "[target_error]\npressure = 0.05\nshear_stress = 0.05\n")
+    sweep = Sweep.from_toml(str(toml))
+    run_sweep(sweep, tmp_path / "out", workers=1, progress=False)
+    scene = sweep.scenes()[0]
+    import json
+    result = json.loads((tmp_path / "out" / scene.name / "result.json").read_text())
+    direct = run_scene(Scene(**SCENE), tmp_path / "direct", progress=False,
+                       target_error={"pressure": 0.05, "shear_stress": 0.05})
+    assert result["provenance"]["target_reached"]
+    assert result["provenance"]["target_error"] == {"pressure": 0.05, "shear_stress": 0.05}
+    assert result["provenance"]["production_steps_done"] < scene.production_steps
+    assert result["provenance"]["production_steps_done"] == direct["provenance"]["production_steps_done"]

@@ -53,9 +53,6 @@ def run(args):
             print(f"[target_error] {_targets_text(sweep.target_error)}: add --pilot DIR (folder of pilot "
                   "runs) to plan each scene's strain from them")
         return 0
-    if sweep.target_error:
-        print(f"shearjam sweep: note: [target_error] plans strains (--estimate --pilot) but does not stop "
-              "scenes; each runs to its production_strain", file=sys.stderr)
     from .runner import check_stability
     scenes = sweep.scenes()
     for scene in scenes:

@@ -31,10 +31,12 @@ A sweep file is TOML::
     pressure = 0.01
     shear_stress = 0.01
 
-Scenes run to their ``production_strain``: the scene runner's early stop
-(``shearjam run --target-error``) takes one relative error for every
-observable, so a sweep's per-observable targets plan the strain but do not
-stop a run.
+With a ``[target_error]`` table every scene stops at its targets (the
+runner's early stop, :func:`shearjam.sweep.runner.run_scene` with
+``target_error``: checked at checkpoint boundaries, once every targeted
+scalar's current and smoothed relative errors are at most its target) or at
+its ``production_strain``, whichever comes first; without one, scenes run to
+their ``production_strain``.
 
 Cost model: a scene takes ``steps = strain / (rate dt)`` steps of ~N x 20 ns
 each, so one unit of strain at rate 1e-5 (dt = 0.1) is 10^6 steps: low rates
@@ -52,6 +54,7 @@ pool worker that dies is replaced; Ctrl-C or SIGTERM stops the workers at
 once, writes ``results.csv`` and raises :class:`SweepInterrupted`.
 """
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -314,6 +317,9 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
         sweep = Sweep.from_toml(sweep)
     if runner is None:
         from .runner import run_scene as runner
+        if sweep.target_error:
+            # a partial of a module-level function pickles, so spawned workers and Dask get it
+            runner = functools.partial(runner, target_error=dict(sweep.target_error))
     workers = int(workers)
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
