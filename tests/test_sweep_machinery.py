@@ -198,3 +198,23 @@ def test_failed_scene_does_not_stop_the_others(tmp_path, sweep_file, workers):
     ran_twice = [d for d in os.listdir(out) if (out / d / "calls.log").exists()
                  and (out / d / "calls.log").read_text().count("run") > 1]
     assert ran_twice == []
+
+
+@pytest.mark.parametrize("order", ["longest", "shortest"])
+def test_scenes_start_longest_or_shortest_first(tmp_path, sweep_file, order):
+    from shearjam.sweep.runner import run_scene
+    started = []
+
+    def recording_runner(scene, folder, progress=False):
+        started.append(scene.cost)
+        return run_scene(scene, folder, progress=progress)
+
+    run_sweep(Sweep.from_toml(sweep_file), tmp_path / order, workers=1, progress=False,
+              runner=recording_runner, order=order)
+    assert len(started) == 8 and len(set(started)) > 1
+    assert started == sorted(started, reverse=(order == "longest"))
+
+
+def test_unknown_order_is_refused(tmp_path, sweep_file):
+    with pytest.raises(InputError, match="order"):
+        run_sweep(Sweep.from_toml(sweep_file), tmp_path / "x", order="random")

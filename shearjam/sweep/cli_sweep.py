@@ -32,6 +32,9 @@ def add_arguments(parser):
                              "reach this relative error from the convergence.csv of pilot runs")
     parser.add_argument("--pilot", metavar="DIR",
                         help="folder of pilot scene runs for --target-error (default: --out)")
+    parser.add_argument("--order", choices=("longest", "shortest"), default="longest",
+                        help="start the longest scenes first (default: short tail) or the shortest "
+                             "(most scenes finished per hour, for a campaign over several sessions)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
@@ -67,7 +70,7 @@ def run(args):
     previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         table = run_sweep(sweep, args.out, workers=args.workers, scheduler=args.scheduler,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, order=args.order)
     except SweepInterrupted as exc:
         how = "terminated (SIGTERM)" if signals else "interrupted"
         written = (f"results.csv not written ({exc.note})" if exc.note

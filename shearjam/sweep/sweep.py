@@ -267,7 +267,7 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runner=None,
-              dask_kwargs=None):
+              dask_kwargs=None, order="longest"):
     """Run every scene of a sweep that has not finished yet.
 
     Parameters
@@ -293,6 +293,11 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
     dask_kwargs : dict, optional
         Extra arguments for ``LocalCluster`` when ``scheduler="local"``
         (e.g. ``{"processes": False}``).
+    order : {"longest", "shortest"}
+        Which scenes start first, by estimated cost.  ``"longest"`` (default)
+        keeps the pool's tail short; ``"shortest"`` finishes the most scenes
+        per hour, for a campaign spread over interrupted sessions (the long
+        scenes resume from their checkpoints next time).
 
     Returns
     -------
@@ -320,6 +325,8 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
         if sweep.target_error:
             # a partial of a module-level function pickles, so spawned workers and Dask get it
             runner = functools.partial(runner, target_error=dict(sweep.target_error))
+    if order not in ("longest", "shortest"):
+        raise InputError(f"order must be 'longest' or 'shortest', got {order!r}")
     workers = int(workers)
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
@@ -343,8 +350,8 @@ def run_sweep(sweep, out_dir, *, workers=1, scheduler=None, progress=True, runne
             failed[scene.name] = f"damaged: {exc}"
         else:
             remove_temporaries(folder)  # nothing writes in a finished folder
-    # Longest scenes first: the pool's tail is then short.
-    todo.sort(key=lambda s: -s.cost)
+    # Longest first: the pool's tail is then short; shortest first: most scenes done per hour.
+    todo.sort(key=lambda s: s.cost if order == "shortest" else -s.cost)
 
     def write_results():
         table = pd.DataFrame([rows[s.name] for s in scenes if s.name in rows])
