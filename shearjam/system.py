@@ -121,24 +121,29 @@ def stress_from_virial(virial, area):
 
     Parameters
     ----------
-    virial : sequence of 3 floats
+    virial : sequence of 3 floats, or array_like of shape (..., 3)
         (W_xx, W_yy, W_xy) = sum over contacts of f_ij,a d_ij,b (not divided
-        by the area), k d0^2.
+        by the area), k d0^2; several virials (rows of a recorded batch) at once.
     area : float
         Cell area Lx Ly, d0^2.
 
     Returns
     -------
-    pressure : float
+    pressure : float or ndarray
         p = (tau_xx + tau_yy) / 2, tau = W / area, units of k.
-    shear_stress : float
+    shear_stress : float or ndarray
         sigma = -tau_xy (positive for repulsive contacts under positive rate).
-    ase_stress : ndarray, shape (6,)
+    ase_stress : ndarray, shape (6,) or (..., 6)
         ASE's Voigt stress (xx, yy, zz, yz, xz, xy) = -tau (tension
         positive), so p = -(s_xx + s_yy)/2 and sigma = s_xy.
     """
-    txx, tyy, txy = (float(w) / area for w in virial)
-    return 0.5 * (txx + tyy), -txy, np.array([-txx, -tyy, 0.0, 0.0, 0.0, -txy])
+    w = np.asarray(virial, dtype=float)
+    if w.ndim == 1:
+        txx, tyy, txy = (float(v) / area for v in w)
+        return 0.5 * (txx + tyy), -txy, np.array([-txx, -tyy, 0.0, 0.0, 0.0, -txy])
+    txx, tyy, txy = (w[..., c] / area for c in range(3))
+    zero = np.zeros_like(txx)
+    return 0.5 * (txx + tyy), -txy, np.stack([-txx, -tyy, zero, zero, zero, -txy], axis=-1)
 
 
 def check_finite_positions(atoms, what="atoms"):

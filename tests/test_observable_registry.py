@@ -75,7 +75,9 @@ def test_one_frame_per_sampled_step_with_the_union_of_fields():
 
     dyn.frame = counting_frame
     accs = make_accumulators(scene)
-    attach(dyn, accs, {name: scene.interval_steps(name) for name in accs})
+    # the frame path (compiled=False; a driver that records neither kind takes it too)
+    assert set(attach(dyn, accs, {name: scene.interval_steps(name) for name in accs},
+                      compiled=False).values()) == {"frame"}
     dyn.run(scene.production_steps)
     steps = [s for s, _ in calls]
     assert len(steps) == len(set(steps))            # never two frames at one step
@@ -85,6 +87,20 @@ def test_one_frame_per_sampled_step_with_the_union_of_fields():
     union = observables.get("mobile").fields | observables.get("corr").fields
     for step, fields in calls:     # only what the observables due at that step read
         assert fields == (union if step % mobile == 0 else observables.get("corr").fields)
+
+
+def test_compiled_records_build_no_frames():
+    """With the driver's records every observable is sampled in the loop: one frame (the box) at most."""
+    dyn = _driver(SCENE)
+    calls = []
+    frame = dyn.frame
+    dyn.frame = lambda fields=(): calls.append(frozenset(fields)) or frame(fields)
+    accs = make_accumulators(SCENE)
+    how = attach(dyn, accs, {name: SCENE.interval_steps(name) for name in accs})
+    dyn.run(SCENE.production_steps // 4)
+    assert how == {name: "record" for name in SCENE.observables}
+    assert calls == [frozenset()]
+    assert all(acc.result() is not None for acc in accs.values())
 
 
 def _batches(frames, size, kind):

@@ -13,7 +13,8 @@ frequent, batches of samples recorded inside the driver's compiled loop
 
 A subclass sets ``requires`` (frame field names), implements
 ``_consume(frame, strain)`` and ``result()``, and, to take driver-recorded
-batches, sets ``record_kind`` and implements ``_consume_batch(batch, mask, strain)``.
+batches, sets ``record_kind`` (and, for a kind with options, ``record_options(box)``)
+and implements ``_consume_batch(batch, mask, strain)``.
 """
 
 import numpy as np
@@ -55,6 +56,10 @@ class Accumulator:
         self.rate = rate
         self._axis = StrainAxis(rate, discard_strain, timestep)
         self._convergence = convergence.new_log()
+
+    def record_options(self, box):
+        """Options of the driver's ``record(record_kind, ...)`` for a cell ``box`` (Lx, Ly, xy); none here."""
+        return {}
 
     def update(self, frame):
         """Consume one frame (frames in increasing time)."""

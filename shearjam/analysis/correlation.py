@@ -66,17 +66,34 @@ def grid_pair_sums(positions, values, box, bin_width, strip_width, offset=(0.0, 
     cell = row * nx + col
     v = np.bincount(cell, weights=values, minlength=nx * ny).reshape(ny, nx)
     n = np.bincount(cell, minlength=nx * ny).astype(float).reshape(ny, nx)
-    pv = np.fft.irfft(np.abs(np.fft.rfft(v, axis=1)) ** 2, n=nx, axis=1).sum(0)
-    pn = np.fft.irfft(np.abs(np.fft.rfft(n, axis=1)) ** 2, n=nx, axis=1).sum(0)
-    pv[0] -= np.dot(values, values)
-    pn[0] -= values.shape[0]
+    return binned_pair_sums(v, n, np.dot(values, values), values.shape[0])
+
+
+def binned_pair_sums(v, n, sumsq, count):
+    """:func:`grid_pair_sums` from the binned field: ``v``, ``n`` (..., ny, nx) sums and counts per cell.
+
+    ``sumsq`` (sum of the squared values) and ``count`` (number of values)
+    remove the self pairs; leading axes are frames (a batch recorded by the
+    driver), transformed at once.
+    """
+    nx = v.shape[-1]
+    # the rows' power spectra summed, then one inverse transform (it is linear)
+    pv = np.fft.irfft(_power(np.fft.rfft(v, axis=-1)).sum(-2), n=nx, axis=-1)
+    pn = np.fft.irfft(_power(np.fft.rfft(n, axis=-1)).sum(-2), n=nx, axis=-1)
+    pv[..., 0] -= sumsq
+    pn[..., 0] -= count
     return _fold(pv, nx), _fold(pn, nx)
+
+
+def _power(z):
+    """|z|^2 of a complex array."""
+    return z.real * z.real + z.imag * z.imag
 
 
 def _fold(p, nx):
     half = nx // 2
-    out = p[:half + 1].copy()
-    out[1:(nx + 1) // 2] += p[nx - 1:nx - (nx + 1) // 2:-1]
+    out = p[..., :half + 1].copy()
+    out[..., 1:(nx + 1) // 2] += p[..., nx - 1:nx - (nx + 1) // 2:-1]
     return out
 
 
@@ -149,36 +166,99 @@ class VelocityCorrelation(Accumulator):
         super().__init__(rate, discard_strain=discard_strain)
         self.block_strain = None if block_strain is None else float(block_strain)
         self._rng = np.random.default_rng(seed)
+        self._offsets = np.zeros((0, 2))    # drawn, not yet used: part of the state (checkpoints)
         self._max_blocks = max_blocks
         self._geom = None
         self._blocks = None
         self._k = 0
         self._g = [None, None]
 
+    @property
+    def record_kind(self):
+        """``"velocity_grid"`` for the grid estimator (binned inside the driver's loop), else None."""
+        return "velocity_grid" if self.method == "grid" else None
+
+    def record_options(self, box):
+        """The options of ``driver.record("velocity_grid", ...)`` for a driver of cell ``box``."""
+        nx, ny, _, _ = _geometry(box, self.bin_width, self.strip_width)
+        return {"grid": (nx, ny), "offsets": self._peek_offsets}
+
+    # the grid offsets: one per frame seen (transient frames included), in the generator's order,
+    # so that frames and batches recorded by the driver get the same ones
+    def _peek_offsets(self, k):
+        """The next ``k`` grid offsets (fractions of a cell, (k, 2)), drawn but not used up."""
+        short = k - self._offsets.shape[0]
+        if short > 0:
+            self._offsets = np.concatenate([self._offsets, self._rng.uniform(0.0, 1.0, (short, 2))])
+        return self._offsets[:k].copy()
+
+    def _take_offsets(self, k):
+        out = self._peek_offsets(k)
+        self._offsets = self._offsets[k:]
+        return out
+
+    def __setstate__(self, state):
+        state.setdefault("_offsets", np.zeros((0, 2)))     # pickled before offsets were queued
+        self.__dict__.update(state)
+
     def _missing_hint(self, name):
         return "a LAMMPS dump needs vx vy columns; leave out the corr observable otherwise"
 
-    def _consume(self, frame, g):
-        vy = np.asarray(frame.velocities[:, 1], dtype=float)
-        geom = _geometry(frame.box, self.bin_width, self.strip_width) + (frame.box[0],)
+    def update(self, frame):
+        """Consume one frame (frames in increasing time)."""
+        self._offset = self._take_offsets(1)[0] if self.method == "grid" else None
+        super().update(frame)
+
+    def update_batch(self, batch):
+        """Consume a batch of the driver's ``"velocity_grid"`` records (see :meth:`Accumulator.update_batch`)."""
+        used = self._take_offsets(len(batch))
+        if not np.array_equal(used, batch.offsets):
+            raise InputError("this velocity-grid batch was binned with offsets other than this "
+                             "accumulator's next ones (is it recorded by two drivers?)")
+        super().update_batch(batch)
+
+    def _start(self, box):
+        """Geometry of the first frame; refuse a later change of Lx."""
+        geom = _geometry(box, self.bin_width, self.strip_width) + (box[0],)
         if self._geom is None:
             self._geom = geom
             self._blocks = BlockSums((3, geom[0] // 2 + 1), max_blocks=self._max_blocks)
         elif abs(geom[4] - self._geom[4]) > 1e-9 * geom[4]:
             raise InputError("the box length Lx changed during the trajectory")
-        if self.method == "grid":
-            off = self._rng.uniform(0.0, 1.0, 2) * np.array(geom[2:4])
-            sv, sn = grid_pair_sums(frame.positions, vy, frame.box, self.bin_width,
-                                    self.strip_width, offset=off)
-        else:
-            sv, sn = exact_pair_sums(frame.positions, vy, frame.box, self.bin_width, self.strip_width)
-        self_term = np.zeros_like(sv)
-        self_term[0] = np.dot(vy, vy) / vy.size
-        self._blocks.add(self._k, np.stack([sv, sn, self_term]), counts=1.0)
+        return geom
+
+    def _add(self, contribution, g):
+        """One frame's (sum v_i v_j, pair count, self term) per separation (3, nx // 2 + 1)."""
+        self._blocks.add(self._k, contribution, counts=1.0)
         if self._g[0] is None:
             self._g[0] = g
         self._g[1] = g
         self._k += 1
+
+    def _consume(self, frame, g):
+        vy = np.asarray(frame.velocities[:, 1], dtype=float)
+        geom = self._start(frame.box)
+        if self.method == "grid":
+            sv, sn = grid_pair_sums(frame.positions, vy, frame.box, self.bin_width,
+                                    self.strip_width, offset=self._offset * np.array(geom[2:4]))
+        else:
+            sv, sn = exact_pair_sums(frame.positions, vy, frame.box, self.bin_width, self.strip_width)
+        self_term = np.zeros_like(sv)
+        self_term[0] = np.dot(vy, vy) / vy.size
+        self._add(np.stack([sv, sn, self_term]), g)
+
+    def _consume_batch(self, batch, mask, g):
+        lx, ly = batch.meta["box"]
+        self._start((lx, ly, 0.0))
+        rows = np.flatnonzero(mask)
+        v, n = batch.grid[rows, 0], batch.grid[rows, 1]
+        count = float(n[0].sum())            # particles per frame (integer counts: exact)
+        sv, sn = binned_pair_sums(v, n, batch.sumsq[rows], count)
+        contributions = np.zeros((rows.size, 3, sv.shape[-1]))
+        contributions[:, 0], contributions[:, 1] = sv, sn
+        contributions[:, 2, 0] = batch.sumsq[rows] / count
+        for b, row in enumerate(rows):
+            self._add(contributions[b], g[row])
 
     def result(self):
         """Return a :class:`VelocityCorrelationResult`."""

@@ -57,6 +57,7 @@ class MobileClusters(Accumulator):
     """
 
     requires = frozenset({"velocities", "radii", "contacts"})
+    record_kind = "mobile"
 
     def __init__(self, rate, *, threshold=10.0, discard_strain=1.0):
         if rate is None or not rate > 0:
@@ -74,6 +75,10 @@ class MobileClusters(Accumulator):
         if frame.contacts is None and frame.radii is None:
             raise InputError("MobileClusters needs contacts or radii")
 
+    def record_options(self, box):
+        """The options of ``driver.record("mobile", ...)``: the threshold speed, d0/t0."""
+        return {"speed": self.threshold * 1.0 * self.rate}      # as mobile_mask: threshold * d0 * rate
+
     def _consume(self, frame, g):
         n = frame.n_particles
         mask = mobile_mask(frame.velocities, self.rate, self.threshold)
@@ -82,14 +87,30 @@ class MobileClusters(Accumulator):
             contacts = find_contacts(frame.positions, frame.radii, frame.box)
         labels = cluster_labels(mask, contacts, n)
         sizes = np.bincount(labels[labels >= 0]) if mask.any() else np.zeros(0, dtype=np.int64)
-        self._fraction.append(mask.mean())
-        # histogram of cluster sizes: fixed memory (N + 1 counts) however long the run
-        if self._size_counts is None:
-            self._size_counts = np.zeros(n + 1, dtype=np.int64)
-        self._size_counts += np.bincount(sizes, minlength=n + 1)[:n + 1]
+        self._add(mask.mean(), np.bincount(sizes, minlength=n + 1)[:n + 1])
         self._snapshot = dict(positions=frame.positions.copy(), box=frame.box, mobile=mask,
                               labels=labels, strain=g,
                               radii=None if frame.radii is None else frame.radii.copy())
+
+    def _add(self, fraction, size_hist):
+        self._fraction.append(fraction)
+        # histogram of cluster sizes: fixed memory (N + 1 counts) however long the run
+        if self._size_counts is None:
+            self._size_counts = np.zeros(size_hist.shape[-1], dtype=np.int64)
+        self._size_counts += size_hist
+
+    def _consume_batch(self, batch, mask, g):
+        rows = np.flatnonzero(mask)
+        n = batch.labels.shape[1]
+        for row in rows:
+            self._add(batch.count[row] / n, batch.hist[row])
+        last = rows[-1]
+        labels = batch.labels[last].copy()
+        lx, ly = batch.meta["box"]
+        radii = batch.meta.get("radii")
+        self._snapshot = dict(positions=batch.positions[last].copy(), box=(lx, ly, float(batch.tilt[last])),
+                              mobile=labels >= 0, labels=labels, strain=g[last],
+                              radii=None if radii is None else np.array(radii, dtype=float))
 
     def result(self):
         """Return a :class:`MobileClustersResult`."""

@@ -7,9 +7,12 @@ simulator):
 
 - an accumulator with a ``record_kind`` (:class:`~shearjam.analysis.FlowCurve`:
   ``"stress"``, :class:`~shearjam.analysis.TransverseMSD`:
-  ``"nonaffine_displacement"``) is sampled inside the driver's compiled loop
-  when the driver offers ``record(kind, interval, callback)``: no return to
-  Python per sample, batches handed to ``update_batch``;
+  ``"nonaffine_displacement"``, :class:`~shearjam.analysis.VelocityCorrelation`:
+  ``"velocity_grid"``, :class:`~shearjam.analysis.MobileClusters`: ``"mobile"``)
+  is sampled inside the driver's compiled loop when the driver offers that kind
+  (``record(kind, interval, callback, **accumulator.record_options(box))``,
+  kinds in ``driver.record_kinds``): no return to Python per sample, batches
+  handed to ``update_batch``;
 - all others share one observer: at each step where some are due, **one**
   frame is built with the union of the fields those need, and each due
   accumulator consumes it.
@@ -19,6 +22,8 @@ are multiples of the interval, step 0 included), and so are the results.
 """
 
 __all__ = ["attach", "FrameFeeder"]
+
+_FIRST_RECORD_KINDS = frozenset({"stress", "nonaffine_displacement"})
 
 
 class FrameFeeder:
@@ -77,13 +82,19 @@ def attach(driver, accumulators, intervals, *, compiled=True):
         Name -> ``"record"`` or ``"frame"``: how each accumulator is fed.
     """
     record = getattr(driver, "record", None) if compiled else None
+    # a driver that does not list its kinds offers the two of its first version
+    kinds = getattr(driver, "record_kinds", _FIRST_RECORD_KINDS) if record is not None else ()
     feeder = FrameFeeder(driver)
     how = {}
+    box = None
     for name, acc in accumulators.items():
         interval = int(intervals[name])
         kind = getattr(acc, "record_kind", None)
-        if record is not None and kind is not None:
-            record(kind, interval, acc.update_batch)
+        if kind is not None and kind in kinds:
+            if box is None:
+                box = driver.frame(()).box
+            options = acc.record_options(box) if hasattr(acc, "record_options") else {}
+            record(kind, interval, acc.update_batch, **options)
             how[name] = "record"
         else:
             feeder.add(acc, interval)

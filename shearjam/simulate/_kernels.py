@@ -51,8 +51,8 @@ ISTATE_SIZE = 6
 # pairs per block of the one-thread pair pass (its buffers stay in L1 cache)
 PAIR_BLOCK = 512
 
-# recorder kinds of run_steps
-REC_STRESS, REC_DISPLACEMENT = 0, 1
+# recorder kinds of run_steps (and of _samplers: the whole-configuration ones)
+REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
 # columns of the stress record buffer
 REC_STRAIN, REC_TXX, REC_TYY, REC_TXY = 0, 1, 2, 3
 
@@ -717,17 +717,20 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
 
 @njit(cache=True, error_model="numpy")
 def _due_recorders(g, rec_kind, rec_interval, rec_next):
-    """Bit masks (stress, displacement) of the recorders due at step g; advances them."""
+    """Bit masks (stress, displacement, whole-configuration) of the recorders due at step g; advances them."""
     smask = 0
     dmask = 0
+    fmask = 0
     for r in range(rec_kind.shape[0]):
         if rec_next[r] == g:
             rec_next[r] += rec_interval[r]
             if rec_kind[r] == REC_STRESS:
                 smask |= 1 << r
-            else:
+            elif rec_kind[r] == REC_DISPLACEMENT:
                 dmask |= 1 << r
-    return smask, dmask
+            else:
+                fmask |= 1 << r
+    return smask, dmask, fmask
 
 
 @njit(cache=True, error_model="numpy")
@@ -735,7 +738,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
               pi, pj, pox, pnb, psr, fxs, fys, counts, fstate, istate,
               Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
-              rd_steps, rd_mask, rd_strain, rd_vals, vir):
+              rd_steps, rd_mask, rd_strain, rd_vals, frames, vir):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
 
     One step (forward Euler, forces at the start of the step):
@@ -762,6 +765,8 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     and the mask of due recorders; displacement rows (strain, nad in
     original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
+    Whole-configuration recorders get their rows from
+    :func:`sample_frames` (buffers ``frames``).
 
     One step is a vectorised pass over the pairs (:func:`pair_factors`), a
     serial scatter of the pair forces in pair order and a vectorised move
@@ -817,7 +822,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                         return STATUS_CHECK, done, -1
             npairs = istate[NPAIRS]
             g = step0 + done
-            smask, dmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
+            smask, dmask, fmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
             if vir.shape[0] == 1:
                 pair_forces_serial(pos_flat, forces_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy,
                                    k, alpha, vir, smask != 0)
@@ -855,6 +860,9 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                     rd_vals[row, perm[i], 1] = nad[i, 1]
                 rec_fill[REC_DISPLACEMENT] = row + 1
                 full = full or row + 1 == rd_steps.shape[0]
+            if fmask != 0:
+                full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj,
+                                     pox, pnb, psr, npairs, rec_kind, rec_fill, frames) or full
             if full:
                 return STATUS_RECORDS, done, -1
         if done == nsteps:
@@ -891,3 +899,187 @@ def set_threads(threads):
     previous = numba.get_num_threads()
     numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
     return previous
+
+
+# ---------------------------------------------------------------------------- whole-configuration samplers
+# Compiled samplers of whole-configuration observables, called by :func:`._kernels.run_steps`.
+#
+# At a step where a ``"velocity_grid"`` or ``"mobile"`` recorder is due, the
+# step loop calls :func:`sample_frames` with the forces of that configuration
+# (velocities F/eta, as :meth:`OverdampedShear.frame` gives them) and the pair
+# list, and these functions write one row per due recorder into the buffers of
+# :class:`.recording.Recordings`, so that no frame is built in Python:
+#
+# ``"velocity_grid"``
+#     the transverse velocities v_y and the particle counts binned on a grid
+#     of ``nx x ny`` cells shifted by a per-sample offset (the inputs of the
+#     grid estimator of C(x), :func:`shearjam.analysis.correlation.grid_pair_sums`),
+#     and sum v_y^2;
+# ``"mobile"``
+#     the mobile particles (|F/eta| above a speed), their clusters over the
+#     contacts (union-find; labels numbered by the smallest particle id of each
+#     cluster, as ``scipy.sparse.csgraph.connected_components`` numbers them),
+#     the cluster-size histogram and the wrapped positions (for a snapshot).
+#
+# Particles are visited in their original order and positions are wrapped
+# into the cell of the reduced tilt exactly as the driver's frames are, so the
+# rows equal what the Python estimators compute from ``frame()`` to rounding.
+# The buffers come as one tuple (``frames`` of :func:`sample_frames`), in the
+# order of :data:`.recording.FRAME_BUFFERS`.
+
+
+@njit(cache=True, error_model="numpy")
+def _find(parent, a):
+    """Root of a in the union-find forest ``parent`` (path halving)."""
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@njit(cache=True, error_model="numpy")
+def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces, eta, Lx, Ly, xyd,
+                   grid, sumsq):
+    """Bin v_y and counts of recorder r's next sample into ``grid[row]`` (2, G); sum v_y^2."""
+    n = wrapped.shape[0]
+    nx = int(geom[r, 0])
+    ny = int(geom[r, 1])
+    hx = geom[r, 2]
+    hy = geom[r, 3]
+    c = cursor[r]
+    cursor[r] = c + 1
+    ox = offsets[r, c, 0] * hx
+    oy = offsets[r, c, 1] * hy
+    for o in range(n):
+        shifted[o, 0] = wrapped[o, 0] + ox
+        shifted[o, 1] = wrapped[o, 1] + oy
+    wrap_positions(shifted, Lx, Ly, xyd)
+    g = grid[row]
+    for q in range(nx * ny):
+        g[0, q] = 0.0
+        g[1, q] = 0.0
+    s = 0.0
+    for o in range(n):
+        vy = forces[inv[o], 1] / eta
+        col = int(math.floor((shifted[o, 0] % Lx) / hx)) % nx
+        line = int(math.floor(shifted[o, 1] / hy)) % ny
+        cell = line * nx + col
+        g[0, cell] += vy
+        g[1, cell] += 1.0
+        s += vy * vy
+    sumsq[row] = s
+
+
+@njit(cache=True, error_model="numpy")
+def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr, npairs, perm, Ly, xy,
+            scratch, labels, hist):
+    """Mobile particles of recorder r, their clusters and size histogram into row ``row``."""
+    n = inv.shape[0]
+    parent = scratch[1]
+    rank_of = scratch[2]
+    size = scratch[3]
+    lab = labels[row]
+    count = 0
+    for o in range(n):
+        i = inv[o]
+        vx = forces[i, 0] / eta
+        vy = forces[i, 1] / eta
+        lab[o] = 1 if math.hypot(vx, vy) > speed[r] else -1
+        count += lab[o] > 0
+        parent[o] = o
+        rank_of[o] = -1
+    for p in range(npairs):
+        i, j, _, _, _, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        if d > 0.0:
+            a = perm[i]
+            b = perm[j]
+            if lab[a] > 0 and lab[b] > 0:
+                ra = _find(parent, a)
+                rb = _find(parent, b)
+                if ra < rb:
+                    parent[rb] = ra
+                elif rb < ra:
+                    parent[ra] = rb
+    # roots are the smallest member of each cluster: number clusters in order of it
+    nclusters = 0
+    for o in range(n):
+        if lab[o] > 0:
+            root = _find(parent, o)
+            if rank_of[root] < 0:
+                rank_of[root] = nclusters
+                size[nclusters] = 0
+                nclusters += 1
+            lab[o] = rank_of[root]
+            size[lab[o]] += 1
+    h = hist[row]
+    for s in range(n + 1):
+        h[s] = 0
+    for c in range(nclusters):
+        h[size[c]] += 1
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, pox, pnb, psr,
+                  npairs, rec_kind, rec_fill, frames):
+    """Rows of the ``"velocity_grid"`` and ``"mobile"`` recorders due at step g (bits of ``fmask``).
+
+    Returns True when a buffer has no room left for another sample of every
+    recorder of its kind (the caller then returns STATUS_RECORDS).
+    """
+    (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid,
+     speed, mb_steps, mb_rec, mb_strain, mb_xy, mb_count, mb_hist, mb_labels, mb_pos,
+     wrapped, shifted, scratch) = frames
+    n = pos.shape[0]
+    inv = scratch[0]
+    xyd = reduce_tilt(xy, Lx)
+    # the frame's positions: original order, wrapped into the cell of the reduced tilt
+    for i in range(n):
+        o = perm[i]
+        inv[o] = i
+        wrapped[o, 0] = pos[i, 0]
+        wrapped[o, 1] = pos[i, 1]
+    wrap_positions(wrapped, Lx, Ly, xyd)
+    n_grid = 0
+    n_mobile = 0
+    for r in range(rec_kind.shape[0]):
+        kind = rec_kind[r]
+        if kind == REC_VGRID:
+            n_grid += 1
+        elif kind == REC_MOBILE:
+            n_mobile += 1
+        if (fmask >> r) & 1 == 0:
+            continue
+        if kind == REC_VGRID:
+            row = rec_fill[REC_VGRID]
+            vg_steps[row] = g
+            vg_rec[row] = r
+            vg_strain[row] = strain
+            _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces, eta,
+                           Lx, Ly, xyd, vg_grid, vg_sumsq)
+            rec_fill[REC_VGRID] = row + 1
+        elif kind == REC_MOBILE:
+            row = rec_fill[REC_MOBILE]
+            mb_steps[row] = g
+            mb_rec[row] = r
+            mb_strain[row] = strain
+            mb_xy[row] = xyd
+            mb_count[row] = _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr,
+                                    npairs, perm, Ly, xy, scratch, mb_labels, mb_hist)
+            for o in range(n):
+                mb_pos[row, o, 0] = wrapped[o, 0]
+                mb_pos[row, o, 1] = wrapped[o, 1]
+            rec_fill[REC_MOBILE] = row + 1
+    return ((n_grid > 0 and rec_fill[REC_VGRID] + n_grid > vg_steps.shape[0])
+            or (n_mobile > 0 and rec_fill[REC_MOBILE] + n_mobile > mb_steps.shape[0])
+            or (n_grid > 0 and _offsets_left(cursor, rec_kind, offsets.shape[1]) < 1))
+
+
+@njit(cache=True, error_model="numpy")
+def _offsets_left(cursor, rec_kind, capacity):
+    """Fewest offsets left to any velocity-grid recorder."""
+    left = capacity
+    for r in range(rec_kind.shape[0]):
+        if rec_kind[r] == REC_VGRID:
+            left = min(left, capacity - cursor[r])
+    return left

@@ -15,9 +15,8 @@ from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, ge
     check_finite_positions, stress_from_virial
 from . import _kernels as K
 from .calculator import SoftDisks
-from .recording import Recordings, check_record_args
 from .pairs import PairList, empty_pair_arrays, evaluate_contacts, pair_capacity, pair_list
-from .recording import Recordings, check_record_args
+from .recording import FRAME_KINDS, RECORD_KINDS, Recordings, check_record_args
 from .stability import MAX_DISPLACEMENT_PER_STEP, MAX_STEPS, MAX_STRAIN_PER_STEP, auto_time_step, \
     check_step_count, check_time_step, contact_pairs, euler_limit, instability
 
@@ -562,7 +561,8 @@ class OverdampedShear(MolecularDynamics):
         rmax = float(st.radii.max())
         chunk = max(1, _CHUNK_WORK // max(1, len(st.perm)))
         records = self._recordings()
-        rec = records.kernel_arrays(len(st.perm))
+        radii = st.to_original_order(st.radii) if records.has_frame_kinds() else None
+        rec = records.kernel_arrays(len(st.perm), (Lx, Ly), radii)
         threads = _threads_for(self.threads, len(st.perm), own=self._threads_used)
         self._threads_used = threads
         st.set_threads(threads)
@@ -694,7 +694,12 @@ class OverdampedShear(MolecularDynamics):
         if "radii" in fields:
             kw["radii"] = get_radii(atoms)
         if fields & {"velocities", "forces", "pressure", "shear_stress", "contacts"}:
-            if isinstance(atoms.calc, SoftDisks):
+            loop_forces = (None if fields & {"pressure", "shear_stress", "contacts"}
+                           else self._loop_forces())
+            if loop_forces is not None:
+                # velocities/forces only: the compiled loop already holds them, no energy or virial
+                forces = loop_forces
+            elif isinstance(atoms.calc, SoftDisks):
                 k, alpha = self._contact_law()
                 res = evaluate_contacts(self._current_pairs(), k, alpha,
                                         contacts="contacts" in fields)
@@ -722,6 +727,14 @@ class OverdampedShear(MolecularDynamics):
                 kw["contacts"] = contacts
         return Frame(positions=atoms.positions[:, :2].copy(), box=(Lx, Ly, xy), time=self.time,
                      strain=self._strain, step=self.nsteps, **kw)
+
+    def _loop_forces(self):
+        """The forces the compiled loop holds for the current configuration (atoms' order), or None."""
+        st = self._state
+        if (self.fast and isinstance(self.atoms.calc, SoftDisks) and self._state_is_current()
+                and st.istate[K.FORCES_VALID]):
+            return st.to_original_order(st.forces)
+        return None
 
     def _current_pairs(self):
         """A pair list valid for the current positions, without touching the trajectory.
@@ -759,15 +772,18 @@ class OverdampedShear(MolecularDynamics):
             self._records = Recordings()
         return self._records
 
-    def record(self, kind, interval, callback, *, batch=64):
+    def record(self, kind, interval, callback, *, batch=64, **options):
         """Sample ``kind`` every ``interval`` steps inside the step loop, in batches.
 
         On the compiled path the samples are taken inside the numba loop,
         with no Python call per sample: the stress is summed in the pair pass
         of the sampled step (the forces of that configuration), the
-        displacement copied from the loop's state.  On the generic path the
-        same samples are built in Python (from :meth:`frame`).  Values equal
-        those of ``frame()`` at the same step, to rounding.
+        displacement copied from the loop's state, and the whole-configuration
+        kinds (``"velocity_grid"``, ``"mobile"``) computed from the loop's
+        forces and pair list.  On the generic path the stress and the
+        displacement are built in Python (from :meth:`frame`); the
+        whole-configuration kinds are not offered there (:attr:`record_kinds`).
+        Values equal those of ``frame()`` at the same step, to rounding.
 
         Timing is that of ``observe``/``attach``: steps that are multiples of
         ``interval`` (from step 0 of the first run on; registered later, from
@@ -785,13 +801,19 @@ class OverdampedShear(MolecularDynamics):
 
         Parameters
         ----------
-        kind : {"stress", "nonaffine_displacement"}
+        kind : {"stress", "nonaffine_displacement", "velocity_grid", "mobile"}
             ``"stress"``: the virial pressure p = (tau_xx + tau_yy)/2 and shear
             stress sigma = -tau_xy, k/d0, with tau_ab = (1/(Lx Ly))
             sum_{i<j} f_ij,a r_ij,b (batch attributes ``pressure``,
             ``shear_stress``).  ``"nonaffine_displacement"``: the unwrapped
             non-affine displacement since step 0, d0 (``values``, (B, N, 2),
-            rows in the atoms' order).
+            rows in the atoms' order).  ``"velocity_grid"``: the transverse
+            velocities F_y/eta and particle counts binned on a grid (the
+            inputs of the grid estimator of C(x); ``grid``, ``sumsq``,
+            ``offsets``).  ``"mobile"``: particles with |F|/eta above
+            ``speed``, their clusters over the contacts and the cluster-size
+            histogram (``count``, ``labels``, ``hist``, ``positions``,
+            ``tilt``).  See ``shearjam.simulate.recording.RecordBatch``.
         interval : int
             Steps between samples (positive).
         callback : callable
@@ -800,7 +822,15 @@ class OverdampedShear(MolecularDynamics):
         batch : int
             Samples per delivered batch (positive; the last one of a flush may
             be shorter).  For displacements the loop's own buffer is capped at
-            32 MB and larger batches are assembled in Python.
+            32 MB and larger batches are assembled in Python.  Batches of the
+            whole-configuration kinds are delivered whenever the loop returns.
+        **options
+            ``"velocity_grid"``: ``grid=(nx, ny)`` cells of Lx/nx by Ly/ny,
+            positions wrapped into the cell of the reduced tilt and shifted
+            by ``offsets(k)[s] * (Lx/nx, Ly/ny)`` for the s-th of the next k
+            samples (``offsets(k)`` returns (k, 2) fractions and must not
+            consume them: each delivered batch says which it used).
+            ``"mobile"``: ``speed``, the threshold of |F|/eta, d0/t0.
 
         Returns
         -------
@@ -818,8 +848,16 @@ class OverdampedShear(MolecularDynamics):
         >>> [b.steps.tolist() for b in stress]
         [[0, 10, 20, 30], [40, 50]]
         """
-        kind, interval, batch = check_record_args(kind, interval, callback, batch)
-        return self._recordings().add(kind, interval, callback, batch, self.nsteps)
+        kind, interval, batch, options = check_record_args(kind, interval, callback, batch, options)
+        if kind not in self.record_kinds:
+            raise InputError(f"record kind {kind!r} needs the compiled path (a SoftDisks calculator); "
+                             f"available here: {sorted(self.record_kinds)}")
+        return self._recordings().add(kind, interval, callback, batch, self.nsteps, options)
+
+    @property
+    def record_kinds(self):
+        """The kinds :meth:`record` offers on this driver's path (frozenset)."""
+        return frozenset(RECORD_KINDS) if self.fast else frozenset(RECORD_KINDS) - FRAME_KINDS
 
     def flush_records(self):
         """Deliver every recorded sample still waiting in a partial batch."""

@@ -6,7 +6,10 @@ buffers the compiled loop writes into (:func:`._kernels.run_steps`) and the
 rows waiting to be delivered.  Rows go to each recorder's callback as a
 :class:`RecordBatch` when ``batch`` of them are there, and whenever the
 driver flushes (before a Python observer runs, at the end of a run, in
-``state_dict()``).
+``state_dict()``).  Rows of the whole-configuration kinds
+(:data:`FRAME_KINDS`: ``"velocity_grid"``, ``"mobile"``) are delivered as
+soon as the loop returns, so that a recorder's ``offsets`` callable always
+sees every earlier sample consumed.
 """
 
 import numbers
@@ -18,10 +21,24 @@ from ..system import stress_from_virial
 from . import _kernels as K
 
 #: What ``OverdampedShear.record`` can sample, and the kernel's code for it.
-RECORD_KINDS = {"stress": K.REC_STRESS, "nonaffine_displacement": K.REC_DISPLACEMENT}
+RECORD_KINDS = {"stress": K.REC_STRESS, "nonaffine_displacement": K.REC_DISPLACEMENT,
+                "velocity_grid": K.REC_VGRID, "mobile": K.REC_MOBILE}
 
-#: At most this many bytes in the compiled loop's displacement buffer
-#: (rows are N x 2 float64); larger batches are assembled in Python.
+#: The kinds sampled from the whole configuration (only on the compiled path).
+FRAME_KINDS = frozenset({"velocity_grid", "mobile"})
+
+#: The options each kind needs (``record(kind, ..., **options)``).
+KIND_OPTIONS = {"stress": (), "nonaffine_displacement": (), "velocity_grid": ("grid", "offsets"),
+                "mobile": ("speed",)}
+
+#: The buffers of the whole-configuration samplers, in the order
+#: :func:`._kernels.sample_frames` unpacks them.
+FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain", "vg_sumsq", "vg_grid",
+                 "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
+                 "mb_labels", "mb_pos", "wrapped", "shifted", "scratch")
+
+#: At most this many bytes in each of the compiled loop's row buffers
+#: (displacement rows are N x 2 float64); larger batches are assembled in Python.
 _DISPLACEMENT_BUFFER_BYTES = 1 << 25
 
 #: Recorders per driver at most (each is one bit of a row's int64 mask).
@@ -47,13 +64,28 @@ class RecordBatch:
     values : numpy.ndarray
         ``kind == "nonaffine_displacement"`` only: (B, N, 2), d0, rows in the
         atoms' order (as ``frame().nonaffine_displacement``).
+    grid, sumsq, offsets : numpy.ndarray
+        ``kind == "velocity_grid"`` only: ``grid[b, 0]`` the sum of the
+        transverse velocities v_y = F_y/eta (d0/t0) and ``grid[b, 1]`` the
+        number of particles in each cell (row, column) of the (ny, nx) grid,
+        (B, 2, ny, nx); ``sumsq`` sum v_y^2 (B,); ``offsets`` the grid shifts
+        used, as fractions of a cell (B, 2).
+    count, hist, labels, positions, tilt : numpy.ndarray
+        ``kind == "mobile"`` only: number of mobile particles (B,); histogram
+        of cluster sizes (B, N + 1); cluster label of each particle, -1 if not
+        mobile (B, N); wrapped positions (B, N, 2) in the cell of tilt
+        ``tilt`` (B,).
+    meta : dict
+        Per-recorder constants: ``box`` (Lx, Ly) for the frame kinds, ``radii``
+        (N,) for ``mobile``.
     """
 
-    def __init__(self, kind, steps, strain, time, **arrays):
+    def __init__(self, kind, steps, strain, time, meta=None, **arrays):
         self.kind = kind
         self.steps = steps
         self.strain = strain
         self.time = time
+        self.meta = dict(meta or {})
         self._arrays = arrays
         for name, a in arrays.items():
             setattr(self, name, a)
@@ -73,12 +105,14 @@ class RecordBatch:
 class Recorder:
     """One registration of ``record()``: kind, interval, callback and its pending rows."""
 
-    def __init__(self, kind, interval, callback, batch, nsteps):
+    def __init__(self, kind, interval, callback, batch, nsteps, options=None):
         self.kind = kind
         self.code = RECORD_KINDS[kind]
         self.interval = interval
         self.callback = callback
         self.batch = batch
+        self.options = dict(options or {})
+        self.meta = {}
         # same timing as ASE observers: step 0 of the first run, later the
         # next multiple of interval after the current step
         self.next = 0 if nsteps == 0 else (nsteps // interval + 1) * interval
@@ -107,11 +141,11 @@ class Recorder:
         out = {name: a[:size] for name, a in merged.items()}
         steps = out.pop("steps")
         strain = out.pop("strain")
-        self.callback(RecordBatch(self.kind, steps, strain, steps * dt, **out))
+        self.callback(RecordBatch(self.kind, steps, strain, steps * dt, meta=self.meta, **out))
 
 
-def check_record_args(kind, interval, callback, batch):
-    """Validated ``(kind, interval, batch)`` of ``record()``; raises InputError."""
+def check_record_args(kind, interval, callback, batch, options=None):
+    """Validated ``(kind, interval, batch, options)`` of ``record()``; raises InputError."""
     if kind not in RECORD_KINDS:
         raise InputError(f"record kind {kind!r} is not available; choose from {sorted(RECORD_KINDS)}")
     for name, v in (("interval", interval), ("batch", batch)):
@@ -119,7 +153,34 @@ def check_record_args(kind, interval, callback, batch):
             raise InputError(f"record {name} must be a positive integer, got {v!r}")
     if not callable(callback):
         raise InputError(f"record callback must be callable, got {callback!r}")
-    return kind, int(interval), int(batch)
+    options = dict(options or {})
+    wanted = KIND_OPTIONS[kind]
+    if set(options) != set(wanted):
+        raise InputError(f"record kind {kind!r} takes the options {list(wanted) or 'none'}, "
+                         f"got {sorted(options) or 'none'}")
+    if kind == "velocity_grid":
+        grid = options["grid"]
+        if (len(grid) != 2 or any(isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1
+                                  for v in grid)):
+            raise InputError(f"record grid must be two positive integers (nx, ny), got {grid!r}")
+        options["grid"] = (int(grid[0]), int(grid[1]))
+        if not callable(options["offsets"]):
+            raise InputError("record offsets must be callable: offsets(k) -> (k, 2) fractions of a cell")
+    if kind == "mobile":
+        speed = options["speed"]
+        if isinstance(speed, bool) or not isinstance(speed, numbers.Real) or not speed >= 0:
+            raise InputError(f"record speed must be a non-negative number (d0/t0), got {speed!r}")
+        options["speed"] = float(speed)
+    return kind, int(interval), int(batch), options
+
+
+def _row_capacity(recorders, row_bytes):
+    """Rows of one kind's buffer: a batch of each recorder's samples, within the byte cap."""
+    if not recorders:
+        return 1
+    per = max(r.batch for r in recorders)
+    per = max(1, min(per, _DISPLACEMENT_BUFFER_BYTES // max(1, row_bytes * len(recorders))))
+    return per * len(recorders)
 
 
 class Recordings:
@@ -130,61 +191,130 @@ class Recordings:
         self._buffers = None
         self._shape = None
 
-    def add(self, kind, interval, callback, batch, nsteps):
+    def add(self, kind, interval, callback, batch, nsteps, options=None):
         if len(self.recorders) >= _MAX_RECORDERS:
             raise InputError(f"at most {_MAX_RECORDERS} recorders per driver")
-        rec = Recorder(kind, interval, callback, batch, nsteps)
+        rec = Recorder(kind, interval, callback, batch, nsteps, options)
         self.recorders.append(rec)
         self._buffers = None
         return rec
+
+    def has_frame_kinds(self):
+        """Whether any recorder samples the whole configuration (velocity grid, mobile)."""
+        return any(r.kind in FRAME_KINDS for r in self.recorders)
 
     def __bool__(self):
         return bool(self.recorders)
 
     # ---------------------------------------------------------------- compiled path
-    def kernel_arrays(self, n):
-        """The ``rec_* .. rd_vals`` arguments of :func:`._kernels.run_steps` (buffers reused)."""
+    def kernel_arrays(self, n, box=None, radii=None):
+        """The ``rec_* .. frames`` arguments of :func:`._kernels.run_steps` (buffers reused).
+
+        ``box`` (Lx, Ly) and ``radii`` (N,, the atoms' order) are needed only
+        by the whole-configuration kinds (grid cell sizes; the snapshot radii).
+        """
         rs_cap = max([r.batch for r in self.recorders if r.code == K.REC_STRESS], default=1)
         rd_cap = max([r.batch for r in self.recorders if r.code == K.REC_DISPLACEMENT], default=0)
         if rd_cap:
             rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (16 * max(n, 1))))
-        shape = (len(self.recorders), rs_cap, rd_cap, n)
+        grids = [r for r in self.recorders if r.code == K.REC_VGRID]
+        mobiles = [r for r in self.recorders if r.code == K.REC_MOBILE]
+        cells = max([r.options["grid"][0] * r.options["grid"][1] for r in grids], default=0)
+        vg_cap = _row_capacity(grids, 16 * cells)
+        mb_cap = _row_capacity(mobiles, 40 * n)
+        shape = (len(self.recorders), rs_cap, rd_cap, n, vg_cap, cells, mb_cap, len(mobiles))
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
+            nr = len(self.recorders)
+            whole = n if (grids or mobiles) else 0
+            mb_n = n if mobiles else 0
+            frames = (np.zeros((nr, 4)), np.zeros((nr, vg_cap, 2)), np.zeros(nr, np.int64),
+                      np.empty(vg_cap, np.int64), np.empty(vg_cap, np.int64), np.empty(vg_cap),
+                      np.empty(vg_cap), np.empty((vg_cap, 2, cells)),
+                      np.zeros(nr), np.empty(mb_cap, np.int64), np.empty(mb_cap, np.int64),
+                      np.empty(mb_cap), np.empty(mb_cap), np.empty(mb_cap, np.int64),
+                      np.empty((mb_cap, mb_n + 1), np.int64), np.empty((mb_cap, mb_n), np.int64),
+                      np.empty((mb_cap, mb_n, 2)),
+                      np.empty((whole, 2)), np.empty((whole, 2)), np.empty((4, whole), np.int64))
             self._buffers = [
                 np.array([r.code for r in self.recorders], np.int64),
                 np.array([r.interval for r in self.recorders], np.int64),
                 np.zeros(len(self.recorders), np.int64),
-                np.zeros(2, np.int64),
+                np.zeros(len(RECORD_KINDS), np.int64),
                 np.empty(rs_cap, np.int64), np.empty(rs_cap, np.int64), np.empty((rs_cap, 4)),
                 np.empty(rd_rows, np.int64), np.empty(rd_rows, np.int64), np.empty(rd_rows),
                 np.empty((rd_rows, n if rd_cap else 0, 2)),
+                frames,
             ]
             self._shape = shape
         b = self._buffers
         b[2][:] = [r.next for r in self.recorders]
         b[3][:] = 0
+        frames = b[11]
+        geom, speed = frames[0], frames[8]
+        for idx, r in enumerate(self.recorders):
+            if r.code == K.REC_VGRID:
+                nx, ny = r.options["grid"]
+                geom[idx] = (nx, ny, box[0] / nx, box[1] / ny)
+                r.meta = {"box": (float(box[0]), float(box[1]))}
+            elif r.code == K.REC_MOBILE:
+                speed[idx] = r.options["speed"]
+                r.meta = {"box": (float(box[0]), float(box[1])), "radii": radii}
+        self._refill_offsets()
         return b
+
+    def _refill_offsets(self):
+        """Offsets of every velocity-grid recorder's next samples (its callable: nothing consumed yet)."""
+        frames = self._buffers[11]
+        offsets, cursor = frames[1], frames[2]
+        for idx, r in enumerate(self.recorders):
+            if r.code == K.REC_VGRID:
+                offsets[idx] = np.asarray(r.options["offsets"](offsets.shape[1]), dtype=float)
+                cursor[idx] = 0
 
     def drain(self, area, dt):
         """Hand the rows the compiled loop wrote to the recorders; reset the buffers."""
         (_, _, rec_next, fill, rs_steps, rs_mask, rs_vals, rd_steps, rd_mask, rd_strain,
-         rd_vals) = self._buffers
+         rd_vals, frames) = self._buffers
         for r, nxt in zip(self.recorders, rec_next):
             r.next = int(nxt)
         m = int(fill[K.REC_STRESS])
         if m:
-            # the one virial -> (p, sigma) rule, row by row (a batch is at most a few dozen)
-            p, sigma = (np.array(v) for v in zip(*(
-                stress_from_virial(row, area)[:2]
-                for row in rs_vals[:m, [K.REC_TXX, K.REC_TYY, K.REC_TXY]])))
+            # the one virial -> (p, sigma) rule, for the batch at once
+            p, sigma, _ = stress_from_virial(rs_vals[:m, [K.REC_TXX, K.REC_TYY, K.REC_TXY]], area)
             self._dispatch(K.REC_STRESS, rs_steps[:m], rs_mask[:m], dt,
                            strain=rs_vals[:m, K.REC_STRAIN], pressure=p, shear_stress=sigma)
         m = int(fill[K.REC_DISPLACEMENT])
         if m:
             self._dispatch(K.REC_DISPLACEMENT, rd_steps[:m], rd_mask[:m], dt,
                            strain=rd_strain[:m], values=rd_vals[:m])
+        m_grid, m_mobile = int(fill[K.REC_VGRID]), int(fill[K.REC_MOBILE])
+        if m_grid or m_mobile:
+            self._drain_frames(frames, m_grid, m_mobile, dt)
         fill[:] = 0
+
+    def _drain_frames(self, frames, m_grid, m_mobile, dt):
+        """Deliver the rows of the whole-configuration recorders (each recorder its own rows)."""
+        f = dict(zip(FRAME_BUFFERS, frames))
+        for idx, r in enumerate(self.recorders):
+            if r.code == K.REC_VGRID and m_grid:
+                sel = np.flatnonzero(f["vg_rec"][:m_grid] == idx)
+                if sel.size:
+                    nx, ny = r.options["grid"]
+                    r.add({"steps": f["vg_steps"][sel], "strain": f["vg_strain"][sel],
+                           "grid": f["vg_grid"][sel, :, :nx * ny].reshape(sel.size, 2, ny, nx),
+                           "sumsq": f["vg_sumsq"][sel], "offsets": f["offsets"][idx, :sel.size].copy()}, dt)
+                    r.flush(dt)
+            elif r.code == K.REC_MOBILE and m_mobile:
+                sel = np.flatnonzero(f["mb_rec"][:m_mobile] == idx)
+                if sel.size:
+                    r.add({"steps": f["mb_steps"][sel], "strain": f["mb_strain"][sel],
+                           "count": f["mb_count"][sel], "hist": f["mb_hist"][sel],
+                           "labels": f["mb_labels"][sel], "positions": f["mb_pos"][sel],
+                           "tilt": f["mb_xy"][sel]}, dt)
+                    r.flush(dt)
+        if m_grid:
+            self._refill_offsets()
 
     def _dispatch(self, code, steps, mask, dt, **arrays):
         for bit, r in enumerate(self.recorders):
