@@ -3,6 +3,7 @@
 import pickle
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from shearjam.analysis import TransverseMSD, read_trajectory, transverse_msd, write_lammps_dump
@@ -115,7 +116,7 @@ def test_streaming_equals_stored_and_pickles(tmp_path):
     assert live.D_over_rate_err == pytest.approx(stored.D_over_rate_err, rel=1e-6)
 
 
-def test_memory_does_not_grow_with_the_run():
+def test_memory_grows_only_by_ring_levels():
     def size(T):
         rng = np.random.default_rng(0)
         acc = TransverseMSD(rate=1.0, discard_strain=0.0)
@@ -123,12 +124,33 @@ def test_memory_does_not_grow_with_the_run():
             acc.update(frame)
         # the convergence log adds one record per doubling of the strain (O(log T)): set apart
         log = acc.__dict__.pop("_convergence")
-        return len(pickle.dumps(acc)), acc.result(), len(log["rows"])
-    small, _, rows_small = size(300)
-    large, res, rows_large = size(6000)
-    assert large == small
+        return len(pickle.dumps(acc)), acc.result(), len(log["rows"]), acc._buffers.shape[0]
+    small, _, rows_small, levels_small = size(300)
+    large, res, rows_large, levels_large = size(6000)
+    # one ring level (N x m floats) per factor m = 16 of the run, added as it is reached
+    assert (levels_small, levels_large) == (3, 4)
+    assert 10 * 16 * 8 <= large - small <= 10 * 16 * 8 + 64
     assert rows_large - rows_small == 4           # 3 -> 60 strain: 4 more doublings
     assert res.msd["lag_frames"].max() >= 4096   # long lags are still there
+
+
+def test_ring_levels_added_mid_batch_or_between_batches_give_the_same_numbers():
+    """Levels are allocated as reached; where that happens (a batch, between batches) does not matter."""
+    from types import SimpleNamespace
+    y = np.cumsum(np.random.default_rng(2).normal(0, 0.1, size=(1100, 20)), axis=0)
+    tables = []
+    for size in (1, 5, 64, 1100):
+        acc = TransverseMSD(rate=1.0, discard_strain=0.0, lags_per_level=4)
+        for start in range(0, len(y), size):
+            k = np.arange(start, min(len(y), start + size))
+            values = np.zeros((k.size, y.shape[1], 2))
+            values[:, :, 1] = y[k]
+            acc.update_batch(SimpleNamespace(steps=k, strain=0.01 * k, time=0.01 * k, values=values))
+        assert acc._buffers.shape[0] == 6          # 4**5 = 1024 <= 1099 < 4**6
+        tables.append(acc.result().msd)
+    for table in tables[1:]:
+        pd.testing.assert_frame_equal(table, tables[0], rtol=1e-13, atol=0)   # sums regrouped by batch
+    assert tables[0]["lag_frames"].max() == 4 ** 5    # sample 0 is the one origin of level 5
 
 
 def test_bad_input_is_refused():

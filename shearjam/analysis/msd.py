@@ -179,6 +179,7 @@ class TransverseMSD(Accumulator):
         self._g_prev = None      # strain axis value of the last kept frame
         self._k = 0              # kept frames so far
         self._buffers = None
+        self._y0 = None
         self._ring_layout = "particle-major"
         self._filled = np.zeros(_MAX_LEVELS, dtype=np.int64)
         self._blocks = None
@@ -190,6 +191,7 @@ class TransverseMSD(Accumulator):
             state["_buffers"] = np.ascontiguousarray(state["_buffers"].transpose(0, 2, 1))
         state["_ring_layout"] = "particle-major"
         state.setdefault("_g_prev", None)      # pickled before the spacing was checked frame to frame
+        state.setdefault("_y0", None)          # pickled with all 16 ring levels allocated: never grown
         self.__dict__.update(state)
 
     def _missing_hint(self, name):
@@ -210,7 +212,8 @@ class TransverseMSD(Accumulator):
         if self._g0 is None:
             self._g0 = float(g[0])
             self._n = ys.shape[1]
-            self._buffers = np.zeros((_MAX_LEVELS, self._n, self.m))     # particle-major
+            self._buffers = np.zeros((1, self._n, self.m))     # particle-major, levels as reached
+            self._y0 = ys[0].copy()      # the first sample: the first origin of every level
             self._blocks = BlockSums((_MAX_LEVELS, self.m), block_length=self.m,
                                      max_blocks=self._max_blocks)
         elif ys.shape[1] != self._n:
@@ -235,6 +238,7 @@ class TransverseMSD(Accumulator):
                                  f"strain {g[bad] - self._g0:.6g} after the first steady frame, "
                                  f"expected {expected[bad] - self._g0:.6g}")
         self._g_prev = float(g[-1])
+        self._grow_levels(self._k + g.size - 1)
         # at most m - 1 lags per level, and levels above 0 are reached ever more rarely
         size = g.size * (self.m - 1) * 2 + (self.m - 1) * _MAX_LEVELS
         origins = np.empty(size, np.int64)
@@ -243,6 +247,27 @@ class TransverseMSD(Accumulator):
         count = _ring_update(self._buffers, self._filled, self._k, ys, self.m, origins, columns, values)
         self._blocks.add_many(origins[:count], columns[:count], values[:count])
         self._k += g.size
+
+    def _grow_levels(self, k_last):
+        """Ring levels up to the highest that sample ``k_last`` reaches (stride m**l <= k_last).
+
+        Levels are added as the run reaches them rather than all 16 at the
+        start, so that a checkpoint holds only the rings in use (16 levels of
+        N = 1024 are 2 MB, most of a scene's checkpoint, though a scene of
+        thousands of frames fills three).
+        """
+        levels, stride = 1, self.m
+        while levels < _MAX_LEVELS and stride <= k_last:
+            levels += 1
+            stride *= self.m
+        have = self._buffers.shape[0]
+        if levels > have:
+            new = np.zeros((levels - have,) + self._buffers.shape[1:])
+            if self._k > 0:
+                # sample 0 (fed already) enters every level at slot 0, as the ring update does
+                new[:, :, 0] = self._y0
+                self._filled[have:levels] += 1
+            self._buffers = np.concatenate([self._buffers, new])
 
     # ------------------------------------------------------------------ results
     def _lags(self):
