@@ -8,7 +8,10 @@ and with all four, sampled at the reference data's intervals
 (``data/reference_sweep.toml``: msd 0.016, corr 0.1, stress 0.02, mobile 0.5
 strain).  The observables are wired as ``shearjam run`` wires them (the
 observable registry and :func:`shearjam.analysis.sampling.attach`: compiled
-records where the driver offers them, one frame per sampled step otherwise).
+records where the driver offers them -- all four on the compiled path: stress,
+displacements, the velocity grid of C(x), mobile clusters -- one frame per
+sampled step otherwise).  Each accumulator's convergence records (a result
+at strains 0.5, 1, 2, 4, ...) are part of its cost and are timed too.
 Every configuration is timed ``--repeat`` times, interleaved, and the fastest
 run kept (the machine may be shared); the ratios to the bare loop of the same
 run are printed, for wall time and for the process's CPU time (the steadier

@@ -12,6 +12,41 @@ from shearjam.errors import InputError
 from shearjam.frame import Frame
 
 
+def test_strain_is_taken_from_a_ten_digit_lammps_dump(tmp_path):
+    """The tilt history of a dump written with 10 significant digits (not rate * time) is the strain axis."""
+    import re
+    rate, frame_time = 0.02, 2.5                       # strain 0.05 per frame: the tilt flips often
+    frames = sheared_random_walks(30, 400, box_length=12.0, rate=rate, frame_time=frame_time,
+                                  diffusivity=0.01, seed=4)
+    path = tmp_path / "walk.dump"
+    write_lammps_dump(path, frames)
+    text = path.read_text()
+    # LAMMPS-like: box bounds and tilt with 10 significant digits
+    ten = re.sub(r"(?m)^(\S+) (\S+) (\S+)$", lambda m: " ".join(f"{float(v):.10g}" for v in m.groups()), text)
+    assert ten != text
+    path.write_text(ten)
+    stated = 1.03 * rate                                # a rate 3 % off: lags must not follow it
+    res = transverse_msd(path, rate=stated, timestep=frame_time, window=(1.0, 100.0))
+    spacing = rate * frame_time
+    np.testing.assert_allclose(res.msd["strain"], res.msd["lag_frames"] * spacing, rtol=1e-8)
+    np.testing.assert_allclose(res.msd["lag_time"], res.msd["strain"] / stated, rtol=1e-12)
+    assert np.isfinite(res.D_over_rate)
+
+
+def test_strain_comes_from_the_frames_not_rate_times_time():
+    rate = 0.1
+    y = np.cumsum(np.random.default_rng(0).normal(size=(50, 4)), axis=0)
+    frames = list(_walk_frames(y, dg=1.0))
+    for k, fr in enumerate(frames):       # strains 0.3 per frame, times 1: rate * time would say 0.1
+        fr.strain = 0.3 * k
+    acc = TransverseMSD(rate=rate, discard_strain=0.6, lags_per_level=4)
+    for fr in frames:
+        acc.update(fr)
+    res = acc.result()
+    assert res.n_frames == 48                        # the cut: 0.6 of strain is two frames, not six
+    np.testing.assert_allclose(res.msd["strain"], 0.3 * res.msd["lag_frames"], rtol=1e-12)
+
+
 def _walk_frames(y, dg=1.0, L=1e9):
     n = y.shape[1]
     for k in range(y.shape[0]):

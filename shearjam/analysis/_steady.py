@@ -8,14 +8,16 @@ from ..errors import InputError
 class StrainAxis:
     """Strain of each frame and whether it is past the transient.
 
-    ``rate * time`` when a rate is given and frames carry times, else the
-    frames' accumulated strain.  (Not the other way round: the strain a text
-    dump's tilt history gives is only as precise as the dump's digits, which
-    can break the MSD's equal-spacing check where ``rate * time`` is exact.)
-    The first ``discard_strain`` (relative to the first frame seen) is
-    transient.  Frames without a time get
-    ``time = index * timestep`` when ``timestep`` (t0 between frames) is given.
-    When frames carry neither, and ``discard_strain`` is 0, the strain is NaN.
+    The frame's accumulated strain when it carries one (the driver's
+    accumulated strain; a dump's tilt history, followed across flips), never
+    recomputed from the time; else ``rate * time`` when a rate is given and
+    frames carry times.  (The strain of a text dump is only as precise as its
+    digits, ~1e-10 for LAMMPS's tilt: far inside the MSD's frame-to-frame
+    spacing tolerance of 1e-3 of a spacing.)  The first ``discard_strain``
+    (relative to the first frame seen) is transient.  Frames without a time
+    get ``time = index * timestep`` when ``timestep`` (t0 between frames) is
+    given.  When frames carry neither, and ``discard_strain`` is 0, the
+    strain is NaN.
     """
 
     def __init__(self, rate=None, discard_strain=1.0, timestep=None):
@@ -35,10 +37,10 @@ class StrainAxis:
         if not np.isfinite(time) and self.timestep is not None:
             time = self._seen * self.timestep
         self._seen += 1
-        if self.rate is not None and np.isfinite(time):
-            return self.rate * time
         if np.isfinite(strain):
             return float(strain)
+        if self.rate is not None and np.isfinite(time):
+            return self.rate * time
         if self.discard_strain == 0:
             return float("nan")
         raise InputError("frames carry neither time (with rate=) nor accumulated strain; "
@@ -65,12 +67,12 @@ class StrainAxis:
         time = np.asarray(time, dtype=float)
         if strain.size == 0:
             return np.zeros(0, bool), strain
-        if self.rate is not None and np.all(np.isfinite(time)):
-            self._seen += strain.size
-            g = self.rate * time
-        elif self.rate is None and np.all(np.isfinite(strain)):
+        if np.all(np.isfinite(strain)):
             self._seen += strain.size
             g = strain.copy()
+        elif self.rate is not None and not np.any(np.isfinite(strain)) and np.all(np.isfinite(time)):
+            self._seen += strain.size
+            g = self.rate * time
         else:
             g = np.array([self._value(s, t) for s, t in zip(strain, time)])
         if self.start is None:

@@ -6,7 +6,8 @@ frequent, batches of samples recorded inside the driver's compiled loop
 (``update_batch``).  What they all repeat lives here:
 
 - the strain of each frame (:class:`~shearjam.analysis._steady.StrainAxis`:
-  ``rate * time`` with a rate and frame times, else ``frame.strain``, as before);
+  ``frame.strain``, taken from the frame, never recomputed as rate * time;
+  ``rate * time`` only for frames that carry no strain);
 - the steady-state cut (the first ``discard_strain`` is left out);
 - the check that the frame carries the fields the observable reads
   (``requires``), with a one-line error naming the missing field.
@@ -32,7 +33,8 @@ class Accumulator:
     Parameters
     ----------
     rate : float, optional
-        Shear rate, 1/t0 (strain = rate * time when frames carry times).
+        Shear rate, 1/t0 (strain = rate * time for frames that carry a time
+        but no strain).
     discard_strain : float
         Strain at the start (relative to the first frame seen) left out as
         transient, default 1.

@@ -116,8 +116,8 @@ class TransverseMSD(Accumulator):
     Parameters
     ----------
     rate : float, optional
-        Shear rate (1/t0).  With frame times, lag strain = ``rate * tau``;
-        without it the frames' accumulated strain is used.
+        Shear rate (1/t0).  Lags are in the frames' accumulated strain;
+        ``rate * tau`` only for frames that carry a time but no strain.
     discard_strain : float
         Strain at the start (relative to the first frame seen) left out as
         transient, default 1.
