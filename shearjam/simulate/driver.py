@@ -810,7 +810,7 @@ class OverdampedShear(MolecularDynamics):
             rows in the atoms' order).  ``"velocity_grid"``: the transverse
             velocities F_y/eta and particle counts binned on a grid (the
             inputs of the grid estimator of C(x); ``grid``, ``sumsq``,
-            ``offsets``).  ``"mobile"``: particles with |F|/eta above
+            ``offsets``).  ``"mobile"``: particles with ``|F|/eta`` above
             ``speed``, their clusters over the contacts and the cluster-size
             histogram (``count``, ``labels``, ``hist``, ``positions``,
             ``tilt``).  See ``shearjam.simulate.recording.RecordBatch``.
@@ -830,7 +830,7 @@ class OverdampedShear(MolecularDynamics):
             by ``offsets(k)[s] * (Lx/nx, Ly/ny)`` for the s-th of the next k
             samples (``offsets(k)`` returns (k, 2) fractions and must not
             consume them: each delivered batch says which it used).
-            ``"mobile"``: ``speed``, the threshold of |F|/eta, d0/t0.
+            ``"mobile"``: ``speed``, the threshold of ``|F|/eta``, d0/t0.
 
         Returns
         -------
