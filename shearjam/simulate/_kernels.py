@@ -33,7 +33,9 @@ import math
 
 import numba
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 STATUS_OK = 0
 STATUS_OVERFLOW = 1       # pair arrays too small: grow them and call again
@@ -377,7 +379,8 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
     Not used by :func:`run_steps`: a prange starts numba's threading layer
     (OpenMP, which does not survive fork()) even on one thread, and a process
     that only ever runs one thread must stay safe to fork.  Kept so that
-    ``benchmarks/bench_passes.py`` measures what vectorisation would gain.
+    ``benchmarks/bench_passes.py`` compares the hand-vectorised one-thread
+    pass with what LLVM's own vectorisation gives.
 
     Blocks of ``fxs.shape[0]`` pairs: their forces (vectorised) go to the
     small buffers ``fxs``, ``fys`` (which stay in L1 cache, so nothing per
@@ -390,46 +393,272 @@ def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, a
                                                         npairs, Ly, xy, k, alpha, fxs, fys, virial)
 
 
+def _emit_pair_forces(builder, dx, dy, sr, k, hertzian):
+    """LLVM IR of (f_x, f_y) vectors from d_x, d_y, R_i + R_j vectors and the scalar k.
+
+    :func:`_pair_force`'s expressions lane by lane: r = sqrt(dx dx + dy dy),
+    d = max(sr - r, 0) (NaN kept, as numba's max), f_r = k d / r (Hertzian:
+    k d sqrt(d) / r), f = f_r (dx, dy).
+    """
+    vt = dx.type
+    width = vt.count
+    name = f"llvm.sqrt.v{width}f64"
+    sqrt = builder.module.globals.get(name) or ir.Function(
+        builder.module, ir.FunctionType(vt, [vt]), name)
+    i32 = ir.IntType(32)
+    r = builder.call(sqrt, [builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))])
+    d = builder.fsub(sr, r)
+    zero = ir.Constant(vt, [0.0] * width)
+    d = builder.select(builder.fcmp_ordered(">", zero, d), zero, d)
+    kv = builder.insert_element(ir.Constant(vt, ir.Undefined), k, ir.Constant(i32, 0))
+    kv = builder.shuffle_vector(kv, kv, ir.Constant(ir.VectorType(i32, width), [0] * width))
+    num = builder.fmul(kv, d)
+    if hertzian:
+        num = builder.fmul(num, builder.call(sqrt, [d]))
+    fr = builder.fdiv(num, r)
+    return builder.fmul(fr, dx), builder.fmul(fr, dy)
+
+
+def _lane_forces(width, hertzian):
+    """An intrinsic: the forces of ``width`` pairs at once, as one vector of each quantity.
+
+    ``f(k, sr, dx, dy)`` with tuples of ``width`` floats returns the tuple
+    (f_x of each pair, then f_y of each) of :func:`_pair_force`'s expressions
+    evaluated lane by lane (:func:`_emit_pair_forces`).  Used on sampled
+    steps, where the separations are needed for the virial.  IEEE sqrt,
+    division, products and sums are correctly rounded per lane, so the
+    values are the scalar ones bit for bit.
+
+    Why an intrinsic: outside a ``prange`` body LLVM neither loop- nor
+    SLP-vectorises a pair loop that stores (it cannot rule out aliasing), and
+    the divider-bound sqrt and divide are most of the pair pass; spelling out
+    the vector operations (llvmlite IR through numba's public ``intrinsic``)
+    gets 4-wide ``vsqrtpd``/``vdivpd`` on one thread without starting numba's
+    threading layer.
+    """
+    lanes = types.UniTuple(types.float64, width)
+    result = types.UniTuple(types.float64, 2 * width)
+
+    def typer(typingctx, k, sr, dx, dy):
+        if not all(isinstance(a, types.UniTuple) and a.count == width for a in (sr, dx, dy)):
+            return None
+        return result(types.float64, lanes, lanes, lanes), codegen
+
+    def codegen(context, builder, signature, args):
+        kk, sr, dx, dy = args
+        vt = ir.VectorType(ir.DoubleType(), width)
+        i32 = ir.IntType(32)
+
+        def vector(items):
+            v = ir.Constant(vt, ir.Undefined)
+            for lane, item in enumerate(items):
+                v = builder.insert_element(v, item, ir.Constant(i32, lane))
+            return v
+
+        def lanes_of(t):
+            return vector([builder.extract_value(t, lane) for lane in range(width)])
+
+        fx, fy = _emit_pair_forces(builder, lanes_of(dx), lanes_of(dy), lanes_of(sr), kk,
+                                   hertzian)
+        out = context.get_constant_undef(result)
+        for lane in range(width):
+            idx = ir.Constant(i32, lane)
+            out = builder.insert_value(out, builder.extract_element(fx, idx), lane)
+            out = builder.insert_value(out, builder.extract_element(fy, idx), width + lane)
+        return out
+
+    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_forces{width}"
+    return intrinsic(typer)
+
+
+_harmonic_forces4 = _lane_forces(4, False)
+_hertzian_forces4 = _lane_forces(4, True)
+
+
+def _pair_step4(hertzian):
+    """An intrinsic: the whole pair-pass step of pairs p..p+3, as LLVM vector IR.
+
+    ``f(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)`` (flat (2N,)
+    ``forces`` and ``pos``, pair arrays as in :func:`run_steps`, ``p`` an
+    unsigned pair index) loads each pair's (x_i, y_i) and (x_j, y_j) as one
+    2-wide load each, forms d = (r_i - r_j) + (ox, -0) + nb (xy, Ly) 2-wide
+    (the same operations in the same order as :func:`_pair_separation`:
+    adding -0 to d_y changes nothing), transposes the
+    four separations into d_x and d_y vectors, computes the forces 4-wide as
+    :func:`_lane_forces` does, and scatters each pair's (f_x, f_y) in pair
+    order as one 2-wide read-modify-write on i, then on j.  Per element the
+    operations are those of the scalar pass, so the forces are bit-identical;
+    per pair it issues about half the instructions (loads, scatter updates
+    and the separation maths go two or four at a time), which is what bounds
+    the scalar pass.  Memory accesses stay in program order (LLVM cannot
+    prove that ``forces`` and ``pos`` do not alias, and need not).
+    """
+    def typer(typingctx, forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k):
+        sig = types.none(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
+        return sig, codegen
+
+    def codegen(context, builder, signature, args):
+        forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k = args
+        t = signature.args
+        dbl = ir.DoubleType()
+        i32 = ir.IntType(32)
+        i64 = ir.IntType(64)
+        v2 = ir.VectorType(dbl, 2)
+        v4 = ir.VectorType(dbl, 4)
+
+        def data(ty, val):
+            return context.make_array(ty)(context, builder, value=val).data
+
+        fdat, pdat, idat, jdat, sdat, odat, ndat = (data(ty, v) for ty, v in zip(t[:7], args[:7]))
+
+        def c32(x):
+            return ir.Constant(i32, x)
+
+        def shuffle(a, b, mask):
+            return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
+
+        def load_at(base, index):
+            return builder.load(builder.gep(base, [index], inbounds=True))
+
+        def vec2_at(base, index2):
+            ptr = builder.gep(base, [index2], inbounds=True)
+            return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
+
+        undef2 = ir.Constant(v2, ir.Undefined)
+        xyLy = builder.insert_element(builder.insert_element(undef2, xy, c32(0)), Ly, c32(1))
+        # -0.0 is the exact identity of IEEE addition (+0.0 would turn -0 into +0)
+        zero2 = ir.Constant(v2, [-0.0, -0.0])
+        seps = []
+        rows = []
+        one64 = ir.Constant(i64, 1)
+        for lane in range(4):
+            q = builder.add(p, ir.Constant(i64, lane))
+            i = builder.shl(builder.zext(load_at(idat, q), i64), one64)     # 2 i as uint64
+            j = builder.shl(builder.zext(load_at(jdat, q), i64), one64)
+            ox = load_at(odat, q)
+            nb = load_at(ndat, q)
+            _, ri = vec2_at(pdat, i)
+            _, rj = vec2_at(pdat, j)
+            nbv = builder.insert_element(undef2, nb, c32(0))
+            nbv = shuffle(nbv, nbv, [0, 0])
+            d = builder.fsub(ri, rj)
+            d = builder.fadd(d, builder.insert_element(zero2, ox, c32(0)))
+            d = builder.fadd(d, builder.fmul(nbv, xyLy))
+            seps.append(d)
+            rows.append((i, j))
+        a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
+        b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
+        dx = shuffle(a, b, [0, 2, 4, 6])
+        dy = shuffle(a, b, [1, 3, 5, 7])
+        sr = builder.load(builder.bitcast(builder.gep(sdat, [p], inbounds=True), v4.as_pointer()),
+                          align=8)
+        fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
+        for lane, (i, j) in enumerate(rows):
+            f = shuffle(fx, fy, [lane, lane + 4])
+            ptr, fi = vec2_at(fdat, i)
+            builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+            ptr, fj = vec2_at(fdat, j)
+            builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+        return context.get_dummy_value()
+
+    return intrinsic(typer)
+
+
+_harmonic_step4 = _pair_step4(False)
+_hertzian_step4 = _pair_step4(True)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy):
+    """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
+    one = np.uint64(1)
+    p1 = p + one
+    p2 = p1 + one
+    p3 = p2 + one
+    dx0, dy0 = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+    dx1, dy1 = _pair_separation(pos, pi, pj, pox, pnb, p1, Ly, xy)
+    dx2, dy2 = _pair_separation(pos, pi, pj, pox, pnb, p2, Ly, xy)
+    dx3, dy3 = _pair_separation(pos, pi, pj, pox, pnb, p3, Ly, xy)
+    return (dx0, dx1, dx2, dx3), (dy0, dy1, dy2, dy3), (psr[p], psr[p1], psr[p2], psr[p3])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scatter4(forces, pi, pj, p, f):
+    """Scatter the forces ``f`` (4 f_x, then 4 f_y) of pairs p..p+3, in pair order."""
+    one = np.uint64(1)
+    _scatter_one(forces, pi, pj, p, f[0], f[4], one)
+    _scatter_one(forces, pi, pj, p + one, f[1], f[5], one)
+    _scatter_one(forces, pi, pj, p + np.uint64(2), f[2], f[6], one)
+    _scatter_one(forces, pi, pj, p + np.uint64(3), f[3], f[7], one)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _virial_add(t, fx, fy, dx, dy):
+    """(tau_xx, tau_yy, tau_xy) plus one pair's f_a d_b terms."""
+    return (t[0] + fx * dx, t[1] + fy * dy, t[2] + 0.5 * (fx * dy + fy * dx))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _virial4(t, dx, dy, f):
+    """The virial sums plus those of pairs p..p+3, in pair order."""
+    t = _virial_add(t, f[0], f[4], dx[0], dy[0])
+    t = _virial_add(t, f[1], f[5], dx[1], dy[1])
+    t = _virial_add(t, f[2], f[6], dx[2], dy[2])
+    return _virial_add(t, f[3], f[7], dx[3], dy[3])
+
+
 @njit(cache=True, error_model="numpy")
 def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, vir, virial):
-    """One-thread pair pass without a parallel region: each pair's force scattered at once.
+    """One-thread pair pass without a parallel region: the pair forces, scattered in pair order.
 
-    Same values and order of additions as the vectorised passes.  Outside a
-    prange body LLVM cannot rule out aliasing and does not vectorise the
-    force loop, so a buffer would only add traffic: the loop is fused and
-    scalar (unsigned indices and flat (2N,) views of ``pos`` and ``forces``
-    still save the wrap-around and stride code).  Used when the loop runs on
-    one thread, so that a process that only ever runs one thread never
-    starts numba's OpenMP layer, which does not survive fork().  ``vir``
-    (1, 3) gets the virial sums when ``virial``.
+    Harmonic and Hertzian contacts take the pairs four at a time: without
+    the virial each group is one :func:`_pair_step4` (loads, separations,
+    forces and scatter as vector IR); on sampled steps (the virial) the
+    separations are loaded scalar, the sqrt/divide part is 4-wide
+    (:func:`_lane_forces`) and the forces are scattered pair by pair, the
+    virial summed in pair order.  Same values and the same order of
+    additions as the vectorised, threaded passes, so the forces are
+    bit-identical for any thread count.  Other exponents (a pow per pair)
+    stay scalar.  No prange: a process that only ever runs one thread never
+    starts numba's OpenMP layer, which does not survive fork().  ``pos`` and
+    ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial sums
+    tau_ab = sum f_ij,a d_ij,b when ``virial``.
     """
     m = np.uint64(npairs)
     one = np.uint64(1)
-    txx = 0.0
-    tyy = 0.0
-    txy = 0.0
-    if virial:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
-                                 alpha - 1.0)
-            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
-            txx += fx * dx
-            tyy += fy * dy
-            txy += 0.5 * (fx * dy + fy * dx)
+    four = np.uint64(4)
+    m4 = m - m % four
+    t = (0.0, 0.0, 0.0)
+    start = m4
+    # one loop per law and per virial flag (a test inside costs)
+    if alpha == 2.0 and virial:
+        for p in range(np.uint64(0), m4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            f = _harmonic_forces4(k, sr, dx, dy)
+            _scatter4(forces, pi, pj, p, f)
+            t = _virial4(t, dx, dy, f)
     elif alpha == 2.0:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.0, False, 1.0)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
+        for p in range(np.uint64(0), m4, four):
+            _harmonic_step4(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
+    elif alpha == 2.5 and virial:
+        for p in range(np.uint64(0), m4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            f = _hertzian_forces4(k, sr, dx, dy)
+            _scatter4(forces, pi, pj, p, f)
+            t = _virial4(t, dx, dy, f)
     elif alpha == 2.5:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, 2.5, True, 1.5)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
+        for p in range(np.uint64(0), m4, four):
+            _hertzian_step4(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
     else:
-        for p in range(m):
-            fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, False,
-                                 alpha - 1.0)
-            _scatter_one(forces, pi, pj, p, fx, fy, one)
+        start = np.uint64(0)
+    for p in range(start, m):
+        fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
+                             alpha - 1.0)
+        _scatter_one(forces, pi, pj, p, fx, fy, one)
+        if virial:
+            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            t = _virial_add(t, fx, fy, dx, dy)
+    txx, tyy, txy = t
     vir[0, 0] = txx
     vir[0, 1] = tyy
     vir[0, 2] = txy
@@ -502,12 +731,41 @@ def scatter_pair_forces(forces, pi, pj, fxs, fys, npairs):
     _scatter_range(forces, pi, pj, fxs, fys, np.uint64(0), np.uint64(npairs), np.uint64(0))
 
 
+@intrinsic
+def _scatter_pair2(typingctx, forces, pi, pj, p, fx, fy):
+    """forces_i += (f_x, f_y), then forces_j -= (f_x, f_y), each as one 2-wide update.
+
+    ``forces`` is the flat (2N,) view, ``p`` an unsigned pair index.  Per
+    element the operations of :func:`_scatter_one`, in its order (i before
+    j, so i == j gives the same), with half the instructions.
+    """
+    sig = types.none(forces, pi, pj, p, fx, fy)
+
+    def codegen(context, builder, signature, args):
+        fdat, idat, jdat = (context.make_array(ty)(context, builder, value=v).data
+                            for ty, v in zip(signature.args[:3], args[:3]))
+        _, _, _, q, x, y = args
+        i64 = ir.IntType(64)
+        v2 = ir.VectorType(ir.DoubleType(), 2)
+        f = ir.Constant(v2, ir.Undefined)
+        f = builder.insert_element(f, x, ir.Constant(ir.IntType(32), 0))
+        f = builder.insert_element(f, y, ir.Constant(ir.IntType(32), 1))
+        for rows, add in ((idat, True), (jdat, False)):
+            row = builder.zext(builder.load(builder.gep(rows, [q], inbounds=True)), i64)
+            ptr = builder.bitcast(builder.gep(fdat, [builder.shl(row, ir.Constant(i64, 1))],
+                                              inbounds=True), v2.as_pointer())
+            old = builder.load(ptr, align=8)
+            builder.store(builder.fadd(old, f) if add else builder.fsub(old, f), ptr, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _scatter_range(forces, pi, pj, fxs, fys, lo, hi, off):
     """Scatter pairs lo..hi-1 (forces in fxs[p - off]) into the flat (2N,) ``forces``."""
-    one = np.uint64(1)
     for p in range(lo, hi):
-        _scatter_one(forces, pi, pj, p, fxs[p - off], fys[p - off], one)
+        _scatter_pair2(forces, pi, pj, p, fxs[p - off], fys[p - off])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -638,6 +896,14 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
             _add_pair_force(out, i, j, hx, hy)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_row_bound(rowsum, i, j, kc, active):
+    """Add the contact stiffness bound kc to rows i and j if ``active`` (else 0)."""
+    kc = kc if active else 0.0
+    rowsum[i] += kc
+    rowsum[j] += kc
+
+
 @njit(cache=True, error_model="numpy")
 def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
     """Upper bound of the largest Hessian eigenvalue (block Gershgorin), k / d0^2.
@@ -650,12 +916,27 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
     for i in range(n):
         rowsum[i] = 0.0
     am1 = alpha - 1.0
-    for p in range(npairs):
-        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
-        if d > 0.0 and i != j:
-            kc = max(am1 * k * d ** (alpha - 2.0), k * d ** am1 / r)
-            rowsum[i] += kc
-            rowsum[j] += kc
+    # one loop per law, without pow for harmonic and Hertzian contacts (a pow call per
+    # pair made this bound cost as much as the rest of a list build); branch-free: a
+    # pair out of contact or with its own image adds 0
+    if alpha == 2.0:
+        for p in range(npairs):
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            d = max(d, 0.0)
+            _add_row_bound(rowsum, i, j, max(k, k * d / r), d > 0.0 and i != j)
+    elif alpha == 2.5:
+        for p in range(npairs):
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            d = max(d, 0.0)
+            sd = math.sqrt(d)
+            _add_row_bound(rowsum, i, j, max(1.5 * k * sd, k * (d * sd) / r),
+                           d > 0.0 and i != j)
+    else:
+        for p in range(npairs):
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            if d > 0.0 and i != j:
+                _add_row_bound(rowsum, i, j, max(am1 * k * d ** (alpha - 2.0),
+                                                 k * d ** am1 / r), True)
     top = 0.0
     for i in range(n):
         top = max(top, rowsum[i])
@@ -663,13 +944,19 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
 
 
 @njit(cache=True, error_model="numpy")
-def _gather(a, order, scratch):
-    n = order.shape[0]
-    for col in range(a.shape[1]):
-        for i in range(n):
-            scratch[i] = a[order[i], col]
-        for i in range(n):
-            a[i, col] = scratch[i]
+def _gather_rows(a, order, scratch):
+    """a[i] = a[order[i]] for the rows of an (N, 2) array, through ``scratch`` (N, 2).
+
+    Rows at a time (both columns per read): at large N each pass over an
+    array is a pass over memory.
+    """
+    for i in range(order.shape[0]):
+        o = order[i]
+        scratch[i, 0] = a[o, 0]
+        scratch[i, 1] = a[o, 1]
+    for i in range(order.shape[0]):
+        a[i, 0] = scratch[i, 0]
+        a[i, 1] = scratch[i, 1]
 
 
 @njit(cache=True, error_model="numpy")
@@ -699,17 +986,18 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
         else np.empty(ncell + 1, np.int64)
     order = iscr[:n]
     cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
-    col = fscr[:, 0]
-    _gather(pos, order, col)
-    _gather(nad, order, col)
+    _gather_rows(pos, order, fscr)
+    # ref is the gathered nad (the reference of the next Verlet test) and the scratch
     for i in range(n):
-        ref[i, 0] = nad[i, 0]
-        ref[i, 1] = nad[i, 1]
-        col[i] = radii[order[i]]
+        o = order[i]
+        ref[i, 0] = nad[o, 0]
+        ref[i, 1] = nad[o, 1]
+        fscr[i, 0] = radii[o]
+        fscr[i, 1] = perm[o]
     for i in range(n):
-        radii[i] = col[i]
-        fscr[i, 1] = perm[order[i]]
-    for i in range(n):
+        nad[i, 0] = ref[i, 0]
+        nad[i, 1] = ref[i, 1]
+        radii[i] = fscr[i, 0]
         perm[i] = np.int64(fscr[i, 1])
     return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin,
                              pi, pj, pox, pnb, psr), xy
@@ -768,11 +1056,14 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     Whole-configuration recorders get their rows from
     :func:`sample_frames` (buffers ``frames``).
 
-    One step is a vectorised pass over the pairs (:func:`pair_factors`), a
-    serial scatter of the pair forces in pair order and a vectorised move
-    (:func:`move`); the two passes run in ``vir.shape[0] ==
-    counts.shape[0]`` blocks, on as many numba threads as are set.  The
-    result does not depend on the number of blocks or threads.  ``fxs``,
+    One step is a pass over the pairs, its forces scattered in pair order,
+    and a vectorised move.  With one block (``vir.shape[0] ==
+    counts.shape[0] == 1``) both are serial kernels (:func:`pair_forces_serial`,
+    its sqrt and divide 4-wide, and :func:`move_serial`), which never start
+    numba's threading layer; with several, a vectorised ``prange`` pass
+    (:func:`pair_factors`), a serial scatter and :func:`move` run on as
+    many numba threads as are set.  The result does not depend on the
+    number of blocks or threads.  ``fxs``,
     ``fys`` (pair capacity), ``counts`` (nblock, 3) and ``vir`` (nblock, 3)
     are scratch.
 
