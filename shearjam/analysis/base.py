@@ -6,14 +6,16 @@ frequent, batches of samples recorded inside the driver's compiled loop
 (``update_batch``).  What they all repeat lives here:
 
 - the strain of each frame (:class:`~shearjam.analysis._steady.StrainAxis`:
-  ``rate * time`` with a rate and frame times, else ``frame.strain``, as before);
+  ``frame.strain``, taken from the frame, never recomputed as rate * time;
+  ``rate * time`` only for frames that carry no strain);
 - the steady-state cut (the first ``discard_strain`` is left out);
 - the check that the frame carries the fields the observable reads
   (``requires``), with a one-line error naming the missing field.
 
 A subclass sets ``requires`` (frame field names), implements
 ``_consume(frame, strain)`` and ``result()``, and, to take driver-recorded
-batches, sets ``record_kind`` and implements ``_consume_batch(batch, mask, strain)``.
+batches, sets ``record_kind`` (and, for a kind with options, ``record_options(box)``)
+and implements ``_consume_batch(batch, mask, strain)``.
 """
 
 import numpy as np
@@ -31,7 +33,8 @@ class Accumulator:
     Parameters
     ----------
     rate : float, optional
-        Shear rate, 1/t0 (strain = rate * time when frames carry times).
+        Shear rate, 1/t0 (strain = rate * time for frames that carry a time
+        but no strain).
     discard_strain : float
         Strain at the start (relative to the first frame seen) left out as
         transient, default 1.
@@ -55,6 +58,10 @@ class Accumulator:
         self.rate = rate
         self._axis = StrainAxis(rate, discard_strain, timestep)
         self._convergence = convergence.new_log()
+
+    def record_options(self, box):
+        """Options of the driver's ``record(record_kind, ...)`` for a cell ``box`` (Lx, Ly, xy); none here."""
+        return {}
 
     def update(self, frame):
         """Consume one frame (frames in increasing time)."""
