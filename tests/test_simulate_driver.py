@@ -8,6 +8,8 @@ import pytest
 from ase.calculators.calculator import Calculator, all_changes
 
 from shearjam import Frame, OverdampedShear, SoftDisks, random_packing
+from shearjam.simulate import pairs
+from shearjam.simulate.pairs import auto_skin
 from shearjam.system import get_box, get_radii
 from test_simulate_calculator import brute_force_contacts, tilted_packing
 
@@ -121,9 +123,11 @@ def test_run_across_tilt_remaps_equals_run_that_never_remaps():
     assert np.abs(a.get_forces()).max() > 1e-3
 
 
-def test_verlet_list_never_misses_a_contact():
+@pytest.mark.parametrize("skin", ["auto", auto_skin(1_000_000)])
+def test_verlet_list_never_misses_a_contact(skin):
+    # "auto" is 0.2 at this size; the second case is the skin "auto" picks for 1e6 disks
     atoms = relaxed(64, 0.9, seed=11, steps=100)
-    dyn = OverdampedShear(atoms, 0.1)
+    dyn = OverdampedShear(atoms, 0.1, skin=skin)
     record = []
     dyn.attach(lambda: record.append((atoms.positions.copy(), get_box(atoms),
                                       dyn.nonaffine_displacement)), interval=1)
@@ -201,6 +205,30 @@ def test_state_dict_resume_is_bit_identical(n):
     assert np.array_equal(resumed.nonaffine_displacement, straight.nonaffine_displacement)
     assert resumed.strain == straight.strain == c.info["shear_strain"]
     assert np.array_equal(resumed.frame(["forces"]).forces, straight.frame(["forces"]).forces)
+
+
+def test_auto_skin_is_chosen_by_size_and_kept_on_resume(monkeypatch):
+    assert [auto_skin(n) for n in (64, 8192, 32768, 65536, 262144, 1_000_000)] == \
+        [0.2, 0.2, 0.2, 0.3, 0.3, 0.4]
+    atoms = relaxed(64, 0.88, seed=4, steps=50)
+    a, b = fresh(atoms), fresh(atoms)
+    assert OverdampedShear(fresh(atoms), 3e-2).skin == 0.2
+    # a rule that gives 64 disks the large-N skin: the resumed run must keep that skin
+    # (from the state), not re-run today's rule, to stay bit-identical
+    monkeypatch.setattr(pairs, "AUTO_SKINS", ((16, 0.2),))
+    straight = OverdampedShear(a, 3e-2)
+    first = OverdampedShear(b, 3e-2)
+    assert straight.skin == first.skin == 0.4
+    straight.run(600)
+    first.run(300)
+    state = pickle.loads(pickle.dumps(first.state_dict()))
+    monkeypatch.undo()
+    resumed = OverdampedShear.from_state_dict(state)
+    assert resumed.skin == 0.4 and state["skin"] == 0.4
+    resumed.run(300)
+    assert resumed.n_rebuilds == straight.n_rebuilds >= 3
+    assert np.array_equal(resumed.atoms.positions, a.positions)
+    assert np.array_equal(resumed.nonaffine_displacement, straight.nonaffine_displacement)
 
 
 def test_generic_path_state_dict_resume():

@@ -91,6 +91,7 @@ def test_dense_large_rate_runs():
 @pytest.mark.parametrize("kwargs, match", [
     ({"rate": float("nan")}, "rate"), ({"dt": 0.0}, "dt"), ({"dt": -1}, "dt"),
     ({"eta": 0.0}, "eta"), ({"threads": 0}, "threads"), ({"skin": 0.0}, "skin"),
+    ({"skin": "fast"}, "skin"), ({"skin": None}, "skin"),
 ])
 def test_bad_parameters(kwargs, match):
     atoms = random_packing(8, 0.5, seed=0)

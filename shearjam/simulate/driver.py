@@ -16,7 +16,8 @@ from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, ge
 from . import _kernels as K
 from .calculator import SoftDisks
 from .recording import Recordings, check_record_args
-from .pairs import PairList, empty_pair_arrays, evaluate_contacts, pair_capacity, pair_list
+from .pairs import PairList, auto_skin, empty_pair_arrays, evaluate_contacts, pair_capacity, \
+    pair_list
 from .recording import Recordings, check_record_args
 from .stability import MAX_DISPLACEMENT_PER_STEP, MAX_STEPS, MAX_STRAIN_PER_STEP, auto_time_step, \
     check_step_count, check_time_step, contact_pairs, euler_limit, instability
@@ -215,9 +216,13 @@ class OverdampedShear(MolecularDynamics):
         Threads of the compiled loop at most (opt-in; default 1).  Fewer
         are used below 4096 disks per thread and on a machine too busy to
         give them a core each; the trajectory is the same for any number.
-    skin : float
-        Verlet skin, d0 (0.2 is about optimal at phi = 0.84, rate 1e-4; any
-        value gives the same trajectory up to round-off).
+    skin : float or "auto"
+        Verlet skin, d0 (any value gives the same trajectory up to
+        round-off).  "auto" (default) picks it by the number of disks
+        (:func:`~shearjam.simulate.pairs.auto_skin`: 0.2 up to 32768 disks,
+        0.3 up to 262144, 0.4 above, where the fastest of many disks trips
+        the Verlet criterion sooner); the chosen value is ``self.skin`` and
+        is kept by :meth:`state_dict`, so a resumed run uses the same.
     tilt_remap : bool
         Keep the tilt in [-Lx/2, Lx/2) (default).  False lets it grow (the
         physics is the same; meant for tests).
@@ -258,17 +263,22 @@ class OverdampedShear(MolecularDynamics):
     """
 
     def __init__(self, atoms, rate, *, dt=0.1, eta=1.0, trajectory=None, logfile=None,
-                 loginterval=1, append_trajectory=False, threads=1, skin=0.2, tilt_remap=True,
+                 loginterval=1, append_trajectory=False, threads=1, skin="auto", tilt_remap=True,
                  check_stability=True, fast=None):
         rate = float(rate)
         eta = float(eta)
-        skin = float(skin)
         if not math.isfinite(rate):
             raise InputError(f"shear rate must be finite, got {rate}")
         if not (eta > 0.0 and math.isfinite(eta)):
             raise InputError(f"drag coefficient eta must be positive, got {eta}")
-        if not (skin > 0.0 and math.isfinite(skin)):
-            raise InputError(f"Verlet skin must be positive, got {skin}")
+        if not (isinstance(skin, str) and skin == "auto"):
+            try:
+                skin = float(skin)
+            except (TypeError, ValueError):
+                raise InputError(f'Verlet skin must be a positive number or "auto", got {skin!r}') \
+                    from None
+            if not (skin > 0.0 and math.isfinite(skin)):
+                raise InputError(f"Verlet skin must be positive, got {skin}")
         if isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
             raise InputError(f"threads must be a positive integer, got {threads!r}")
         if not isinstance(atoms, Atoms):
@@ -278,6 +288,8 @@ class OverdampedShear(MolecularDynamics):
             raise InputError("OverdampedShear needs pbc in x and y (Lees-Edwards cell)")
         get_radii(atoms)
         check_finite_positions(atoms, "OverdampedShear")
+        if isinstance(skin, str):
+            skin = auto_skin(len(atoms))
         _positions_to_float64(atoms)
         if atoms.calc is None:
             atoms.calc = SoftDisks()

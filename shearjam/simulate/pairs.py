@@ -58,6 +58,40 @@ def empty_pair_arrays(capacity):
             np.empty(capacity, np.float64))
 
 
+#: Verlet skins (d0) of ``skin="auto"`` by number of disks: (largest n, skin).
+#: Measured at phi = 0.84, rate 1e-4, dt 0.1 (docs/simulate.md, "Verlet skin by N"):
+#: up to 8192 disks 0.2 and 0.4 cost the same (the list builds are ~0.6 ns of ~9
+#: per particle-step), so the long-standing 0.2 is kept; at N = 1e6 the fastest
+#: of the disks trips the criterion every ~20 steps and a build costs ~70 ns per
+#: disk, and 0.4 is 7-8% cheaper than 0.2 (0.5 no cheaper than 0.4); at 65536
+#: 0.3 is 3-7% cheaper than 0.2 and 0.4 (benchmarks/bench_skin.py).
+AUTO_SKINS = ((32_768, 0.2), (262_144, 0.3))
+AUTO_SKIN_LARGE = 0.4
+
+
+def auto_skin(n):
+    """Verlet skin, d0, that ``skin="auto"`` picks for n disks.
+
+    A function of n alone, so a run and its resume (which stores the skin)
+    use the same list; the forces do not depend on it (only the pair order
+    of a list, i.e. round-off, and how often the list is rebuilt).
+
+    Parameters
+    ----------
+    n : int
+        Number of disks.
+
+    Returns
+    -------
+    float
+        The skin, in units of the small-disk diameter d0.
+    """
+    for largest, skin in AUTO_SKINS:
+        if n <= largest:
+            return skin
+    return AUTO_SKIN_LARGE
+
+
 def pair_capacity(n, skin):
     """A first guess of the pair-array size (grown on demand)."""
     return int(16 + n * (2.5 + 4.0 * skin))
