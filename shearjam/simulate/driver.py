@@ -219,7 +219,7 @@ class OverdampedShear(MolecularDynamics):
     skin : float or "auto"
         Verlet skin, d0 (any value gives the same trajectory up to
         round-off).  "auto" (default) picks it by the number of disks
-        (:func:`~shearjam.simulate.pairs.auto_skin`: 0.2 up to 32768 disks,
+        (``shearjam.simulate.pairs.auto_skin``: 0.2 up to 32768 disks,
         0.3 up to 262144, 0.4 above, where the fastest of many disks trips
         the Verlet criterion sooner); the chosen value is ``self.skin`` and
         is kept by :meth:`state_dict`, so a resumed run uses the same.

@@ -63,8 +63,9 @@ def empty_pair_arrays(capacity):
 #: up to 8192 disks 0.2 and 0.4 cost the same (the list builds are ~0.6 ns of ~9
 #: per particle-step), so the long-standing 0.2 is kept; at N = 1e6 the fastest
 #: of the disks trips the criterion every ~20 steps and a build costs ~70 ns per
-#: disk, and 0.4 is 7-8% cheaper than 0.2 (0.5 no cheaper than 0.4); at 65536
-#: 0.3 is 3-7% cheaper than 0.2 and 0.4 (benchmarks/bench_skin.py).
+#: disk, and 0.4 was 7-12% cheaper than 0.2 in 3 of 4 rounds (0.5 no cheaper);
+#: at 65536 0.3 was 2-7% cheaper than 0.2 and 0.4 (benchmarks/bench_skin.py; the
+#: gains are near the noise of a shared machine).
 AUTO_SKINS = ((32_768, 0.2), (262_144, 0.3))
 AUTO_SKIN_LARGE = 0.4
 
