@@ -56,6 +56,55 @@ except ImportError:  # pragma: no cover - numba is a dependency
     njit = None
 
 
+def lags_in_window(strain, frames, keep, window, n_frames, min_blocks, spacing):
+    """The lags a D/rate estimate averages, sorted by strain, and whether the run capped the window.
+
+    Parameters
+    ----------
+    strain, frames : numpy.ndarray
+        Lag strain and lag in frames of every stored lag.
+    keep : numpy.ndarray of bool or bool
+        Lags that may be used at all.
+    window : (float, float)
+        Requested window of lag strains.
+    n_frames : int
+        Steady frames of the run.
+    min_blocks : int
+        A lag is used only if the run holds min_blocks non-overlapping
+        displacements of it (lags up to (n_frames - 1) / min_blocks frames).
+    spacing : float
+        Strain between frames.
+
+    Returns
+    -------
+    (numpy.ndarray, bool)
+        Indices of the lags used, in order of strain; True if the run cut the
+        window short.
+    """
+    lo, hi = window
+    tol = 1e-9 * hi             # lags land on the window's ends up to rounding
+    cap = (n_frames - 1) / min_blocks
+    in_window = keep & (strain >= lo - tol) & (strain <= hi + tol)
+    cand = np.flatnonzero(in_window & (frames <= cap))
+    cand = cand[np.argsort(strain[cand])]
+    capped = bool(np.any(in_window & (frames > cap)) or cap * spacing < hi - tol)
+    return cand, capped
+
+
+def log_strain_weights(g):
+    """Weights of the lag strains ``g`` (sorted) for equal weight per unit of log strain, summing to 1.
+
+    The paper averages Delta^2/(2 gamma) over log-spaced samples; each lag
+    gets the log-strain interval halfway to its neighbours.
+    """
+    logg = np.log(g)
+    if g.size == 1:
+        return np.ones(1)
+    edges = np.concatenate([[logg[0]], 0.5 * (logg[1:] + logg[:-1]), [logg[-1]]])
+    w = np.diff(edges)
+    return w / w.sum()
+
+
 def _ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
     """Feed samples ``k0, k0+1, ...`` (rows of ``ys``) into the multiple-level ring buffers.
 
@@ -309,31 +358,19 @@ class TransverseMSD(Accumulator):
 
     def _estimate(self, frames, keep, tot_s, tot_c, spacing):
         nan = float("nan")
-        lo, hi = self.window
         strain = frames * spacing
         n_frames = self._k
-        tol = 1e-9 * hi             # lags land on the window's ends up to rounding
         # the run supports lags up to 1/min_blocks of its length: every particle
         # then has min_blocks non-overlapping displacements at the longest lag
-        cap = (n_frames - 1) / self.min_blocks
-        in_window = keep & (strain >= lo - tol) & (strain <= hi + tol)
-        cand = np.flatnonzero(in_window & (frames <= cap))
-        cand = cand[np.argsort(strain[cand])]
-        capped = bool(np.any(in_window & (frames > cap)) or cap * spacing < hi - tol)
+        cand, capped = lags_in_window(strain, frames, keep, self.window, n_frames, self.min_blocks,
+                                      spacing)
         empty = dict(D_over_rate=nan, D_over_rate_err=nan, D_over_rate_err_naive=nan,
                      window_used=(nan, nan), window_capped=capped, n_blocks=0, n_eff=nan,
                      dof=nan, error_amplitude=nan)
         if not cand.size:
             return empty
         g = strain[cand]
-        # equal weight per unit log strain (the paper averages log-spaced samples)
-        logg = np.log(g)
-        if g.size == 1:
-            w = np.ones(1)
-        else:
-            edges = np.concatenate([[logg[0]], 0.5 * (logg[1:] + logg[:-1]), [logg[-1]]])
-            w = np.diff(edges)
-            w /= w.sum()
+        w = log_strain_weights(g)
         ratio = tot_s[cand] / tot_c[cand] / (2.0 * g)
         value = float(np.dot(w, ratio))
         naive = float(np.std(ratio, ddof=1) / np.sqrt(ratio.size)) if ratio.size > 1 else nan

@@ -35,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from .._atomic import atomic_write_csv, atomic_write_json
+from ..analysis.msd import lags_in_window, log_strain_weights
 from ..errors import InputError
 from .folder import RESULT_FILE, RESULTS_FILE, collect_results, file_checksums, load_result
 
@@ -77,26 +78,15 @@ def msd_value(msd, max_strain=100.0, min_blocks=MIN_BLOCKS):
     if not first.size:
         raise InputError("the MSD table has no lag of one frame: cannot count the steady frames")
     n_frames = int(msd["n_origins"].to_numpy()[first[0]]) + 1
-    lo, hi = 1.0, float(max_strain)
-    tol = 1e-9 * hi
-    cap = (n_frames - 1) / min_blocks
     spacing = float(strain[first[0]])
-    in_window = (strain >= lo - tol) & (strain <= hi + tol)
-    cand = np.flatnonzero(in_window & (frames <= cap))
-    cand = cand[np.argsort(strain[cand])]
-    capped = bool(np.any(in_window & (frames > cap)) or cap * spacing < hi - tol)
+    cand, capped = lags_in_window(strain, frames, True, (1.0, float(max_strain)), n_frames, min_blocks,
+                                  spacing)
     nan = float("nan")
     if not cand.size:
         return {"D_over_rate": nan, "D_over_rate_window_lo": nan, "D_over_rate_window_hi": nan,
                 "D_over_rate_window_capped": capped}
     g = strain[cand]
-    logg = np.log(g)
-    if g.size == 1:
-        w = np.ones(1)
-    else:
-        edges = np.concatenate([[logg[0]], 0.5 * (logg[1:] + logg[:-1]), [logg[-1]]])
-        w = np.diff(edges)
-        w /= w.sum()
+    w = log_strain_weights(g)
     ratio = msd["msd"].to_numpy(float)[cand] / (2.0 * g)
     return {"D_over_rate": float(np.dot(w, ratio)), "D_over_rate_window_lo": float(g[0]),
             "D_over_rate_window_hi": float(g[-1]), "D_over_rate_window_capped": capped}
