@@ -89,15 +89,20 @@ class Accumulator:
         """Record (strain, wall seconds, estimates, errors, n_eff) at doubling steady strains."""
         log = self.__dict__.setdefault("_convergence", convergence.new_log())
         if convergence.tick(log, strain):
+            # a record stores only the scalars: skip building the result's own convergence table
+            self._recording = True
             try:
                 scalars = self.result().scalars()
             except InputError:          # too early for a result (e.g. one frame)
                 return
+            finally:
+                self._recording = False
             convergence.record(log, strain, scalars)
 
     def _with_convergence(self, res):
         """Attach the convergence table (records plus the current result) to ``res``."""
-        res.convergence = convergence.table(self.__dict__.get("_convergence"), res.scalars())
+        if not self.__dict__.get("_recording", False):
+            res.convergence = convergence.table(self.__dict__.get("_convergence"), res.scalars())
         return res
 
     def _check_fields(self, frame):

@@ -39,7 +39,7 @@ from ..system import nearest_image, wrap_positions
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums
-from .uncertainty import MeanError, series_error, t_factor
+from .uncertainty import MeanError, series_error, series_errors, t_factor
 
 
 def _geometry(box, bin_width, strip_width):
@@ -306,16 +306,13 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x):
     # pseudo-value by ~0.1 n_b bins, and those jumps made 11 % of 30-frame errors > 2x the
     # true scatter (benchmarks/calibrate_errors.py, docs/errors.md)
     fit_bins = _fit_bins(c_full)
-    jk_c, jk_xi = [], []
-    for b in range(n_b):
-        cb, xib = _curve(total - sums[b], nframes - frame_counts[b], x, fit_bins)
-        jk_c.append(cb)
-        jk_xi.append(xib)
-    jk_c, jk_xi = np.array(jk_c), np.array(jk_xi)
+    # all leave-one-out replicates at once: totals minus each block
+    jk_c = _normalised(total[None] - sums, nframes - np.asarray(frame_counts, dtype=float))
+    jk_xi = _minima(jk_c, x, fit_bins)
     c_err = np.full(x.size, nan)
-    for k in range(1, x.size):
-        if np.all(np.isfinite(jk_c[:, k])):
-            c_err[k] = series_error(n_b * c_full[k] - (n_b - 1) * jk_c[:, k]).err
+    whole = np.flatnonzero(np.all(np.isfinite(jk_c), axis=0))
+    whole = whole[whole > 0]
+    c_err[whole] = series_errors(n_b * c_full[whole] - (n_b - 1) * jk_c[:, whole])
     c_err[0] = 0.0
     if not (np.isfinite(xi_full) and np.all(np.isfinite(jk_xi))):
         return c_err, no_xi
@@ -324,12 +321,47 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x):
 
 def _curve(total, nframes, x, fit_bins=None):
     """Normalised C(x)/C(0) and xi (parabolic minimum, over ``fit_bins`` if given) from pooled sums."""
-    sv, sn, self_sum = total
-    c0 = self_sum[0] / nframes
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = np.where(sn > 0, sv / np.where(sn > 0, sn, 1.0), np.nan) / c0
-    c[0] = 1.0
+    c = _normalised(total, nframes)
     return c, _minimum(c, x, fit_bins)
+
+
+def _normalised(total, nframes):
+    """C(x)/C(0) from pooled sums ``total`` (..., 3, bins) over ``nframes`` (...) frames."""
+    sv, sn, self_sum = total[..., 0, :], total[..., 1, :], total[..., 2, :]
+    c0 = self_sum[..., 0] / nframes
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.where(sn > 0, sv / np.where(sn > 0, sn, 1.0), np.nan) / np.asarray(c0)[..., None]
+    c[..., 0] = 1.0
+    return c
+
+
+def _minima(curves, x, fit_bins):
+    """:func:`_minimum` of each row of ``curves`` (replicates, bins) over the same ``fit_bins``.
+
+    The parabolas share their design matrix, so they are fitted in one
+    least-squares solve (as :func:`numpy.polyfit` scales and solves it); rows
+    with a non-finite value among the bins take the one-row path.
+    """
+    out = np.full(curves.shape[0], np.nan)
+    if fit_bins is None:
+        return out
+    k, half_width, sel = fit_bins
+    whole = np.all(np.isfinite(curves[:, sel]), axis=1)
+    if sel.size < 3:
+        out[whole] = float(x[k])
+    elif whole.any():
+        h = x[1] - x[0]
+        u = (x[sel] - x[k]) / h
+        lhs = np.vander(u, 3)
+        scale = np.sqrt((lhs * lhs).sum(axis=0))
+        coef = np.linalg.lstsq(lhs / scale, curves[whole][:, sel].T, rcond=u.size * np.finfo(float).eps)[0]
+        a2, a1 = coef[0] / scale[0], coef[1] / scale[1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            shift = np.where(a2 > 0, -0.5 * a1 / np.where(a2 > 0, a2, 1.0), 0.0)
+        out[whole] = x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h
+    for row in np.flatnonzero(~whole):
+        out[row] = _minimum(curves[row], x, fit_bins)
+    return out
 
 
 #: half-width of the parabola that locates xi, as a fraction of the lowest bin's position

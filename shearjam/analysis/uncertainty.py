@@ -20,6 +20,7 @@ Three tools, shared by the accumulators:
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import stats
@@ -62,7 +63,22 @@ def t_factor(dof, level=0.95):
     dof = float(dof)
     if not dof > 0:
         return float("inf")
-    return float(stats.t.ppf(0.5 + 0.5 * level, dof))
+    return _t_quantile(0.5 + 0.5 * float(level), dof)
+
+
+# scipy's ppf costs ~0.1 ms a call, as much as the blocking analysis it serves, and
+# the convergence records ask for the same few quantiles again and again: keep them
+@lru_cache(maxsize=1024)
+def _t_quantile(prob, dof):
+    return float(stats.t.ppf(prob, dof))
+
+
+@lru_cache(maxsize=256)
+def _chi2_tail_quantiles(levels):
+    """99 % quantiles of chi-squared with ``levels, levels - 1, ..., 1`` dof (read-only)."""
+    q = stats.chi2.ppf(0.99, np.arange(levels, 0, -1))
+    q.setflags(write=False)
+    return q
 
 
 def series_error(series, min_blocks=4):
@@ -113,7 +129,7 @@ def series_error(series, min_blocks=4):
     with np.errstate(invalid="ignore", divide="ignore"):
         terms = np.where(s > 0, sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
     tail = np.cumsum(terms[::-1])[::-1]
-    q = stats.chi2.ppf(0.99, np.arange(levels, 0, -1))
+    q = _chi2_tail_quantiles(levels)
     passing = np.flatnonzero(tail < q)
     # Jonsson's level still leaves a lag-one correlation the test cannot see in
     # few blocks (errors 10-35 % low on AR(1) series 16-50 correlation times
@@ -125,6 +141,44 @@ def series_error(series, min_blocks=4):
     err = float(np.sqrt(s[level] * (1.0 + 2.0 * rho1) / (nb - 1)))
     n_eff = var0 / err ** 2 if err > 0 else float(n)
     return MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
+
+
+def series_errors(columns, min_blocks=4):
+    """:func:`series_error`'s error for each column of ``columns`` (n, m) at once.
+
+    The same blocking analysis and level choice, column by column, with the
+    levels' sums done as array operations (the C(x) jackknife has one series
+    per bin).  Returns the errors, shape (m,), NaN where the analysis gives none.
+    """
+    x = np.asarray(columns, dtype=float)
+    n, m = x.shape
+    out = np.full(m, np.nan)
+    if n < max(2, min_blocks) or m == 0:
+        return out
+    var0 = x.var(axis=0, ddof=1)
+    s, gamma, sizes = [], [], []
+    while x.shape[0] >= min_blocks:
+        d = x - x.mean(axis=0)
+        s.append(np.einsum("ij,ij->j", d, d) / x.shape[0])
+        gamma.append(np.einsum("ij,ij->j", d[:-1], d[1:]) / x.shape[0])
+        sizes.append(x.shape[0])
+        x = x[x.shape[0] % 2:]
+        x = 0.5 * (x[0::2] + x[1::2])
+    s, gamma, sizes = np.array(s), np.array(gamma), np.array(sizes, dtype=float)[:, None]
+    levels = s.shape[0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        terms = np.where(s > 0, sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
+    tail = np.cumsum(terms[::-1], axis=0)[::-1]
+    passing = tail < _chi2_tail_quantiles(levels)[:, None]
+    first = np.where(passing.any(axis=0), np.argmax(passing, axis=0) + 1, levels - 1)
+    level = np.minimum(first, levels - 1)
+    cols = np.arange(m)
+    s_l, g_l, nb = s[level, cols], gamma[level, cols], sizes[level, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho1 = np.where(s_l > 0, np.maximum(0.0, g_l / np.where(s_l > 0, s_l, 1.0) + 1.0 / nb), 0.0)
+    out[:] = np.sqrt(s_l * (1.0 + 2.0 * rho1) / (nb - 1))
+    out[var0 == 0.0] = 0.0
+    return out
 
 
 def _msd_cov_numpy(lags, strides, last, out):
