@@ -80,3 +80,42 @@ def test_cached_t_factor_is_scipys():
         for level in (0.68, 0.95):
             assert t_factor(dof, level) == float(stats.t.ppf(0.5 + 0.5 * level, dof))
     assert t_factor(0.0) == float("inf")
+
+
+def _stress_accumulator(n=300, seed=0):
+    from shearjam.analysis import FlowCurve
+    from shearjam.frame import Frame
+    rng = np.random.default_rng(seed)
+    acc = FlowCurve(discard_strain=0.0)
+    noise = np.cumsum(rng.normal(size=(n, 2)), axis=0) * 0.01 + rng.normal(size=(n, 2)) * 0.02
+    for k in range(n):
+        acc.update(Frame(positions=np.zeros((1, 2)), box=(1.0, 1.0, 0.0), strain=0.02 * k, time=float(k),
+                         pressure=1.0 + noise[k, 0], shear_stress=0.2 + noise[k, 1]))
+    return acc
+
+
+def _corr_accumulator(n_frames=40, seed=2):
+    from shearjam.analysis import VelocityCorrelation
+    from shearjam.frame import Frame
+    rng = np.random.default_rng(seed)
+    box, n = (20.0, 10.0, 0.0), 400
+    acc = VelocityCorrelation(discard_strain=0.0)
+    for k in range(n_frames):
+        pos = np.column_stack([rng.uniform(0, box[0], n), rng.uniform(0, box[1], n)])
+        vy = np.cos(2 * np.pi * pos[:, 0] / 10.0 + rng.uniform(0, 2 * np.pi)) + rng.normal(0, 0.5, n)
+        acc.update(Frame(positions=pos, box=box, time=float(k), strain=0.1 * k,
+                         velocities=np.column_stack([np.zeros(n), vy])))
+    return acc
+
+
+@pytest.mark.parametrize("make", [_stress_accumulator, _corr_accumulator])
+def test_record_scalars_equal_the_full_results(make):
+    from shearjam.analysis.convergence import headline
+    acc = make()
+    fast, full = headline(acc._record_scalars()), headline(acc.result().scalars())
+    assert [row[0] for row in fast] == [row[0] for row in full] and fast
+    np.testing.assert_array_equal([row[1:] for row in fast], [row[1:] for row in full])
+    assert np.all(np.isfinite([row[2] for row in full]))        # real errors, not NaN == NaN
+    # the run kept its records through the fast path, with finite errors
+    conv = acc.result().convergence
+    assert len(conv) > len(fast) and np.all(np.isfinite(conv.err))

@@ -92,12 +92,20 @@ class Accumulator:
             # a record stores only the scalars: skip building the result's own convergence table
             self._recording = True
             try:
-                scalars = self.result().scalars()
+                scalars = self._record_scalars()
             except InputError:          # too early for a result (e.g. one frame)
                 return
             finally:
                 self._recording = False
             convergence.record(log, strain, scalars)
+
+    def _record_scalars(self):
+        """The scalars a convergence record stores (``X``, ``X_err``, ``X_n_eff``), equal to the result's.
+
+        ``result().scalars()`` here; a subclass whose full result costs much
+        more than those scalars computes just them.
+        """
+        return self.result().scalars()
 
     def _with_convergence(self, res):
         """Attach the convergence table (records plus the current result) to ``res``."""

@@ -260,8 +260,15 @@ class VelocityCorrelation(Accumulator):
         for b, row in enumerate(rows):
             self._add(contributions[b], g[row])
 
-    def result(self):
-        """Return a :class:`VelocityCorrelationResult`."""
+    def _record_scalars(self):
+        """xi, its error and independent blocks, without C(x)'s errors and table."""
+        sums, counts, x = self._pooled()
+        total, nframes = sums.sum(0), counts.sum()
+        _, xi_stats = _jackknife_errors(sums, counts, total, nframes, x, curve_errors=False)
+        return {"xi": _curve(total, nframes, x)[1], "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
+
+    def _pooled(self):
+        """Per-block sums (blocks, 3, bins), frames per block and the bin positions x (d0)."""
         if self._blocks is None:
             raise InputError("no steady-state frames accumulated")
         nx, ny, hx, hy, lx = self._geom
@@ -272,12 +279,16 @@ class VelocityCorrelation(Accumulator):
                 frames_per_block = int(np.ceil(self.block_strain / per_frame))
         sums, counts, _ = self._blocks.coarse(max(1, frames_per_block))
         used = counts[:, 2, 0] > 0
-        sums, counts = sums[used], counts[used]
-        x = np.arange(nx // 2 + 1) * hx
+        return sums[used], counts[used, 2, 0], np.arange(nx // 2 + 1) * hx
+
+    def result(self):
+        """Return a :class:`VelocityCorrelationResult`."""
+        sums, frame_counts, x = self._pooled()
+        lx = self._geom[4]
         total = sums.sum(0)
-        nframes = counts[:, 2, 0].sum()
+        nframes = frame_counts.sum()
         c, xi = _curve(total, nframes, x)
-        c_err, xi_stats = _jackknife_errors(sums, counts[:, 2, 0], total, nframes, x)
+        c_err, xi_stats = _jackknife_errors(sums, frame_counts, total, nframes, x)
         import pandas as pd
         table = pd.DataFrame({"x": x, "C": c * total[2, 0] / nframes, "C_norm": c, "C_norm_err": c_err})
         res = VelocityCorrelationResult(table, xi=xi, xi_err=xi_stats.err, half_box=lx / 2,
@@ -286,7 +297,7 @@ class VelocityCorrelation(Accumulator):
         return self._with_convergence(res)
 
 
-def _jackknife_errors(sums, frame_counts, total, nframes, x):
+def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True):
     """Errors of C(x)/C(0) and xi from delete-one-block jackknife pseudo-values.
 
     The pseudo-values ``n theta - (n - 1) theta_(-b)`` of time-ordered blocks
@@ -310,9 +321,10 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x):
     jk_c = _normalised(total[None] - sums, nframes - np.asarray(frame_counts, dtype=float))
     jk_xi = _minima(jk_c, x, fit_bins)
     c_err = np.full(x.size, nan)
-    whole = np.flatnonzero(np.all(np.isfinite(jk_c), axis=0))
-    whole = whole[whole > 0]
-    c_err[whole] = series_errors(n_b * c_full[whole] - (n_b - 1) * jk_c[:, whole])
+    if curve_errors:                    # (a convergence record stores xi's error only)
+        whole = np.flatnonzero(np.all(np.isfinite(jk_c), axis=0))
+        whole = whole[whole > 0]
+        c_err[whole] = series_errors(n_b * c_full[whole] - (n_b - 1) * jk_c[:, whole])
     c_err[0] = 0.0
     if not (np.isfinite(xi_full) and np.all(np.isfinite(jk_xi))):
         return c_err, no_xi

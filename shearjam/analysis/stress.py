@@ -74,6 +74,17 @@ class FlowCurve(Accumulator):
                 np.asarray(batch.shear_stress, float)[mask])
         self._rows.extend(zip(*(c.tolist() for c in cols)))
 
+    def _record_scalars(self):
+        """p and sigma with their errors and independent samples, without the result's table."""
+        if not self._rows:
+            raise InputError("no steady-state frames accumulated")
+        rows = np.array(self._rows, dtype=float)
+        out = {}
+        for name, col in (("pressure", 2), ("shear_stress", 3)):
+            est = series_error(rows[:, col])
+            out.update({name: est.mean, f"{name}_err": est.err, f"{name}_n_eff": est.n_eff})
+        return out
+
     def result(self):
         """Return a :class:`FlowCurveResult`."""
         if not self._rows:
