@@ -5,7 +5,46 @@ import pytest
 from scipy import stats
 
 from shearjam.analysis import correlation
-from shearjam.analysis.uncertainty import series_error, series_errors, t_factor
+from shearjam.analysis.uncertainty import MeanError, series_error, series_errors, t_factor
+
+
+def _reference_series_error(series, min_blocks=4):
+    """series_error as it was before this change (one series at a time, np.dot): the reference."""
+    x = np.asarray(series, dtype=float)
+    n = x.size
+    mean = float(x.mean()) if n else float("nan")
+    nan = float("nan")
+    if n < max(2, min_blocks):
+        return MeanError(mean, nan, nan, nan, int(n))
+    var0 = float(x.var(ddof=1))
+    if var0 == 0.0:
+        return MeanError(mean, 0.0, float(n), float(n - 1), int(n))
+    s, gamma, sizes = [], [], []
+    while x.size >= min_blocks:
+        mu = x.mean()
+        d = x - mu
+        s.append(float(np.dot(d, d) / x.size))
+        gamma.append(float(np.dot(d[:-1], d[1:]) / x.size))
+        sizes.append(x.size)
+        x = x[x.size % 2:]
+        x = 0.5 * (x[0::2] + x[1::2])
+    s, gamma, sizes = np.array(s), np.array(gamma), np.array(sizes, dtype=float)
+    levels = s.size
+    with np.errstate(invalid="ignore", divide="ignore"):
+        terms = np.where(s > 0, sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
+    tail = np.cumsum(terms[::-1])[::-1]
+    q = stats.chi2.ppf(0.99, np.arange(levels, 0, -1))
+    passing = np.flatnonzero(tail < q)
+    # Jonsson's level still leaves a lag-one correlation the test cannot see in
+    # few blocks (errors 10-35 % low on AR(1) series 16-50 correlation times
+    # long): go one level coarser and correct for the remaining neighbour
+    # correlation, 1 + 2 rho_1 (rho_1 from the data, its -1/n bias removed)
+    level = min(int(passing[0]) + 1 if passing.size else levels - 1, levels - 1)
+    nb = sizes[level]
+    rho1 = max(0.0, gamma[level] / s[level] + 1.0 / nb) if s[level] > 0 else 0.0
+    err = float(np.sqrt(s[level] * (1.0 + 2.0 * rho1) / (nb - 1)))
+    n_eff = var0 / err ** 2 if err > 0 else float(n)
+    return MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
 
 
 def _reference_jackknife(sums, frame_counts, total, nframes, x):
@@ -18,9 +57,9 @@ def _reference_jackknife(sums, frame_counts, total, nframes, x):
     c_err = np.full(x.size, np.nan)
     for k in range(1, x.size):
         if np.all(np.isfinite(jk_c[:, k])):
-            c_err[k] = series_error(n_b * c_full[k] - (n_b - 1) * jk_c[:, k]).err
+            c_err[k] = _reference_series_error(n_b * c_full[k] - (n_b - 1) * jk_c[:, k]).err
     c_err[0] = 0.0
-    return c_err, series_error(n_b * xi_full - (n_b - 1) * jk_xi)
+    return c_err, _reference_series_error(n_b * xi_full - (n_b - 1) * jk_xi)
 
 
 def _block_sums(n_b, bins, seed, empty_bin=None):
@@ -71,8 +110,14 @@ def test_series_errors_equal_series_error_per_column(n):
     white = rng.normal(size=(n, 6))
     cols = np.column_stack([white[:, 0], np.cumsum(white[:, 1]), white[:, 2] + np.cumsum(white[:, 3]) * 0.3,
                             np.full(n, 2.5), white[:, 4] * 1e-3, np.cumsum(np.cumsum(white[:, 5]))])
-    want = np.array([series_error(cols[:, j]).err for j in range(cols.shape[1])])
-    np.testing.assert_allclose(series_errors(cols), want, rtol=1e-10, atol=0, equal_nan=True)
+    want = [_reference_series_error(cols[:, j]) for j in range(cols.shape[1])]
+    np.testing.assert_allclose(series_errors(cols), [w.err for w in want], rtol=1e-10, atol=0,
+                               equal_nan=True)
+    for j, ref in enumerate(want):          # and the one-series function, every field
+        got = series_error(cols[:, j])
+        np.testing.assert_allclose([got.mean, got.err, got.n_eff, got.dof, got.n_blocks],
+                                   [ref.mean, ref.err, ref.n_eff, ref.dof, ref.n_blocks], rtol=1e-10,
+                                   equal_nan=True)
 
 
 def test_cached_t_factor_is_scipys():

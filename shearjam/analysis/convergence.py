@@ -2,9 +2,11 @@
 
 Every accumulator keeps a small log (plain data, so it survives checkpoints):
 when its steady strain first reaches ``first_strain`` (default 0.5) and then
-each doubling of it (1, 2, 4, ...), it computes its result and stores, for
-every scalar that has an error and a number of independent samples
-(``X``, ``X_err``, ``X_n_eff`` in ``result.scalars()``), one row:
+each doubling of it (1, 2, 4, ...), it computes the scalars of its result
+that have an error and a number of independent samples (``X``, ``X_err``,
+``X_n_eff`` in ``result.scalars()``; ``Accumulator._record_scalars``, which
+may skip the rest of the result, e.g. C(x)'s per-bin errors) and stores one
+row for each:
 
 ``observable, strain, wall_s, estimate, err, rel_err, n_eff``
 

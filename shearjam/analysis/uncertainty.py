@@ -115,30 +115,9 @@ def series_error(series, min_blocks=4):
     var0 = float(x.var(ddof=1))
     if var0 == 0.0:
         return MeanError(mean, 0.0, float(n), float(n - 1), int(n))
-    s, gamma, sizes = [], [], []
-    while x.size >= min_blocks:
-        mu = x.mean()
-        d = x - mu
-        s.append(float(np.dot(d, d) / x.size))
-        gamma.append(float(np.dot(d[:-1], d[1:]) / x.size))
-        sizes.append(x.size)
-        x = x[x.size % 2:]
-        x = 0.5 * (x[0::2] + x[1::2])
-    s, gamma, sizes = np.array(s), np.array(gamma), np.array(sizes, dtype=float)
-    levels = s.size
-    with np.errstate(invalid="ignore", divide="ignore"):
-        terms = np.where(s > 0, sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
-    tail = np.cumsum(terms[::-1])[::-1]
-    q = _chi2_tail_quantiles(levels)
-    passing = np.flatnonzero(tail < q)
-    # Jonsson's level still leaves a lag-one correlation the test cannot see in
-    # few blocks (errors 10-35 % low on AR(1) series 16-50 correlation times
-    # long): go one level coarser and correct for the remaining neighbour
-    # correlation, 1 + 2 rho_1 (rho_1 from the data, its -1/n bias removed)
-    level = min(int(passing[0]) + 1 if passing.size else levels - 1, levels - 1)
-    nb = sizes[level]
-    rho1 = max(0.0, gamma[level] / s[level] + 1.0 / nb) if s[level] > 0 else 0.0
-    err = float(np.sqrt(s[level] * (1.0 + 2.0 * rho1) / (nb - 1)))
+    s, gamma, sizes = _blocking_levels(x[:, None], min_blocks)
+    err, nb = _blocking_choice(s, gamma, sizes)
+    err, nb = float(err[0]), float(nb[0])
     n_eff = var0 / err ** 2 if err > 0 else float(n)
     return MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
 
@@ -156,6 +135,18 @@ def series_errors(columns, min_blocks=4):
     if n < max(2, min_blocks) or m == 0:
         return out
     var0 = x.var(axis=0, ddof=1)
+    s, gamma, sizes = _blocking_levels(x, min_blocks)
+    out[:] = _blocking_choice(s, gamma, sizes)[0]
+    out[var0 == 0.0] = 0.0
+    return out
+
+
+def _blocking_levels(x, min_blocks):
+    """Variances ``s`` and lag-one covariances ``gamma`` (levels, m) of columns ``x`` (n, m), and sizes.
+
+    Level 0 is ``x``; each next level averages neighbouring rows pairwise
+    (a leftover first row dropped), down to ``min_blocks`` rows.
+    """
     s, gamma, sizes = [], [], []
     while x.shape[0] >= min_blocks:
         d = x - x.mean(axis=0)
@@ -164,21 +155,31 @@ def series_errors(columns, min_blocks=4):
         sizes.append(x.shape[0])
         x = x[x.shape[0] % 2:]
         x = 0.5 * (x[0::2] + x[1::2])
-    s, gamma, sizes = np.array(s), np.array(gamma), np.array(sizes, dtype=float)[:, None]
-    levels = s.shape[0]
+    return np.array(s), np.array(gamma), np.array(sizes, dtype=float)
+
+
+def _blocking_choice(s, gamma, sizes):
+    """Error of the mean and blocks per column at the level Jonsson's test picks, plus one.
+
+    ``s``, ``gamma``, ``sizes`` from :func:`_blocking_levels`; returns two (m,) arrays.
+    """
+    levels, m = s.shape
+    col_sizes = sizes[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
-        terms = np.where(s > 0, sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
+        terms = np.where(s > 0, col_sizes * (gamma / np.where(s > 0, s, 1.0)) ** 2, 0.0)
     tail = np.cumsum(terms[::-1], axis=0)[::-1]
     passing = tail < _chi2_tail_quantiles(levels)[:, None]
+    # Jonsson's level still leaves a lag-one correlation the test cannot see in
+    # few blocks (errors 10-35 % low on AR(1) series 16-50 correlation times
+    # long): go one level coarser and correct for the remaining neighbour
+    # correlation, 1 + 2 rho_1 (rho_1 from the data, its -1/n bias removed)
     first = np.where(passing.any(axis=0), np.argmax(passing, axis=0) + 1, levels - 1)
     level = np.minimum(first, levels - 1)
     cols = np.arange(m)
-    s_l, g_l, nb = s[level, cols], gamma[level, cols], sizes[level, 0]
+    s_l, g_l, nb = s[level, cols], gamma[level, cols], sizes[level]
     with np.errstate(invalid="ignore", divide="ignore"):
         rho1 = np.where(s_l > 0, np.maximum(0.0, g_l / np.where(s_l > 0, s_l, 1.0) + 1.0 / nb), 0.0)
-    out[:] = np.sqrt(s_l * (1.0 + 2.0 * rho1) / (nb - 1))
-    out[var0 == 0.0] = 0.0
-    return out
+    return np.sqrt(s_l * (1.0 + 2.0 * rho1) / (nb - 1)), nb
 
 
 def _msd_cov_numpy(lags, strides, last, out):
