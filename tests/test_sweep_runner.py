@@ -14,6 +14,7 @@ import pytest
 
 from shearjam.errors import InputError
 from shearjam.sweep.folder import load_checkpoint
+from shearjam._provenance import code_revision
 from shearjam.sweep.runner import _checkpoint_classes, run_scene
 from shearjam.sweep.scene import Scene
 from shearjam.sweep.sweep import Sweep, run_sweep
@@ -65,6 +66,7 @@ def test_small_scene_outputs(tmp_path):
     assert prov["strain"] == pytest.approx(8.5, abs=1e-9)
     assert prov["seed"] == 2 and prov["wall_s"] > 0 and prov["resumed"] is False
     assert prov["shearjam_version"]
+    assert prov["git_commit"] == code_revision()
     # repulsive contacts under positive shear: p > 0 and sigma > 0 (paper signs)
     assert obs["pressure"] > 0 and obs["shear_stress"] > 0
     stress = pd.read_csv(tmp_path / "s" / "stress.csv")
@@ -147,3 +149,19 @@ def test_sweep_dask_local_cluster_equals_local_processes(tmp_path):
             a = (tmp_path / "pool" / scene.name / name).read_bytes()
             b = (tmp_path / "dask" / scene.name / name).read_bytes()
             assert a == b, (scene.name, name)
+
+
+def test_code_revision_names_the_checkout_commit():
+    import shearjam
+    root = os.path.dirname(os.path.dirname(os.path.abspath(shearjam.__file__)))
+    try:
+        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+        top = subprocess.run(["git", "-C", root, "rev-parse", "--show-toplevel"], capture_output=True,
+                             text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("shearjam does not run from a git checkout here")
+    if os.path.realpath(top) != os.path.realpath(root):
+        assert code_revision() == "unknown"   # an installed copy inside another repository
+    else:
+        assert code_revision().split("+")[0] == head

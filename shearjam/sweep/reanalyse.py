@@ -28,13 +28,13 @@ and ``DIR/results.csv``, and prints one line per changed value.
 
 import datetime
 import os
-import subprocess
 import sys
 
 import numpy as np
 import pandas as pd
 
 from .._atomic import atomic_write_csv, atomic_write_json
+from .._provenance import code_revision
 from ..analysis.msd import lags_in_window, log_strain_weights
 from ..errors import InputError
 from .folder import RESULT_FILE, RESULTS_FILE, collect_results, file_checksums, load_result
@@ -119,19 +119,6 @@ def xi_from_correlation(corr, box_length, xi_err=float("nan")):
     return {"xi": float(xi), "xi_at_half_box": res.xi_at_half_box, "xi_significant": res.xi_significant}
 
 
-def _git_revision():
-    """Short commit of the checkout holding this package, '+dirty' if the analysis code has edits."""
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    try:
-        head = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--", "shearjam"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("+dirty" if dirty else "")
-
-
 def reanalyse_scene(folder, revision=None, write=True):
     """Re-derive one finished scene's scalars from its series (see the module notes).
 
@@ -174,7 +161,7 @@ def reanalyse_scene(folder, revision=None, write=True):
     if "stress.csv" in missing:
         kept += [k for k in FROM_STRESS if k in obs]
     prov.update(series=present, checksums=file_checksums(folder, present), analysis_revision=revision
-                or _git_revision(), reanalysed=sorted(new), kept_from_run=kept)
+                or code_revision(), reanalysed=sorted(new), kept_from_run=kept)
     if missing:
         prov["series_not_committed"] = missing
     prov["reanalysis"] = {
@@ -200,7 +187,7 @@ def reanalyse_sweep(sweep_dir, revision=None, write=True):
         ``scalar``, ``before``, ``after``.  With ``write``, each
         ``result.json`` and ``sweep_dir/results.csv`` are rewritten.
     """
-    revision = revision or _git_revision()
+    revision = revision or code_revision()
     rows = []
     names = sorted(d for d in os.listdir(sweep_dir) if os.path.isfile(os.path.join(sweep_dir, d, RESULT_FILE)))
     if not names:

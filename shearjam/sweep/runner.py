@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import InputError
 from .._atomic import atomic_write_json, atomic_write_text
+from .._provenance import code_revision
 from ._progress import progress_bar
 from .folder import (CHECKPOINT_FILE, RESULT_FILE, SCENE_FILE, SceneLock, check_scene_folder, file_checksums,
                      load_checkpoint, load_result, make_folder, remove_temporaries, save_checkpoint)
@@ -506,7 +507,7 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed, t
         atomic_write_csv(os.path.join(out_dir, "convergence.csv"), pd.concat(convergence, ignore_index=True))
         series_files.append("convergence.csv")
     provenance = {
-        "shearjam_version": __version__, "python": sys.version.split()[0],
+        "shearjam_version": __version__, "git_commit": code_revision(), "python": sys.version.split()[0],
         "host": platform.node(), "seed": scene.seed,
         "steps": int(scene.total_steps), "warmup_steps": int(scene.warmup_steps),
         "production_steps": int(scene.production_steps), "relax_steps": int(state["relax"]["steps"]),
