@@ -111,17 +111,8 @@ def planned_strain(convergence, targets):
         (:func:`shearjam.analysis.convergence.predict_strain`, whose
         ``rel_err = A / sqrt(strain)`` law gives strain = (A / target)^2).
     """
-    import numpy as np
     from ..analysis.convergence import predict_strain
-    pred = predict_strain(convergence, 1.0)          # per scalar: A^2
-    amp2 = pred["per_observable"]
-    if not isinstance(targets, dict):
-        targets = {name: float(targets) for name in amp2}
-    per = {name: amp2.get(name, float("nan")) / t ** 2 for name, t in targets.items()}
-    finite = {k: v for k, v in per.items() if np.isfinite(v)}
-    limiting = max(finite, key=finite.get) if finite else None
-    return {"strain": finite[limiting] if limiting else float("nan"), "limiting": limiting,
-            "per_observable": per, "seconds_per_strain": pred["seconds_per_strain"]}
+    return predict_strain(convergence, targets)
 
 
 def _estimate_target(sweep, args):
