@@ -84,8 +84,7 @@ def stress_against_strain(start, rate, dt, strain, sample_strain, layer_strains=
         if steps > 0:
             dyn.run(steps)
             done += steps
-        if target != strain or len(layers) < len(layer_strains):
-            layers.append(layering(atoms))
+        layers.append(layering(atoms))
     dyn.flush_records()
     return np.asarray(g), np.asarray(p), np.asarray(s), np.asarray(layers[:len(layer_strains)])
 
