@@ -4,15 +4,17 @@ Scene: bench_step's (phi = 0.84, rate 1e-4, dt 0.1, 200 relaxation steps,
 50 sheared steps).  On that state the passes of one step are timed in this
 process, alternately, and the minimum over ``--reps`` repetitions is
 reported: the pair forces (``pair_forces_serial``: what the one-thread
-loop runs, harmonic and Hertzian; ``pair_forces_blocked``: the pass in a
-prange body, vectorised by LLVM; the threaded loop's vectorised pass and
-serial scatter), the move with the Verlet test (serial: one thread; prange:
-threads), the pair-list search and the Gershgorin bound of a rebuild.
+loop runs, harmonic and Hertzian; ``pair_forces_threads``: the threaded
+loop's pass, even bands then odd bands, on ``--threads`` threads, checked
+bit for bit against the serial one), the move with the Verlet test (serial:
+one thread; prange: threads), the pair-list search and the Gershgorin bound
+of a rebuild.
 
 With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of another
 checkout) its one-thread pair pass, move, pair search and Gershgorin bound
 are timed in the same alternation, on the same state, and its forces are
-compared with this checkout's bit for bit.  Kernel files of two layouts are
+compared with this checkout's bit for bit (it gets the same list in its
+float64 records).  Kernel files of two layouts are
 understood: ``pair_forces_serial``/``move_serial`` (since the vectorised
 passes) and the older ``pair_forces``/``_update_rows``.
 
@@ -56,43 +58,45 @@ def _load_baseline(path, tmp):
     return module
 
 
-def measure_passes(n, reps, baseline=None):
+def measure_passes(n, reps, baseline=None, threads=2):
     """ns per disk of each pass (dict), on bench_step's scene of n disks."""
     compile_kernels()
     dyn, = _sheared_copies(n, 0.84, 1e-4, 0.1, 0, 200, 50, 1)
     dyn.run(1)
     st = dyn._state
     m = int(st.istate[K.NPAIRS])
+    nbands = int(st.istate[K.NBANDS])
     Lx, Ly = float(dyn.atoms.cell[0, 0]), float(dyn.atoms.cell[1, 1])
     xy = float(st.fstate[K.XY])
     pos = st.pos.copy()
-    pi, pj, pox, pnb, psr = (a.copy() for a in st.pairs)
-    fxs, fys = (np.empty(len(pi)) for _ in range(2))
-    vir = np.zeros((1, 3))
+    radii = st.radii.copy()
+    pi, pj, pcode, psr = (a[:m].copy() for a in st.pairs)
+    bands = st.band_pairs.copy()
+    plist = st.pair_list(Lx, Ly)
+    shift = plist.shifts()
+    vir = np.zeros((K.MAX_BANDS, 3))
     forces = np.zeros((n, 2))
     moved = [pos.copy(), np.zeros((n, 2)), st.nad.copy(), st.ref.copy()]
-    counts = np.zeros((1, 3), np.int64)
+    counts1 = np.zeros((1, 3), np.int64)
+    counts = np.zeros((threads, 3), np.int64)
+    splits = np.zeros((2, threads + 1), np.int64)
     flat = pos.reshape(-1)
-    K.set_threads(1)
-
-    def vectorised():
-        K.pair_factors(flat, pi, pj, pox, pnb, psr, m, Ly, xy, 1.0, 2.0, fxs, fys, vir, False)
-
-    def scatter():
-        K.scatter_pair_forces(forces.reshape(-1), pi, pj, fxs, fys, m)
-
-    def blocked():
-        forces[:] = 0.0
-        K.pair_forces_blocked(flat, forces.reshape(-1), pi, pj, pox, pnb, psr, m, Ly, xy, 1.0,
-                              2.0, fxs[:K.PAIR_BLOCK], fys[:K.PAIR_BLOCK], vir, False)
+    kernel_args = (pi, pj, pcode, psr, bands, nbands, shift, 1.0)
 
     def serial():
         forces[:] = 0.0
-        K.pair_forces_serial(flat, forces.reshape(-1), pi, pj, pox, pnb, psr, m, Ly, xy, 1.0,
-                             2.0, vir, False)
+        K.pair_forces_serial(flat, forces.reshape(-1), *kernel_args, 2.0, vir, False)
+
+    def serial_hertzian():
+        forces[:] = 0.0
+        K.pair_forces_serial(flat, forces.reshape(-1), *kernel_args, 2.5, vir, False)
+
+    def threaded():
+        forces[:] = 0.0
+        K.pair_forces_threads(flat, forces.reshape(-1), *kernel_args, 2.0, vir, False, splits)
 
     def move_serial():
-        K.move_serial(*(a.reshape(-1) for a in moved), 0.1, 1e-5, 1.0, 0.01, counts)
+        K.move_serial(*(a.reshape(-1) for a in moved), 0.1, 1e-5, 1.0, 0.01, counts1)
 
     def zero():
         forces[:] = 0.0
@@ -104,82 +108,99 @@ def measure_passes(n, reps, baseline=None):
     ncx, ncy = K.cell_grid(Lx, Ly, xy, 2.0 * rmax + dyn.skin)
     cell_start = np.empty(ncx * ncy + 1, np.int64)
     K.cell_sort(pos, Lx, Ly, xy, ncx, ncy, np.arange(n), np.empty(n, np.int64), cell_start)
-    search = [np.empty(len(pi) + 16, np.uint32), np.empty(len(pi) + 16, np.uint32)] + \
-        [np.empty(len(pi) + 16) for _ in range(3)]
+    search = [a.copy() for a in st.pairs] + [bands.copy(), st.rows.copy()]
 
     def list_search():
-        K.build_pairs_cells(pos, st.radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin, *search)
-
-    def serial_hertzian():
-        forces[:] = 0.0
-        K.pair_forces_serial(flat, forces.reshape(-1), pi, pj, pox, pnb, psr, m, Ly, xy, 1.0,
-                             2.5, vir, False)
+        K.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin, *search)
 
     rowsum = np.empty(n)
 
     def gershgorin():
-        K.gershgorin(pos, pi, pj, pox, pnb, psr, m, Ly, xy, 1.0, 2.0, rowsum)
+        K.gershgorin(pos, pi, pj, pcode, psr, m, shift, 1.0, 2.0, rowsum)
 
     passes = {"pair_forces_serial": serial, "pair_forces_serial_hertzian": serial_hertzian,
-              "gershgorin": gershgorin, "pair_forces_blocked": blocked,
-              "pair_factors_vectorised": vectorised, "scatter": scatter, "zero_forces": zero,
-              "move_serial": move_serial, "move": move, "list_search": list_search}
+              "gershgorin": gershgorin, "zero_forces": zero, "move_serial": move_serial,
+              "list_search": list_search}
+    if threads > 1:
+        K.set_threads(threads)
+        passes.update({f"pair_forces_threads{threads}": threaded, f"move_threads{threads}": move})
     if baseline is not None:
+        # the same list in the float64 records of the earlier kernels (same pairs, same order)
+        na = pcode.astype(np.int64) % (2 * plist.ka + 1) - plist.ka
+        pnb64 = (pcode.astype(np.int64) // (2 * plist.ka + 1) - plist.kb).astype(np.float64)
+        pox = na * Lx
         old_forces = np.zeros((n, 2))
         old_moved = [a.copy() for a in moved]
-        old_search = [a.copy() for a in search]
+        cap = len(st.pairs[0])
+        old_search = [np.empty(cap, np.uint32), np.empty(cap, np.uint32)] + \
+            [np.empty(cap) for _ in range(3)]
+        old_vir = np.zeros((1, 3))
         if hasattr(baseline, "pair_forces_serial"):
             def baseline_pair_forces():
                 old_forces[:] = 0.0
-                baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb, psr, m,
-                                            Ly, xy, 1.0, 2.0, vir, False)
+                baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb64, psr,
+                                            m, Ly, xy, 1.0, 2.0, old_vir, False)
 
             def baseline_pair_forces_hertzian():
                 old_forces[:] = 0.0
-                baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb, psr, m,
-                                            Ly, xy, 1.0, 2.5, vir, False)
+                baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb64, psr,
+                                            m, Ly, xy, 1.0, 2.5, old_vir, False)
 
             def baseline_move():
                 baseline.move_serial(*(a.reshape(-1) for a in old_moved), 0.1, 1e-5, 1.0, 0.01,
-                                     counts)
+                                     counts1)
 
             def baseline_gershgorin():
-                baseline.gershgorin(pos, pi, pj, pox, pnb, psr, m, Ly, xy, 1.0, 2.0, rowsum)
+                baseline.gershgorin(pos, pi, pj, pox, pnb64, psr, m, Ly, xy, 1.0, 2.0, rowsum)
 
             passes.update(baseline_pair_forces_hertzian=baseline_pair_forces_hertzian,
                           baseline_gershgorin=baseline_gershgorin)
         else:
             pi32, pj32 = pi.astype(np.int32), pj.astype(np.int32)
-            old_search = [a.astype(np.int32) for a in search[:2]] + old_search[2:]
+            old_search = [a.astype(np.int32) for a in old_search[:2]] + old_search[2:]
 
             def baseline_pair_forces():
                 old_forces[:] = 0.0
-                baseline.pair_forces(pos, old_forces, pi32, pj32, pox, pnb, psr, m, Ly, xy, 1.0,
+                baseline.pair_forces(pos, old_forces, pi32, pj32, pox, pnb64, psr, m, Ly, xy, 1.0,
                                      2.0)
 
             def baseline_move():
                 baseline._update_rows(0, n, *old_moved, 0.1, 1e-5, 1.0, 0.0, -1)
 
         def baseline_list_search():
-            baseline.build_pairs_cells(pos, st.radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin,
+            baseline.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin,
                                        *old_search)
 
         passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
                       baseline_list_search=baseline_list_search)
         baseline_pair_forces()
         serial()
-        if not np.array_equal(old_forces, forces):
+        # the image shift is one sum now (na Lx + nb xy), so wrapped pairs round differently
+        if not np.allclose(old_forces, forces, rtol=1e-9, atol=1e-12):
             raise SystemExit("bench_passes: the baseline's forces differ from this checkout's")
+    if threads > 1:
+        serial()
+        one = forces.copy()
+        threaded()
+        if not np.array_equal(one, forces):
+            raise SystemExit("bench_passes: the threaded pair pass differs from the serial one")
     for f in passes.values():
         f()
     best = dict.fromkeys(passes, float("inf"))
+    best_cpu = dict.fromkeys(passes, float("inf"))
     for _ in range(reps):
         for name, f in passes.items():
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             f()
             best[name] = min(best[name], time.perf_counter() - t0)
+            best_cpu[name] = min(best_cpu[name], time.thread_time() - c0)
     result = {name: t / n * 1e9 for name, t in best.items()}
-    result.update(n=n, pairs_per_disk=m / n, reps=reps, load_avg_1min=os.getloadavg()[0])
+    # CPU time of this thread: at large N one pass outlasts a time slice of a shared core,
+    # and the wall minimum then includes time spent descheduled
+    result["cpu"] = {name: t / n * 1e9 for name, t in best_cpu.items()}
+    result.update(n=n, pairs_per_disk=m / n, bands=nbands, reps=reps,
+                  load_avg_1min=os.getloadavg()[0])
     return result
 
 
@@ -188,18 +209,21 @@ def main(argv=None):
     parser.add_argument("--n", type=int, default=8192, help="number of disks")
     parser.add_argument("--reps", type=int, default=300, help="alternating repetitions (min kept)")
     parser.add_argument("--baseline", default=None, help="an older _kernels.py to time alongside")
+    parser.add_argument("--threads", type=int, default=2,
+                        help="threads of the threaded passes (1: time none)")
     args = parser.parse_args(argv)
-    if args.n < 64 or args.reps < 1:
-        print("bench_passes: error: need n >= 64 and reps >= 1", file=sys.stderr)
+    if args.n < 64 or args.reps < 1 or args.threads < 1:
+        print("bench_passes: error: need n >= 64, reps >= 1 and threads >= 1", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory(prefix="bench_passes_") as tmp:
         baseline = _load_baseline(args.baseline, tmp) if args.baseline else None
-        r = measure_passes(args.n, args.reps, baseline)
-    print(f"N = {r['n']}, {r['pairs_per_disk']:.2f} pairs per disk, min of {r['reps']} "
+        r = measure_passes(args.n, args.reps, baseline, args.threads)
+    print(f"N = {r['n']}, {r['pairs_per_disk']:.2f} pairs per disk, {r['bands']} bands, "
+          f"min of {r['reps']} "
           f"(load average {r['load_avg_1min']:.1f})")
     for name, value in r.items():
-        if name not in ("n", "pairs_per_disk", "reps", "load_avg_1min"):
-            print(f"  {name:26s} {value:7.2f} ns per disk")
+        if name in r["cpu"]:
+            print(f"  {name:30s} {value:7.2f} ns per disk (CPU {r['cpu'][name]:7.2f})")
     print(json.dumps(r))
     return 0
 

@@ -232,7 +232,51 @@ def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
     assert np.array_equal(one.atoms.positions, two.atoms.positions)
     assert np.array_equal(one.nonaffine_displacement, two.nonaffine_displacement)
     a, b = _series(s1, STRESS), _series(s2, STRESS)
-    np.testing.assert_allclose(a["pressure"], b["pressure"], rtol=1e-13)     # blocked sums
+    assert np.array_equal(a["pressure"], b["pressure"])          # per-band sums, in list order
+
+
+@pytest.mark.parametrize("n", [32, 64, 256])
+def test_one_sweep_step_is_bit_identical_to_the_two_passes(n):
+    # a stress sample at every step keeps the loop on the pass-then-move path; without
+    # samples it moves each finished cell row inside the pair sweep (1, 2 and 4 bands here)
+    atoms = relaxed(n, 0.88, seed=n, steps=20)
+    bare = OverdampedShear(fresh(atoms), 3e-2)
+    sampled = OverdampedShear(fresh(atoms), 3e-2)
+    sampled.record("stress", 1, lambda batch: None)
+    bare.run(400)
+    sampled.run(400)
+    st = bare._state
+    assert st.istate[K.NROWS] > 0 and bare.n_rebuilds == sampled.n_rebuilds >= 3
+    assert int(st.istate[K.NBANDS]) == {32: 1, 64: 2, 256: 4}[n]
+    assert np.array_equal(bare.atoms.positions, sampled.atoms.positions)
+    assert np.array_equal(bare.nonaffine_displacement, sampled.nonaffine_displacement)
+
+
+def test_state_with_the_float64_pair_records_still_resumes():
+    # a state saved before the pair records were compacted (i, j, ox, nb, R_i + R_j, no
+    # bands or rows) resumes on the same list; only the image shifts round differently
+    atoms = relaxed(256, 0.88, seed=3, steps=20)
+    first = OverdampedShear(fresh(atoms), 3e-2)
+    first.run(100)
+    state = pickle.loads(pickle.dumps(first.state_dict()))
+    old = pickle.loads(pickle.dumps(state))
+    fast = old["fast_state"]
+    i, j, code, sr = fast.pop("pairs")
+    st = first._state
+    ka, kb = int(st.istate[K.IMAGE_KA]), int(st.istate[K.IMAGE_KB])
+    na = code.astype(np.int64) % (2 * ka + 1) - ka
+    nb = code.astype(np.int64) // (2 * ka + 1) - kb
+    fast["pairs"] = (i.astype(np.int32), j.astype(np.int32), na * first.atoms.cell[0, 0],
+                     nb.astype(np.float64), sr)
+    for key in ("band_pairs", "rows"):
+        fast.pop(key)
+    fast["istate"] = fast["istate"][:6]
+    new, legacy = OverdampedShear.from_state_dict(state), OverdampedShear.from_state_dict(old)
+    new.run(300)
+    legacy.run(300)
+    assert legacy.nsteps == new.nsteps == 400 and legacy.n_rebuilds >= 2
+    assert np.abs(legacy.atoms.positions - new.atoms.positions).max() < 1e-11
+    assert legacy._state.istate[K.NROWS] > 0          # the first build made bands and rows
 
 
 def _strain_after_50_steps(seed):
@@ -256,40 +300,64 @@ def test_one_thread_loop_leaves_the_process_safe_to_fork():
 _PASSES_AGREE = r"""
 import numpy as np
 from shearjam import random_packing
-from shearjam.simulate import _kernels as K
-from shearjam.simulate.pairs import pair_list
-from shearjam.system import get_box, get_radii
+from shearjam.simulate import OverdampedShear, _kernels as K
+from shearjam.system import get_box
 
-atoms = random_packing(300, 0.9, seed=4)
-Lx, Ly, xy = get_box(atoms)
-plist = pair_list(atoms.positions, get_radii(atoms), Lx, Ly, xy + 0.3, skin=0.2)
-pos = plist.pos.reshape(-1)
-pi, pj = plist.i.astype(np.uint32), plist.j.astype(np.uint32)
-n, m = len(plist.pos), plist.n_pairs - 3          # a count of pairs that is not a multiple of 4
-assert m % 4 != 0
-fxs, fys = np.empty(m), np.empty(m)
-for alpha in (2.0, 2.5, 3.0):
-    for virial in (False, True):
-        one, vir1 = np.zeros(2 * n), np.zeros((1, 3))
-        K.pair_forces_serial(pos, one, pi, pj, plist.ox, plist.nb, plist.sr, m, Ly, plist.xy,
-                             1.3, alpha, vir1, virial)
-        two, vir2 = np.zeros(2 * n), np.zeros((3, 3))
-        K.pair_factors(pos, pi, pj, plist.ox, plist.nb, plist.sr, m, Ly, plist.xy, 1.3, alpha,
-                       fxs, fys, vir2, virial)
-        K.scatter_pair_forces(two, pi, pj, fxs, fys, m)
-        assert np.abs(one).max() > 1e-3
-        assert np.array_equal(one, two), (alpha, virial)
-        if virial:
-            np.testing.assert_allclose(vir1[0], vir2.sum(axis=0), rtol=1e-13, atol=1e-14)
+atoms = random_packing(600, 0.9, seed=4)
+dyn = OverdampedShear(atoms, 1e-3)
+dyn.run(3)
+st = dyn._state
+Lx, Ly, _ = get_box(atoms)
+m, nbands, nrows = (int(st.istate[x]) for x in (K.NPAIRS, K.NBANDS, K.NROWS))
+assert nbands >= 4 and nrows > 0 and m % 4 != 0, (nbands, nrows, m)
+pos = st.pos.reshape(-1)
+pairs = tuple(a[:m] for a in st.pairs)
+shift = st.pair_list(Lx, Ly).shifts()
+vir1, vir2 = np.zeros((K.MAX_BANDS, 3)), np.zeros((K.MAX_BANDS, 3))
+K.set_threads(2)
+for threads in (2, 3):
+    splits = np.zeros((2, threads + 1), np.int64)
+    for alpha in (2.0, 2.5, 3.0):
+        for virial in (False, True):
+            one, two = np.zeros(2 * st.pos.shape[0]), np.zeros(2 * st.pos.shape[0])
+            K.pair_forces_serial(pos, one, *pairs, st.band_pairs, nbands, shift, 1.3, alpha,
+                                 vir1, virial)
+            K.pair_forces_threads(pos, two, *pairs, st.band_pairs, nbands, shift, 1.3, alpha,
+                                  vir2, virial, splits)
+            assert np.abs(one).max() > 1e-3
+            assert np.array_equal(one, two), (threads, alpha, virial)
+            if virial:
+                assert np.array_equal(vir1[:nbands], vir2[:nbands])
+    # one sweep (pairs, then each finished row moved) == the pair pass, then the move
+    for alpha in (2.0, 2.5):
+        state = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.nad, st.ref)]
+        c1 = np.zeros((1, 3), np.int64)
+        K.pair_forces_serial(state[0], state[1], *pairs, st.band_pairs, nbands, shift, 1.3,
+                             alpha, vir1, False)
+        K.move_serial(*state, 0.1, 1e-4, 4.0, 1e-6, c1)
+        for fused in ("serial", "threads"):
+            other = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.nad, st.ref)]
+            c2 = np.zeros((threads, 3), np.int64)
+            if fused == "serial":
+                c2 = np.zeros((1, 3), np.int64)
+                K.fused_step(*other, *pairs, st.rows, nrows, nbands, shift, 1.3, alpha, 0.1,
+                             1e-4, 4.0, 1e-6, c2)
+            else:
+                K.fused_step_threads(*other, *pairs, st.band_pairs, st.rows, nrows, nbands,
+                                     shift, 1.3, alpha, 0.1, 1e-4, 4.0, 1e-6, c2, splits)
+            assert all(np.array_equal(a, b) for a, b in zip(state, other)), (fused, alpha)
+            assert c2[:, 0].sum() == c1[0, 0] > 0 and c2[:, 2].max() == c1[0, 2] == -1
 print("agree")
 """
 
 
 def test_one_thread_pair_pass_equals_the_threaded_passes_bit_for_bit():
-    # the 4-wide one-thread pass (numba intrinsic) against the prange pass and the serial
-    # scatter of the threaded loop, harmonic, Hertzian and a pow law, with and without the
-    # virial; in a child process, since the prange pass starts numba's OpenMP layer (the
-    # fork test needs this process free of it)
+    # the one-thread pass (4-wide numba intrinsic) against the threaded pass (even bands,
+    # then odd bands, on 2 and 3 threads), harmonic, Hertzian and a pow law, with and
+    # without the virial; and the one-sweep step (pairs, then every finished row moved, on
+    # one thread and on threads) against the pass followed by the move; in a child process,
+    # since the prange passes start numba's OpenMP layer (the fork test needs this process
+    # free of it)
     import os
     import subprocess
     import sys

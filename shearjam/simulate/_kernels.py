@@ -3,20 +3,35 @@
 Geometry
 --------
 Positions are Cartesian ``(x, y)``; the lattice is spanned by a = (Lx, 0) and
-b = (xy, Ly).  A pair entry ``(i, j, ox, nb, sr)`` stands for the separation
+b = (xy, Ly).  A pair entry ``(i, j, code, sr)`` (uint32 rows, a uint16
+image code, the radius sum R_i + R_j as float64) stands for the separation
 
-    d_ij = r_i - r_j + ox e_x + nb b ,   b = (xy, Ly),   ox = na Lx ,
+    d_ij = r_i - r_j + s_code ,   s = na Lx e_x + nb b ,   b = (xy, Ly),
 
-so the stored image stays valid while the tilt xy changes (the affine shear
-of the cell) as long as positions are not re-wrapped: the driver wraps only
-when it rebuilds the list.  ``sr`` is the radius sum R_i + R_j, stored so the
-pair loop needs no radius gather and no branch.  The compiled driver sorts
-particles by cell at every build, so pairs come ordered by i and partners j
+where the image (na, nb) is coded by :func:`image_code` and the shifts
+s of every code are a small table (:func:`image_shifts`) made again for
+the current tilt before each force evaluation, so the stored image stays
+valid while the tilt xy changes (the affine shear of the cell) as long as
+positions are not re-wrapped: the driver wraps only when it rebuilds the
+list.  18 bytes per pair (32 with the shift as two float64 per pair), one
+2-wide load of the shift instead of two loads, a product and two sums.
+``sr`` is stored, not gathered from the radii: the gather cost ~1 ns per
+disk at N = 8192.  The compiled driver sorts particles by cell at every
+build, so pairs come ordered by i (within a band, below) and partners j
 are close in memory.
 
-Each unordered pair of disk images is listed once per periodic cell; a disk's
-contact with its own image (possible only in tiny boxes) appears with i == j
-and gives zero net force but its share of the stress.
+Pair order and threads
+----------------------
+The list is built band by band: the cell rows are cut into
+:func:`band_count` bands, and the pairs of the even bands come first, then
+those of the odd bands (``band_pairs``: where each band's pairs start, in
+that order).  A pair of band b touches only disks of band b and of the
+first row of band b + 1 (the half stencil reaches one row up), so the even
+bands' pairs never share a disk with each other, nor do the odd ones: two
+threads can scatter forces of different even bands (then of different odd
+bands) with no conflict, and every disk still receives its pair forces in
+list order.  The forces, and the virial (summed per band, then over bands
+in order), are therefore the same bits for any number of threads.
 
 Status codes returned by :func:`run_steps` are the ``STATUS_*`` constants.
 
@@ -48,10 +63,13 @@ STATUS_BAD_POSITION = 6   # a position is NaN/inf at a list build (worst = its r
 # indices into the float and int state arrays of run_steps
 XY, STRAIN, STRAIN_REF = 0, 1, 2
 NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP, FORCES_VALID = 0, 1, 2, 3, 4, 5
-ISTATE_SIZE = 6
+NBANDS, IMAGE_KA, IMAGE_KB, NROWS = 6, 7, 8, 9
+ISTATE_SIZE = 10
 
-# pairs per block of the one-thread pair pass (its buffers stay in L1 cache)
-PAIR_BLOCK = 512
+# most bands of rows of a pair list (see "Pair order and threads")
+MAX_BANDS = 16
+# most image codes of a pair list (uint16 codes; a cell list uses 9)
+MAX_CODES = 4096
 
 # recorder kinds of run_steps (and of _samplers: the whole-configuration ones)
 REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
@@ -145,9 +163,32 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
 
 
 
+@njit(cache=True, error_model="numpy")
+def band_count(ncy):
+    """Bands of cell rows of a list with ``ncy`` rows: 1, or a power of two <= MAX_BANDS.
+
+    At least two rows per band.  A function of the grid alone (not of the
+    number of threads), so the pair order, and with it every force, is the
+    same whatever the threads.
+    """
+    nbands = 1
+    while nbands < MAX_BANDS and 4 * nbands <= ncy:
+        nbands *= 2
+    return nbands
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _scan(p, cap, a, xi, yi, ri, b0, b1, ox, nb, Lx_shift, Ly_shift, pos, radii, skin,
-          pi, pj, pox, pnb, psr):
+def _band_of(s, nbands):
+    """The band whose pairs come s-th in the list: even bands first, then odd."""
+    half = nbands // 2
+    if nbands == 1:
+        return 0
+    return 2 * s if s < half else 2 * (s - half) + 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _scan(p, cap, a, xi, yi, ri, b0, b1, code, Lx_shift, Ly_shift, pos, radii, skin,
+          pi, pj, pcode, psr):
     """Append the pairs (a, b), b0 <= b < b1, closer than R_a + R_b + skin.
 
     Branch-free: every candidate is written at the next free slot, which
@@ -167,68 +208,90 @@ def _scan(p, cap, a, xi, yi, ri, b0, b1, ox, nb, Lx_shift, Ly_shift, pos, radii,
         q = min(p, last)
         pi[q] = a
         pj[q] = b
-        pox[q] = ox
-        pnb[q] = nb
+        pcode[q] = code
         psr[q] = sr
         p += dx * dx + dy * dy < cut * cut
     return p
 
 
 @njit(cache=True, error_model="numpy")
-def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
+def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                      band_pairs, rows):
     """Half list of pairs closer than R_i + R_j + skin, cell-list search.
 
     Rows of ``pos`` must be sorted by cell (``cell_start`` from
     :func:`cell_sort`); needs ncx >= 3 and ncy >= 3.  The half stencil is the
     cell itself and (+1,0), (-1,+1), (0,+1), (+1,+1); away from the x edges
     the cells of a stencil row are contiguous in memory and are scanned as
-    one range (fewer, longer loops).  Pairs come ordered by i.  Returns the
-    number of pairs found, which may exceed the capacity: then nothing
-    beyond it was written and the caller must grow the arrays.
+    one range (fewer, longer loops).  Rows are visited band by band, even
+    bands first (:func:`band_count`); ``band_pairs`` (MAX_BANDS + 1,) gets
+    the first pair of each band in list order, then the total (repeated to
+    its end).  Within a band pairs come ordered by i.  Images are coded with
+    ka = kb = 1 (:func:`image_code`).  If ``rows`` (R, 4) has a row for
+    every cell row (R >= ncy), row cy gets (first pair, end of its pairs,
+    first disk, end of its disks) (for :func:`fused_step`).  Returns (number
+    of pairs found, number of bands, ka, kb); the first may exceed the
+    capacity: then nothing beyond it was written and the caller must grow
+    the arrays.
     """
+    keep_rows = rows.shape[0] >= ncy
     cap = pj.shape[0]
+    nbands = band_count(ncy)
+    own = image_code(0, 0, 1, 1)
     p = 0
-    for cy in range(ncy):
-        up = cy + 1
-        nb = 0.0
-        if up >= ncy:
-            up -= ncy
-            nb = -1.0
-        sx_up = nb * xy
-        sy_up = nb * Ly
-        for cx in range(ncx):
-            c = cy * ncx + cx
-            cu = up * ncx + cx
-            interior = 0 < cx < ncx - 1
-            for a in range(cell_start[c], cell_start[c + 1]):
-                xi = pos[a, 0]
-                yi = pos[a, 1]
-                ri = radii[a]
-                if interior:
-                    # own cell (later rows) and (+1,0); then (-1..+1, +1)
-                    p = _scan(p, cap, a, xi, yi, ri, a + 1, cell_start[c + 2], 0.0, 0.0,
-                              0.0, 0.0, pos, radii, skin, pi, pj, pox, pnb, psr)
-                    p = _scan(p, cap, a, xi, yi, ri, cell_start[cu - 1], cell_start[cu + 2],
-                              0.0, nb, sx_up, sy_up, pos, radii, skin, pi, pj, pox, pnb, psr)
-                    continue
-                p = _scan(p, cap, a, xi, yi, ri, a + 1, cell_start[c + 1], 0.0, 0.0,
-                          0.0, 0.0, pos, radii, skin, pi, pj, pox, pnb, psr)
-                for s in range(4):
-                    nx = cx + (1, -1, 0, 1)[s]
-                    dy_up = s > 0
-                    na = 0.0
-                    if nx >= ncx:
-                        nx -= ncx
-                        na = -1.0
-                    elif nx < 0:
-                        nx += ncx
-                        na = 1.0
-                    c2 = (up if dy_up else cy) * ncx + nx
-                    bb = nb if dy_up else 0.0
-                    p = _scan(p, cap, a, xi, yi, ri, cell_start[c2], cell_start[c2 + 1],
-                              na * Lx, bb, na * Lx + bb * xy, bb * Ly, pos, radii, skin,
-                              pi, pj, pox, pnb, psr)
-    return p
+    for s in range(nbands):
+        band_pairs[s] = p
+        band = _band_of(s, nbands)
+        for cy in range(band * ncy // nbands, (band + 1) * ncy // nbands):
+            if keep_rows:
+                rows[cy, 0] = p
+                rows[cy, 2] = cell_start[cy * ncx]
+                rows[cy, 3] = cell_start[(cy + 1) * ncx]
+            up = cy + 1
+            nb = 0
+            if up >= ncy:
+                up -= ncy
+                nb = -1
+            sx_up = nb * xy
+            sy_up = nb * Ly
+            for cx in range(ncx):
+                c = cy * ncx + cx
+                cu = up * ncx + cx
+                interior = 0 < cx < ncx - 1
+                for a in range(cell_start[c], cell_start[c + 1]):
+                    xi = pos[a, 0]
+                    yi = pos[a, 1]
+                    ri = radii[a]
+                    if interior:
+                        # own cell (later rows) and (+1,0); then (-1..+1, +1)
+                        p = _scan(p, cap, a, xi, yi, ri, a + 1, cell_start[c + 2], own,
+                                  0.0, 0.0, pos, radii, skin, pi, pj, pcode, psr)
+                        p = _scan(p, cap, a, xi, yi, ri, cell_start[cu - 1], cell_start[cu + 2],
+                                  image_code(0, nb, 1, 1), sx_up, sy_up, pos, radii, skin,
+                                  pi, pj, pcode, psr)
+                        continue
+                    p = _scan(p, cap, a, xi, yi, ri, a + 1, cell_start[c + 1], own,
+                              0.0, 0.0, pos, radii, skin, pi, pj, pcode, psr)
+                    for st in range(4):
+                        nx = cx + (1, -1, 0, 1)[st]
+                        dy_up = st > 0
+                        na = 0
+                        if nx >= ncx:
+                            nx -= ncx
+                            na = -1
+                        elif nx < 0:
+                            nx += ncx
+                            na = 1
+                        c2 = (up if dy_up else cy) * ncx + nx
+                        bb = nb if dy_up else 0
+                        p = _scan(p, cap, a, xi, yi, ri, cell_start[c2], cell_start[c2 + 1],
+                                  image_code(na, bb, 1, 1), na * Lx + bb * xy, bb * Ly, pos,
+                                  radii, skin, pi, pj, pcode, psr)
+            if keep_rows:
+                rows[cy, 1] = p
+    for s in range(nbands, band_pairs.shape[0]):
+        band_pairs[s] = p
+    return p, nbands, 1, 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -244,17 +307,20 @@ def brute_image_range(radii, Lx, Ly, skin):
 
 
 @njit(cache=True, error_model="numpy")
-def build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
+def build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pcode, psr, band_pairs):
     """Half list by brute force over all pairs and all relevant images.
 
     For boxes too small for a cell list (L below about three cut-offs); it
     also finds a pair's contacts through several images and a disk's contact
-    with its own image.  ``xy`` must be reduced to [-Lx/2, Lx/2).  Returns
-    the number of pairs (see :func:`build_pairs_cells`).
+    with its own image.  ``xy`` must be reduced to [-Lx/2, Lx/2).  One band;
+    images coded with the ranges ka, kb of :func:`brute_image_range`.
+    Returns (number of pairs, 1, ka, kb) (see :func:`build_pairs_cells`).
     """
     n = pos.shape[0]
     cap = pj.shape[0]
     ka, kb = brute_image_range(radii, Lx, Ly, skin)
+    if (2 * ka + 1) * (2 * kb + 1) > MAX_CODES:
+        raise ValueError("box far smaller than a disk: more images than a pair list codes")
     p = 0
     for i in range(n):
         for j in range(i, n):
@@ -272,27 +338,46 @@ def build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr):
                         if p < cap:
                             pi[p] = i
                             pj[p] = j
-                            pox[p] = ia * Lx
-                            pnb[p] = ib
+                            pcode[p] = image_code(ia, ib, ka, kb)
                             psr[p] = sr
                         p += 1
-    return p
+    band_pairs[0] = 0
+    for s in range(1, band_pairs.shape[0]):
+        band_pairs[s] = p
+    return p, 1, ka, kb
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def image_code(na, nb, ka, kb):
+    """Code of the image na a + nb b, |na| <= ka, |nb| <= kb (a pair list's ranges)."""
+    return (nb + kb) * (2 * ka + 1) + (na + ka)
 
 
 @njit(cache=True, error_model="numpy")
-def _separation(pos, i, j, ox, nb, Ly, xy):
-    """d_ij = r_i - r_j + ox e_x + nb (xy, Ly) and its length."""
-    dx = pos[i, 0] - pos[j, 0] + ox + nb * xy
-    dy = pos[i, 1] - pos[j, 1] + nb * Ly
-    return dx, dy, math.sqrt(dx * dx + dy * dy)
+def image_shifts(ka, kb, Lx, Ly, xy, shift):
+    """Flat table of the image shifts: (shift[2c], shift[2c + 1]) = na Lx + nb xy, nb Ly.
+
+    c = :func:`image_code` (na, nb, ka, kb); ``xy`` is the tilt the list's
+    images refer to, so the table is made again whenever it changes (every
+    step: 2 (2 ka + 1)(2 kb + 1) products, 18 for a cell list).  A pair's
+    separation is r_i - r_j plus its code's shift.
+    """
+    for nb in range(-kb, kb + 1):
+        for na in range(-ka, ka + 1):
+            c = image_code(na, nb, ka, kb)
+            shift[2 * c] = na * Lx + nb * xy
+            shift[2 * c + 1] = nb * Ly
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy):
+def _pair_overlap(pos, pi, pj, pcode, psr, p, shift):
     """Pair p: (i, j, d_x, d_y, |d|, overlap R_i + R_j - |d|) (overlap < 0: apart)."""
     i = pi[p]
     j = pj[p]
-    dx, dy, r = _separation(pos, i, j, pox[p], pnb[p], Ly, xy)
+    c = 2 * np.int64(pcode[p])
+    dx = pos[i, 0] - pos[j, 0] + shift[c]
+    dy = pos[i, 1] - pos[j, 1] + shift[c + 1]
+    r = math.sqrt(dx * dx + dy * dy)
     return i, j, dx, dy, r, psr[p] - r
 
 
@@ -312,85 +397,6 @@ def first_nonfinite(pos):
         if not math.isfinite(pos[i, 0] + pos[i, 1]):
             return i
     return -1
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha, fxs, fys, off, virial):
-    """f_ij of pairs lo..hi-1 into fxs[p - off], fys[p - off]; (tau_xx, tau_yy, tau_xy) if virial.
-
-    Meant to be inlined in a ``prange`` body (where LLVM may assume no
-    aliasing and vectorises the loop); one loop per contact law (a law test
-    inside costs ~5%).  The virial is summed in a second, scalar loop
-    (floating sums do not vectorise) that recomputes only the separations.
-    """
-    if alpha == 2.0:
-        for p in range(lo, hi):
-            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
-                                                     2.0, False, 1.0)
-    elif alpha == 2.5:
-        for p in range(lo, hi):
-            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
-                                                     2.5, True, 1.5)
-    else:
-        for p in range(lo, hi):
-            fxs[p - off], fys[p - off] = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k,
-                                                     alpha, False, alpha - 1.0)
-    txx = 0.0
-    tyy = 0.0
-    txy = 0.0
-    if virial:
-        for p in range(lo, hi):
-            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
-            fx = fxs[p - off]
-            fy = fys[p - off]
-            txx += fx * dx
-            tyy += fy * dy
-            txy += 0.5 * (fx * dy + fy * dx)
-    return txx, tyy, txy
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def pair_factors(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, vir, virial):
-    """The force f_ij (on i from j) of every listed pair, into ``fxs``, ``fys`` (threaded).
-
-    ``pos`` is the flat (2N,) view of the positions.  Each pair is
-    independent, so the loop vectorises: it runs inside a ``prange`` body
-    (where numba lets LLVM assume the arrays do not alias) over unsigned
-    bounds and unsigned pair indices (no negative-index wrap-around code),
-    one block per row of ``vir``.  With ``virial`` each block also sums its
-    tau_ab = sum f_ij,a d_ij,b into its row of ``vir`` (nblock, 3).  The
-    values are those of the scalar expressions, whatever the number of blocks.
-    """
-    nblock = vir.shape[0]
-    m = np.uint64(npairs)
-    for b in prange(nblock):
-        lo = m * np.uint64(b) // np.uint64(nblock)
-        hi = m * np.uint64(b + 1) // np.uint64(nblock)
-        vir[b, 0], vir[b, 1], vir[b, 2] = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly,
-                                                        xy, k, alpha, fxs, fys, np.uint64(0),
-                                                        virial)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces_blocked(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
-                        vir, virial):
-    """:func:`pair_forces_serial` in a prange body, where the force loop vectorises.
-
-    Not used by :func:`run_steps`: a prange starts numba's threading layer
-    (OpenMP, which does not survive fork()) even on one thread, and a process
-    that only ever runs one thread must stay safe to fork.  Kept so that
-    ``benchmarks/bench_passes.py`` compares the hand-vectorised one-thread
-    pass with what LLVM's own vectorisation gives.
-
-    Blocks of ``fxs.shape[0]`` pairs: their forces (vectorised) go to the
-    small buffers ``fxs``, ``fys`` (which stay in L1 cache, so nothing per
-    pair goes to memory and back at large N), then are scattered in pair
-    order.  Same values and order of additions as the threaded passes.
-    ``pos``, ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial.
-    """
-    for _ in prange(1):             # a prange body: LLVM may assume no aliasing
-        vir[0, 0], vir[0, 1], vir[0, 2] = _blocked_pass(pos, forces, pi, pj, pox, pnb, psr,
-                                                        npairs, Ly, xy, k, alpha, fxs, fys, virial)
 
 
 def _emit_pair_forces(builder, dx, dy, sr, k, hertzian):
@@ -478,27 +484,28 @@ _hertzian_forces4 = _lane_forces(4, True)
 def _pair_step4(hertzian):
     """An intrinsic: the whole pair-pass step of pairs p..p+3, as LLVM vector IR.
 
-    ``f(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)`` (flat (2N,)
-    ``forces`` and ``pos``, pair arrays as in :func:`run_steps`, ``p`` an
-    unsigned pair index) loads each pair's (x_i, y_i) and (x_j, y_j) as one
-    2-wide load each, forms d = (r_i - r_j) + (ox, -0) + nb (xy, Ly) 2-wide
-    (the same operations in the same order as :func:`_pair_separation`:
-    adding -0 to d_y changes nothing), transposes the
-    four separations into d_x and d_y vectors, computes the forces 4-wide as
+    ``f(forces, pos, pi, pj, pcode, psr, p, shift, k)`` (flat (2N,)
+    ``forces`` and ``pos``, pair arrays and the flat shift table as in
+    :func:`run_steps`, ``p`` an unsigned pair index) loads each pair's
+    (x_i, y_i), (x_j, y_j) and image shift as one 2-wide load each, forms
+    d = (r_i - r_j) + shift 2-wide (the operations of
+    :func:`_pair_separation`), transposes the four separations into d_x and
+    d_y vectors, loads the four R_i + R_j, computes the forces 4-wide as
     :func:`_lane_forces` does, and scatters each pair's (f_x, f_y) in pair
     order as one 2-wide read-modify-write on i, then on j.  Per element the
-    operations are those of the scalar pass, so the forces are bit-identical;
-    per pair it issues about half the instructions (loads, scatter updates
-    and the separation maths go two or four at a time), which is what bounds
-    the scalar pass.  Memory accesses stay in program order (LLVM cannot
-    prove that ``forces`` and ``pos`` do not alias, and need not).
+    operations are those of the scalar pass, so the forces are
+    bit-identical; per pair it issues about half the instructions (loads,
+    scatter updates and the separation maths go two or four at a time),
+    which is what bounds the scalar pass.  Memory accesses stay in program
+    order (LLVM cannot prove that ``forces`` and ``pos`` do not alias, and
+    need not).
     """
-    def typer(typingctx, forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k):
-        sig = types.none(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
+    def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, shift, k):
+        sig = types.none(forces, pos, pi, pj, pcode, psr, p, shift, k)
         return sig, codegen
 
     def codegen(context, builder, signature, args):
-        forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k = args
+        p, k = args[6], args[8]
         t = signature.args
         dbl = ir.DoubleType()
         i32 = ir.IntType(32)
@@ -509,7 +516,8 @@ def _pair_step4(hertzian):
         def data(ty, val):
             return context.make_array(ty)(context, builder, value=val).data
 
-        fdat, pdat, idat, jdat, sdat, odat, ndat = (data(ty, v) for ty, v in zip(t[:7], args[:7]))
+        fdat, pdat, idat, jdat, cdat, rdat = (data(ty, v) for ty, v in zip(t[:6], args[:6]))
+        sdat = data(t[7], args[7])
 
         def c32(x):
             return ir.Constant(i32, x)
@@ -524,33 +532,26 @@ def _pair_step4(hertzian):
             ptr = builder.gep(base, [index2], inbounds=True)
             return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
 
-        undef2 = ir.Constant(v2, ir.Undefined)
-        xyLy = builder.insert_element(builder.insert_element(undef2, xy, c32(0)), Ly, c32(1))
-        # -0.0 is the exact identity of IEEE addition (+0.0 would turn -0 into +0)
-        zero2 = ir.Constant(v2, [-0.0, -0.0])
         seps = []
         rows = []
         one64 = ir.Constant(i64, 1)
         for lane in range(4):
             q = builder.add(p, ir.Constant(i64, lane))
-            i = builder.shl(builder.zext(load_at(idat, q), i64), one64)     # 2 i as uint64
-            j = builder.shl(builder.zext(load_at(jdat, q), i64), one64)
-            ox = load_at(odat, q)
-            nb = load_at(ndat, q)
+            ii = builder.zext(load_at(idat, q), i64)
+            jj = builder.zext(load_at(jdat, q), i64)
+            cc = builder.zext(load_at(cdat, q), i64)
+            i = builder.shl(ii, one64)                                      # 2 i as uint64
+            j = builder.shl(jj, one64)
             _, ri = vec2_at(pdat, i)
             _, rj = vec2_at(pdat, j)
-            nbv = builder.insert_element(undef2, nb, c32(0))
-            nbv = shuffle(nbv, nbv, [0, 0])
-            d = builder.fsub(ri, rj)
-            d = builder.fadd(d, builder.insert_element(zero2, ox, c32(0)))
-            d = builder.fadd(d, builder.fmul(nbv, xyLy))
-            seps.append(d)
+            _, sh = vec2_at(sdat, builder.shl(cc, one64))
+            seps.append(builder.fadd(builder.fsub(ri, rj), sh))
             rows.append((i, j))
         a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
         b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
         dx = shuffle(a, b, [0, 2, 4, 6])
         dy = shuffle(a, b, [1, 3, 5, 7])
-        sr = builder.load(builder.bitcast(builder.gep(sdat, [p], inbounds=True), v4.as_pointer()),
+        sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True), v4.as_pointer()),
                           align=8)
         fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
         for lane, (i, j) in enumerate(rows):
@@ -569,17 +570,18 @@ _hertzian_step4 = _pair_step4(True)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy):
+def _separations4(pos, pi, pj, pcode, psr, p, shift):
     """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
     one = np.uint64(1)
     p1 = p + one
     p2 = p1 + one
     p3 = p2 + one
-    dx0, dy0 = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
-    dx1, dy1 = _pair_separation(pos, pi, pj, pox, pnb, p1, Ly, xy)
-    dx2, dy2 = _pair_separation(pos, pi, pj, pox, pnb, p2, Ly, xy)
-    dx3, dy3 = _pair_separation(pos, pi, pj, pox, pnb, p3, Ly, xy)
-    return (dx0, dx1, dx2, dx3), (dy0, dy1, dy2, dy3), (psr[p], psr[p1], psr[p2], psr[p3])
+    dx0, dy0 = _pair_separation(pos, pi, pj, pcode, p, shift)
+    dx1, dy1 = _pair_separation(pos, pi, pj, pcode, p1, shift)
+    dx2, dy2 = _pair_separation(pos, pi, pj, pcode, p2, shift)
+    dx3, dy3 = _pair_separation(pos, pi, pj, pcode, p3, shift)
+    return ((dx0, dx1, dx2, dx3), (dy0, dy1, dy2, dy3),
+            (psr[p], psr[p1], psr[p2], psr[p3]))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -607,61 +609,120 @@ def _virial4(t, dx, dy, f):
     return _virial_add(t, f[3], f[7], dx[3], dy[3])
 
 
-@njit(cache=True, error_model="numpy")
-def pair_forces_serial(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, vir, virial):
-    """One-thread pair pass without a parallel region: the pair forces, scattered in pair order.
+@njit(cache=True, error_model="numpy", inline="always")
+def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial):
+    """Pair forces of pairs lo..hi-1 scattered in pair order; their virial sums if ``virial``.
 
     Harmonic and Hertzian contacts take the pairs four at a time: without
     the virial each group is one :func:`_pair_step4` (loads, separations,
     forces and scatter as vector IR); on sampled steps (the virial) the
     separations are loaded scalar, the sqrt/divide part is 4-wide
     (:func:`_lane_forces`) and the forces are scattered pair by pair, the
-    virial summed in pair order.  Same values and the same order of
-    additions as the vectorised, threaded passes, so the forces are
-    bit-identical for any thread count.  Other exponents (a pow per pair)
-    stay scalar.  No prange: a process that only ever runs one thread never
-    starts numba's OpenMP layer, which does not survive fork().  ``pos`` and
-    ``forces`` are flat (2N,) views; ``vir`` (1, 3) gets the virial sums
-    tau_ab = sum f_ij,a d_ij,b when ``virial``.
+    virial summed in pair order.  The grouping does not change a bit of the
+    forces (per lane the scalar operations).  Other exponents (a pow per
+    pair) stay scalar.
     """
-    m = np.uint64(npairs)
     one = np.uint64(1)
     four = np.uint64(4)
-    m4 = m - m % four
+    end4 = lo + (hi - lo) // four * four
     t = (0.0, 0.0, 0.0)
-    start = m4
+    start = end4
     # one loop per law and per virial flag (a test inside costs)
     if alpha == 2.0 and virial:
-        for p in range(np.uint64(0), m4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        for p in range(lo, end4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pcode, psr, p, shift)
             f = _harmonic_forces4(k, sr, dx, dy)
             _scatter4(forces, pi, pj, p, f)
             t = _virial4(t, dx, dy, f)
     elif alpha == 2.0:
-        for p in range(np.uint64(0), m4, four):
-            _harmonic_step4(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
+        for p in range(lo, end4, four):
+            _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5 and virial:
-        for p in range(np.uint64(0), m4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        for p in range(lo, end4, four):
+            dx, dy, sr = _separations4(pos, pi, pj, pcode, psr, p, shift)
             f = _hertzian_forces4(k, sr, dx, dy)
             _scatter4(forces, pi, pj, p, f)
             t = _virial4(t, dx, dy, f)
     elif alpha == 2.5:
-        for p in range(np.uint64(0), m4, four):
-            _hertzian_step4(forces, pos, pi, pj, psr, pox, pnb, p, Ly, xy, k)
+        for p in range(lo, end4, four):
+            _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     else:
-        start = np.uint64(0)
-    for p in range(start, m):
-        fx, fy = _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, alpha == 2.5,
+        start = lo
+    for p in range(start, hi):
+        fx, fy = _pair_force(pos, pi, pj, pcode, psr, p, shift, k, alpha, alpha == 2.5,
                              alpha - 1.0)
         _scatter_one(forces, pi, pj, p, fx, fy, one)
         if virial:
-            dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+            dx, dy = _pair_separation(pos, pi, pj, pcode, p, shift)
             t = _virial_add(t, fx, fy, dx, dy)
-    txx, tyy, txy = t
-    vir[0, 0] = txx
-    vir[0, 1] = tyy
-    vir[0, 2] = txy
+    return t
+
+
+# not inlined: a call from the prange bodies of pair_forces_threads (numba's parfor
+# analysis fails on this code inlined there, and the vector IR needs no aliasing proof)
+@njit(cache=True, error_model="numpy")
+def _pair_bands(pos, forces, pi, pj, pcode, psr, band_pairs, s0, s1, shift, k, alpha,
+                vir, virial):
+    """:func:`_pair_range` of the bands s0..s1-1 (in list order); band s's virial into vir[s]."""
+    for s in range(s0, s1):
+        t = _pair_range(pos, forces, pi, pj, pcode, psr, np.uint64(band_pairs[s]),
+                        np.uint64(band_pairs[s + 1]), shift, k, alpha, virial)
+        if virial:
+            vir[s, 0], vir[s, 1], vir[s, 2] = t
+
+
+@njit(cache=True, error_model="numpy")
+def pair_forces_serial(pos, forces, pi, pj, pcode, psr, band_pairs, nbands, shift, k,
+                       alpha, vir, virial):
+    """One-thread pair pass without a parallel region: the pair forces, scattered in list order.
+
+    ``pos`` and ``forces`` are flat (2N,) views; ``band_pairs`` and
+    ``nbands`` as :func:`build_pairs_cells` made them; ``vir`` (MAX_BANDS, 3)
+    gets each band's virial sums tau_ab = sum f_ij,a d_ij,b when ``virial``.
+    No prange: a process that only ever runs one thread never starts
+    numba's OpenMP layer, which does not survive fork().  Same bits as
+    :func:`pair_forces_threads` on any number of threads.
+    """
+    _pair_bands(pos, forces, pi, pj, pcode, psr, band_pairs, 0, nbands, shift, k,
+                alpha, vir, virial)
+
+
+@njit(cache=True, error_model="numpy")
+def _thread_splits(band_pairs, s0, s1, nthreads, splits):
+    """Cut bands s0..s1-1 into ``nthreads`` runs of about equal pair counts (``splits``)."""
+    lo = band_pairs[s0]
+    total = band_pairs[s1] - lo
+    splits[0] = s0
+    s = s0
+    for t in range(1, nthreads):
+        target = lo + total * t // nthreads
+        while s < s1 and band_pairs[s] < target:
+            s += 1
+        splits[t] = s
+    splits[nthreads] = s1
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def pair_forces_threads(pos, forces, pi, pj, pcode, psr, band_pairs, nbands, shift, k,
+                        alpha, vir, virial, splits):
+    """The pair pass on numba's threads: the even bands, then the odd bands, each split by thread.
+
+    Two parallel regions; in each, the bands of one parity share no disk
+    (see the module notes), so the threads scatter straight into
+    ``forces`` without conflicts, every disk getting its pair forces in
+    list order: the same bits as :func:`pair_forces_serial`.  ``splits``
+    (2, nthreads + 1) is scratch.
+    """
+    nthreads = splits.shape[1] - 1
+    half = (nbands + 1) // 2
+    _thread_splits(band_pairs, 0, half, nthreads, splits[0])
+    _thread_splits(band_pairs, half, nbands, nthreads, splits[1])
+    for t in prange(nthreads):
+        _pair_bands(pos, forces, pi, pj, pcode, psr, band_pairs, splits[0, t],
+                    splits[0, t + 1], shift, k, alpha, vir, virial)
+    for t in prange(nthreads):
+        _pair_bands(pos, forces, pi, pj, pcode, psr, band_pairs, splits[1, t],
+                    splits[1, t + 1], shift, k, alpha, vir, virial)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -676,40 +737,21 @@ def _scatter_one(forces, pi, pj, p, fx, fy, one):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _blocked_pass(pos, forces, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys, virial):
-    """Forces of blocks of ``fxs.shape[0]`` pairs, each scattered right away; the virial sums."""
-    m = np.uint64(npairs)
-    size = np.uint64(fxs.shape[0])
-    nblocks = (m + size - np.uint64(1)) // size
-    txx = 0.0
-    tyy = 0.0
-    txy = 0.0
-    for blk in range(nblocks):
-        lo = blk * size
-        hi = min(lo + size, m)
-        bxx, byy, bxy = _factor_range(pos, pi, pj, pox, pnb, psr, lo, hi, Ly, xy, k, alpha,
-                                      fxs, fys, lo, virial)
-        txx += bxx
-        tyy += byy
-        txy += bxy
-        _scatter_range(forces, pi, pj, fxs, fys, lo, hi, lo)
-    return txx, tyy, txy
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy):
+def _pair_separation(pos, pi, pj, pcode, p, shift):
     """d_ij of pair p from the flat (2N,) positions (as :func:`_separation`)."""
+    one = np.uint64(1)
     i = np.uint64(2) * np.uint64(pi[p])
     j = np.uint64(2) * np.uint64(pj[p])
-    dx = pos[i] - pos[j] + pox[p] + pnb[p] * xy
-    dy = pos[i + np.uint64(1)] - pos[j + np.uint64(1)] + pnb[p] * Ly
+    c = np.uint64(2) * np.uint64(pcode[p])
+    dx = pos[i] - pos[j] + shift[c]
+    dy = pos[i + one] - pos[j + one] + shift[c + one]
     return dx, dy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
+def _pair_force(pos, pi, pj, pcode, psr, p, shift, k, alpha, hertzian, am1):
     """(f_x, f_y) of pair p (zero out of contact; branch-free)."""
-    dx, dy = _pair_separation(pos, pi, pj, pox, pnb, p, Ly, xy)
+    dx, dy = _pair_separation(pos, pi, pj, pcode, p, shift)
     r = math.sqrt(dx * dx + dy * dy)
     d = max(psr[p] - r, 0.0)
     if alpha == 2.0:
@@ -719,53 +761,6 @@ def _pair_force(pos, pi, pj, pox, pnb, psr, p, Ly, xy, k, alpha, hertzian, am1):
     else:
         fr = k * d ** am1 / r
     return fr * dx, fr * dy
-
-
-@njit(cache=True, error_model="numpy")
-def scatter_pair_forces(forces, pi, pj, fxs, fys, npairs):
-    """forces_i += f_ij, forces_j -= f_ij over the pairs, in pair order (serial).
-
-    One fixed order of additions: the forces do not depend on the number of
-    threads.  ``forces`` is the flat (2N,) view.
-    """
-    _scatter_range(forces, pi, pj, fxs, fys, np.uint64(0), np.uint64(npairs), np.uint64(0))
-
-
-@intrinsic
-def _scatter_pair2(typingctx, forces, pi, pj, p, fx, fy):
-    """forces_i += (f_x, f_y), then forces_j -= (f_x, f_y), each as one 2-wide update.
-
-    ``forces`` is the flat (2N,) view, ``p`` an unsigned pair index.  Per
-    element the operations of :func:`_scatter_one`, in its order (i before
-    j, so i == j gives the same), with half the instructions.
-    """
-    sig = types.none(forces, pi, pj, p, fx, fy)
-
-    def codegen(context, builder, signature, args):
-        fdat, idat, jdat = (context.make_array(ty)(context, builder, value=v).data
-                            for ty, v in zip(signature.args[:3], args[:3]))
-        _, _, _, q, x, y = args
-        i64 = ir.IntType(64)
-        v2 = ir.VectorType(ir.DoubleType(), 2)
-        f = ir.Constant(v2, ir.Undefined)
-        f = builder.insert_element(f, x, ir.Constant(ir.IntType(32), 0))
-        f = builder.insert_element(f, y, ir.Constant(ir.IntType(32), 1))
-        for rows, add in ((idat, True), (jdat, False)):
-            row = builder.zext(builder.load(builder.gep(rows, [q], inbounds=True)), i64)
-            ptr = builder.bitcast(builder.gep(fdat, [builder.shl(row, ir.Constant(i64, 1))],
-                                              inbounds=True), v2.as_pointer())
-            old = builder.load(ptr, align=8)
-            builder.store(builder.fadd(old, f) if add else builder.fsub(old, f), ptr, align=8)
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _scatter_range(forces, pi, pj, fxs, fys, lo, hi, off):
-    """Scatter pairs lo..hi-1 (forces in fxs[p - off]) into the flat (2N,) ``forces``."""
-    for p in range(lo, hi):
-        _scatter_pair2(forces, pi, pj, p, fxs[p - off], fys[p - off])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -830,8 +825,96 @@ def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
     return nfar, nbad, worst - 1
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows, cy, counts, t):
+    """:func:`_move_range` of the disks of cell row cy, its counts added to ``counts[t]``."""
+    nfar, nbad, worst = _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2,
+                                    np.uint64(rows[cy, 2]), np.uint64(rows[cy, 3]))
+    counts[t, 0] += nfar
+    counts[t, 1] += nbad
+    counts[t, 2] = max(counts[t, 2], worst)
+
+
+# not inlined: called from the prange bodies of fused_step_threads (see _pair_bands)
 @njit(cache=True, error_model="numpy")
-def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
+def _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+                 k, alpha, c, dstrain, lim2, far2, counts, t):
+    """Bands s0..s1-1 of a fused step: each row's pairs, then the move of every finished row.
+
+    A disk row is finished, and no later pair reads it, once the pairs of
+    its own row are done, except the first row of an even band, which the
+    pairs of the band below (odd, later in the list; the last band for band
+    0) still reach: that row moves right after that band.
+    """
+    for s in range(s0, s1):
+        band = _band_of(s, nbands)
+        r0 = band * nrows // nbands
+        for cy in range(r0, (band + 1) * nrows // nbands):
+            _pair_range(pos, forces, pi, pj, pcode, psr, np.uint64(rows[cy, 0]),
+                        np.uint64(rows[cy, 1]), shift, k, alpha, False)
+            if cy != r0 or band % 2 == 1:
+                _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows, cy, counts, t)
+        above = (band + 1) % nbands
+        if above % 2 == 0:
+            _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows,
+                      above * nrows // nbands, counts, t)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _clear_counts(counts):
+    for t in range(counts.shape[0]):
+        counts[t, 0] = 0
+        counts[t, 1] = 0
+        counts[t, 2] = -1
+
+
+@njit(cache=True, error_model="numpy")
+def fused_step(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
+               c, dstrain, lim2, far2, counts):
+    """Pair forces and move of one step in one sweep (one thread, no parallel region).
+
+    The same bits as :func:`pair_forces_serial` followed by
+    :func:`move_serial`: every disk moves after the last pair that reads
+    or adds to it (:func:`_fused_bands`), so at large N its position and
+    force are still in cache when it moves, and the move does not stream
+    the state from memory a second time.  Only for steps without samples
+    (the samples need the forces and positions of the configuration before
+    the move) and for lists of cell rows (``nrows`` > 0).  ``counts`` (1, 3)
+    as for :func:`move_serial`.
+    """
+    _clear_counts(counts)
+    _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, 0, nbands,
+                 shift, k, alpha, c, dstrain, lim2, far2, counts, 0)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def fused_step_threads(pos, forces, nad, ref, pi, pj, pcode, psr, band_pairs, rows, nrows,
+                       nbands, shift, k, alpha, c, dstrain, lim2, far2, counts, splits):
+    """:func:`fused_step` on numba's threads: even bands, then odd bands, split by thread.
+
+    Two parallel regions per step (the move needs none of its own).  In a
+    region the bands share no disk, and a first row of an even band moved
+    in the second is reached only by the band below it, handled by the same
+    thread; so the bits are those of :func:`fused_step`.  ``counts``
+    (nthreads, 3), ``splits`` (2, nthreads + 1).
+    """
+    nthreads = splits.shape[1] - 1
+    half = (nbands + 1) // 2
+    _clear_counts(counts)
+    _thread_splits(band_pairs, 0, half, nthreads, splits[0])
+    _thread_splits(band_pairs, half, nbands, nthreads, splits[1])
+    for t in prange(nthreads):
+        _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands,
+                     splits[0, t], splits[0, t + 1], shift, k, alpha, c, dstrain, lim2, far2,
+                     counts, t)
+    for t in prange(nthreads):
+        _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands,
+                     splits[1, t], splits[1, t + 1], shift, k, alpha, c, dstrain, lim2, far2,
+                     counts, t)
+
+
+@njit(cache=True, error_model="numpy")
+def pair_observables(pos, pi, pj, pcode, psr, npairs, shift, k, alpha,
                      forces, contact_numbers, contacts, list_contacts):
     """Energy, forces, virial and contacts of a pair list.
 
@@ -853,7 +936,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
     m = 0
     am1 = alpha - 1.0
     for p in range(npairs):
-        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
         if d > 0.0:
             fm = k * d ** am1
             energy += fm * d / alpha
@@ -874,7 +957,7 @@ def pair_observables(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
 
 
 @njit(cache=True, error_model="numpy")
-def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
+def hessian_times(pos, pi, pj, pcode, psr, npairs, shift, k, alpha, v, out):
     """out = H v, H the Hessian of the contact energy (2N x 2N, as (N, 2))."""
     n = pos.shape[0]
     for i in range(n):
@@ -882,7 +965,7 @@ def hessian_times(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, v, out):
         out[i, 1] = 0.0
     am1 = alpha - 1.0
     for p in range(npairs):
-        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
         if d > 0.0 and i != j:
             kn = k * am1 * d ** (alpha - 2.0)
             kt = -k * d ** am1 / r
@@ -905,7 +988,7 @@ def _add_row_bound(rowsum, i, j, kc, active):
 
 
 @njit(cache=True, error_model="numpy")
-def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
+def gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha, rowsum):
     """Upper bound of the largest Hessian eigenvalue (block Gershgorin), k / d0^2.
 
     lambda_max <= max_i 2 sum_{contacts c of i} max(kn_c, |kt_c|), with
@@ -921,19 +1004,19 @@ def gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, rowsum):
     # pair out of contact or with its own image adds 0
     if alpha == 2.0:
         for p in range(npairs):
-            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
             d = max(d, 0.0)
             _add_row_bound(rowsum, i, j, max(k, k * d / r), d > 0.0 and i != j)
     elif alpha == 2.5:
         for p in range(npairs):
-            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
             d = max(d, 0.0)
             sd = math.sqrt(d)
             _add_row_bound(rowsum, i, j, max(1.5 * k * sd, k * (d * sd) / r),
                            d > 0.0 and i != j)
     else:
         for p in range(npairs):
-            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
             if d > 0.0 and i != j:
                 _add_row_bound(rowsum, i, j, max(am1 * k * d ** (alpha - 2.0),
                                                  k * d ** am1 / r), True)
@@ -961,13 +1044,15 @@ def _gather_rows(a, order, scratch):
 
 @njit(cache=True, error_model="numpy")
 def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
-            pi, pj, pox, pnb, psr):
+            pi, pj, pcode, psr, band_pairs, rows):
     """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
 
     Arrays pos, nad, radii, perm are permuted in place into cell order (ties
     by original id, so the order does not depend on the history; fscr, iscr
-    are scratch) and ref is set to nad.  Returns (npairs found, reduced
-    tilt); npairs > capacity means: grow the pair arrays and repeat.
+    are scratch) and ref is set to nad.  Returns (npairs found, number of
+    bands, image ranges ka, kb, number of cell rows in ``rows`` (0: none,
+    brute-force list or too few rows), reduced tilt); npairs > capacity
+    means: grow the pair arrays and repeat.
     """
     n = pos.shape[0]
     xy = reduce_tilt(xy, Lx)
@@ -980,7 +1065,9 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
         for i in range(n):
             ref[i, 0] = nad[i, 0]
             ref[i, 1] = nad[i, 1]
-        return build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pox, pnb, psr), xy
+        npairs, nbands, ka, kb = build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pcode,
+                                                   psr, band_pairs)
+        return npairs, nbands, ka, kb, 0, xy
     ncell = ncx * ncy
     cell_start = cell_start_buf[:ncell + 1] if cell_start_buf.shape[0] > ncell \
         else np.empty(ncell + 1, np.int64)
@@ -999,8 +1086,9 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
         nad[i, 1] = ref[i, 1]
         radii[i] = fscr[i, 0]
         perm[i] = np.int64(fscr[i, 1])
-    return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin,
-                             pi, pj, pox, pnb, psr), xy
+    npairs, nbands, ka, kb = build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy,
+                                               skin, pi, pj, pcode, psr, band_pairs, rows)
+    return npairs, nbands, ka, kb, ncy if rows.shape[0] >= ncy else 0, xy
 
 
 @njit(cache=True, error_model="numpy")
@@ -1023,7 +1111,7 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf,
-              pi, pj, pox, pnb, psr, fxs, fys, counts, fstate, istate,
+              pi, pj, pcode, psr, band_pairs, rows, shift, splits, counts, fstate, istate,
               Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
               rd_steps, rd_mask, rd_strain, rd_vals, frames, vir):
@@ -1056,16 +1144,16 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     Whole-configuration recorders get their rows from
     :func:`sample_frames` (buffers ``frames``).
 
-    One step is a pass over the pairs, its forces scattered in pair order,
-    and a vectorised move.  With one block (``vir.shape[0] ==
-    counts.shape[0] == 1``) both are serial kernels (:func:`pair_forces_serial`,
-    its sqrt and divide 4-wide, and :func:`move_serial`), which never start
-    numba's threading layer; with several, a vectorised ``prange`` pass
-    (:func:`pair_factors`), a serial scatter and :func:`move` run on as
-    many numba threads as are set.  The result does not depend on the
-    number of blocks or threads.  ``fxs``,
-    ``fys`` (pair capacity), ``counts`` (nblock, 3) and ``vir`` (nblock, 3)
-    are scratch.
+    One step is a pass over the pairs, its forces scattered in list order,
+    and a vectorised move.  With one block (``counts.shape[0] == 1``) both
+    are serial kernels (:func:`pair_forces_serial`, its sqrt and divide
+    4-wide, and :func:`move_serial`), which never start numba's threading
+    layer; with several, :func:`pair_forces_threads` (even bands, then odd
+    bands, split between the threads) and :func:`move` run on one numba
+    thread per block.  The result does not depend on the number of blocks
+    or threads, bit for bit.  ``counts`` (nblock, 3), ``splits`` (2,
+    nblock + 1) and ``vir`` (MAX_BANDS, 3) are scratch; ``band_pairs``
+    (MAX_BANDS + 1,) belongs to the list.
 
     With ``check``, every list build also bounds the largest Hessian
     eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
@@ -1090,82 +1178,75 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     ref_flat = ref.reshape(-1)
     done = 0
     while True:
+        moved = False
         if istate[FORCES_VALID] == 0:
             if istate[NEED_REBUILD] != 0:
                 bad = first_nonfinite(pos)
                 if bad >= 0:
                     return STATUS_BAD_POSITION, done, bad
-                npairs, xy = rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf,
-                                     Lx, Ly, xy, skin, pi, pj, pox, pnb, psr)
+                npairs, nbands, ka, kb, nrows, xy = rebuild(
+                    pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
+                    pi, pj, pcode, psr, band_pairs, rows)
                 fstate[XY] = xy
                 if npairs > pj.shape[0]:
                     istate[NEEDED] = npairs
                     return STATUS_OVERFLOW, done, -1
                 istate[NPAIRS] = npairs
+                istate[NBANDS] = nbands
+                istate[IMAGE_KA] = ka
+                istate[IMAGE_KB] = kb
+                istate[NROWS] = nrows
                 istate[NEED_REBUILD] = 0
                 istate[NREBUILDS] += 1
                 fstate[STRAIN_REF] = strain
                 if check:
                     if istate[CHECK_SKIP] > 0:
                         istate[CHECK_SKIP] -= 1
-                    elif dt * gershgorin(pos, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha,
-                                         fscr[:, 0]) >= 2.0 * eta:
-                        return STATUS_CHECK, done, -1
+                    else:
+                        image_shifts(ka, kb, Lx, Ly, xy, shift)
+                        if dt * gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha,
+                                           fscr[:, 0]) >= 2.0 * eta:
+                            return STATUS_CHECK, done, -1
             npairs = istate[NPAIRS]
+            nbands = istate[NBANDS]
+            nrows = istate[NROWS]
             g = step0 + done
             smask, dmask, fmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
-            if vir.shape[0] == 1:
-                pair_forces_serial(pos_flat, forces_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy,
-                                   k, alpha, vir, smask != 0)
+            image_shifts(istate[IMAGE_KA], istate[IMAGE_KB], Lx, Ly, xy, shift)
+            if done < nsteps and smask == 0 and dmask == 0 and fmask == 0 and nrows > 0:
+                # nothing to sample at this configuration: its forces and the move in one sweep
+                far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
+                if counts.shape[0] == 1:
+                    fused_step(pos_flat, forces_flat, nad_flat, ref_flat, pi, pj, pcode, psr,
+                               rows, nrows, nbands, shift, k, alpha, c, dstrain, lim2, far2,
+                               counts)
+                else:
+                    fused_step_threads(pos_flat, forces_flat, nad_flat, ref_flat, pi, pj, pcode,
+                                       psr, band_pairs, rows, nrows, nbands, shift, k, alpha, c,
+                                       dstrain, lim2, far2, counts, splits)
+                moved = True
             else:
-                pair_factors(pos_flat, pi, pj, pox, pnb, psr, npairs, Ly, xy, k, alpha, fxs, fys,
-                             vir, smask != 0)
-                scatter_pair_forces(forces_flat, pi, pj, fxs, fys, npairs)
-            istate[FORCES_VALID] = 1
-            txx = 0.0
-            tyy = 0.0
-            txy = 0.0
-            if smask != 0:
-                for t in range(vir.shape[0]):
-                    txx += vir[t, 0]
-                    tyy += vir[t, 1]
-                    txy += vir[t, 2]
-            full = False
-            if smask != 0:
-                row = rec_fill[REC_STRESS]
-                rs_steps[row] = g
-                rs_mask[row] = smask
-                rs_vals[row, REC_STRAIN] = strain
-                rs_vals[row, REC_TXX] = txx
-                rs_vals[row, REC_TYY] = tyy
-                rs_vals[row, REC_TXY] = txy
-                rec_fill[REC_STRESS] = row + 1
-                full = row + 1 == rs_steps.shape[0]
-            if dmask != 0:
-                row = rec_fill[REC_DISPLACEMENT]
-                rd_steps[row] = g
-                rd_mask[row] = dmask
-                rd_strain[row] = strain
-                for i in range(n):
-                    rd_vals[row, perm[i], 0] = nad[i, 0]
-                    rd_vals[row, perm[i], 1] = nad[i, 1]
-                rec_fill[REC_DISPLACEMENT] = row + 1
-                full = full or row + 1 == rd_steps.shape[0]
-            if fmask != 0:
-                full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj,
-                                     pox, pnb, psr, npairs, rec_kind, rec_fill, frames) or full
-            if full:
-                return STATUS_RECORDS, done, -1
-        if done == nsteps:
-            return STATUS_OK, done, -1
-        # Verlet criterion of the new configuration, 2 |du| + |d gamma| (srmax + skin) < skin,
-        # as a count of the disks with |du|^2 >= far2
-        far = 0.5 * (skin - abs(strain + dstrain - fstate[STRAIN_REF]) * (srmax + skin))
-        far2 = far * far if far > 0.0 else 0.0
-        if counts.shape[0] == 1:
-            move_serial(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
-        else:
-            move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
+                if counts.shape[0] == 1:
+                    pair_forces_serial(pos_flat, forces_flat, pi, pj, pcode, psr, band_pairs,
+                                       nbands, shift, k, alpha, vir, smask != 0)
+                else:
+                    pair_forces_threads(pos_flat, forces_flat, pi, pj, pcode, psr, band_pairs,
+                                        nbands, shift, k, alpha, vir, smask != 0, splits)
+                istate[FORCES_VALID] = 1
+                if _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces,
+                                   nad, perm, pi, pj, pcode, psr, npairs, shift, nbands, vir,
+                                   rec_kind, rec_fill, rs_steps, rs_mask, rs_vals, rd_steps,
+                                   rd_mask, rd_strain, rd_vals, frames):
+                    return STATUS_RECORDS, done, -1
+        if not moved:
+            if done == nsteps:
+                return STATUS_OK, done, -1
+            far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
+            if counts.shape[0] == 1:
+                move_serial(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2,
+                            counts)
+            else:
+                move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
         istate[FORCES_VALID] = 0
         done += 1
         xy += dxy
@@ -1183,6 +1264,56 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             return STATUS_NONFINITE, done, bad
         if nfar > 0:
             istate[NEED_REBUILD] = 1
+
+
+@njit(cache=True, error_model="numpy")
+def _far2(skin, dgamma, srmax):
+    """far^2 of the Verlet criterion 2 |du| + |d gamma| (srmax + skin) < skin: a disk is far
+    when |du|^2 >= far2 (du: its non-affine displacement since the build, d gamma: the strain
+    since; far2 = 0 when the strain alone used up the skin)."""
+    far = 0.5 * (skin - abs(dgamma) * (srmax + skin))
+    return far * far if far > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces, nad, perm,
+                    pi, pj, pcode, psr, npairs, shift, nbands, vir, rec_kind, rec_fill,
+                    rs_steps, rs_mask, rs_vals, rd_steps, rd_mask, rd_strain, rd_vals, frames):
+    """Rows of the recorders due at step g (masks of :func:`_due_recorders`); True when a
+    buffer is full."""
+    n = pos.shape[0]
+    full = False
+    if smask != 0:
+        txx = 0.0
+        tyy = 0.0
+        txy = 0.0
+        for t in range(nbands):            # the bands' sums in list order: any thread count
+            txx += vir[t, 0]
+            tyy += vir[t, 1]
+            txy += vir[t, 2]
+        row = rec_fill[REC_STRESS]
+        rs_steps[row] = g
+        rs_mask[row] = smask
+        rs_vals[row, REC_STRAIN] = strain
+        rs_vals[row, REC_TXX] = txx
+        rs_vals[row, REC_TYY] = tyy
+        rs_vals[row, REC_TXY] = txy
+        rec_fill[REC_STRESS] = row + 1
+        full = row + 1 == rs_steps.shape[0]
+    if dmask != 0:
+        row = rec_fill[REC_DISPLACEMENT]
+        rd_steps[row] = g
+        rd_mask[row] = dmask
+        rd_strain[row] = strain
+        for i in range(n):
+            rd_vals[row, perm[i], 0] = nad[i, 0]
+            rd_vals[row, perm[i], 1] = nad[i, 1]
+        rec_fill[REC_DISPLACEMENT] = row + 1
+        full = full or row + 1 == rd_steps.shape[0]
+    if fmask != 0:
+        full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj,
+                             pcode, psr, npairs, shift, rec_kind, rec_fill, frames) or full
+    return full
 
 
 def set_threads(threads):
@@ -1262,7 +1393,7 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
 
 
 @njit(cache=True, error_model="numpy")
-def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr, npairs, perm, Ly, xy,
+def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr, npairs, perm, shift,
             scratch, labels, hist):
     """Mobile particles of recorder r, their clusters and size histogram into row ``row``."""
     n = inv.shape[0]
@@ -1280,7 +1411,7 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr, npairs,
         parent[o] = o
         rank_of[o] = -1
     for p in range(npairs):
-        i, j, _, _, _, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+        i, j, _, _, _, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
         if d > 0.0:
             a = perm[i]
             b = perm[j]
@@ -1311,8 +1442,8 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr, npairs,
 
 
 @njit(cache=True, error_model="numpy")
-def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, pox, pnb, psr,
-                  npairs, rec_kind, rec_fill, frames):
+def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, pcode, psr,
+                  npairs, shift, rec_kind, rec_fill, frames):
     """Rows of the ``"velocity_grid"`` and ``"mobile"`` recorders due at step g (bits of ``fmask``).
 
     Returns True when a buffer has no room left for another sample of every
@@ -1355,8 +1486,8 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, 
             mb_rec[row] = r
             mb_strain[row] = strain
             mb_xy[row] = xyd
-            mb_count[row] = _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr,
-                                    npairs, perm, Ly, xy, scratch, mb_labels, mb_hist)
+            mb_count[row] = _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr,
+                                    npairs, perm, shift, scratch, mb_labels, mb_hist)
             for o in range(n):
                 mb_pos[row, o, 0] = wrapped[o, 0]
                 mb_pos[row, o, 1] = wrapped[o, 1]

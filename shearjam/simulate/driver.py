@@ -15,8 +15,8 @@ from ..system import RADIUS_ARRAY_KEY, RADIUS_TABLE_KEY, STRAIN_KEY, get_box, ge
     check_finite_positions, stress_from_virial
 from . import _kernels as K
 from .calculator import SoftDisks
-from .pairs import PairList, auto_skin, empty_pair_arrays, evaluate_contacts, pair_capacity, \
-    pair_list
+from .pairs import PairList, auto_skin, empty_band_starts, empty_pair_arrays, evaluate_contacts, \
+    pair_capacity, pair_list
 from .recording import FRAME_KINDS, RECORD_KINDS, Recordings, check_record_args
 from .stability import MAX_DISPLACEMENT_PER_STEP, MAX_STEPS, MAX_STRAIN_PER_STEP, auto_time_step, \
     check_step_count, check_time_step, contact_pairs, euler_limit, instability
@@ -64,12 +64,6 @@ def _threads_for(requested, n, load=None, cores=None, own=0):
     return t
 
 
-def _fast_pair_arrays(capacity):
-    """Pair arrays (i, j, ox, nb, sr) of the compiled loop: unsigned indices (see _kernels)."""
-    i, j, ox, nb, sr = empty_pair_arrays(capacity)
-    return (i.astype(np.uint32), j.astype(np.uint32), ox, nb, sr)
-
-
 def _radius_source(atoms):
     """What the radii of ``atoms`` are made of (cheap to compare, unlike get_radii)."""
     arr = atoms.arrays.get(RADIUS_ARRAY_KEY)
@@ -106,7 +100,12 @@ class _FastState:
         self.iscr = np.empty(n, np.int64)
         rcut = 2.0 * float(self.radii.max()) + skin
         self.cell_start = np.empty(int(Lx / rcut + 2) * int(Ly / rcut + 2) + 1, np.int64)
+        # (pairs, disks) of each cell row of the list, for the one-sweep step
+        self.rows = np.zeros((int(Ly / rcut) + 2, 4), np.int64)
         self.set_pair_capacity(pair_capacity(n, skin))
+        self.band_pairs = empty_band_starts()
+        self.shift = np.zeros(2 * K.MAX_CODES)
+        self.vir = np.zeros((K.MAX_BANDS, 3))
         self.fstate = np.array([xy, strain, strain])
         self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         self.istate[K.NEED_REBUILD] = 1
@@ -114,15 +113,14 @@ class _FastState:
         self.set_threads(threads)
 
     def set_pair_capacity(self, capacity):
-        """New (empty) pair arrays and the per-pair force scratch of that capacity."""
-        self.pairs = _fast_pair_arrays(capacity)
-        self.factors = (np.empty(capacity), np.empty(capacity))
+        """New (empty) pair arrays of that capacity."""
+        self.pairs = empty_pair_arrays(capacity)
 
     def set_threads(self, threads):
-        """Per-block scratch of the loop's two parallel passes (one block per thread)."""
+        """Per-block scratch of the loop's parallel passes (one block per thread)."""
         if self.counts is None or self.counts.shape[0] != threads:
             self.counts = np.zeros((threads, 3), np.int64)
-            self.vir = np.zeros((threads, 3))
+            self.splits = np.zeros((2, threads + 1), np.int64)
 
     def to_original_order(self, a):
         out = np.empty_like(a)
@@ -133,7 +131,8 @@ class _FastState:
         """The current Verlet list as a :class:`PairList` (views, rows in cell order)."""
         m = int(self.istate[K.NPAIRS])
         return PairList(self.pos, self.perm, Lx, Ly, float(self.fstate[K.XY]),
-                        *(a[:m] for a in self.pairs))
+                        *(a[:m] for a in self.pairs), int(self.istate[K.IMAGE_KA]),
+                        int(self.istate[K.IMAGE_KB]))
 
     def to_dict(self):
         m = int(self.istate[K.NPAIRS])
@@ -143,6 +142,7 @@ class _FastState:
         return {"pos": self.pos.copy(), "nad": self.nad.copy(), "ref": self.ref.copy(),
                 "radii": self.radii.copy(), "perm": self.perm.copy(),
                 "pairs": tuple(a[:m].copy() for a in self.pairs),
+                "band_pairs": self.band_pairs.copy(), "rows": self.rows.copy(),
                 "fstate": self.fstate.copy(), "istate": istate}
 
     @classmethod
@@ -150,15 +150,38 @@ class _FastState:
         self = cls(d["pos"], d["nad"], d["radii"], Lx, Ly, 0.0, 0.0, threads, skin)
         self.ref = np.array(d["ref"], dtype=np.float64)
         self.perm = np.array(d["perm"], dtype=np.int64)
-        m = len(d["pairs"][0])
+        pairs = d["pairs"]
+        m = len(pairs[0])
         self.set_pair_capacity(max(m + 16, pair_capacity(len(self.perm), skin)))
-        for dst, src in zip(self.pairs, d["pairs"]):
-            dst[:m] = src
         self.fstate = np.array(d["fstate"], dtype=np.float64)
         self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         saved = np.array(d["istate"], dtype=np.int64)[:K.ISTATE_SIZE]
         self.istate[:len(saved)] = saved
         self.istate[K.FORCES_VALID] = 0
+        if len(pairs) == 5:
+            # a state of the float64 pair records (i, j, ox = na Lx, nb, R_i + R_j): the same
+            # list in the same order, as one band (its forces differ from the saved code's in
+            # the rounding of the image shift only)
+            i, j, ox, nb, sr = pairs
+            na = np.rint(np.asarray(ox) / Lx).astype(np.int64)
+            nb = np.asarray(nb).astype(np.int64)
+            ka = max(1, int(np.abs(na).max(initial=0)))
+            kb = max(1, int(np.abs(nb).max(initial=0)))
+            pairs = (i, j, (nb + kb) * (2 * ka + 1) + (na + ka), sr)
+            self.band_pairs[:] = m
+            self.band_pairs[0] = 0
+            self.istate[K.NBANDS] = 1
+            self.istate[K.IMAGE_KA] = ka
+            self.istate[K.IMAGE_KB] = kb
+        else:
+            self.band_pairs[:] = d["band_pairs"]
+        rows = d.get("rows")
+        if rows is not None and len(rows) <= len(self.rows):
+            self.rows[:len(rows)] = rows
+        else:
+            self.istate[K.NROWS] = 0        # two passes a step until the next list build
+        for dst, src in zip(self.pairs, pairs):
+            dst[:m] = src
         return self
 
 
@@ -586,7 +609,9 @@ class OverdampedShear(MolecularDynamics):
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
                     todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
-                    st.fscr, st.iscr, st.cell_start, *st.pairs, *st.factors, st.counts,
+                    st.fscr, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows, st.shift,
+                    st.splits,
+                    st.counts,
                     st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
                     self.skin, 2.0 * rmax, self.check_stability, *rec, st.vir)
                 self.nsteps += done

@@ -21,7 +21,10 @@ class PairList:
     """Pair list of a configuration sorted by cell (see :mod:`._kernels`).
 
     Row a of ``pos`` is particle ``order[a]`` of the input; ``xy`` is the
-    reduced tilt the images refer to.
+    reduced tilt the images refer to.  Pair p is the image separation
+    r_i - r_j + na Lx e_x + nb (xy, Ly) of rows i = ``i[p]``, j = ``j[p]``,
+    its image (na, nb) coded in ``code[p]`` with the ranges |na| <= ka,
+    |nb| <= kb (:func:`._kernels.image_code`); ``sr[p]`` is R_i + R_j.
     """
 
     pos: np.ndarray
@@ -31,31 +34,43 @@ class PairList:
     xy: float
     i: np.ndarray
     j: np.ndarray
-    ox: np.ndarray
-    nb: np.ndarray
+    code: np.ndarray
     sr: np.ndarray
+    ka: int = 1
+    kb: int = 1
 
     @property
     def n_pairs(self):
         return int(self.i.shape[0])
 
+    def shifts(self):
+        """The flat table of image shifts of the kernels (:func:`._kernels.image_shifts`)."""
+        shift = np.empty(2 * (2 * self.ka + 1) * (2 * self.kb + 1))
+        K.image_shifts(int(self.ka), int(self.kb), float(self.Lx), float(self.Ly),
+                       float(self.xy), shift)
+        return shift
+
     def arrays(self):
-        """Positional arguments ``pos, pi, pj, pox, pnb, psr, npairs, Ly, xy`` of the kernels."""
-        return (self.pos, self.i, self.j, self.ox, self.nb, self.sr, self.n_pairs, self.Ly, self.xy)
+        """Positional arguments ``pos, pi, pj, pcode, psr, npairs, shift`` of the kernels."""
+        return (self.pos, self.i, self.j, self.code, self.sr, self.n_pairs, self.shifts())
 
     def separations(self):
         """d_ij of every pair, (M, 2)."""
         pos, i, j = self.pos, self.i, self.j
-        return np.column_stack([pos[i, 0] - pos[j, 0] + self.ox + self.nb * self.xy,
-                                pos[i, 1] - pos[j, 1] + self.nb * self.Ly])
+        shift = self.shifts().reshape(-1, 2)[self.code]
+        return pos[i] - pos[j] + shift
 
 
 def empty_pair_arrays(capacity):
-    """Pair arrays (i, j, ox, nb, sr) of the given capacity."""
+    """Pair arrays (i, j, image code, R_i + R_j) of the given capacity (see ._kernels)."""
     capacity = int(capacity)
-    return (np.empty(capacity, np.int32), np.empty(capacity, np.int32),
-            np.empty(capacity, np.float64), np.empty(capacity, np.float64),
-            np.empty(capacity, np.float64))
+    return (np.empty(capacity, np.uint32), np.empty(capacity, np.uint32),
+            np.empty(capacity, np.uint16), np.empty(capacity, np.float64))
+
+
+def empty_band_starts():
+    """The ``band_pairs`` array of a list (first pair of each band, see ._kernels)."""
+    return np.zeros(K.MAX_BANDS + 1, np.int64)
 
 
 #: Verlet skins (d0) of ``skin="auto"`` by number of disks: (largest n, skin).
@@ -129,16 +144,18 @@ def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
         pos = np.ascontiguousarray(pos[order])
         radii = np.ascontiguousarray(radii[order])
     cap = pair_capacity(n, skin)
+    bands = empty_band_starts()
     while True:
         arrays = empty_pair_arrays(cap)
         if cells:
-            m = K.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, *arrays)
+            m, _, ka, kb = K.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin,
+                                               *arrays, bands, np.zeros((0, 4), np.int64))
         else:
-            m = K.build_pairs_brute(pos, radii, Lx, Ly, xy, skin, *arrays)
+            m, _, ka, kb = K.build_pairs_brute(pos, radii, Lx, Ly, xy, skin, *arrays, bands)
         if m <= cap:
             break
         cap = m
-    return PairList(pos, order, Lx, Ly, xy, *(a[:m] for a in arrays))
+    return PairList(pos, order, Lx, Ly, xy, *(a[:m] for a in arrays), ka, kb)
 
 
 def evaluate_contacts(plist, k, alpha, contacts=True):
@@ -230,8 +247,8 @@ def _stiffest_region(plist, k, alpha, max_size):
     keep = chosen[i] & chosen[j]
     index = np.cumsum(chosen) - 1
     return PairList(plist.pos[chosen], plist.order[chosen], plist.Lx, plist.Ly, plist.xy,
-                    index[i[keep]].astype(np.int32), index[j[keep]].astype(np.int32),
-                    plist.ox[keep], plist.nb[keep], plist.sr[keep])
+                    index[i[keep]].astype(np.uint32), index[j[keep]].astype(np.uint32),
+                    plist.code[keep], plist.sr[keep], plist.ka, plist.kb)
 
 
 def coincident_pairs(plist):
