@@ -118,7 +118,23 @@ def measure_passes(n, reps, baseline=None, threads=2):
     def gershgorin():
         K.gershgorin(pos, pi, pj, pcode, psr, m, shift, 1.0, 2.0, rowsum)
 
+    # a whole step (no samples) both ways, each on its own copy of the state (they move it)
+    two_state = [a.copy() for a in moved]
+    fused_state = [a.copy() for a in moved]
+    nrows = int(st.istate[K.NROWS])
+    rows = st.rows.copy()
+
+    def step_two_passes():
+        flat2 = [a.reshape(-1) for a in two_state]
+        K.pair_forces_serial(flat2[0], flat2[1], *kernel_args, 2.0, vir, False)
+        K.move_serial(*flat2, 0.1, 1e-5, 1.0, 0.01, counts1)
+
+    def step_fused():
+        K.fused_step(*(a.reshape(-1) for a in fused_state), pi, pj, pcode, psr, rows, nrows,
+                     nbands, shift, 1.0, 2.0, 0.1, 1e-5, 1.0, 0.01, counts1)
+
     passes = {"pair_forces_serial": serial, "pair_forces_serial_hertzian": serial_hertzian,
+              "step_two_passes": step_two_passes, "step_one_sweep": step_fused,
               "gershgorin": gershgorin, "zero_forces": zero, "move_serial": move_serial,
               "list_search": list_search}
     if threads > 1:

@@ -236,9 +236,11 @@ def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
 
 
 @pytest.mark.parametrize("n", [32, 64, 256])
-def test_one_sweep_step_is_bit_identical_to_the_two_passes(n):
+def test_one_sweep_step_is_bit_identical_to_the_two_passes(n, monkeypatch):
     # a stress sample at every step keeps the loop on the pass-then-move path; without
     # samples it moves each finished cell row inside the pair sweep (1, 2 and 4 bands here)
+    from shearjam.simulate import driver
+    monkeypatch.setattr(driver, "_SWEEP_MIN_DISKS", 16)
     atoms = relaxed(n, 0.88, seed=n, steps=20)
     bare = OverdampedShear(fresh(atoms), 3e-2)
     sampled = OverdampedShear(fresh(atoms), 3e-2)

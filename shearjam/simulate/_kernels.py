@@ -68,6 +68,8 @@ ISTATE_SIZE = 10
 
 # most bands of rows of a pair list (see "Pair order and threads")
 MAX_BANDS = 16
+# disks per batch of rows of the one-sweep step (its rows' state stays in L2 cache)
+SWEEP_BATCH = 2048
 # most image codes of a pair list (uint16 codes; a cell list uses 9)
 MAX_CODES = 4096
 
@@ -826,10 +828,10 @@ def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows, cy, counts, t):
-    """:func:`_move_range` of the disks of cell row cy, its counts added to ``counts[t]``."""
+def _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi, counts, t):
+    """:func:`_move_range` of disks lo..hi-1, its counts added to ``counts[t]``."""
     nfar, nbad, worst = _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2,
-                                    np.uint64(rows[cy, 2]), np.uint64(rows[cy, 3]))
+                                    np.uint64(lo), np.uint64(hi))
     counts[t, 0] += nfar
     counts[t, 1] += nbad
     counts[t, 2] = max(counts[t, 2], worst)
@@ -839,25 +841,37 @@ def _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows, cy, counts, t
 @njit(cache=True, error_model="numpy")
 def _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
                  k, alpha, c, dstrain, lim2, far2, counts, t):
-    """Bands s0..s1-1 of a fused step: each row's pairs, then the move of every finished row.
+    """Bands s0..s1-1 of a fused step: the pairs of a few rows, then the move of those rows.
 
     A disk row is finished, and no later pair reads it, once the pairs of
     its own row are done, except the first row of an even band, which the
     pairs of the band below (odd, later in the list; the last band for band
-    0) still reach: that row moves right after that band.
+    0) still reach: that row moves right after that band.  Rows go in
+    batches of about SWEEP_BATCH disks (pairs of consecutive rows of a band
+    are consecutive in the list), small enough to stay in cache, large
+    enough that the move's loop is long.
     """
     for s in range(s0, s1):
         band = _band_of(s, nbands)
         r0 = band * nrows // nbands
-        for cy in range(r0, (band + 1) * nrows // nbands):
+        r1 = (band + 1) * nrows // nbands
+        cy = r0
+        while cy < r1:
+            end = cy + 1
+            while end < r1 and rows[end - 1, 3] - rows[cy, 2] < SWEEP_BATCH:
+                end += 1
             _pair_range(pos, forces, pi, pj, pcode, psr, np.uint64(rows[cy, 0]),
-                        np.uint64(rows[cy, 1]), shift, k, alpha, False)
-            if cy != r0 or band % 2 == 1:
-                _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows, cy, counts, t)
+                        np.uint64(rows[end - 1, 1]), shift, k, alpha, False)
+            first = cy + 1 if cy == r0 and band % 2 == 0 else cy
+            if first < end:
+                _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, rows[first, 2],
+                            rows[end - 1, 3], counts, t)
+            cy = end
         above = (band + 1) % nbands
         if above % 2 == 0:
-            _move_row(pos, forces, nad, ref, c, dstrain, lim2, far2, rows,
-                      above * nrows // nbands, counts, t)
+            row = above * nrows // nbands
+            _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, rows[row, 2],
+                        rows[row, 3], counts, t)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1112,7 +1126,7 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf,
               pi, pj, pcode, psr, band_pairs, rows, shift, splits, counts, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check,
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check, sweep,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
               rd_steps, rd_mask, rd_strain, rd_vals, frames, vir):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
@@ -1153,7 +1167,12 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     thread per block.  The result does not depend on the number of blocks
     or threads, bit for bit.  ``counts`` (nblock, 3), ``splits`` (2,
     nblock + 1) and ``vir`` (MAX_BANDS, 3) are scratch; ``band_pairs``
-    (MAX_BANDS + 1,) belongs to the list.
+    (MAX_BANDS + 1,) and ``rows`` (R, 4) belong to the list.
+
+    With ``sweep``, a step whose configuration has nothing to sample (and
+    not the last of the call) is one sweep over the cell rows
+    (:func:`fused_step`, :func:`fused_step_threads`: each row's pairs, then
+    its move), the same bits as the pass and the move.
 
     With ``check``, every list build also bounds the largest Hessian
     eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
@@ -1213,7 +1232,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             g = step0 + done
             smask, dmask, fmask = _due_recorders(g, rec_kind, rec_interval, rec_next)
             image_shifts(istate[IMAGE_KA], istate[IMAGE_KB], Lx, Ly, xy, shift)
-            if done < nsteps and smask == 0 and dmask == 0 and fmask == 0 and nrows > 0:
+            if sweep and done < nsteps and smask == 0 and dmask == 0 and fmask == 0 and nrows > 0:
                 # nothing to sample at this configuration: its forces and the move in one sweep
                 far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
                 if counts.shape[0] == 1:

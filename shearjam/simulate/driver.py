@@ -39,6 +39,13 @@ _DISPLACEMENT_CHECK_STEPS = 1000
 #: List builds between two verifications of a failed Gershgorin bound.
 _CHECK_SKIP = 20
 
+#: From this many disks one thread takes a step as one sweep (each cell row's pairs, then
+#: its move: the same bits); below, the state fits the 2 MiB L2 cache and the two passes
+#: were 2-4% cheaper (benchmarks/bench_passes.py, step_one_sweep against step_two_passes:
+#: 8.1 against 7.9 ns per disk at N = 8192, 11.3 against 12.1 at 65536, 12.1 against 13.1
+#: CPU at 1e6).  Threads always sweep (two parallel regions per step instead of three).
+_SWEEP_MIN_DISKS = 32_768
+
 #: Fewer disks than this per thread: the fixed cost of a parallel region
 #: (microseconds) outweighs the work, so fewer threads are used.
 _MIN_DISKS_PER_THREAD = 4096
@@ -604,16 +611,16 @@ class OverdampedShear(MolecularDynamics):
         # one thread runs serial kernels and never starts numba's threading layer (OpenMP
         # does not survive fork()); several must not take every thread of numba's pool
         previous = K.set_threads(threads) if threads > 1 else None
+        sweep = threads > 1 or len(st.perm) >= _SWEEP_MIN_DISKS
         try:
             while True:
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
                     todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
                     st.fscr, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows, st.shift,
-                    st.splits,
-                    st.counts,
-                    st.fstate, st.istate, Lx, Ly, k, alpha, self.dt, self.eta, self.rate,
-                    self.skin, 2.0 * rmax, self.check_stability, *rec, st.vir)
+                    st.splits, st.counts, st.fstate, st.istate, Lx, Ly, k, alpha, self.dt,
+                    self.eta, self.rate, self.skin, 2.0 * rmax, self.check_stability, sweep,
+                    *rec, st.vir)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
