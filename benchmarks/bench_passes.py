@@ -7,8 +7,11 @@ reported: the pair forces (``pair_forces_serial``: what the one-thread
 loop runs, harmonic and Hertzian; ``pair_forces_threads``: the threaded
 loop's pass, even bands then odd bands, on ``--threads`` threads, checked
 bit for bit against the serial one), the move with the Verlet test (serial:
-one thread; prange: threads), the pair-list search and the Gershgorin bound
-of a rebuild.
+one thread; prange: threads), a whole step without samples both ways
+(``step_two_passes``: the pass, then the move; ``step_one_sweep``: the
+one-sweep step of the loop from 32768 disks), the pair-list search and the
+Gershgorin bound of a rebuild.  Wall and thread CPU time are both
+reported (minimum of each).
 
 With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of another
 checkout) its one-thread pair pass, move, pair search and Gershgorin bound

@@ -41,9 +41,9 @@ _CHECK_SKIP = 20
 
 #: From this many disks one thread takes a step as one sweep (each cell row's pairs, then
 #: its move: the same bits); below, the state fits the 2 MiB L2 cache and the two passes
-#: were 2-4% cheaper (benchmarks/bench_passes.py, step_one_sweep against step_two_passes:
-#: 8.1 against 7.9 ns per disk at N = 8192, 11.3 against 12.1 at 65536, 12.1 against 13.1
-#: CPU at 1e6).  Threads always sweep (two parallel regions per step instead of three).
+#: were 2-4% cheaper (benchmarks/bench_passes.py, step_one_sweep against step_two_passes,
+#: ns CPU per disk: 8.08 against 7.88 at N = 8192, 11.70 against 12.42 at 65536, 12.25
+#: against 13.62 at 1e6).  Threads always sweep (two parallel regions a step, not three).
 _SWEEP_MIN_DISKS = 32_768
 
 #: Fewer disks than this per thread: the fixed cost of a parallel region
