@@ -740,7 +740,7 @@ def _scatter_one(forces, pi, pj, p, fx, fy, one):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _pair_separation(pos, pi, pj, pcode, p, shift):
-    """d_ij of pair p from the flat (2N,) positions (as :func:`_separation`)."""
+    """d_ij = r_i - r_j + shift of its image code, pair p, from the flat (2N,) positions."""
     one = np.uint64(1)
     i = np.uint64(2) * np.uint64(pi[p])
     j = np.uint64(2) * np.uint64(pj[p])
