@@ -10,7 +10,8 @@ bit for bit against the serial one), the move with the Verlet test (serial:
 one thread; prange: threads), a whole step without samples both ways
 (``step_two_passes``: the pass, then the move; ``step_one_sweep``: the
 one-sweep step of the loop from 32768 disks), the pair-list search and the
-Gershgorin bound of a rebuild.  Wall and thread CPU time are both
+Gershgorin bound of a rebuild, and a whole list build (``rebuild``: wrap,
+cell sort, permutations and search; CPU only, on a fresh copy each time).  Wall and thread CPU time are both
 reported (minimum of each).
 
 With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of another
@@ -203,8 +204,19 @@ def measure_passes(n, reps, baseline=None, threads=2):
         threaded()
         if not np.array_equal(one, forces):
             raise SystemExit("bench_passes: the threaded pair pass differs from the serial one")
+    # a whole list build (wrap, cell sort, permutations, search), on a fresh copy each time
+    def rebuild():
+        pos2, nad2, ref2, radii2, perm2 = (a.copy() for a in (st.pos, st.nad, st.ref, st.radii,
+                                                               st.perm))
+        t0 = time.thread_time()
+        K.rebuild(pos2, nad2, ref2, radii2, perm2, st.fscr.copy(), st.iscr.copy(),
+                  st.cell_start.copy(), Lx, Ly, xy, dyn.skin, *(a.copy() for a in st.pairs),
+                  bands.copy(), st.rows.copy())
+        return time.thread_time() - t0
+
     for f in passes.values():
         f()
+    rebuild_cpu = min(rebuild() for _ in range(max(3, min(reps, 10))))
     best = dict.fromkeys(passes, float("inf"))
     best_cpu = dict.fromkeys(passes, float("inf"))
     for _ in range(reps):
@@ -218,6 +230,7 @@ def measure_passes(n, reps, baseline=None, threads=2):
     # CPU time of this thread: at large N one pass outlasts a time slice of a shared core,
     # and the wall minimum then includes time spent descheduled
     result["cpu"] = {name: t / n * 1e9 for name, t in best_cpu.items()}
+    result["cpu"]["rebuild"] = rebuild_cpu / n * 1e9
     result.update(n=n, pairs_per_disk=m / n, bands=nbands, reps=reps,
                   load_avg_1min=os.getloadavg()[0])
     return result
@@ -243,6 +256,7 @@ def main(argv=None):
     for name, value in r.items():
         if name in r["cpu"]:
             print(f"  {name:30s} {value:7.2f} ns per disk (CPU {r['cpu'][name]:7.2f})")
+    print(f"  {'rebuild (whole list build)':30s}         ns per disk (CPU {r['cpu']['rebuild']:7.2f})")
     print(json.dumps(r))
     return 0
 
