@@ -141,9 +141,13 @@ def measure_passes(n, reps, baseline=None, threads=2):
               "step_two_passes": step_two_passes, "step_one_sweep": step_fused,
               "gershgorin": gershgorin, "zero_forces": zero, "move_serial": move_serial,
               "list_search": list_search}
+    # timed after the one-thread passes: once started, numba's worker threads spin for a
+    # while after each region and would slow the one-thread passes timed beside them
+    threaded_passes = {}
     if threads > 1:
         K.set_threads(threads)
-        passes.update({f"pair_forces_threads{threads}": threaded, f"move_threads{threads}": move})
+        threaded_passes = {f"pair_forces_threads{threads}": threaded,
+                           f"move_threads{threads}": move}
     if baseline is not None:
         # the same list in the float64 records of the earlier kernels (same pairs, same order)
         na = pcode.astype(np.int64) % (2 * plist.ka + 1) - plist.ka
@@ -217,15 +221,16 @@ def measure_passes(n, reps, baseline=None, threads=2):
     for f in passes.values():
         f()
     rebuild_cpu = min(rebuild() for _ in range(max(3, min(reps, 10))))
-    best = dict.fromkeys(passes, float("inf"))
-    best_cpu = dict.fromkeys(passes, float("inf"))
-    for _ in range(reps):
-        for name, f in passes.items():
-            c0 = time.thread_time()
-            t0 = time.perf_counter()
-            f()
-            best[name] = min(best[name], time.perf_counter() - t0)
-            best_cpu[name] = min(best_cpu[name], time.thread_time() - c0)
+    best = dict.fromkeys(list(passes) + list(threaded_passes), float("inf"))
+    best_cpu = dict(best)
+    for group in (passes, threaded_passes):
+        for _ in range(reps):
+            for name, f in group.items():
+                c0 = time.thread_time()
+                t0 = time.perf_counter()
+                f()
+                best[name] = min(best[name], time.perf_counter() - t0)
+                best_cpu[name] = min(best_cpu[name], time.thread_time() - c0)
     result = {name: t / n * 1e9 for name, t in best.items()}
     # CPU time of this thread: at large N one pass outlasts a time slice of a shared core,
     # and the wall minimum then includes time spent descheduled
