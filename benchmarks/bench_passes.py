@@ -80,7 +80,7 @@ def measure_passes(n, reps, baseline=None, threads=2):
     shift = plist.shifts()
     vir = np.zeros((K.MAX_BANDS, 3))
     forces = np.zeros((n, 2))
-    moved = [pos.copy(), np.zeros((n, 2)), st.nad.copy(), st.ref.copy()]
+    moved = [pos.copy(), np.zeros((n, 2)), st.du.copy()]
     counts1 = np.zeros((1, 3), np.int64)
     counts = np.zeros((threads, 3), np.int64)
     splits = np.zeros((2, threads + 1), np.int64)
@@ -154,7 +154,8 @@ def measure_passes(n, reps, baseline=None, threads=2):
         pnb64 = (pcode.astype(np.int64) // (2 * plist.ka + 1) - plist.kb).astype(np.float64)
         pox = na * Lx
         old_forces = np.zeros((n, 2))
-        old_moved = [a.copy() for a in moved]
+        # the earlier move keeps a running total and its value at the build
+        old_moved = [pos.copy(), np.zeros((n, 2)), st.nad, st.base.copy()]
         cap = len(st.pairs[0])
         old_search = [np.empty(cap, np.uint32), np.empty(cap, np.uint32)] + \
             [np.empty(cap) for _ in range(3)]
@@ -210,10 +211,10 @@ def measure_passes(n, reps, baseline=None, threads=2):
             raise SystemExit("bench_passes: the threaded pair pass differs from the serial one")
     # a whole list build (wrap, cell sort, permutations, search), on a fresh copy each time
     def rebuild():
-        pos2, nad2, ref2, radii2, perm2 = (a.copy() for a in (st.pos, st.nad, st.ref, st.radii,
+        pos2, base2, du2, radii2, perm2 = (a.copy() for a in (st.pos, st.base, st.du, st.radii,
                                                                st.perm))
         t0 = time.thread_time()
-        K.rebuild(pos2, nad2, ref2, radii2, perm2, st.fscr.copy(), st.iscr.copy(),
+        K.rebuild(pos2, base2, du2, radii2, perm2, st.fscr.copy(), st.iscr.copy(),
                   st.cell_start.copy(), Lx, Ly, xy, dyn.skin, *(a.copy() for a in st.pairs),
                   bands.copy(), st.rows.copy())
         return time.thread_time() - t0

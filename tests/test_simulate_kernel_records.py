@@ -256,7 +256,8 @@ def test_one_sweep_step_is_bit_identical_to_the_two_passes(n, monkeypatch):
 
 def test_state_with_the_float64_pair_records_still_resumes():
     # a state saved before the pair records were compacted (i, j, ox, nb, R_i + R_j, no
-    # bands or rows) resumes on the same list; only the image shifts round differently
+    # bands or rows; nad and its value at the build ref) resumes on the same list; only the
+    # image shifts and the displacement round differently
     atoms = relaxed(256, 0.88, seed=3, steps=20)
     first = OverdampedShear(fresh(atoms), 3e-2)
     first.run(100)
@@ -272,12 +273,15 @@ def test_state_with_the_float64_pair_records_still_resumes():
                      nb.astype(np.float64), sr)
     for key in ("band_pairs", "rows"):
         fast.pop(key)
+    base, du = fast.pop("base"), fast.pop("du")      # then: a running total and its build value
+    fast["nad"], fast["ref"] = base + du, base
     fast["istate"] = fast["istate"][:6]
     new, legacy = OverdampedShear.from_state_dict(state), OverdampedShear.from_state_dict(old)
     new.run(300)
     legacy.run(300)
     assert legacy.nsteps == new.nsteps == 400 and legacy.n_rebuilds >= 2
     assert np.abs(legacy.atoms.positions - new.atoms.positions).max() < 1e-11
+    assert np.abs(legacy.nonaffine_displacement - new.nonaffine_displacement).max() < 1e-11
     assert legacy._state.istate[K.NROWS] > 0          # the first build made bands and rows
 
 
@@ -332,13 +336,13 @@ for threads in (2, 3):
                 assert np.array_equal(vir1[:nbands], vir2[:nbands])
     # one sweep (pairs, then each finished row moved) == the pair pass, then the move
     for alpha in (2.0, 2.5):
-        state = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.nad, st.ref)]
+        state = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.du)]
         c1 = np.zeros((1, 3), np.int64)
         K.pair_forces_serial(state[0], state[1], *pairs, st.band_pairs, nbands, shift, 1.3,
                              alpha, vir1, False)
         K.move_serial(*state, 0.1, 1e-4, 4.0, 1e-6, c1)
         for fused in ("serial", "threads"):
-            other = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.nad, st.ref)]
+            other = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.du)]
             c2 = np.zeros((threads, 3), np.int64)
             if fused == "serial":
                 c2 = np.zeros((1, 3), np.int64)

@@ -766,12 +766,14 @@ def _pair_force(pos, pi, pj, pcode, psr, p, shift, k, alpha, hertzian, am1):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def move(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
+def move(pos, forces, du, c, dstrain, lim2, far2, counts):
     """Move every particle by its force, clear the forces, count the Verlet test.
 
     Arrays are flat (2N,) views of the (N, 2) ones: with (N, 2) indexing the
     row stride is a run-time value and LLVM does not vectorise the stores.
-    r += c F + dstrain y e_x, the non-affine displacement nad += c F.  Per
+    r += c F + dstrain y e_x, the non-affine displacement since the list
+    build du += c F (the total is the build's value plus du: one array fewer
+    to stream than a running total and its value at the build).  Per
     block (row of ``counts``, (nblock, 3)): the number of particles whose
     displacement since the list build du has |du|^2 >= far2, the number
     whose step was not below sqrt(lim2) or whose new position is not finite,
@@ -783,20 +785,20 @@ def move(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
     for b in prange(nblock):
         lo = n * np.uint64(b) // np.uint64(nblock)
         hi = n * np.uint64(b + 1) // np.uint64(nblock)
-        counts[b, 0], counts[b, 1], counts[b, 2] = _move_range(pos, forces, nad, ref, c, dstrain,
+        counts[b, 0], counts[b, 1], counts[b, 2] = _move_range(pos, forces, du, c, dstrain,
                                                                lim2, far2, lo, hi)
 
 
 @njit(cache=True, error_model="numpy")
-def move_serial(pos, forces, nad, ref, c, dstrain, lim2, far2, counts):
+def move_serial(pos, forces, du, c, dstrain, lim2, far2, counts):
     """:func:`move` without a parallel region (one thread; see :func:`pair_forces_serial`)."""
-    counts[0, 0], counts[0, 1], counts[0, 2] = _move_range(pos, forces, nad, ref, c, dstrain, lim2,
+    counts[0, 0], counts[0, 1], counts[0, 2] = _move_range(pos, forces, du, c, dstrain, lim2,
                                                            far2, np.uint64(0),
                                                            np.uint64(pos.shape[0] // 2))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
+def _move_range(pos, forces, du, c, dstrain, lim2, far2, lo, hi):
     """The move of particles lo..hi-1; returns (n far, n bad, worst bad index or -1)."""
     one = np.uint64(1)
     nfar = 0
@@ -813,12 +815,10 @@ def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
         y = pos[iy] + uy
         pos[ix] = x
         pos[iy] = y
-        ex = nad[ix] + ux
-        ey = nad[iy] + uy
-        nad[ix] = ex
-        nad[iy] = ey
-        ex -= ref[ix]
-        ey -= ref[iy]
+        ex = du[ix] + ux
+        ey = du[iy] + uy
+        du[ix] = ex
+        du[iy] = ey
         nfar += np.int64(ex * ex + ey * ey >= far2)
         # 0 * (x + y) is NaN exactly when a coordinate is NaN/inf: one test
         bad = np.int64(not ux * ux + uy * uy + 0.0 * (x + y) < lim2)
@@ -828,9 +828,9 @@ def _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi, counts, t):
+def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, counts, t):
     """:func:`_move_range` of disks lo..hi-1, its counts added to ``counts[t]``."""
-    nfar, nbad, worst = _move_range(pos, forces, nad, ref, c, dstrain, lim2, far2,
+    nfar, nbad, worst = _move_range(pos, forces, du, c, dstrain, lim2, far2,
                                     np.uint64(lo), np.uint64(hi))
     counts[t, 0] += nfar
     counts[t, 1] += nbad
@@ -839,7 +839,7 @@ def _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, lo, hi, counts, t
 
 # not inlined: called from the prange bodies of fused_step_threads (see _pair_bands)
 @njit(cache=True, error_model="numpy")
-def _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
                  k, alpha, c, dstrain, lim2, far2, counts, t):
     """Bands s0..s1-1 of a fused step: the pairs of a few rows, then the move of those rows.
 
@@ -864,13 +864,13 @@ def _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands,
                         np.uint64(rows[end - 1, 1]), shift, k, alpha, False)
             first = cy + 1 if cy == r0 and band % 2 == 0 else cy
             if first < end:
-                _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, rows[first, 2],
+                _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
                             rows[end - 1, 3], counts, t)
             cy = end
         above = (band + 1) % nbands
         if above % 2 == 0:
             row = above * nrows // nbands
-            _move_disks(pos, forces, nad, ref, c, dstrain, lim2, far2, rows[row, 2],
+            _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[row, 2],
                         rows[row, 3], counts, t)
 
 
@@ -883,7 +883,7 @@ def _clear_counts(counts):
 
 
 @njit(cache=True, error_model="numpy")
-def fused_step(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
+def fused_step(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
                c, dstrain, lim2, far2, counts):
     """Pair forces and move of one step in one sweep (one thread, no parallel region).
 
@@ -897,12 +897,12 @@ def fused_step(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, s
     as for :func:`move_serial`.
     """
     _clear_counts(counts)
-    _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands, 0, nbands,
+    _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, 0, nbands,
                  shift, k, alpha, c, dstrain, lim2, far2, counts, 0)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def fused_step_threads(pos, forces, nad, ref, pi, pj, pcode, psr, band_pairs, rows, nrows,
+def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
                        nbands, shift, k, alpha, c, dstrain, lim2, far2, counts, splits):
     """:func:`fused_step` on numba's threads: even bands, then odd bands, split by thread.
 
@@ -918,11 +918,11 @@ def fused_step_threads(pos, forces, nad, ref, pi, pj, pcode, psr, band_pairs, ro
     _thread_splits(band_pairs, 0, half, nthreads, splits[0])
     _thread_splits(band_pairs, half, nbands, nthreads, splits[1])
     for t in prange(nthreads):
-        _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands,
+        _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands,
                      splits[0, t], splits[0, t + 1], shift, k, alpha, c, dstrain, lim2, far2,
                      counts, t)
     for t in prange(nthreads):
-        _fused_bands(pos, forces, nad, ref, pi, pj, pcode, psr, rows, nrows, nbands,
+        _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands,
                      splits[1, t], splits[1, t + 1], shift, k, alpha, c, dstrain, lim2, far2,
                      counts, t)
 
@@ -1041,6 +1041,16 @@ def gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha, rowsum):
 
 
 @njit(cache=True, error_model="numpy")
+def _fold_displacement(base, du):
+    """base += du, du = 0: the displacement since the build joins the total at a build."""
+    for i in range(base.shape[0]):
+        base[i, 0] += du[i, 0]
+        base[i, 1] += du[i, 1]
+        du[i, 0] = 0.0
+        du[i, 1] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def _gather_rows(a, order, scratch):
     """a[i] = a[order[i]] for the rows of an (N, 2) array, through ``scratch`` (N, 2).
 
@@ -1057,13 +1067,14 @@ def _gather_rows(a, order, scratch):
 
 
 @njit(cache=True, error_model="numpy")
-def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
+def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
             pi, pj, pcode, psr, band_pairs, rows):
     """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
 
-    Arrays pos, nad, radii, perm are permuted in place into cell order (ties
-    by original id, so the order does not depend on the history; fscr, iscr
-    are scratch) and ref is set to nad.  Returns (npairs found, number of
+    The non-affine displacement since the last build ``du`` joins the total
+    at that build ``base`` (base += du, du = 0); pos, base, radii, perm are
+    permuted in place into cell order (ties by original id, so the order
+    does not depend on the history; fscr, iscr are scratch).  Returns (npairs found, number of
     bands, image ranges ka, kb, number of cell rows in ``rows`` (0: none,
     brute-force list or too few rows), reduced tilt); npairs > capacity
     means: grow the pair arrays and repeat.
@@ -1076,9 +1087,7 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
         rmax = max(rmax, radii[i])
     ncx, ncy = _cell_grid_jit(Lx, Ly, xy, 2.0 * rmax + skin)
     if ncx < 3 or ncy < 3:
-        for i in range(n):
-            ref[i, 0] = nad[i, 0]
-            ref[i, 1] = nad[i, 1]
+        _fold_displacement(base, du)
         npairs, nbands, ka, kb = build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pcode,
                                                    psr, band_pairs)
         return npairs, nbands, ka, kb, 0, xy
@@ -1088,16 +1097,19 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
     order = iscr[:n]
     cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
     _gather_rows(pos, order, fscr)
-    # ref is the gathered nad (the reference of the next Verlet test) and the scratch
+    # the total non-affine displacement, gathered into base (du is its scratch, then 0)
+    for i in range(n):
+        du[i, 0] += base[i, 0]
+        du[i, 1] += base[i, 1]
     for i in range(n):
         o = order[i]
-        ref[i, 0] = nad[o, 0]
-        ref[i, 1] = nad[o, 1]
+        base[i, 0] = du[o, 0]
+        base[i, 1] = du[o, 1]
         fscr[i, 0] = radii[o]
         fscr[i, 1] = perm[o]
     for i in range(n):
-        nad[i, 0] = ref[i, 0]
-        nad[i, 1] = ref[i, 1]
+        du[i, 0] = 0.0
+        du[i, 1] = 0.0
         radii[i] = fscr[i, 0]
         perm[i] = np.int64(fscr[i, 1])
     npairs, nbands, ka, kb = build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy,
@@ -1124,7 +1136,7 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 
 
 @njit(cache=True, error_model="numpy")
-def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cell_start_buf,
+def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cell_start_buf,
               pi, pj, pcode, psr, band_pairs, rows, shift, splits, counts, fstate, istate,
               Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check, sweep,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
@@ -1152,8 +1164,8 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     Recorders r (``rec_kind``, ``rec_interval``, ``rec_next``: next due
     step, advanced here) sample step g when ``rec_next[r] == g``: stress
     rows (strain, tau_xx, tau_yy, tau_xy) go to ``rs_vals`` with the step
-    and the mask of due recorders; displacement rows (strain, nad in
-    original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
+    and the mask of due recorders; displacement rows (strain, the non-affine
+    displacement base + du in original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
     Whole-configuration recorders get their rows from
     :func:`sample_frames` (buffers ``frames``).
@@ -1193,8 +1205,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     lim2 = srmax * srmax
     pos_flat = pos.reshape(-1)
     forces_flat = forces.reshape(-1)
-    nad_flat = nad.reshape(-1)
-    ref_flat = ref.reshape(-1)
+    du_flat = du.reshape(-1)
     done = 0
     while True:
         moved = False
@@ -1204,7 +1215,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                 if bad >= 0:
                     return STATUS_BAD_POSITION, done, bad
                 npairs, nbands, ka, kb, nrows, xy = rebuild(
-                    pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
+                    pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
                     pi, pj, pcode, psr, band_pairs, rows)
                 fstate[XY] = xy
                 if npairs > pj.shape[0]:
@@ -1236,11 +1247,11 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                 # nothing to sample at this configuration: its forces and the move in one sweep
                 far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
                 if counts.shape[0] == 1:
-                    fused_step(pos_flat, forces_flat, nad_flat, ref_flat, pi, pj, pcode, psr,
+                    fused_step(pos_flat, forces_flat, du_flat, pi, pj, pcode, psr,
                                rows, nrows, nbands, shift, k, alpha, c, dstrain, lim2, far2,
                                counts)
                 else:
-                    fused_step_threads(pos_flat, forces_flat, nad_flat, ref_flat, pi, pj, pcode,
+                    fused_step_threads(pos_flat, forces_flat, du_flat, pi, pj, pcode,
                                        psr, band_pairs, rows, nrows, nbands, shift, k, alpha, c,
                                        dstrain, lim2, far2, counts, splits)
                 moved = True
@@ -1253,7 +1264,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                                         nbands, shift, k, alpha, vir, smask != 0, splits)
                 istate[FORCES_VALID] = 1
                 if _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces,
-                                   nad, perm, pi, pj, pcode, psr, npairs, shift, nbands, vir,
+                                   base, du, perm, pi, pj, pcode, psr, npairs, shift, nbands, vir,
                                    rec_kind, rec_fill, rs_steps, rs_mask, rs_vals, rd_steps,
                                    rd_mask, rd_strain, rd_vals, frames):
                     return STATUS_RECORDS, done, -1
@@ -1262,10 +1273,10 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                 return STATUS_OK, done, -1
             far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
             if counts.shape[0] == 1:
-                move_serial(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2,
+                move_serial(pos_flat, forces_flat, du_flat, c, dstrain, lim2, far2,
                             counts)
             else:
-                move(pos_flat, forces_flat, nad_flat, ref_flat, c, dstrain, lim2, far2, counts)
+                move(pos_flat, forces_flat, du_flat, c, dstrain, lim2, far2, counts)
         istate[FORCES_VALID] = 0
         done += 1
         xy += dxy
@@ -1278,7 +1289,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
             nfar += counts[t, 0]
             bad = max(bad, counts[t, 2])
         if bad >= 0:
-            if math.isfinite(pos[bad, 0] + pos[bad, 1] + nad[bad, 0] + nad[bad, 1]):
+            if math.isfinite(pos[bad, 0] + pos[bad, 1] + du[bad, 0] + du[bad, 1]):
                 return STATUS_RUNAWAY, done, bad
             return STATUS_NONFINITE, done, bad
         if nfar > 0:
@@ -1295,7 +1306,7 @@ def _far2(skin, dgamma, srmax):
 
 
 @njit(cache=True, error_model="numpy")
-def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces, nad, perm,
+def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces, base, du, perm,
                     pi, pj, pcode, psr, npairs, shift, nbands, vir, rec_kind, rec_fill,
                     rs_steps, rs_mask, rs_vals, rd_steps, rd_mask, rd_strain, rd_vals, frames):
     """Rows of the recorders due at step g (masks of :func:`_due_recorders`); True when a
@@ -1325,8 +1336,8 @@ def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces
         rd_mask[row] = dmask
         rd_strain[row] = strain
         for i in range(n):
-            rd_vals[row, perm[i], 0] = nad[i, 0]
-            rd_vals[row, perm[i], 1] = nad[i, 1]
+            rd_vals[row, perm[i], 0] = base[i, 0] + du[i, 0]
+            rd_vals[row, perm[i], 1] = base[i, 1] + du[i, 1]
         rec_fill[REC_DISPLACEMENT] = row + 1
         full = full or row + 1 == rd_steps.shape[0]
     if fmask != 0:

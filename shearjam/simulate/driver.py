@@ -98,8 +98,10 @@ class _FastState:
     def __init__(self, pos, nad, radii, Lx, Ly, xy, strain, threads, skin):
         n = pos.shape[0]
         self.pos = np.ascontiguousarray(pos, dtype=np.float64).copy()
-        self.nad = np.ascontiguousarray(nad, dtype=np.float64).copy()
-        self.ref = self.nad.copy()
+        # the non-affine displacement is base (its value at the last list build) + du (since
+        # then): the move and the Verlet test stream du alone
+        self.base = np.ascontiguousarray(nad, dtype=np.float64).copy()
+        self.du = np.zeros_like(self.base)
         self.radii = np.ascontiguousarray(radii, dtype=np.float64).copy()
         self.perm = np.arange(n, dtype=np.int64)
         self.forces = np.zeros((n, 2))
@@ -141,12 +143,17 @@ class _FastState:
                         *(a[:m] for a in self.pairs), int(self.istate[K.IMAGE_KA]),
                         int(self.istate[K.IMAGE_KB]))
 
+    @property
+    def nad(self):
+        """Non-affine displacement of the rows, (N, 2) (a new array)."""
+        return self.base + self.du
+
     def to_dict(self):
         m = int(self.istate[K.NPAIRS])
         # forces are not saved: the resumed loop evaluates them again, bit for bit
         istate = self.istate.copy()
         istate[K.FORCES_VALID] = 0
-        return {"pos": self.pos.copy(), "nad": self.nad.copy(), "ref": self.ref.copy(),
+        return {"pos": self.pos.copy(), "base": self.base.copy(), "du": self.du.copy(),
                 "radii": self.radii.copy(), "perm": self.perm.copy(),
                 "pairs": tuple(a[:m].copy() for a in self.pairs),
                 "band_pairs": self.band_pairs.copy(), "rows": self.rows.copy(),
@@ -154,8 +161,13 @@ class _FastState:
 
     @classmethod
     def from_dict(cls, d, Lx, Ly, threads, skin):
-        self = cls(d["pos"], d["nad"], d["radii"], Lx, Ly, 0.0, 0.0, threads, skin)
-        self.ref = np.array(d["ref"], dtype=np.float64)
+        if "du" in d:
+            self = cls(d["pos"], d["base"], d["radii"], Lx, Ly, 0.0, 0.0, threads, skin)
+            self.du = np.array(d["du"], dtype=np.float64)
+        else:
+            # a state with the running total nad and its value at the build, ref
+            self = cls(d["pos"], d["ref"], d["radii"], Lx, Ly, 0.0, 0.0, threads, skin)
+            self.du = np.asarray(d["nad"], dtype=np.float64) - self.base
         self.perm = np.array(d["perm"], dtype=np.int64)
         pairs = d["pairs"]
         m = len(pairs[0])
@@ -616,7 +628,7 @@ class OverdampedShear(MolecularDynamics):
             while True:
                 todo = min(steps, chunk)
                 status, done, worst = K.run_steps(
-                    todo, self.nsteps, st.pos, st.nad, st.ref, st.forces, st.radii, st.perm,
+                    todo, self.nsteps, st.pos, st.base, st.du, st.forces, st.radii, st.perm,
                     st.fscr, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows, st.shift,
                     st.splits, st.counts, st.fstate, st.istate, Lx, Ly, k, alpha, self.dt,
                     self.eta, self.rate, self.skin, 2.0 * rmax, self.check_stability, sweep,
@@ -657,7 +669,7 @@ class OverdampedShear(MolecularDynamics):
                 self._raise(self.nsteps, f"disk {wid} reached a non-finite position (NaN/inf)")
             self._raise(self.nsteps, f"non-finite force on disk {wid} (NaN/inf; non-finite "
                         "positions or forces)")
-        u = st.nad[worst] - st.ref[worst]
+        u = st.du[worst]
         self._raise(self.nsteps, f"disk {wid} jumped more than the largest disk diameter "
                     f"in one step (runaway overlaps; displacement since the last list "
                     f"build {math.hypot(*u):.3g} d0)")
