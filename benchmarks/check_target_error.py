@@ -38,8 +38,8 @@ import time
 import numpy as np
 import pandas as pd
 
-from shearjam.analysis.convergence import predict_strain
-from shearjam.sweep.runner import run_scene
+from shearjam.analysis.convergence import pilot_amplitudes, predict_strain
+from shearjam.sweep.runner import load_result, run_scene
 from shearjam.sweep.scene import Scene
 
 #: (label, observables, target relative error)
@@ -57,28 +57,37 @@ def scene(n, phi, rate, seed, observables, production_strain, checkpoint_strain)
                  checkpoint_strain=checkpoint_strain, max_msd_strain=MSD_WINDOW_HI)
 
 
-def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, work, seed=0):
+def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, work, seed=0, rule="pooled"):
     pilot_dir = os.path.join(work, f"pilot_{label}_{target}")
     run_scene(scene(n, phi, rate, seed, observables, pilot_strain, pilot_strain), pilot_dir, progress=False)
-    pred = predict_strain(pd.read_csv(os.path.join(pilot_dir, "convergence.csv")), target,
-                          min_strain={"D_over_rate": 4 * MSD_WINDOW_HI})
+    conv = pd.read_csv(os.path.join(pilot_dir, "convergence.csv"))
+    lo = {"D_over_rate": 4 * MSD_WINDOW_HI}
+    laws = pilot_amplitudes(conv, load_result(pilot_dir)["observables"], lo)
+    pred = predict_strain(conv, target, min_strain=lo, dof={k: v["dof"] for k, v in laws.items()})
     limit = 4.0 * pred["strain"]
     t0 = time.perf_counter()
     res = run_scene(scene(n, phi, rate, seed + 100, observables, limit, checkpoint),
-                    os.path.join(work, f"target_{label}_{target}"), progress=False, target_error=target)
+                    os.path.join(work, f"target_{label}_{target}"), progress=False, target_error=target,
+                    pilot=pilot_dir if rule == "pooled" else None)
     wall = time.perf_counter() - t0
     prov, obs = res["provenance"], res["observables"]
     stopped = prov["production_steps_done"] * 0.1 * rate
     rel = {k: obs[f"{k}_err"] / abs(obs[k]) for k in obs
            if f"{k}_err" in obs and f"{k}_n_eff" in obs and np.isfinite(obs.get(f"{k}_err", np.nan))}
     worst = max(rel, key=rel.get)
-    return {"case": label, "target": target, "pilot_strain": pilot_strain,
+    pooled = prov.get("target_pooled_rel_err") or {}
+    return {"case": label, "target": target, "pilot_strain": pilot_strain, "rule": rule,
             "predicted_strain": pred["strain"], "limiting": pred["limiting"],
+            "pilot_dof": laws.get(pred["limiting"], {}).get("dof", float("nan")),
+            "predicted_lo68": pred["strain_lo68"], "predicted_hi68": pred["strain_hi68"],
+            "pooled_rel_err": pooled.get(pred["limiting"], float("nan")),
             "predicted_wall_s": pred["strain"] * pred["seconds_per_strain"],
             "stopped_strain": stopped, "stop_over_predicted": stopped / pred["strain"],
             "within_20pct": bool(abs(stopped / pred["strain"] - 1) <= 0.2),
             "target_reached": bool(prov["target_reached"]), "worst": worst, "worst_rel_err": rel[worst],
             "errors_at_target": bool(all(v <= target for v in rel.values())),
+            # the stop's own quantity: the law pooled over pilot and run (pooled rule only)
+            "pooled_at_target": bool(pooled) and bool(all(v <= target for v in pooled.values())),
             "stopped_by": "target" if prov["target_reached"] else "production_strain",
             "wall_s": round(wall, 1), "rel_errors": rel}
 
@@ -92,6 +101,9 @@ def main(argv=None):
     ap.add_argument("--cases", nargs="*", default=None, help="case labels to run (default all)")
     ap.add_argument("--targets", nargs="*", type=float, default=None,
                     help="target relative errors, replacing each chosen case's own")
+    ap.add_argument("--rule", choices=("pooled", "own"), default="pooled",
+                    help="stop on the law pooled over pilot and run (default), or on the run's own current "
+                         "and smoothed errors (the rule without a pilot)")
     args = ap.parse_args(argv)
     n, phi, rate = (64, 0.84, 5e-2) if args.quick else (1024, 0.84, 1e-2)
     cases = CASES_QUICK if args.quick else CASES_FULL
@@ -109,10 +121,10 @@ def main(argv=None):
         for label, observables, target in cases:
             for s in range(args.first_seed, args.first_seed + seeds):
                 rows.append(dict(check(n, phi, rate, label, observables, target, pilot, checkpoint,
-                                       os.path.join(work, f"s{s}"), seed=s), seed=s))
-    keys = ["case", "target", "seed", "pilot_strain", "predicted_strain", "limiting", "stopped_strain",
-            "stop_over_predicted", "within_20pct", "stopped_by", "worst", "worst_rel_err", "errors_at_target",
-            "wall_s"]
+                                       os.path.join(work, f"s{s}"), seed=s, rule=args.rule), seed=s))
+    keys = ["case", "rule", "target", "seed", "pilot_strain", "pilot_dof", "predicted_strain", "predicted_lo68",
+            "predicted_hi68", "limiting", "stopped_strain", "stop_over_predicted", "within_20pct", "stopped_by",
+            "worst", "worst_rel_err", "errors_at_target", "pooled_rel_err", "pooled_at_target", "wall_s"]
     print(f"N = {n}, phi = {phi}, rate = {rate}, dt 0.1, warm-up 2, pilot production strain {pilot}, "
           f"checkpoints every {checkpoint} strain\n")
     print("| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
@@ -121,6 +133,7 @@ def main(argv=None):
     ratios = np.array([r["stop_over_predicted"] for r in rows])
     summary = {"rows": len(rows), "within_20pct": int(sum(r["within_20pct"] for r in rows)),
                "errors_at_target": int(sum(r["errors_at_target"] for r in rows)),
+               "pooled_at_target": int(sum(r["pooled_at_target"] for r in rows)),
                "stopped_by_target": int(sum(r["target_reached"] for r in rows)),
                "median_ratio": float(np.median(ratios)), "rms_log_ratio": float(np.sqrt(np.mean(np.log(ratios) ** 2)))}
     print(f"\nwithin 20 %: {summary['within_20pct']} of {len(rows)}; errors at target: "

@@ -62,3 +62,40 @@ def test_sweep_estimate_with_target_error_reads_pilot_records(tmp_path, capsys):
     assert main(["sweep", str(toml), "--out", str(tmp_path / "o"), "--target-error", "0.01"]) == 2
     err = capsys.readouterr().err
     assert "--estimate" in err and "Traceback" not in err
+
+
+def test_error_dof_inverts_the_student_t_factor():
+    from shearjam.analysis.convergence import error_dof
+    from shearjam.analysis.uncertainty import t_factor
+    for dof in (2.0, 7.0, 30.0, 400.0):
+        np.testing.assert_allclose(error_dof(0.1, 0.1 * t_factor(dof)), dof, rtol=1e-4)
+    assert error_dof(0.1, 0.1959) == np.inf and np.isnan(error_dof(0.0, 0.1)) and np.isnan(error_dof(0.1, np.nan))
+
+
+def test_pooled_amplitude_is_the_dof_weighted_variance():
+    from shearjam.analysis.convergence import pooled_amplitude
+    # A^2 = (10 * 0.01 + 30 * 0.04) / 40 = 0.0325
+    np.testing.assert_allclose(pooled_amplitude(0.1, 10, 0.2, 30), np.sqrt(0.0325))
+    assert pooled_amplitude(0.1, 10, np.nan, np.nan) == 0.1
+    assert np.isnan(pooled_amplitude(np.nan, 5, np.nan, 5))
+
+
+def test_strain_interval_of_a_pilot_covers_the_strain_its_truth_needs():
+    # 40 AR(1) pilots of 800 frames (~40 correlation times; the truth needs strain 800 for 1e-3):
+    # the 68 % interval from each pilot's own dof (widened by ERROR_SCATTER) holds 800 in ~68 %
+    from shearjam.analysis.convergence import pilot_amplitudes
+    inside = []
+    for seed in range(100, 140):
+        x = lfilter([1.0], [1.0, -0.9], np.random.default_rng(seed).normal(size=800))
+        acc = FlowCurve(discard_strain=0.0)
+        for k in range(800):
+            acc.update(Frame(positions=np.zeros((1, 2)), box=(1.0, 1.0, 0.0), strain=0.08 * k, time=float(k),
+                             pressure=1.0 + 0.01 * x[k], shear_stress=0.2))
+        res = acc.result()
+        conv = res.convergence[res.convergence.observable == "pressure"]
+        laws = pilot_amplitudes(conv, res.scalars())
+        g_last = conv.strain.max()
+        pred = predict_strain(conv, 1e-3, min_strain=g_last * (1 - 1e-9),
+                              dof={"pressure": laws["pressure"]["dof"]})
+        inside.append(pred["strain_lo68"] <= 800.0 <= pred["strain_hi68"])
+    assert 0.5 <= np.mean(inside) <= 0.9, np.mean(inside)

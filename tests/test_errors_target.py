@@ -169,3 +169,52 @@ def test_a_sweep_passes_its_target_table_to_every_scene(tmp_path):
     assert result["provenance"]["target_error"] == {"pressure": 0.05, "shear_stress": 0.05}
     assert result["provenance"]["production_steps_done"] < scene.production_steps
     assert result["provenance"]["production_steps_done"] == direct["provenance"]["production_steps_done"]
+
+
+def test_a_pilot_pools_its_law_with_the_run_and_a_resumed_run_keeps_it(tmp_path, monkeypatch):
+    from shearjam.analysis.convergence import pooled_amplitude
+    scene = Scene(**SCENE)
+    target = {"pressure": 0.05}
+    run_scene(Scene(**dict(SCENE, seed=5, production_strain=8.0)), tmp_path / "pilot", progress=False)
+    laws = runner.load_pilot(tmp_path / "pilot", scene, target)
+    assert set(laws) == {"pressure"} and laws["pressure"]["dof"] > 1
+    res = run_scene(scene, tmp_path / "a", progress=False, target_error=target, pilot=tmp_path / "pilot")
+    prov, obs = res["provenance"], res["observables"]
+    assert prov["target_reached"] and prov["target_pilot"] == laws
+    # the stop's quantity: the pilot's law pooled with the run's own error, at most the target
+    import pandas as pd
+    from shearjam.analysis.convergence import error_dof
+    conv = pd.read_csv(tmp_path / "a" / "convergence.csv")
+    g = float(conv[conv.observable == "pressure"].strain.iloc[-1])     # steady strain at the stop
+    own = obs["pressure_err"] / abs(obs["pressure"]) * g ** 0.5
+    pooled = pooled_amplitude(laws["pressure"]["amplitude"], laws["pressure"]["dof"], own,
+                              error_dof(obs["pressure_err"], obs["pressure_ci95"])) / g ** 0.5
+    assert prov["target_pooled_rel_err"]["pressure"] == pytest.approx(pooled, rel=1e-6)
+    assert pooled <= 0.05
+    # interrupted after its 2nd checkpoint and resumed without naming the pilot: same stop
+    saves = {"n": 0}
+    real_save = runner.save_checkpoint
+
+    def save_then_die(*args, **kwargs):
+        real_save(*args, **kwargs)
+        saves["n"] += 1
+        if saves["n"] == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "save_checkpoint", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        run_scene(scene, tmp_path / "b", progress=False, target_error=target, pilot=tmp_path / "pilot")
+    monkeypatch.setattr(runner, "save_checkpoint", real_save)
+    again = run_scene(scene, tmp_path / "b", progress=False, target_error=target)
+    assert again["provenance"]["production_steps_done"] == prov["production_steps_done"]
+
+
+def test_a_bad_pilot_is_refused_in_one_line(tmp_path):
+    scene = Scene(**SCENE)
+    with pytest.raises(InputError, match="holds no finished scene"):
+        run_scene(scene, tmp_path / "x", progress=False, target_error=0.05, pilot=tmp_path / "nothing")
+    run_scene(Scene(**dict(SCENE, phi=0.84, production_strain=2.0)), tmp_path / "other", progress=False)
+    with pytest.raises(InputError, match="another state point"):
+        run_scene(scene, tmp_path / "y", progress=False, target_error=0.05, pilot=tmp_path / "other")
+    with pytest.raises(InputError, match="only with target_error"):
+        run_scene(scene, tmp_path / "z", progress=False, pilot=tmp_path / "other")

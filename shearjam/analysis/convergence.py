@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-__all__ = ["COLUMNS", "ConvergenceMixin", "plot_convergence", "predict_strain", "fit_amplitude", "headline"]
+__all__ = ["COLUMNS", "ConvergenceMixin", "plot_convergence", "predict_strain", "fit_amplitude", "headline",
+           "error_dof", "last_amplitude", "pilot_amplitudes", "pooled_amplitude", "strain_interval"]
 
 COLUMNS = ["observable", "strain", "wall_s", "estimate", "err", "rel_err", "n_eff"]
 
@@ -162,13 +163,123 @@ def fit_amplitude(strain, rel_err, min_strain=1.0):
     return float(np.exp(np.average(np.log(r[ok]) + 0.5 * np.log(g[ok]), weights=g[ok])))
 
 
-def predict_strain(convergence, target, min_strain=1.0):
+def last_amplitude(strain, rel_err, min_strain=1.0):
+    """``A = rel_err sqrt(strain)`` of the last record at ``strain >= min_strain`` with a finite positive error.
+
+    NaN without such a record.
+    """
+    g = np.asarray(strain, dtype=float)
+    r = np.asarray(rel_err, dtype=float)
+    ok = np.flatnonzero((g >= min_strain) & np.isfinite(r) & (r > 0) & (g > 0))
+    if not ok.size:
+        return float("nan")
+    last = ok[np.argmax(g[ok])]
+    return float(r[last] * np.sqrt(g[last]))
+
+
+def error_dof(err, ci95, level=0.95):
+    """Degrees of freedom behind an error, from its Student-t half-width ``ci95 = t(dof) err``.
+
+    The inverse of :func:`~shearjam.analysis.uncertainty.t_factor`; ``inf``
+    where the half-width is the Gaussian one (1.96 err) or less, NaN where
+    either is not a finite positive number.
+    """
+    from scipy import optimize, stats
+    err, ci95 = float(err), float(ci95)
+    if not (np.isfinite(err) and np.isfinite(ci95) and err > 0 and ci95 > 0):
+        return float("nan")
+    factor = ci95 / err
+    q = 0.5 + 0.5 * float(level)
+    if factor <= stats.norm.ppf(q) * (1 + 1e-9):
+        return float("inf")
+    if factor >= stats.t.ppf(q, 0.5):
+        return 0.5
+    return float(optimize.brentq(lambda dof: stats.t.ppf(q, dof) - factor, 0.5, 1e7, xtol=1e-6))
+
+
+def pilot_amplitudes(convergence, scalars, min_strain=1.0):
+    """Each scalar's error law ``A`` and the degrees of freedom behind it, from a finished pilot run.
+
+    Parameters
+    ----------
+    convergence : pandas.DataFrame
+        The pilot's ``convergence.csv``.
+    scalars : dict
+        The pilot's result scalars (``result.json`` ``observables``): ``X_err``
+        and ``X_ci95`` give the degrees of freedom of its final error
+        (:func:`error_dof`).
+    min_strain : float or dict
+        As in :func:`predict_strain`.
+
+    Returns
+    -------
+    dict
+        ``{scalar: {"amplitude": A, "dof": dof, "strain": pilot strain}}``,
+        ``A`` from :func:`last_amplitude` (relative error at unit strain, as
+        :func:`predict_strain` takes it).
+    """
+    out = {}
+    for name, grp in convergence.groupby("observable", sort=False):
+        lo = min_strain.get(name, 1.0) if isinstance(min_strain, dict) else min_strain
+        amp = last_amplitude(grp.strain, grp.rel_err, lo)
+        dof = error_dof(scalars.get(f"{name}_err", np.nan), scalars.get(f"{name}_ci95", np.nan))
+        out[name] = {"amplitude": amp, "dof": dof, "strain": float(grp.strain.max())}
+    return out
+
+
+def pooled_amplitude(amp_a, dof_a, amp_b, dof_b):
+    """Pooled error law of two runs of one state point: ``A^2`` averaged with their degrees of freedom.
+
+    ``A^2`` is a variance (``err^2 x strain``): the pooled estimate of two
+    estimates with ``dof_a`` and ``dof_b`` degrees of freedom is their
+    dof-weighted mean, with ``dof_a + dof_b`` degrees of freedom.  A missing
+    (non-finite) side leaves the other.
+    """
+    parts = [(a * a, d) for a, d in ((amp_a, dof_a), (amp_b, dof_b)) if np.isfinite(a) and np.isfinite(d) and d > 0]
+    if not parts:
+        return float("nan")
+    if any(np.isinf(d) for _, d in parts):
+        return float(np.sqrt(np.mean([a2 for a2, d in parts if np.isinf(d)])))
+    return float(np.sqrt(sum(a2 * d for a2, d in parts) / sum(d for _, d in parts)))
+
+
+#: scatter of a blocking error about the truth over that of a chi^2 variance with its dof:
+#: sd(log err) is 1.2-1.9 (mean ~1.5) x sqrt(1 / (2 dof)) on AR(1) series of 20-1300
+#: correlation times (benchmarks/error_of_error.py), because the level the blocking reads
+#: moves from run to run and its 1 + 2 rho_1 correction is itself estimated
+ERROR_SCATTER = 1.5
+
+
+def strain_interval(strain, dof, level=0.68):
+    """Interval of a predicted strain ``(A / target)^2`` whose error ``A`` rests on ``dof`` degrees of freedom.
+
+    ``A^2`` is a variance estimate, ``A_true^2 chi^2_k / k``, so the strain
+    the truth needs lies in ``strain k / chi^2_k`` quantiles, with ``k = dof /
+    ERROR_SCATTER^2`` (a blocking error scatters 1.5x more than a chi^2
+    variance with its dof).  The relative standard deviation of the strain
+    is about ``ERROR_SCATTER sqrt(2 / dof)``: a prediction good to 20 % at one
+    sigma needs ~110 degrees of freedom.
+    """
+    from scipy import stats
+    if not (np.isfinite(strain) and np.isfinite(dof) and dof > 0):
+        return float("nan"), float("nan")
+    dof = dof / ERROR_SCATTER ** 2
+    hi_q, lo_q = stats.chi2.ppf([0.5 - 0.5 * level, 0.5 + 0.5 * level], dof)
+    return float(strain * dof / lo_q), float(strain * dof / hi_q)
+
+
+def predict_strain(convergence, target, min_strain=1.0, dof=None):
     """Steady strain at which every observable's relative error reaches ``target``.
 
-    Fits ``rel_err = A / sqrt(strain)`` (the law of a mean over independent
-    stretches of the run) to all the records at ``strain >= min_strain``
-    (:func:`fit_amplitude`: log space, slope fixed, each record weighted by its
-    strain) and solves ``A / sqrt(strain) = target``.
+    Takes ``A = rel_err sqrt(strain)`` (the law ``A / sqrt(strain)`` of a mean
+    over independent stretches of the run) from each observable's last record
+    at ``strain >= min_strain`` and solves ``A / sqrt(strain) = target``.  The
+    last record alone, not a fit over all of them: the records are
+    cumulative, so the last holds all the pilot's data, and the earlier ones,
+    a few correlation times long, have errors that are too small (a fit over
+    all of them predicted 0.76x the strain the truth needs on AR(1) pilots of
+    40 correlation times, the last record 0.98x; benchmarks/check_target_error.py,
+    tests/test_errors_estimate.py).
 
     Parameters
     ----------
@@ -181,13 +292,18 @@ def predict_strain(convergence, target, min_strain=1.0):
         Records below this steady strain are left out; a dict gives it per
         observable (default 1.0 for those not named), e.g. 4 x the upper end of
         the D/rate window, below which D/rate used a narrower window.
+    dof : dict, optional
+        ``{observable: degrees of freedom of the pilot's error}`` (e.g. from
+        :func:`pilot_amplitudes`): adds each prediction's 68 % interval.
 
     Returns
     -------
     dict
         ``{"strain": predicted steady strain (the largest over observables),
         "limiting": observable that sets it, "per_observable": {name: strain},
-        "seconds_per_strain": wall seconds per steady strain of the pilot}``.
+        "seconds_per_strain": wall seconds per steady strain of the pilot}``;
+        with ``dof`` also ``"interval68": {name: (lo, hi)}`` (:func:`strain_interval`)
+        and ``"strain_lo68"``, ``"strain_hi68"`` of the limiting observable.
     """
     per = {}
     for name, grp in convergence.groupby("observable", sort=False):
@@ -195,11 +311,15 @@ def predict_strain(convergence, target, min_strain=1.0):
         if want is None:
             continue
         lo = min_strain.get(name, 1.0) if isinstance(min_strain, dict) else min_strain
-        amp = fit_amplitude(grp.strain, grp.rel_err, lo)
+        amp = last_amplitude(grp.strain, grp.rel_err, lo)
         per[name] = float((amp / want) ** 2)
     finite = {k: v for k, v in per.items() if np.isfinite(v)}
     limiting = max(finite, key=finite.get) if finite else None
     last = convergence.iloc[-1] if len(convergence) else None
     rate = (float(last.wall_s / last.strain) if last is not None and last.strain > 0 else float("nan"))
-    return {"strain": finite[limiting] if limiting else float("nan"), "limiting": limiting,
-            "per_observable": per, "seconds_per_strain": rate}
+    out = {"strain": finite[limiting] if limiting else float("nan"), "limiting": limiting,
+           "per_observable": per, "seconds_per_strain": rate}
+    if dof is not None:
+        out["interval68"] = {k: strain_interval(v, dof.get(k, np.nan)) for k, v in per.items()}
+        out["strain_lo68"], out["strain_hi68"] = out["interval68"].get(limiting, (float("nan"),) * 2)
+    return out

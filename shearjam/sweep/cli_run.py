@@ -6,6 +6,7 @@ Parameters may come from a scene file, from flags, or both (flags win)::
     shearjam run --n 512 --phi 0.84 --rate 1e-3 --production-strain 5 --out runs/x
     shearjam run scene.toml --out runs/y --target-error 0.03   # stop at 3 % relative errors
     shearjam run scene.toml --out runs/z --target-error D_over_rate=0.03,pressure=0.01
+    shearjam run scene.toml --out runs/w --target-error 0.01 --pilot runs/pilot   # pooled with a pilot
 """
 
 import sys
@@ -24,6 +25,9 @@ def add_arguments(parser):
                         help="end production once every error-carrying scalar's relative error is at most "
                              "REL, or per scalar: NAME=REL,NAME=REL (e.g. D_over_rate=0.03,pressure=0.01); "
                              "checked at checkpoints; at most production_strain")
+    parser.add_argument("--pilot", metavar="DIR",
+                        help="with --target-error: a finished pilot run of the same state point; the stop "
+                             "uses the error law pooled over pilot and run (the one its prediction uses)")
     add_scene_flags(parser)
 
 
@@ -92,7 +96,8 @@ def run(args):
     scene = scene_from_args(args)
     check_stability(scene)
     try:
-        result = run_scene(scene, args.out, progress=not args.no_progress, target_error=target)
+        result = run_scene(scene, args.out, progress=not args.no_progress, target_error=target,
+                           pilot=getattr(args, "pilot", None))
     except KeyboardInterrupt:
         print(f"shearjam run: interrupted; run the same command again to resume {args.out} from its "
               "last checkpoint", file=sys.stderr)

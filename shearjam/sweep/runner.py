@@ -46,7 +46,7 @@ __all__ = ["run_scene", "relaxed_packing", "check_stability", "load_result"]
 _CHECKPOINT_FORMAT = 2
 
 
-def run_scene(scene, out_dir, progress=True, target_error=None):
+def run_scene(scene, out_dir, progress=True, target_error=None, pilot=None):
     """Run (or resume, or just read back) one scene.
 
     Parameters
@@ -75,6 +75,20 @@ def run_scene(scene, out_dir, progress=True, target_error=None):
         not change as the run grows.  The check depends only on the
         accumulators at the boundary, so a resumed run stops at the same step
         as an uninterrupted one.
+    pilot : str, os.PathLike or dict, optional
+        With ``target_error``: a finished pilot run of the same state point
+        (its folder, with ``result.json`` and ``convergence.csv``, or
+        :func:`~shearjam.analysis.convergence.pilot_amplitudes` of it).  The
+        stop then uses the error law pooled over the pilot and the run
+        (``A^2`` averaged with the degrees of freedom of each,
+        :func:`~shearjam.analysis.convergence.pooled_amplitude`): the quantity
+        the pilot's prediction is made from, so the run stops where the pilot
+        predicted unless its own records say otherwise, in proportion to their
+        weight.  Production stops once every targeted scalar's pooled error
+        ``A / sqrt(strain)`` is at most its target; the pooled error at the stop
+        is in ``provenance["target_pooled_rel_err"]`` and the pilot's laws in
+        ``provenance["target_pilot"]`` (kept in the checkpoint: a resumed run
+        uses the pilot it started with).
 
     Returns
     -------
@@ -97,6 +111,7 @@ def run_scene(scene, out_dir, progress=True, target_error=None):
     if not isinstance(scene, Scene):
         scene = Scene.from_toml(scene)
     target_error = check_target_error(target_error, scene)
+    pilot = load_pilot(pilot, scene, target_error)
     out_dir = os.fspath(out_dir)
     make_folder(out_dir)
     check_scene_folder(scene, out_dir)
@@ -106,13 +121,13 @@ def run_scene(scene, out_dir, progress=True, target_error=None):
             remove_temporaries(out_dir)  # left by a killed writer; we hold the lock
             done = load_result(out_dir)  # finished by the lock's previous holder?
             if done is None:
-                return _run_locked(scene, out_dir, progress, target_error)
+                return _run_locked(scene, out_dir, progress, target_error, pilot)
     # Finished: nothing writes here any more, so no lock is needed (the folder may be read-only).
     remove_temporaries(out_dir)
     return done
 
 
-def _run_locked(scene, out_dir, progress, target_error=None):
+def _run_locked(scene, out_dir, progress, target_error=None, pilot=None):
     """Run or resume ``scene`` in ``out_dir``, whose lock this process holds."""
     if not os.path.exists(os.path.join(out_dir, SCENE_FILE)):
         atomic_write_text(os.path.join(out_dir, SCENE_FILE), scene.to_toml())
@@ -127,6 +142,8 @@ def _run_locked(scene, out_dir, progress, target_error=None):
         state = _initial_state(scene)
         save_checkpoint(out_dir, state, scene, classes)
     resumed = state["phase_steps_done"] > 0 or state["phase"] != "warmup"
+    # the pilot a run started with is part of its state: a resumed run stops where it would have
+    pilot = state.setdefault("target_pilot", pilot)
     wall_before = state["wall_s"]
     sim = _sim()
     driver = sim.OverdampedShear.from_state_dict(state["driver"])
@@ -155,8 +172,11 @@ def _run_locked(scene, out_dir, progress, target_error=None):
                 crossed = done // scene.checkpoint_steps != (done - block) // scene.checkpoint_steps
                 if crossed or done == phase_steps:
                     if phase == "production" and target_error is not None:
-                        status = target_status(accumulators, target_error, msd_window_hi(scene, target_error))
+                        status = target_status(accumulators, target_error, msd_window_hi(scene, target_error),
+                                               pilot=pilot)
                         state["target_reached"] = status["reached"]
+                        if pilot:
+                            state["target_pooled_rel_err"] = status["smoothed"]
                         per_step = (time.perf_counter() - t_phase) / max(1, done - steps_at_phase)
                         errors_text = _errors_text(status["rel_err"], target_error, done * scene.dt * scene.rate,
                                                    per_step / (scene.dt * scene.rate), scene.production_strain)
@@ -257,7 +277,43 @@ def msd_window_hi(scene, target_error=None):
     return float(hi if hi > 1.0 else scene.max_msd_strain)
 
 
-def target_status(accumulators, targets, d_window_hi=float("inf")):
+def load_pilot(pilot, scene, target_error):
+    """A pilot run's error laws ``{scalar: {"amplitude", "dof", "strain"}}`` for a target-error run, or None.
+
+    ``pilot`` is a finished scene folder (``result.json`` and
+    ``convergence.csv``) or such a dict already; D/rate records below
+    ``4 x`` the run's fixed window (a narrower window) are left out of its law.
+
+    Raises
+    ------
+    shearjam.errors.InputError
+        A pilot without a target, a folder without a finished result or
+        ``convergence.csv``, or a pilot of another state point (N, phi, rate).
+    """
+    if pilot is None:
+        return None
+    if target_error is None:
+        raise InputError("pilot is used only with target_error (the stop at a target error)")
+    if isinstance(pilot, dict):
+        return {k: dict(v) for k, v in pilot.items() if k in target_error}
+    import pandas as pd
+    from ..analysis.convergence import pilot_amplitudes
+    folder = os.fspath(pilot)
+    done = load_result(folder) if os.path.isdir(folder) else None
+    conv_path = os.path.join(folder, "convergence.csv")
+    if done is None or not os.path.exists(conv_path):
+        raise InputError(f"pilot {folder} holds no finished scene with a convergence.csv")
+    theirs = done["scene"]
+    for key in ("n", "phi", "rate"):
+        if not np.isclose(float(theirs[key]), float(getattr(scene, key)), rtol=1e-9, atol=0.0):
+            raise InputError(f"pilot {folder} is another state point ({key} {theirs[key]} against "
+                             f"{getattr(scene, key)})")
+    lo = {"D_over_rate": 4.0 * msd_window_hi(scene, target_error) * (1 - 1e-9)}
+    laws = pilot_amplitudes(pd.read_csv(conv_path), done["observables"], lo)
+    return {k: v for k, v in laws.items() if k in target_error}
+
+
+def target_status(accumulators, targets, d_window_hi=float("inf"), pilot=None):
     """Whether every targeted scalar has reached its target, from its current and smoothed error.
 
     Parameters
@@ -270,22 +326,32 @@ def target_status(accumulators, targets, d_window_hi=float("inf")):
         Upper end of the D/rate window (strain): D/rate counts only once its
         window is not capped, and its convergence records below
         ``min_blocks x d_window_hi`` (a narrower window) are left out of the fit.
+    pilot : dict, optional
+        A pilot's error laws (:func:`load_pilot`): the smoothed error is then
+        the law pooled over pilot and run
+        (:func:`~shearjam.analysis.convergence.pooled_amplitude` of the pilot's
+        last record and the run's current error, each ``rel_err sqrt(strain)``,
+        the run's degrees of freedom from its ``X_ci95``), and it alone decides.
 
     Returns
     -------
     dict
         ``reached`` (bool), ``rel_err`` ``{scalar: current relative error}``,
         ``smoothed`` ``{scalar: A / sqrt(strain)}``, the law fitted to all the
-        scalar's convergence records (:func:`~shearjam.analysis.convergence.fit_amplitude`).
+        scalar's convergence records (:func:`~shearjam.analysis.convergence.fit_amplitude`),
+        pooled with the pilot's where one is given.
 
     Notes
     -----
     The stop needs both: the smoothed error, because a run's own error
     scatters by 10-20 % from one record to the next and stopping at the first
     time a noisy estimate crosses the target stops early; the current one,
-    so that the error reported at the stop is at most the target.
+    so that the error reported at the stop is at most the target.  With a
+    pilot the pooled law alone: requiring the run's own noisy error as well
+    would stop late whenever it sits above the law (the stop strain goes as
+    the error squared), which is the scatter the pilot is there to remove.
     """
-    from ..analysis.convergence import fit_amplitude, headline
+    from ..analysis.convergence import error_dof, fit_amplitude, headline, pooled_amplitude
     rel, smoothed, reached = {}, {}, bool(targets)
     seen = set()
     for acc in (accumulators or {}).values():
@@ -306,12 +372,24 @@ def target_status(accumulators, targets, d_window_hi=float("inf")):
                 if scalars.get("D_over_rate_window_capped", False):
                     rel[name] = float("inf")     # not yet the estimator the run is meant to have
             rows = conv[conv.observable == name] if conv is not None else None
+            law = (pilot or {}).get(name)
             if rows is not None and len(rows) and np.isfinite(rel[name]):
                 g = float(rows.strain.iloc[-1])
-                smoothed[name] = fit_amplitude(rows.strain, rows.rel_err, lo) / np.sqrt(g)
+                if law is None:
+                    amp = fit_amplitude(rows.strain, rows.rel_err, lo)
+                else:
+                    # the pilot's law is its last record's (predict_strain): pool it with the run's
+                    # current error, the same quantity, each weighted by its degrees of freedom
+                    own = rel[name] * np.sqrt(g) if g >= lo else float("nan")
+                    amp = pooled_amplitude(law["amplitude"], law["dof"], own,
+                                           error_dof(err, scalars.get(f"{name}_ci95", np.nan)))
+                smoothed[name] = amp / np.sqrt(g)
             else:
                 smoothed[name] = float("nan")
-            ok = rel[name] <= targets[name] and smoothed[name] <= targets[name]
+            if law is not None:
+                ok = smoothed[name] <= targets[name]
+            else:
+                ok = rel[name] <= targets[name] and smoothed[name] <= targets[name]
             reached = reached and bool(ok)
     return {"reached": reached and seen == set(targets), "rel_err": rel, "smoothed": smoothed}
 
@@ -516,6 +594,8 @@ def _write_outputs(scene, out_dir, driver, accumulators, state, wall, resumed, t
         "production_steps_done": int(state["phase_steps_done"]) if state["phase"] == "production" else 0,
         "target_reached": bool(state.get("target_reached", False)),
         "target_error": target_error,
+        **({"target_pilot": state["target_pilot"], "target_pooled_rel_err": state.get("target_pooled_rel_err")}
+           if state.get("target_pilot") else {}),
         "series": series_files, "checksums": file_checksums(out_dir, series_files),
     }
     result = {"scene": scene.to_dict(), "provenance": provenance, "observables": observables}
