@@ -15,6 +15,13 @@ chi^2 with 28 degrees of freedom: ``pooled_ratio`` is known to about 13 %.
     python benchmarks/calibrate_on_simulator.py                  # ~5 CPU-minutes
     python benchmarks/calibrate_on_simulator.py --quick          # seconds (N = 64, 3 seeds)
     python benchmarks/calibrate_on_simulator.py --out docs/errors/simulator.json
+    python benchmarks/calibrate_on_simulator.py --warmup-strain 330 10    # steady state at rate 1e-2
+
+The warm-up matters for xi at rate 1e-2: seeds started from fresh packings
+agree better over their first 160-320 strain than their errors say (ratio
+0.46-0.56 there, 24 and 16 seeds), while later windows and whole 640-strain
+runs agree with them (docs/errors.md, section 2a): ``--warmup-strain``
+(one per rate, in the order of ``--rates``) measures the steady state.
 
 Prints a markdown table per observable pooled and per row, then a JSON object
 as the last line (also written to ``--out``).
@@ -121,6 +128,10 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="also write the JSON object to this file")
     ap.add_argument("--phis", type=float, nargs="*", default=None, help="state points' phi (default 0.80 0.88)")
     ap.add_argument("--rates", type=float, nargs="*", default=None, help="rates (default 1e-2 1e-3)")
+    ap.add_argument("--warmup-strain", type=float, nargs="*", default=None,
+                    help="warm-up strain per rate, in the order of --rates (default 10 for each)")
+    ap.add_argument("--production-strain", type=float, nargs="*", default=None,
+                    help="production strain per rate, in the order of --rates (default 160 at 1e-2, 20 at 1e-3)")
     args = ap.parse_args(argv)
     cfg = dict(QUICK if args.quick else FULL)
     for key in ("phis", "rates"):
@@ -128,6 +139,14 @@ def main(argv=None):
             cfg[key] = tuple(getattr(args, key))
     if args.seeds is not None:
         cfg["seeds"] = args.seeds
+    for key in ("warmup_strain", "production_strain"):
+        given = getattr(args, key)
+        if given is not None:
+            if len(given) != len(cfg["rates"]):
+                print(f"calibrate_on_simulator: --{key.replace('_', '-')} wants one value per rate "
+                      f"({len(cfg['rates'])}), got {len(given)}", file=sys.stderr)
+                return 2
+            cfg[key] = dict(zip(cfg["rates"], given))
     t0 = time.perf_counter()
     rows, walls = [], {}
     with tempfile.TemporaryDirectory() as work:
@@ -158,4 +177,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -8,7 +8,7 @@ many independent series are analysed with
 mean error over the exact one, the standard deviation of ``log(err)``, and
 its ratio to ``sqrt(1 / (2 dof))``, the value for a chi^2 variance with the
 error's own degrees of freedom (``ratio``; the library's
-``convergence.ERROR_SCATTER`` is its typical value).
+``uncertainty.ERROR_SCATTER`` is its typical value).
 
     python benchmarks/error_of_error.py            # ~1 CPU-minute
     python benchmarks/error_of_error.py --quick    # seconds
@@ -23,7 +23,7 @@ import time
 import numpy as np
 from scipy.signal import lfilter
 
-from shearjam.analysis.convergence import ERROR_SCATTER
+from shearjam.analysis.uncertainty import ERROR_SCATTER
 from shearjam.analysis.uncertainty import series_error
 
 

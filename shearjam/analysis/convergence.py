@@ -243,27 +243,22 @@ def pooled_amplitude(amp_a, dof_a, amp_b, dof_b):
     return float(np.sqrt(sum(a2 * d for a2, d in parts) / sum(d for _, d in parts)))
 
 
-#: scatter of a blocking error about the truth over that of a chi^2 variance with its dof:
-#: sd(log err) is 1.2-1.9 (mean ~1.5) x sqrt(1 / (2 dof)) on AR(1) series of 20-1300
-#: correlation times (benchmarks/error_of_error.py), because the level the blocking reads
-#: moves from run to run and its 1 + 2 rho_1 correction is itself estimated
-ERROR_SCATTER = 1.5
 
 
 def strain_interval(strain, dof, level=0.68):
     """Interval of a predicted strain ``(A / target)^2`` whose error ``A`` rests on ``dof`` degrees of freedom.
 
-    ``A^2`` is a variance estimate, ``A_true^2 chi^2_k / k``, so the strain
-    the truth needs lies in ``strain k / chi^2_k`` quantiles, with ``k = dof /
-    ERROR_SCATTER^2`` (a blocking error scatters 1.5x more than a chi^2
-    variance with its dof).  The relative standard deviation of the strain
-    is about ``ERROR_SCATTER sqrt(2 / dof)``: a prediction good to 20 % at one
-    sigma needs ~110 degrees of freedom.
+    ``A^2`` is a variance estimate, ``A_true^2 chi^2_dof / dof``, so the
+    strain the truth needs lies in ``strain dof / chi^2_dof`` quantiles.
+    ``dof`` is the effective one, that the error's ``_ci95`` is made with
+    (:func:`error_dof`; for a blocking error ``(blocks - 1) / ERROR_SCATTER^2``,
+    :func:`~shearjam.analysis.uncertainty.interval_factor`).  The relative
+    standard deviation of the strain is about ``sqrt(2 / dof)``: a prediction
+    good to 20 % at one sigma needs ~50 effective degrees of freedom, ~110 blocks.
     """
     from scipy import stats
     if not (np.isfinite(strain) and np.isfinite(dof) and dof > 0):
         return float("nan"), float("nan")
-    dof = dof / ERROR_SCATTER ** 2
     hi_q, lo_q = stats.chi2.ppf([0.5 - 0.5 * level, 0.5 + 0.5 * level], dof)
     return float(strain * dof / lo_q), float(strain * dof / hi_q)
 

@@ -39,7 +39,7 @@ from ..system import nearest_image, wrap_positions
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums
-from .uncertainty import MeanError, series_error, series_errors, t_factor
+from .uncertainty import MeanError, interval_factor, series_error, series_errors
 
 
 def _geometry(box, bin_width, strip_width):
@@ -440,7 +440,8 @@ class VelocityCorrelationResult(ConvergenceMixin):
         uncorrelated field also has a lowest point, and one bin in ~20 is 2 sigma low).
     xi_n_eff, xi_dof, xi_ci95 : float
         Effective number of independent blocks, degrees of freedom of
-        ``xi_err`` and the 95 % Student-t half-width.
+        ``xi_err`` (blocks - 1) and the 95 % Student-t half-width (with the
+        effective dof of a blocking error, :func:`~shearjam.analysis.uncertainty.interval_factor`).
     n_blocks : int
         Blocks behind ``xi_err`` (after the blocking analysis).
     """
@@ -452,7 +453,7 @@ class VelocityCorrelationResult(ConvergenceMixin):
         self.xi_err = xi_err
         self.xi_n_eff = xi_n_eff
         self.xi_dof = xi_dof
-        self.xi_ci95 = t_factor(xi_dof) * xi_err
+        self.xi_ci95 = interval_factor(xi_dof) * xi_err
         self.half_box = half_box
         self.n_frames = n_frames
         self.n_blocks = n_blocks

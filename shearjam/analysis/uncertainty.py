@@ -54,8 +54,8 @@ class MeanError:
     n_blocks: int
 
     def half_width(self, level=0.95):
-        """Half-width of the two-sided Student-t interval at ``level``."""
-        return t_factor(self.dof, level) * self.err
+        """Half-width of the two-sided Student-t interval at ``level`` (:func:`interval_factor`)."""
+        return interval_factor(self.dof, level) * self.err
 
 
 def t_factor(dof, level=0.95):
@@ -64,6 +64,29 @@ def t_factor(dof, level=0.95):
     if not dof > 0:
         return float("inf")
     return _t_quantile(0.5 + 0.5 * float(level), dof)
+
+
+#: scatter of a blocking error about the truth over that of a chi^2 variance with the same
+#: dof: sd(log err) is 1.2-1.9 (mean ~1.5) x sqrt(1 / (2 dof)) on AR(1) series of 20-1300
+#: correlation times (benchmarks/error_of_error.py), 1.9 for the xi jackknife of 30 frames,
+#: because the level the blocking reads moves from run to run and its 1 + 2 rho_1
+#: correction is itself estimated
+ERROR_SCATTER = 1.5
+
+
+def effective_dof(dof):
+    """Degrees of freedom a blocking error's own scatter corresponds to: ``dof / ERROR_SCATTER^2``."""
+    return float(dof) / ERROR_SCATTER ** 2
+
+
+def interval_factor(dof, level=0.95):
+    """Student-t factor of a blocking error with ``dof`` (blocks - 1): ``t_factor(effective_dof(dof))``.
+
+    The error's own scatter is wider than chi^2 with ``dof`` (``ERROR_SCATTER``);
+    with the plain ``dof`` the 95 % intervals of 30-frame xi runs covered the
+    truth 92.3 +- 0.7 % of the time (1000 runs), 96 % with the effective one.
+    """
+    return t_factor(effective_dof(dof), level)
 
 
 # scipy's ppf costs ~0.1 ms a call, as much as the blocking analysis it serves, and
