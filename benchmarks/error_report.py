@@ -23,9 +23,13 @@ left out without one.  What made docs/errors.md::
         --xi-before docs/errors/calibration_xi_before_fix.json \
         --previous docs/errors/calibration_session1.json --baseline docs/errors/calibration_before.json \
         --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
+        --simulator-steady docs/errors/simulator_steady.json \\
         --target docs/errors/target_error.json docs/errors/target_error_pilot128.json \\
-                 docs/errors/target_error_pilot128_seeds4-7.json \\
+                 docs/errors/target_error_own_rule.json docs/errors/target_error_pilot128_own_rule.json \\
+                 docs/errors/target_error_pilot128_own_rule_seeds4-7.json \\
         --xi-segments docs/errors/xi_segments.json \\
+        --xi-windows docs/errors/xi_windows_phi080.json docs/errors/xi_windows_phi088.json \\
+        --error-of-error docs/errors/error_of_error.json \\
         --systematics docs/errors/systematics.json --warmup docs/errors/warmup_transient.json
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
 
@@ -251,17 +255,40 @@ def _cal_table(rows):
     return t
 
 
-def _long_pilot_text(by_pilot, trows):
-    """What the longest pilot's rows show (one sentence), from the section-6 tables."""
-    longest = by_pilot.pilot_strain.max()
-    rows = trows[trows.pilot_strain == longest]
-    return (f"With a pilot long enough to see them ({longest:.3g} strain) the bias is gone (median stop/predicted "
-            f"{rows.stop_over_predicted.median():.2f}) but the scatter is not: {int(rows.within_20pct.sum())} "
-            f"of {len(rows)} stops within 20 % (stop/predicted {', '.join(f'{v:.2f}' for v in rows.stop_over_predicted)}), "
-            f"{int(rows.errors_at_target.sum())} of {len(rows)} with every error at the target. What is left is the "
-            f"noise of the runs' own errors, doubled in the strain: pilots of one state point, equally long, "
-            f"predicted {rows.predicted_strain.min():.3g}-{rows.predicted_strain.max():.3g} strain. Within 20 % every "
-            "time would need pilot and run errors good to ~5 %, i.e. several hundred independent blocks. ")
+def _target_text(by_pilot):
+    """What section 6's tables show, from their per-rule summary."""
+    def row(rule, pilot):
+        r = by_pilot[(by_pilot.rule == rule) & (by_pilot.pilot_strain == pilot)]
+        return r.iloc[0] if len(r) == 1 else None
+    out = []
+    long_p, long_o = row("pooled", 128.0), row("own", 128.0)
+    if long_p is not None:
+        out.append(
+            f"With 128-strain pilots and the pooled stop, {int(long_p.within_20pct)} of {int(long_p.rows)} stops are "
+            f"within 20 % of the prediction (median stop/predicted {long_p.median_stop_over_predicted:.2f}), "
+            f"{int(long_p.pooled_at_target)} with the pooled error at the target and {int(long_p.errors_at_target)} "
+            f"with the run's own errors there too; {int(long_p.stop_in_interval68)} of {int(long_p.rows)} stops lie "
+            f"inside the prediction's 68 % interval. The stops agree with each other (strain "
+            f"{long_p.stop_strain_min:.3g}-{long_p.stop_strain_max:.3g}) far better than the predictions do "
+            f"({long_p.predicted_min:.3g}-{long_p.predicted_max:.3g}): what misses is the prediction, whose error is "
+            "that of one pilot's error estimate, doubled in the strain (relative sd ~sqrt(2 / dof)), and the "
+            "interval says so. Within 20 % at one sigma needs ~50 effective degrees of freedom in the pilot, "
+            "i.e. ~110 blocks of independent data (a pilot several times longer than 128 strain here, or the "
+            "records of several pilots or earlier runs of the state point pooled).")
+    if long_o is not None:
+        out.append(f"Last session's own-error rule with the same pilots: {int(long_o.within_20pct)} of "
+                   f"{int(long_o.rows)} within 20 %, stops {long_o.stop_strain_min:.3g}-{long_o.stop_strain_max:.3g}.")
+    short_p = by_pilot[(by_pilot.rule == "pooled") & (by_pilot.pilot_strain == 8.0)]
+    if len(short_p):
+        out.append("8-strain pilots (pooled rule): " + "; ".join(
+            f"target {r.target:g}: {int(r.within_20pct)} of {int(r.rows)} within 20 %, median stop/predicted "
+            f"{r.median_stop_over_predicted:.2f}, {int(r.stop_in_interval68)} inside the 68 % interval"
+            for r in short_p.itertuples()) + ". An 8-strain pilot is shorter than the stress's slowest "
+            "correlations at phi 0.84, rate 1e-2 (A = rel_err sqrt(strain) of the shear stress rose from 0.022-0.033 "
+            "at strain 1-32 to 0.041-0.046 at 128-256 in one 256-strain run), which its blocking cannot see, so its "
+            "prediction is biased low whatever its dof; the pooled run then weighs its own longer records more "
+            "and stops where they say.")
+    return " ".join(out)
 
 
 def main(argv=None):
@@ -277,6 +304,10 @@ def main(argv=None):
     ap.add_argument("--simulator-short", help="JSON of calibrate_on_simulator.py at shorter production strains")
     ap.add_argument("--target", nargs="+", help="JSON(s) of check_target_error.py (else its --quick mode is run here)")
     ap.add_argument("--xi-segments", help="JSON of xi_segments_on_simulator.py (section 2a; else left out)")
+    ap.add_argument("--simulator-steady", help="JSON of calibrate_on_simulator.py with a long warm-up at rate 1e-2 "
+                                               "(the steady state; section 2)")
+    ap.add_argument("--xi-windows", nargs="+", help="JSON(s) of xi_windows_on_simulator.py (section 2a)")
+    ap.add_argument("--error-of-error", help="JSON of error_of_error.py (section 6a)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     ap.add_argument("--warmup", help="JSON of check_warmup_transient.py (the high-rate transient; "
                                      "docs/errors/warmup_transient.json holds its rows with the commands)")
@@ -300,6 +331,9 @@ def main(argv=None):
         target = _capture(check_target_error.main, ["--quick"])
     syst = _last_json(args.systematics) if args.systematics else None
     xiseg = _last_json(args.xi_segments) if args.xi_segments else None
+    sim_steady = _last_json(args.simulator_steady) if args.simulator_steady else None
+    xiwin = [_last_json(p) for p in args.xi_windows] if args.xi_windows else []
+    eoe = _last_json(args.error_of_error) if args.error_of_error else None
     warmup = _last_json(args.warmup) if args.warmup else None
     with tempfile.TemporaryDirectory() as work:
         segments, blocking_curve, seg_scene = segment_check(cfg, work)
@@ -327,8 +361,14 @@ def main(argv=None):
              "interval contains the truth (asked 0.93-0.97), with `cover_ci95_sd`, its binomial standard "
              "error sqrt(0.95 x 0.05 / runs): 0.018 at 150 runs, so a perfectly calibrated interval lands "
              "inside 0.93-0.97 in only ~74 % of 150-run rows; 0.011 at 400 runs. `cover_2err`: +-2 errors.",
-             "", "Now (this branch; fresh seeds 5000 on; 400 runs for the three rows that missed last time, "
-             "150 for the others; docs/errors/calibration_now.json):", "", _md(_cal_table(cal), ".3g"), ""]
+             "", "Now (docs/errors/calibration_now.json): the xi and stress rows on fresh seeds 20000 on, 1000 "
+             "runs for the short rows (the two that read 0.925 and 0.973 at 400 and 150 runs), 400 for the "
+             "long ones, with the Student-t intervals of blocking errors at their effective degrees of "
+             "freedom (section 6a); the D/rate rows, whose estimator and intervals did not change, are last "
+             "session's (seeds 5000 on, 400 and 150 runs). The short rows at 1000 runs with the plain dof "
+             "(blocks - 1) read `cover_ci95` 0.923 +- 0.007 for xi (a real miss: the xi jackknife's error "
+             "scatters 1.9x more than chi^2 with its dof) and 0.947, 0.945 for p and sigma (the 0.973 of "
+             "150 runs was noise).", "", _md(_cal_table(cal), ".3g"), ""]
     if xi_before:
         lines += ["xi at 30 frames before and after the jackknife fix (every replicate now fits its parabola "
                   "over the bins the full sample chose), same 400 seeds "
@@ -361,6 +401,45 @@ def main(argv=None):
                   "200-strain run still rising at blocks of 20 strain) that a 40-strain run cannot see, and one "
                   "seed (2) sat low in p, sigma and D/rate for its whole run: ratios 2-3. At 160 strain (above) "
                   "they are calibrated.", "", _md(p2, ".3g"), "", _md(r2, ".3g"), ""]
+    if sim_steady:
+        p3, r3 = _sim_tables(sim_steady)
+        lines += [f"### 2'. The steady state at rate 1e-2: warm-up {sim_steady['config']['warmup_strain']} strain", "",
+                  "`python benchmarks/calibrate_on_simulator.py --rates 0.01 --warmup-strain 330 "
+                  "--production-strain 160` (docs/errors/simulator_steady.json): the same 8 seeds per phi, "
+                  "their production window moved past the first 320 strain after the packing, where seeds "
+                  "agree better than their errors say (section 2a). The rate-1e-3 rows (20-strain runs) are "
+                  "those of the table above.", "", _md(p3, ".3g"), "", _md(r3, ".3g"), ""]
+    if xiwin:
+        wrows = pd.DataFrame([dict(phi=w["phi"], rate=w["rate"], **r) for w in xiwin for r in w["rows"]])
+        corr = pd.DataFrame([{"phi": w["phi"], "rate": w["rate"], "seeds": w["seeds"],
+                              "parabola_bins_x": ", ".join(f"{b:.3g}" for b in w["fit_bins_x"]),
+                              "segment_corr_first_window": w["segment_corr_first_window"],
+                              "segment_corr_later_windows": w["segment_corr_later_windows"]} for w in xiwin])
+        first = wrows[(wrows.part == "window") & (wrows.from_strain == wrows.from_strain.min())]
+        later = wrows[(wrows.part == "window") & (wrows.from_strain > wrows.from_strain.min() + 1e-9)]
+        whole = wrows[wrows.part == "whole"]
+        lines += ["### 2a. xi on the simulator: the first window after the packing", "",
+                  "`python benchmarks/xi_windows_on_simulator.py` and `... --phi 0.88 --seeds 16` "
+                  "(docs/errors/xi_windows_phi080.json, xi_windows_phi088.json): N = 1024, rate 1e-2, warm-up "
+                  f"{xiwin[0]['warmup_strain']:g}, each seed run for {xiwin[0]['production_strain']:g} strain and cut "
+                  f"into windows of {xiwin[0]['window_strain']:g} strain, each window analysed as a run of its own "
+                  "(its jackknife error over ~50 time blocks, the parabola over the bins of all runs pooled); "
+                  "per window, the scatter of xi over seeds against the mean error.", "",
+                  _md(wrows, ".4g"), "", _md(corr, ".3g"), "",
+                  f"The first window after the packing (strain {first.from_strain.min():g}-{first.to_strain.min():g}) "
+                  f"reads ratio {', '.join(f'{v:.2f}' for v in first.ratio)}; the later windows "
+                  f"{later.ratio.min():.2f}-{later.ratio.max():.2f} and the whole runs "
+                  f"{', '.join(f'{v:.2f}' for v in whole.ratio)}. So the per-run error is right for the steady "
+                  "state, and what section 2 measured at 160 strain after a warm-up of 10 (ratios 0.43-0.50) is "
+                  "the first window after preparation, over which independent packings agree about twice "
+                  "better than their errors say; at phi 0.88 the second window still reads low, so the "
+                  "effect lasts 160-320 strain. Within that window a run's 40-strain segments are "
+                  "anticorrelated over seeds (mean pair correlation in the table, against about zero later): "
+                  "no single run can see it, as its blocks are uncorrelated at every lag it can resolve "
+                  "(section 2c), and it errs on the safe side (errors too large). Cause not established "
+                  "(the layering order that builds up at phi 0.80, rate 1e-2 over ~200 strain, section 10, is "
+                  "one candidate). With the production window past it (section 2', warm-up 330) the xi rows "
+                  "read as in that table.", ""]
     if xiseg:
         seg = pd.DataFrame([dict(w, **{k: v for k, v in a.items() if k != "segments"})
                             for w, a in zip(xiseg["within_run"], xiseg["across_seeds"])])
@@ -368,7 +447,7 @@ def main(argv=None):
         bc = xiseg["bin_choice"]
         bins = pd.DataFrame([{"fit": k, "bins_x": ", ".join(f"{b:.3g}" for b in v["bins_x"]), "mean_xi": v["mean"],
                               "scatter": v["scatter"]} for k, v in xiseg["bin_choice"].items()])
-        lines += ["### 2a. xi on the simulator: where the errors are too large", "",
+        lines += ["### 2c. xi segments of 160-strain runs after a warm-up of 10 (last session's check)", "",
                   f"`python benchmarks/xi_segments_on_simulator.py` (docs/errors/xi_segments.json): N = "
                   f"{xiseg['n']}, phi {xiseg['phi']}, rate {xiseg['rate']}, {xiseg['seeds']} seeds x "
                   f"{xiseg['production_strain']} strain (the row of section 2 with ratio 0.43), each run's 50 "
@@ -394,7 +473,7 @@ def main(argv=None):
                   f"{', '.join(f'{v:.3g}' for v in seg.segment_strain[::-1])}, {xiseg['production_strain']:.3g} strain). A single "
                   "run cannot see a correlation at half its length (its blocking has 2 blocks there), so the "
                   f"error stays conservative, {1 / xiseg['ratio']:.1f}x at {xiseg['production_strain']:.3g} strain. The cause of the anticorrelation is not "
-                  "found (8 seeds; a quasi-periodic component of period ~100 strain would do it).", "",
+                  "found here (8 seeds); section 2a finds it: the first 160-320 strain after the packing.", "",
                   "The bin choice, on the same runs (whole-run xi with the parabola over the other bins):", "",
                   _md(bins, ".4g"), "",
                   f"so the value depends on the fit by more than its error: by "
@@ -426,39 +505,56 @@ def main(argv=None):
               f"One run: phi = {win_scene[0]}, rate = {win_scene[1]}, N = {cfg['n']}, production strain "
               f"{win_scene[2]}; the same accumulator re-evaluated with window (1, hi).", "", _md(window, ".4g"), "",
               "## 5. Convergence record of that run", "", f"![convergence]({figures['convergence']})", ""]
-    tkeys = ("case", "target", "seed", "pilot_strain", "predicted_strain", "limiting", "stopped_strain",
-             "stop_over_predicted", "within_20pct", "stopped_by", "worst", "worst_rel_err", "errors_at_target")
-    trows = pd.DataFrame([{k: r.get(k, "target" if r.get("target_reached") else "production_strain")
+    tkeys = ("case", "rule", "target", "seed", "pilot_strain", "pilot_dof", "predicted_strain", "predicted_lo68",
+             "predicted_hi68", "stopped_strain", "stop_over_predicted", "within_20pct", "stopped_by",
+             "worst_rel_err", "errors_at_target", "pooled_rel_err", "pooled_at_target")
+    defaults = {"rule": "own", "pilot_dof": np.nan, "predicted_lo68": np.nan, "predicted_hi68": np.nan,
+                "pooled_rel_err": np.nan, "pooled_at_target": False}
+    trows = pd.DataFrame([{k: r.get(k, defaults.get(k, "target" if r.get("target_reached") else "production_strain"))
                            for k in tkeys} for r in target["rows"]])
-    by_pilot = trows.groupby(["pilot_strain", "target"], sort=True).agg(
+    trows["in_interval68"] = (trows.predicted_lo68 <= trows.stopped_strain) & (trows.stopped_strain <= trows.predicted_hi68)
+    by_pilot = trows.groupby(["rule", "pilot_strain", "target"], sort=True).agg(
         rows=("seed", "size"), within_20pct=("within_20pct", "sum"), errors_at_target=("errors_at_target", "sum"),
-        median_stop_over_predicted=("stop_over_predicted", "median")).reset_index()
+        pooled_at_target=("pooled_at_target", "sum"), stop_in_interval68=("in_interval68", "sum"),
+        median_stop_over_predicted=("stop_over_predicted", "median"),
+        stop_strain_min=("stopped_strain", "min"), stop_strain_max=("stopped_strain", "max"),
+        predicted_min=("predicted_strain", "min"), predicted_max=("predicted_strain", "max")).reset_index()
     lines += ["## 6. Runs that stop at a target error", "",
-              "`python benchmarks/check_target_error.py` (pilot 8 strain, 4 seeds per case; "
-              "docs/errors/target_error.json) and `... --pilot 128 --cases stress --targets 0.003` with "
-              "`--first-seed 0` and `4` (docs/errors/target_error_pilot128.json, "
-              f"target_error_pilot128_seeds4-7.json): N = {target['n']}, phi = {target['phi']}, "
-              f"rate = {target['rate']}. A pilot's convergence.csv predicts the strain (`predict_strain`: "
-              "A/sqrt(strain) fitted to all its records from strain 1, as `shearjam sweep --estimate "
-              "--target-error`); a fresh seed then runs with `target_error` and a production strain 4x the "
-              "prediction, and stops at the first checkpoint where every error, current and smoothed (the same "
-              "law fitted to its own records), is at the target; D/rate's window is (1, 2) in both runs. "
-              "Asked: stop within 20 % of the prediction (`within_20pct`) with every final relative error at "
-              "most the target (`errors_at_target`).", "", _md(trows, ".3g"), "",
-              "Per pilot length and target:", "", _md(by_pilot, ".3g"), "",
-              "What it shows: the stop rule does what it says (the final errors are at the target wherever the "
-              "run stopped by the target), but an 8-strain pilot under-predicts the strain by ~2x (median "
-              "stop/predicted above): at phi 0.84, rate 1e-2 the stress has correlations longer than the pilot, "
-              "which its blocking cannot see, so A = rel_err sqrt(strain) is not constant: for the shear stress "
-              "of one run each (seeds 0 and 1, 256 strain, `shearjam run --n 1024 --phi 0.84 --rate 1e-2 "
-              "--warmup-strain 2 --production-strain 256 --observables stress --relax-steps 2000`, its "
-              "convergence.csv) A was 0.022-0.033 at strains 1-32, 0.032 at 64, 0.041-0.046 at 128-256. "
-              + _long_pilot_text(by_pilot, trows) +
-              "Before "
-              "this change (stop at the first checkpoint where the current error alone was at the target, "
-              "D/rate window growing with the run; docs/errors/target_error_pilot16.json, kept, 16-strain "
-              "pilots; the 8-strain table is in the git history of this page) the stops were 0.54-2.6x the prediction and the msd runs "
-              "never reached their target.", ""]
+              "`python benchmarks/check_target_error.py` (pilot 8 strain, 4 seeds per case) and `... --pilot 128 "
+              "--cases stress --targets 0.003 --seeds 8` (docs/errors/target_error.json, "
+              f"target_error_pilot128.json): N = {target['n']}, phi = {target['phi']}, rate = {target['rate']}. "
+              "A pilot's convergence.csv and result.json predict the strain (`predict_strain`: A = rel_err "
+              "sqrt(strain) of its last record, as `shearjam sweep --estimate --target-error`) with a 68 % "
+              "interval from the degrees of freedom of the pilot's error (`strain_interval`; `pilot_dof` is the "
+              "effective dof, section 6a); a fresh seed then runs with `target_error` and `pilot` (the `pooled` "
+              "rule: it stops at the first checkpoint where the error law pooled over pilot and run, A^2 "
+              "averaged with their dof, reaches the target, `pooled_rel_err` at the stop) and a production "
+              "strain 4x the prediction; D/rate's window is (1, 2) in both runs. Rows with rule `own` are "
+              "last session's (no pilot in the run: it stopped where its own current and fitted errors were "
+              "both at the target; the prediction a fit over all the pilot's records; "
+              "docs/errors/target_error_own_rule.json and target_error_pilot128_own_rule*.json). Asked: stop "
+              "within 20 % of the prediction (`within_20pct`) with the final error at most the target "
+              "(`errors_at_target`: the run's own errors; `pooled_at_target`: the pooled one the stop uses).",
+              "", _md(trows, ".3g"), "", "Per rule, pilot length and target:", "", _md(by_pilot, ".3g"), "",
+              _target_text(by_pilot), ""]
+    if eoe:
+        lines += ["### 6a. How much an error estimate scatters", "",
+                  "`python benchmarks/error_of_error.py` (docs/errors/error_of_error.json): AR(1) series "
+                  "(coefficient `a`) of `n` samples, 300 each, analysed by `series_error`: the mean error "
+                  "over the exact one, the standard deviation of log(err), and its ratio to sqrt(1 / (2 dof)), "
+                  "the value for a chi^2 variance with the error's dof (blocks - 1).", "",
+                  _md(pd.DataFrame(eoe["rows"]), ".3g"), "",
+                  f"The error scatters {min(r['ratio'] for r in eoe['rows']):.2g}-"
+                  f"{max(r['ratio'] for r in eoe['rows']):.2g}x (mean {eoe['mean_ratio']:.2g}) more than its dof "
+                  "says: the blocking level it is read from moves from run to run, and its 1 + 2 rho_1 factor is "
+                  "itself estimated. For the xi jackknife of 30 frames the factor is 1.9. Student-t intervals "
+                  f"of blocking errors therefore use the effective dof, (blocks - 1) / {eoe['error_scatter']:g}^2 "
+                  "(`uncertainty.interval_factor`; a measured constant, not one fitted to the coverage): the "
+                  "30-frame xi intervals covered 92.3 +- 0.7 % of 1000 runs with the plain dof "
+                  "(docs/errors/calibration_plain_dof_1000.json) and cover as in section 1 with it. The D/rate "
+                  "intervals (a GLS slope with one measured factor, not a blocking error) keep blocks - 1. The "
+                  "same effective dof sets the width of a predicted strain (section 6) and the weights of "
+                  "the pooled stop.", ""]
     if syst:
         sz, wu, co = syst["size"], syst["warmup"], syst["collapse"]
         skeys = ["n"] + [c for k in SCALARS for c in (k, f"{k}_err", f"{k}_dev_sigma")]
@@ -517,14 +613,19 @@ def main(argv=None):
               "Delta^2/(2 gamma) is still falling there. Hence errors 2x too large at phi 0.88, rate 1e-2 "
               "(section 2); at phi 0.80 the larger first-lag factor happens to offset the slow component.",
               "- The xi error (jackknife over time blocks) is right on the synthetic standing wave (section 1) "
-              "and on the simulator at production strain 40 (ratios 1.05, 1.21 at rate 1e-2), but at 160 strain "
-              "the seeds scattered 5-9x less than at 40 while the errors halved as they should, giving ratios "
-              "0.43-0.50, and 0.41 at phi 0.88, rate 1e-3. Within one run the pseudo-values are uncorrelated "
-              "and a run's segments scatter as its error says; between runs the halves of a 160-strain run "
-              "are anticorrelated, which no single run can see (section 2a); cause not found. At phi 0.88, rate 1e-3 the row's mean error is "
-              "dominated by one seed (error 1.95 against a scatter of 0.15; another 0.41): a flat minimum, "
-              "where jackknife replicates whose parabola is flat or clipped jump; against the median error "
-              "(`ratio_median_err`) that row reads 1.2.",
+              "and, on the simulator, for windows past the first 160-320 strain after the packing and for whole "
+              "640-strain runs (section 2a); over the first window independent packings agree about twice "
+              "better than their errors say (ratios 0.43-0.56), which no single run can see.",
+              "- xi's parabola is fitted over the bins around the lowest one; where the well's minimum sits "
+              "half-way between two bins (C(x) equal at both), runs of one state point take either bin, the "
+              "two fits differ in value and in noise, and the errors vary wildly from run to run: at phi "
+              "0.88, rate 1e-3, 20 strain (16 seeds, warm-up 10) 7 seeds took x = 2.5 and 9 took x = 3.0, "
+              "their errors ranged 0.04-1.95 against a scatter of 0.13 (ratio 0.46 to the mean error); with "
+              "the bins fixed to the pooled choice the same runs give ratio 1.18. A blend of the two "
+              "neighbouring windows weighted by where each puts the vertex (continuous in the data) was "
+              "tried on the stored runs: ratio 0.70-0.77, errors 0.04-0.41, but 1.4-2x the scatter at phi "
+              "0.80, rate 1e-2, where the second window is weakly curved: not adopted. Finer bins "
+              "(`bin_width`) or a model of the well's shape are the fix; not done.",
               "- xi depends on which bins its parabola is fitted over: at phi 0.80, rate 1e-2 (production 40) "
               "the seeds' xi were 1.2395-1.2497 (five), 1.264, 1.291 and 1.296 "
               "(docs/errors/simulator_phi080_rate1e-2_production40.json, per-seed values), presumably as the "
@@ -535,7 +636,8 @@ def main(argv=None):
               "- A target-error run can stop only as well as its errors can be trusted: a run shorter than "
               "the slowest correlation of its series reports errors that are too small and then fall slower "
               "than 1/sqrt(strain); its pilot must be longer than that correlation for the prediction to "
-              "hold (section 6).", ""]
+              "hold (section 6). And a prediction from one pilot is only as good as that pilot's error "
+              "estimate: 20 % on the strain needs ~50 effective degrees of freedom (section 6a).", ""]
     with open(os.path.join(args.out, "errors.md"), "w") as fh:
         fh.write("\n".join(lines))
     summary = {"benchmark": "error_report", "quick": bool(args.quick), "wall_s": round(time.perf_counter() - t0, 1),

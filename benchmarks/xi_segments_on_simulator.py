@@ -40,13 +40,18 @@ from shearjam.sweep import runner
 from shearjam.sweep.scene import Scene
 
 
-def blocks_of_one_run(n, phi, rate, seed, warmup, production):
-    """The corr accumulator's time blocks (sums, frame counts) and bin positions of one scene."""
+def blocks_of_one_run(n, phi, rate, seed, warmup, production, max_blocks=None):
+    """The corr accumulator's time blocks (sums, frame counts) and bin positions of one scene.
+
+    ``max_blocks`` (default the accumulator's, 64) time blocks are kept.
+    """
     sc = Scene(n=n, phi=phi, rate=rate, seed=seed, dt=0.1, warmup_strain=warmup, production_strain=production,
                observables=("corr",), relax_steps=2000, checkpoint_strain=production)
     driver = runner._sim().OverdampedShear.from_state_dict(runner._initial_state(sc)["driver"])
     driver.run(sc.warmup_steps)
     accs = runner.make_accumulators(sc)
+    if max_blocks is not None:
+        accs["corr"]._max_blocks = max_blocks
     runner._sample(driver, sc, accs)
     driver.run(sc.production_steps)
     acc = accs["corr"]

@@ -383,7 +383,7 @@ def target_status(accumulators, targets, d_window_hi=float("inf"), pilot=None):
                     own = rel[name] * np.sqrt(g) if g >= lo else float("nan")
                     amp = pooled_amplitude(law["amplitude"], law["dof"], own,
                                            error_dof(err, scalars.get(f"{name}_ci95", np.nan)))
-                smoothed[name] = amp / np.sqrt(g)
+                smoothed[name] = amp / np.sqrt(g) if g > 0 else float("nan")
             else:
                 smoothed[name] = float("nan")
             if law is not None:
