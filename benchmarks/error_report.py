@@ -272,7 +272,9 @@ def _target_text(by_pilot):
             f"{long_p.stop_strain_min:.3g}-{long_p.stop_strain_max:.3g}) far better than the predictions do "
             f"({long_p.predicted_min:.3g}-{long_p.predicted_max:.3g}): what misses is the prediction, whose error is "
             "that of one pilot's error estimate, doubled in the strain (relative sd ~sqrt(2 / dof)), and the "
-            "interval says so. Within 20 % at one sigma needs ~50 effective degrees of freedom in the pilot, "
+            "interval says so (checkpoints every 1 strain put < 1 % into the stop; without a pilot the "
+            "smoothing by a fit over the run's records, kept for that case, biased the stop late only by "
+            "requiring the current error too). Within 20 % at one sigma needs ~50 effective degrees of freedom in the pilot, "
             "i.e. ~110 blocks of independent data (a pilot several times longer than 128 strain here, or the "
             "records of several pilots or earlier runs of the state point pooled).")
     if long_o is not None:

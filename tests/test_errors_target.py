@@ -218,3 +218,12 @@ def test_a_bad_pilot_is_refused_in_one_line(tmp_path):
         run_scene(scene, tmp_path / "y", progress=False, target_error=0.05, pilot=tmp_path / "other")
     with pytest.raises(InputError, match="only with target_error"):
         run_scene(scene, tmp_path / "z", progress=False, pilot=tmp_path / "other")
+
+
+def test_cli_pilot_without_target_is_one_line_exit_2(tmp_path, capsys):
+    from shearjam.cli import main
+    rc = main(["run", "--n", "32", "--phi", "0.86", "--rate", "5e-2", "--production-strain", "2",
+               "--observables", "stress", "--out", str(tmp_path / "r"), "--pilot", str(tmp_path / "p"),
+               "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "only with target_error" in err and len(err.strip().splitlines()) == 1
