@@ -67,10 +67,10 @@ def t_factor(dof, level=0.95):
 
 
 #: scatter of a blocking error about the truth over that of a chi^2 variance with the same
-#: dof: sd(log err) is 1.2-1.9 (mean ~1.5) x sqrt(1 / (2 dof)) on AR(1) series of 20-1300
-#: correlation times (benchmarks/error_of_error.py), 1.9 for the xi jackknife of 30 frames,
-#: because the level the blocking reads moves from run to run and its 1 + 2 rho_1
-#: correction is itself estimated
+#: dof: sd(log err) is 1.25-1.77 (mean 1.49) x sqrt(1 / (2 dof)) on AR(1) series of 4-1350
+#: correlation times and on white noise (benchmarks/error_of_error.py), 1.9 for the xi
+#: jackknife of 30 frames, because the level the blocking reads moves from run to run and
+#: its 1 + 2 rho_1 correction is itself estimated
 ERROR_SCATTER = 1.5
 
 
