@@ -1,30 +1,33 @@
 """Does a run with a target error stop where its pilot said, with its errors at the target?
 
-For each case: a short pilot scene writes its ``convergence.csv``; the strain
-at which every requested scalar reaches the relative error ``target`` is
-predicted from it (:func:`shearjam.analysis.convergence.predict_strain`,
-the law ``rel_err = A / sqrt(strain)``, as ``shearjam sweep --estimate
---target-error`` does); then the same scene (another seed: a fresh run, as a
-sweep would make) runs with ``target_error`` and a production strain far
-beyond the prediction, checkpointing every ``--checkpoint`` strain, and
-stops at the first checkpoint where every error is at the target, both the
-current one and the smoothed one (the same law fitted to the run's own
-convergence records, :func:`shearjam.sweep.runner.target_status`).  The
-D/rate window is fixed at (1, 2) strain in both runs (``max_msd_strain``
-2: a target run fixes its window at the start, and the pilot's 8 strain
-support exactly that window), and the pilot's D/rate records below strain
-8 (narrower windows) are left out of its prediction.
+For each case: a short pilot scene writes its ``convergence.csv`` and
+``result.json``; the strain at which every requested scalar reaches the
+relative error ``target`` is predicted from it
+(:func:`shearjam.analysis.convergence.predict_strain`: ``A = rel_err
+sqrt(strain)`` of the pilot's last record, as ``shearjam sweep --estimate
+--target-error`` does), with a 68 % interval from the effective degrees of
+freedom of the pilot's error (``strain_interval``); then the same scene
+(another seed: a fresh run, as a sweep would make) runs with
+``target_error``, the pilot (``run_scene(..., pilot=...)``: the stop uses the
+error law pooled over pilot and run, the quantity the prediction is made
+from) and a production strain 4x the prediction, checkpointing every
+``--checkpoint`` strain.  ``--rule own`` runs without the pilot (the stop
+then needs the run's current and fitted errors both at the target).  The
+D/rate window is fixed at (1, 2) strain in both runs (``max_msd_strain`` 2),
+and the pilot's D/rate records below strain 8 (narrower windows) are left
+out of its prediction.
 
 Asked (issue 10): the stop within 20 % of the predicted strain, and every
-final relative error at most the target.  The stop is read at checkpoints,
-so it is known to ``checkpoint / predicted`` (a few %); the errors a run
-reports scatter by ~10-15 % (blocking over 20-60 blocks), and the stop
-strain, which goes as the error squared, by twice that.
+final relative error at most the target (``errors_at_target``: the run's own
+errors; ``pooled_at_target``: the pooled one the stop uses).  The stop is
+read at checkpoints, so it is known to ``checkpoint / predicted`` (< 1 %
+here); the prediction itself scatters as the pilot's error estimate, twice
+(relative sd ~sqrt(2 / dof)), which its interval states.
 
-    python benchmarks/check_target_error.py              # ~2 CPU-minutes, N = 1024
+    python benchmarks/check_target_error.py              # ~5 CPU-minutes, N = 1024
     python benchmarks/check_target_error.py --quick      # seconds, N = 64
-    python benchmarks/check_target_error.py --pilot 16 --cases stress --seeds 3
-    python benchmarks/check_target_error.py --pilot 128 --cases stress --targets 0.003   # ~6 CPU-minutes
+    python benchmarks/check_target_error.py --rule own   # without the pilot in the run
+    python benchmarks/check_target_error.py --pilot 128 --cases stress --targets 0.003 --seeds 8   # ~10 CPU-minutes
 
 Prints a markdown table and a JSON object as the last line.
 """

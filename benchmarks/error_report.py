@@ -288,8 +288,11 @@ def _target_text(by_pilot):
             for r in short_p.itertuples()) + ". An 8-strain pilot is shorter than the stress's slowest "
             "correlations at phi 0.84, rate 1e-2 (A = rel_err sqrt(strain) of the shear stress rose from 0.022-0.033 "
             "at strain 1-32 to 0.041-0.046 at 128-256 in one 256-strain run), which its blocking cannot see, so its "
-            "prediction is biased low whatever its dof; the pooled run then weighs its own longer records more "
-            "and stops where they say.")
+            "prediction is biased low whatever its dof. The pooled stop trusts it in proportion to its dof and so "
+            f"comes early: the runs' own errors were at the target in only {int(short_p.errors_at_target.sum())} of "
+            f"{int(short_p.rows.sum())} (the pooled one in {int(short_p.pooled_at_target.sum())}). Pooling assumes "
+            "the pilot's law is the run's; with a pilot shorter than the slowest correlation, run without it "
+            "(the own rule's final errors were at the target in 11 of 12).")
     return " ".join(out)
 
 
@@ -305,10 +308,10 @@ def main(argv=None):
     ap.add_argument("--simulator", help="JSON of calibrate_on_simulator.py (else its --quick mode is run here)")
     ap.add_argument("--simulator-short", help="JSON of calibrate_on_simulator.py at shorter production strains")
     ap.add_argument("--target", nargs="+", help="JSON(s) of check_target_error.py (else its --quick mode is run here)")
-    ap.add_argument("--xi-segments", help="JSON of xi_segments_on_simulator.py (section 2a; else left out)")
+    ap.add_argument("--xi-segments", help="JSON of xi_segments_on_simulator.py (section 2c; else left out)")
     ap.add_argument("--simulator-steady", help="JSON of calibrate_on_simulator.py with a long warm-up at rate 1e-2 "
-                                               "(the steady state; section 2)")
-    ap.add_argument("--xi-windows", nargs="+", help="JSON(s) of xi_windows_on_simulator.py (section 2a)")
+                                               "(the steady state; section 2a)")
+    ap.add_argument("--xi-windows", nargs="+", help="JSON(s) of xi_windows_on_simulator.py (section 2b)")
     ap.add_argument("--error-of-error", help="JSON of error_of_error.py (section 6a)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     ap.add_argument("--warmup", help="JSON of check_warmup_transient.py (the high-rate transient; "
@@ -405,12 +408,18 @@ def main(argv=None):
                   "they are calibrated.", "", _md(p2, ".3g"), "", _md(r2, ".3g"), ""]
     if sim_steady:
         p3, r3 = _sim_tables(sim_steady)
-        lines += [f"### 2'. The steady state at rate 1e-2: warm-up {sim_steady['config']['warmup_strain']} strain", "",
+        lines += [f"### 2a. The steady state at rate 1e-2: warm-up {next(iter(sim_steady['config']['warmup_strain'].values())):g} strain", "",
                   "`python benchmarks/calibrate_on_simulator.py --rates 0.01 --warmup-strain 330 "
                   "--production-strain 160` (docs/errors/simulator_steady.json): the same 8 seeds per phi, "
                   "their production window moved past the first 320 strain after the packing, where seeds "
-                  "agree better than their errors say (section 2a). The rate-1e-3 rows (20-strain runs) are "
-                  "those of the table above.", "", _md(p3, ".3g"), "", _md(r3, ".3g"), ""]
+                  "agree better than their errors say (section 2b). The rate-1e-3 rows (20-strain runs) are "
+                  "those of the table above.", "", _md(p3, ".3g"), "", _md(r3, ".3g"), "",
+                  "Rows outside [1/1.3, 1.3]: " + "; ".join(
+                      f"{r.observable} at phi {r.phi:g} ({r.ratio:.2f}, 68 % interval {r.ratio_lo68:.2f}-{r.ratio_hi68:.2f})"
+                      for r in r3.itertuples() if not r.within_1_3) + ". With 8 seeds a calibrated error "
+                  "lands outside in ~1 row of 3; D/rate at phi 0.88 (0.31) is not noise but the known limit "
+                  "of its error factor (below), and xi's whole-run ratios over 24 and 16 seeds are in "
+                  "section 2b.", ""]
     if xiwin:
         wrows = pd.DataFrame([dict(phi=w["phi"], rate=w["rate"], **r) for w in xiwin for r in w["rows"]])
         corr = pd.DataFrame([{"phi": w["phi"], "rate": w["rate"], "seeds": w["seeds"],
@@ -420,7 +429,7 @@ def main(argv=None):
         first = wrows[(wrows.part == "window") & (wrows.from_strain == wrows.from_strain.min())]
         later = wrows[(wrows.part == "window") & (wrows.from_strain > wrows.from_strain.min() + 1e-9)]
         whole = wrows[wrows.part == "whole"]
-        lines += ["### 2a. xi on the simulator: the first window after the packing", "",
+        lines += ["### 2b. xi on the simulator: the first window after the packing", "",
                   "`python benchmarks/xi_windows_on_simulator.py` and `... --phi 0.88 --seeds 16` "
                   "(docs/errors/xi_windows_phi080.json, xi_windows_phi088.json): N = 1024, rate 1e-2, warm-up "
                   f"{xiwin[0]['warmup_strain']:g}, each seed run for {xiwin[0]['production_strain']:g} strain and cut "
@@ -436,11 +445,11 @@ def main(argv=None):
                   "the first window after preparation, over which independent packings agree about twice "
                   "better than their errors say; at phi 0.88 the second window still reads low, so the "
                   "effect lasts 160-320 strain. Within that window a run's 40-strain segments are "
-                  "anticorrelated over seeds (mean pair correlation in the table, against about zero later): "
+                  "anticorrelated over seeds (mean pair correlation in the table), not later (0.01 and 0.13): "
                   "no single run can see it, as its blocks are uncorrelated at every lag it can resolve "
                   "(section 2c), and it errs on the safe side (errors too large). Cause not established "
                   "(the layering order that builds up at phi 0.80, rate 1e-2 over ~200 strain, section 10, is "
-                  "one candidate). With the production window past it (section 2', warm-up 330) the xi rows "
+                  "one candidate). With the production window past it (section 2a, warm-up 330) the xi rows "
                   "read as in that table.", ""]
     if xiseg:
         seg = pd.DataFrame([dict(w, **{k: v for k, v in a.items() if k != "segments"})
@@ -475,7 +484,7 @@ def main(argv=None):
                   f"{', '.join(f'{v:.3g}' for v in seg.segment_strain[::-1])}, {xiseg['production_strain']:.3g} strain). A single "
                   "run cannot see a correlation at half its length (its blocking has 2 blocks there), so the "
                   f"error stays conservative, {1 / xiseg['ratio']:.1f}x at {xiseg['production_strain']:.3g} strain. The cause of the anticorrelation is not "
-                  "found here (8 seeds); section 2a finds it: the first 160-320 strain after the packing.", "",
+                  "found here (8 seeds); section 2b finds it: the first 160-320 strain after the packing.", "",
                   "The bin choice, on the same runs (whole-run xi with the parabola over the other bins):", "",
                   _md(bins, ".4g"), "",
                   f"so the value depends on the fit by more than its error: by "
@@ -488,7 +497,7 @@ def main(argv=None):
                   "located only to this accuracy at this state point; finer bins (`bin_width`) or a fit to a "
                   "model of the well's shape would be the fix. Not changed here (the estimator's calibration, "
                   "section 1, is for these bins, and the corr settings belong to the observable registry).", ""]
-    lines += ["### 2b. Inside one run (N = 64)", "",
+    lines += ["### 2d. Inside one run (N = 64)", "",
               f"phi = {', '.join(map(str, seg_scene[0]))}, rate = {seg_scene[1]}, N = {cfg['n']}, seed 0: one run "
               f"of production strain {seg_scene[2]} each, its stress series cut into 8 segments, each analysed "
               "as a run of its own.", "",
@@ -603,12 +612,12 @@ def main(argv=None):
                   "Not run here: pass `--systematics JSON` from `python benchmarks/systematics.py`.", ""]
     lines += ["## Known limits", "",
               "- Per-run errors rest on the correlations a run can see. A series correlated over times "
-              "comparable to the run (section 2b; phi 0.80, rate 1e-2 at 40 strain in section 2) gets errors "
+              "comparable to the run (section 2d; phi 0.80, rate 1e-2 at 40 strain in section 2) gets errors "
               "that are too small and no single-run estimator can detect it; run longer or use several seeds.",
               "- The D/rate error assumes a diffusive MSD in the window (the independent-walker covariance "
               "scaled by one factor measured at the window's first lag). Where the MSD is not yet diffusive "
               "there (phi 0.88, rate 1e-2 in section 2), the factor is too large and so is the error (ratio "
-              "0.44).",
+              "0.44; 0.31 in the steady state, section 2a). Not changed here.",
               "- The D/rate error factor is measured at the window's first lag (gamma ~ 1) and assumed the same "
               "at every lag; on our simulator it is not (one run each, N = 1024, rate 1e-2, 160 strain: 2.4 at "
               "gamma 1 falling to 1.2 at gamma 4 for phi 0.88; 7.0 falling to 3.1 for phi 0.80), because "
@@ -616,7 +625,7 @@ def main(argv=None):
               "(section 2); at phi 0.80 the larger first-lag factor happens to offset the slow component.",
               "- The xi error (jackknife over time blocks) is right on the synthetic standing wave (section 1) "
               "and, on the simulator, for windows past the first 160-320 strain after the packing and for whole "
-              "640-strain runs (section 2a); over the first window independent packings agree about twice "
+              "640-strain runs (section 2b); over the first window independent packings agree about twice "
               "better than their errors say (ratios 0.43-0.56), which no single run can see.",
               "- xi's parabola is fitted over the bins around the lowest one; where the well's minimum sits "
               "half-way between two bins (C(x) equal at both), runs of one state point take either bin, the "

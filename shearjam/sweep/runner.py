@@ -88,7 +88,11 @@ def run_scene(scene, out_dir, progress=True, target_error=None, pilot=None):
         ``A / sqrt(strain)`` is at most its target; the pooled error at the stop
         is in ``provenance["target_pooled_rel_err"]`` and the pilot's laws in
         ``provenance["target_pilot"]`` (kept in the checkpoint: a resumed run
-        uses the pilot it started with).
+        uses the pilot it started with).  Pooling assumes the pilot's law is
+        the run's: a pilot shorter than the slowest correlation of a series
+        has too small an error, and the pooled stop then comes early (8-strain
+        pilots at phi 0.84, rate 1e-2: the runs' own errors up to 1.5x the
+        target; docs/errors.md, section 6).
 
     Returns
     -------
