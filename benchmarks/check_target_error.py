@@ -28,6 +28,7 @@ here); the prediction itself scatters as the pilot's error estimate, twice
     python benchmarks/check_target_error.py --quick      # seconds, N = 64
     python benchmarks/check_target_error.py --rule own   # without the pilot in the run
     python benchmarks/check_target_error.py --pilot 128 --cases stress --targets 0.003 --seeds 8   # ~10 CPU-minutes
+    python benchmarks/check_target_error.py --pilot 128 --pilots 4 --cases stress --targets 0.003 --seeds 8
 
 Prints a markdown table and a JSON object as the last line.
 """
@@ -41,7 +42,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from shearjam.analysis.convergence import pilot_amplitudes, predict_strain
+from shearjam.analysis.convergence import pilot_amplitudes, pool_laws, predict_strain, strain_interval
 from shearjam.sweep.runner import load_result, run_scene
 from shearjam.sweep.scene import Scene
 
@@ -49,6 +50,9 @@ from shearjam.sweep.scene import Scene
 CASES_FULL = [("stress", ("stress",), 0.01), ("stress", ("stress",), 0.005),
               ("msd+corr+stress", ("msd", "corr", "stress"), 0.01)]
 CASES_QUICK = [("stress", ("stress",), 0.03)]
+#: the scalars each case's prediction is made for (all its error-carrying ones)
+CASE_SCALARS = {"stress": ("pressure", "shear_stress"),
+                "msd+corr+stress": ("D_over_rate", "xi", "pressure", "shear_stress")}
 
 
 MSD_WINDOW_HI = 2.0
@@ -60,18 +64,31 @@ def scene(n, phi, rate, seed, observables, production_strain, checkpoint_strain)
                  checkpoint_strain=checkpoint_strain, max_msd_strain=MSD_WINDOW_HI)
 
 
-def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, work, seed=0, rule="pooled"):
-    pilot_dir = os.path.join(work, f"pilot_{label}_{target}")
-    run_scene(scene(n, phi, rate, seed, observables, pilot_strain, pilot_strain), pilot_dir, progress=False)
-    conv = pd.read_csv(os.path.join(pilot_dir, "convergence.csv"))
+def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, work, seed=0, rule="pooled",
+          pilots=None):
+    """One pilot (seed ``seed``) or the given pilot folders, then one target run (seed + 100)."""
     lo = {"D_over_rate": 4 * MSD_WINDOW_HI}
-    laws = pilot_amplitudes(conv, load_result(pilot_dir)["observables"], lo)
-    pred = predict_strain(conv, target, min_strain=lo, dof={k: v["dof"] for k, v in laws.items()})
+    if pilots is None:
+        pilot_dir = os.path.join(work, f"pilot_{label}_{target}")
+        run_scene(scene(n, phi, rate, seed, observables, pilot_strain, pilot_strain), pilot_dir, progress=False)
+        conv = pd.read_csv(os.path.join(pilot_dir, "convergence.csv"))
+        laws = pilot_amplitudes(conv, load_result(pilot_dir)["observables"], lo)
+        pred = predict_strain(conv, target, min_strain=lo, dof={k: v["dof"] for k, v in laws.items()})
+        pilot_arg = pilot_dir
+    else:
+        laws = pool_laws([pilot_amplitudes(pd.read_csv(os.path.join(d, "convergence.csv")),
+                                           load_result(d)["observables"], lo) for d in pilots])
+        per = {k: (v["amplitude"] / target) ** 2 for k, v in laws.items() if k in CASE_SCALARS[label]}
+        limiting = max(per, key=per.get)
+        lo68, hi68 = strain_interval(per[limiting], laws[limiting]["dof"])
+        pred = {"strain": per[limiting], "limiting": limiting, "strain_lo68": lo68, "strain_hi68": hi68,
+                "seconds_per_strain": float("nan")}
+        pilot_arg = list(pilots)
     limit = 4.0 * pred["strain"]
     t0 = time.perf_counter()
     res = run_scene(scene(n, phi, rate, seed + 100, observables, limit, checkpoint),
                     os.path.join(work, f"target_{label}_{target}"), progress=False, target_error=target,
-                    pilot=pilot_dir if rule == "pooled" else None)
+                    pilot=pilot_arg if rule == "pooled" else None)
     wall = time.perf_counter() - t0
     prov, obs = res["provenance"], res["observables"]
     stopped = prov["production_steps_done"] * 0.1 * rate
@@ -80,6 +97,7 @@ def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, wo
     worst = max(rel, key=rel.get)
     pooled = prov.get("target_pooled_rel_err") or {}
     return {"case": label, "target": target, "pilot_strain": pilot_strain, "rule": rule,
+            "pilots": 1 if pilots is None else len(pilots),
             "predicted_strain": pred["strain"], "limiting": pred["limiting"],
             "pilot_dof": laws.get(pred["limiting"], {}).get("dof", float("nan")),
             "predicted_lo68": pred["strain_lo68"], "predicted_hi68": pred["strain_hi68"],
@@ -104,6 +122,9 @@ def main(argv=None):
     ap.add_argument("--cases", nargs="*", default=None, help="case labels to run (default all)")
     ap.add_argument("--targets", nargs="*", type=float, default=None,
                     help="target relative errors, replacing each chosen case's own")
+    ap.add_argument("--pilots", type=int, default=1,
+                    help="pilots per case (seeds 1000 on), pooled: every target run of the case uses them all "
+                         "(default 1: one pilot per target run, seed = the target's - 100)")
     ap.add_argument("--rule", choices=("pooled", "own"), default="pooled",
                     help="stop on the law pooled over pilot and run (default), or on the run's own current "
                          "and smoothed errors (the rule without a pilot)")
@@ -122,10 +143,16 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as work:
         for label, observables, target in cases:
+            pilots = None
+            if args.pilots > 1:
+                pilots = [os.path.join(work, f"pilot{k}_{label}_{target}") for k in range(args.pilots)]
+                for k, folder in enumerate(pilots):
+                    run_scene(scene(n, phi, rate, 1000 + k, observables, pilot, pilot), folder, progress=False)
             for s in range(args.first_seed, args.first_seed + seeds):
                 rows.append(dict(check(n, phi, rate, label, observables, target, pilot, checkpoint,
-                                       os.path.join(work, f"s{s}"), seed=s, rule=args.rule), seed=s))
-    keys = ["case", "rule", "target", "seed", "pilot_strain", "pilot_dof", "predicted_strain", "predicted_lo68",
+                                       os.path.join(work, f"s{s}"), seed=s, rule=args.rule, pilots=pilots),
+                                 seed=s))
+    keys = ["case", "rule", "target", "seed", "pilots", "pilot_strain", "pilot_dof", "predicted_strain", "predicted_lo68",
             "predicted_hi68", "limiting", "stopped_strain", "stop_over_predicted", "within_20pct", "stopped_by",
             "worst", "worst_rel_err", "errors_at_target", "pooled_rel_err", "pooled_at_target", "wall_s"]
     print(f"N = {n}, phi = {phi}, rate = {rate}, dt 0.1, warm-up 2, pilot production strain {pilot}, "

@@ -99,3 +99,14 @@ def test_strain_interval_of_a_pilot_covers_the_strain_its_truth_needs():
                               dof={"pressure": laws["pressure"]["dof"]})
         inside.append(pred["strain_lo68"] <= 800.0 <= pred["strain_hi68"])
     assert 0.5 <= np.mean(inside) <= 0.9, np.mean(inside)
+
+
+def test_pool_laws_averages_a_squared_with_the_dof_and_adds_the_dof():
+    from shearjam.analysis.convergence import pool_laws
+    laws = [{"p": {"amplitude": 0.1, "dof": 10.0, "strain": 8.0},
+             "s": {"amplitude": np.nan, "dof": 3.0, "strain": 8.0}},
+            {"p": {"amplitude": 0.2, "dof": 30.0, "strain": 8.0}}]
+    out = pool_laws(laws)
+    np.testing.assert_allclose(out["p"]["amplitude"], np.sqrt(0.0325))
+    assert out["p"]["dof"] == 40.0 and out["p"]["runs"] == 2 and out["p"]["strain"] == 16.0
+    assert out["s"]["runs"] == 0 and np.isnan(out["s"]["amplitude"])

@@ -178,6 +178,10 @@ def test_a_pilot_pools_its_law_with_the_run_and_a_resumed_run_keeps_it(tmp_path,
     run_scene(Scene(**dict(SCENE, seed=5, production_strain=8.0)), tmp_path / "pilot", progress=False)
     laws = runner.load_pilot(tmp_path / "pilot", scene, target)
     assert set(laws) == {"pressure"} and laws["pressure"]["dof"] > 1
+    # several pilots pool: the same one twice keeps its law and doubles its degrees of freedom
+    twice = runner.load_pilot([tmp_path / "pilot", str(tmp_path / "pilot")], scene, target)["pressure"]
+    assert twice["amplitude"] == pytest.approx(laws["pressure"]["amplitude"])
+    assert twice["dof"] == pytest.approx(2 * laws["pressure"]["dof"]) and twice["runs"] == 2
     res = run_scene(scene, tmp_path / "a", progress=False, target_error=target, pilot=tmp_path / "pilot")
     prov, obs = res["provenance"], res["observables"]
     assert prov["target_reached"] and prov["target_pilot"] == laws

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 __all__ = ["COLUMNS", "ConvergenceMixin", "plot_convergence", "predict_strain", "fit_amplitude", "headline",
-           "error_dof", "last_amplitude", "pilot_amplitudes", "pooled_amplitude", "strain_interval"]
+           "error_dof", "last_amplitude", "pilot_amplitudes", "pooled_amplitude", "pool_laws", "strain_interval"]
 
 COLUMNS = ["observable", "strain", "wall_s", "estimate", "err", "rel_err", "n_eff"]
 
@@ -243,6 +243,37 @@ def pooled_amplitude(amp_a, dof_a, amp_b, dof_b):
     return float(np.sqrt(sum(a2 * d for a2, d in parts) / sum(d for _, d in parts)))
 
 
+
+
+def pool_laws(laws):
+    """Pool the error laws of several runs of one state point (:func:`pilot_amplitudes` of each).
+
+    Per scalar, ``A^2`` averaged with the runs' degrees of freedom and the
+    degrees of freedom summed (the pooled variance of one-way ANOVA); runs
+    without a finite law for a scalar are left out of it; ``strain`` is the
+    runs' total.
+
+    Returns
+    -------
+    dict
+        ``{scalar: {"amplitude", "dof", "strain", "runs"}}``.
+    """
+    out = {}
+    for name in dict.fromkeys(k for law in laws for k in law):
+        parts = [law[name] for law in laws if name in law and np.isfinite(law[name]["amplitude"])
+                 and np.isfinite(law[name]["dof"]) and law[name]["dof"] > 0]
+        if not parts:
+            out[name] = {"amplitude": float("nan"), "dof": float("nan"), "strain": float("nan"), "runs": 0}
+            continue
+        exact = [p for p in parts if np.isinf(p["dof"])]     # a Gaussian error: it alone counts
+        if exact:
+            dof, amp = float("inf"), float(np.sqrt(np.mean([p["amplitude"] ** 2 for p in exact])))
+        else:
+            dof = sum(p["dof"] for p in parts)
+            amp = float(np.sqrt(sum(p["amplitude"] ** 2 * p["dof"] for p in parts) / dof))
+        out[name] = {"amplitude": amp, "dof": float(dof), "strain": float(sum(p["strain"] for p in parts)),
+                     "runs": len(parts)}
+    return out
 
 
 def strain_interval(strain, dof, level=0.68):

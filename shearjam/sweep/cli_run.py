@@ -25,9 +25,9 @@ def add_arguments(parser):
                         help="end production once every error-carrying scalar's relative error is at most "
                              "REL, or per scalar: NAME=REL,NAME=REL (e.g. D_over_rate=0.03,pressure=0.01); "
                              "checked at checkpoints; at most production_strain")
-    parser.add_argument("--pilot", metavar="DIR",
-                        help="with --target-error: a finished pilot run of the same state point; the stop "
-                             "uses the error law pooled over pilot and run (the one its prediction uses)")
+    parser.add_argument("--pilot", metavar="DIR", nargs="+",
+                        help="with --target-error: finished pilot run(s) of the same state point; the stop "
+                             "uses the error law pooled over pilots and run (the one their prediction uses)")
     add_scene_flags(parser)
 
 

@@ -282,11 +282,15 @@ def msd_window_hi(scene, target_error=None):
 
 
 def load_pilot(pilot, scene, target_error):
-    """A pilot run's error laws ``{scalar: {"amplitude", "dof", "strain"}}`` for a target-error run, or None.
+    """Pilot runs' error laws ``{scalar: {"amplitude", "dof", "strain"}}`` for a target-error run, or None.
 
     ``pilot`` is a finished scene folder (``result.json`` and
-    ``convergence.csv``) or such a dict already; D/rate records below
-    ``4 x`` the run's fixed window (a narrower window) are left out of its law.
+    ``convergence.csv``), a list of such folders (runs of one state point,
+    e.g. several seeds: their laws are pooled, ``A^2`` averaged with their
+    degrees of freedom, which add up;
+    :func:`~shearjam.analysis.convergence.pool_laws`), or such a dict
+    already; D/rate records below ``4 x`` the run's fixed window (a narrower
+    window) are left out of its law.
 
     Raises
     ------
@@ -301,20 +305,25 @@ def load_pilot(pilot, scene, target_error):
     if isinstance(pilot, dict):
         return {k: dict(v) for k, v in pilot.items() if k in target_error}
     import pandas as pd
-    from ..analysis.convergence import pilot_amplitudes
-    folder = os.fspath(pilot)
-    done = load_result(folder) if os.path.isdir(folder) else None
-    conv_path = os.path.join(folder, "convergence.csv")
-    if done is None or not os.path.exists(conv_path):
-        raise InputError(f"pilot {folder} holds no finished scene with a convergence.csv")
-    theirs = done["scene"]
-    for key in ("n", "phi", "rate"):
-        if not np.isclose(float(theirs[key]), float(getattr(scene, key)), rtol=1e-9, atol=0.0):
-            raise InputError(f"pilot {folder} is another state point ({key} {theirs[key]} against "
-                             f"{getattr(scene, key)})")
-    lo = {"D_over_rate": 4.0 * msd_window_hi(scene, target_error) * (1 - 1e-9)}
-    laws = pilot_amplitudes(pd.read_csv(conv_path), done["observables"], lo)
-    return {k: v for k, v in laws.items() if k in target_error}
+    from ..analysis.convergence import pilot_amplitudes, pool_laws
+    folders = [pilot] if isinstance(pilot, (str, os.PathLike)) else list(pilot)
+    if not folders:
+        raise InputError("pilot names no folder")
+    laws = []
+    for one in folders:
+        folder = os.fspath(one)
+        done = load_result(folder) if os.path.isdir(folder) else None
+        conv_path = os.path.join(folder, "convergence.csv")
+        if done is None or not os.path.exists(conv_path):
+            raise InputError(f"pilot {folder} holds no finished scene with a convergence.csv")
+        theirs = done["scene"]
+        for key in ("n", "phi", "rate"):
+            if not np.isclose(float(theirs[key]), float(getattr(scene, key)), rtol=1e-9, atol=0.0):
+                raise InputError(f"pilot {folder} is another state point ({key} {theirs[key]} against "
+                                 f"{getattr(scene, key)})")
+        lo = {"D_over_rate": 4.0 * msd_window_hi(scene, target_error) * (1 - 1e-9)}
+        laws.append(pilot_amplitudes(pd.read_csv(conv_path), done["observables"], lo))
+    return {k: v for k, v in pool_laws(laws).items() if k in target_error}
 
 
 def target_status(accumulators, targets, d_window_hi=float("inf"), pilot=None):
