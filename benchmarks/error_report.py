@@ -257,11 +257,11 @@ def _cal_table(rows):
 
 def _target_text(by_pilot):
     """What section 6's tables show, from their per-rule summary."""
-    def row(rule, pilot):
-        r = by_pilot[(by_pilot.rule == rule) & (by_pilot.pilot_strain == pilot)]
+    def row(rule, pilot, pilots=1):
+        r = by_pilot[(by_pilot.rule == rule) & (by_pilot.pilot_strain == pilot) & (by_pilot.pilots == pilots)]
         return r.iloc[0] if len(r) == 1 else None
     out = []
-    long_p, long_o = row("pooled", 128.0), row("own", 128.0)
+    long_p, long_o, long_4 = row("pooled", 128.0), row("own", 128.0), row("pooled", 128.0, 4)
     if long_p is not None:
         out.append(
             f"With 128-strain pilots and the pooled stop, {int(long_p.within_20pct)} of {int(long_p.rows)} stops are "
@@ -274,13 +274,21 @@ def _target_text(by_pilot):
             "that of one pilot's error estimate, doubled in the strain (relative sd ~sqrt(2 / dof)), and the "
             "interval says so (checkpoints every 1 strain put < 1 % into the stop; without a pilot the "
             "smoothing by a fit over the run's records, kept for that case, biased the stop late only by "
-            "requiring the current error too). Within 20 % at one sigma needs ~50 effective degrees of freedom in the pilot, "
+            "requiring the current error too). Within 20 % at one sigma needs ~50 effective degrees of "
+            "freedom in the pilot, "
             "i.e. ~110 blocks of independent data (a pilot several times longer than 128 strain here, or the "
             "records of several pilots or earlier runs of the state point pooled).")
+    if long_4 is not None:
+        out.append(
+            f"Four 128-strain pilots of other seeds pooled (`--pilots 4`: one prediction for all {int(long_4.rows)} "
+            f"runs, strain {long_4.predicted_min:.3g}): {int(long_4.within_20pct)} of {int(long_4.rows)} stops within "
+            f"20 % (median stop/predicted {long_4.median_stop_over_predicted:.2f}, stops "
+            f"{long_4.stop_strain_min:.3g}-{long_4.stop_strain_max:.3g}), {int(long_4.errors_at_target)} with the "
+            f"run's own errors at the target, {int(long_4.stop_in_interval68)} inside the 68 % interval.")
     if long_o is not None:
         out.append(f"Last session's own-error rule with the same pilots: {int(long_o.within_20pct)} of "
                    f"{int(long_o.rows)} within 20 %, stops {long_o.stop_strain_min:.3g}-{long_o.stop_strain_max:.3g}.")
-    short_p = by_pilot[(by_pilot.rule == "pooled") & (by_pilot.pilot_strain == 8.0)]
+    short_p = by_pilot[(by_pilot.rule == "pooled") & (by_pilot.pilot_strain == 8.0) & (by_pilot.pilots == 1)]
     if len(short_p):
         out.append("8-strain pilots (pooled rule): " + "; ".join(
             f"target {r.target:g}: {int(r.within_20pct)} of {int(r.rows)} within 20 %, median stop/predicted "
@@ -408,14 +416,16 @@ def main(argv=None):
                   "they are calibrated.", "", _md(p2, ".3g"), "", _md(r2, ".3g"), ""]
     if sim_steady:
         p3, r3 = _sim_tables(sim_steady)
-        lines += [f"### 2a. The steady state at rate 1e-2: warm-up {next(iter(sim_steady['config']['warmup_strain'].values())):g} strain", "",
+        warm = next(iter(sim_steady["config"]["warmup_strain"].values()))
+        lines += [f"### 2a. The steady state at rate 1e-2: warm-up {warm:g} strain", "",
                   "`python benchmarks/calibrate_on_simulator.py --rates 0.01 --warmup-strain 330 "
                   "--production-strain 160` (docs/errors/simulator_steady.json): the same 8 seeds per phi, "
                   "their production window moved past the first 320 strain after the packing, where seeds "
                   "agree better than their errors say (section 2b). The rate-1e-3 rows (20-strain runs) are "
                   "those of the table above.", "", _md(p3, ".3g"), "", _md(r3, ".3g"), "",
                   "Rows outside [1/1.3, 1.3]: " + "; ".join(
-                      f"{r.observable} at phi {r.phi:g} ({r.ratio:.2f}, 68 % interval {r.ratio_lo68:.2f}-{r.ratio_hi68:.2f})"
+                      f"{r.observable} at phi {r.phi:g} ({r.ratio:.2f}, 68 % interval "
+                      f"{r.ratio_lo68:.2f}-{r.ratio_hi68:.2f})"
                       for r in r3.itertuples() if not r.within_1_3) + ". With 8 seeds a calibrated error "
                   "lands outside in ~1 row of 3; D/rate at phi 0.88 (0.31) is not noise but the known limit "
                   "of its error factor (below), and xi's whole-run ratios over 24 and 16 seeds are in "
@@ -516,15 +526,17 @@ def main(argv=None):
               f"One run: phi = {win_scene[0]}, rate = {win_scene[1]}, N = {cfg['n']}, production strain "
               f"{win_scene[2]}; the same accumulator re-evaluated with window (1, hi).", "", _md(window, ".4g"), "",
               "## 5. Convergence record of that run", "", f"![convergence]({figures['convergence']})", ""]
-    tkeys = ("case", "rule", "target", "seed", "pilot_strain", "pilot_dof", "predicted_strain", "predicted_lo68",
+    tkeys = ("case", "rule", "target", "seed", "pilots", "pilot_strain", "pilot_dof", "predicted_strain",
+             "predicted_lo68",
              "predicted_hi68", "stopped_strain", "stop_over_predicted", "within_20pct", "stopped_by",
              "worst_rel_err", "errors_at_target", "pooled_rel_err", "pooled_at_target")
-    defaults = {"rule": "own", "pilot_dof": np.nan, "predicted_lo68": np.nan, "predicted_hi68": np.nan,
+    defaults = {"rule": "own", "pilots": 1, "pilot_dof": np.nan, "predicted_lo68": np.nan, "predicted_hi68": np.nan,
                 "pooled_rel_err": np.nan, "pooled_at_target": False}
     trows = pd.DataFrame([{k: r.get(k, defaults.get(k, "target" if r.get("target_reached") else "production_strain"))
                            for k in tkeys} for r in target["rows"]])
-    trows["in_interval68"] = (trows.predicted_lo68 <= trows.stopped_strain) & (trows.stopped_strain <= trows.predicted_hi68)
-    by_pilot = trows.groupby(["rule", "pilot_strain", "target"], sort=True).agg(
+    trows["in_interval68"] = ((trows.predicted_lo68 <= trows.stopped_strain)
+                              & (trows.stopped_strain <= trows.predicted_hi68))
+    by_pilot = trows.groupby(["rule", "pilots", "pilot_strain", "target"], sort=True).agg(
         rows=("seed", "size"), within_20pct=("within_20pct", "sum"), errors_at_target=("errors_at_target", "sum"),
         pooled_at_target=("pooled_at_target", "sum"), stop_in_interval68=("in_interval68", "sum"),
         median_stop_over_predicted=("stop_over_predicted", "median"),
@@ -532,8 +544,9 @@ def main(argv=None):
         predicted_min=("predicted_strain", "min"), predicted_max=("predicted_strain", "max")).reset_index()
     lines += ["## 6. Runs that stop at a target error", "",
               "`python benchmarks/check_target_error.py` (pilot 8 strain, 4 seeds per case) and `... --pilot 128 "
-              "--cases stress --targets 0.003 --seeds 8` (docs/errors/target_error.json, "
-              f"target_error_pilot128.json): N = {target['n']}, phi = {target['phi']}, rate = {target['rate']}. "
+              "--cases stress --targets 0.003 --seeds 8`, the same with `--pilots 4` "
+              "(docs/errors/target_error.json, target_error_pilot128.json, target_error_pilot128x4.json): "
+              f"N = {target['n']}, phi = {target['phi']}, rate = {target['rate']}. "
               "A pilot's convergence.csv and result.json predict the strain (`predict_strain`: A = rel_err "
               "sqrt(strain) of its last record, as `shearjam sweep --estimate --target-error`) with a 68 % "
               "interval from the degrees of freedom of the pilot's error (`strain_interval`; `pilot_dof` is the "
