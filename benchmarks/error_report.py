@@ -375,8 +375,9 @@ def main(argv=None):
              "error sqrt(0.95 x 0.05 / runs): 0.018 at 150 runs, so a perfectly calibrated interval lands "
              "inside 0.93-0.97 in only ~74 % of 150-run rows; 0.011 at 400 runs. `cover_2err`: +-2 errors.",
              "", "Now (docs/errors/calibration_now.json): the xi and stress rows on fresh seeds 20000 on, 1000 "
-             "runs for the short rows (the two that read 0.925 and 0.973 at 400 and 150 runs), 400 for the "
-             "long ones, with the Student-t intervals of blocking errors at their effective degrees of "
+             "runs for the short rows (the two that read 0.925 and 0.973 at 400 and 150 runs) and for xi-long "
+             "(seeds 40000 on; it read 0.973 +- 0.011 at 400 runs, seeds 20000 on), 400 for the "
+             "stress-long rows, with the Student-t intervals of blocking errors at their effective degrees of "
              "freedom (section 6a); the D/rate rows, whose estimator and intervals did not change, are last "
              "session's (seeds 5000 on, 400 and 150 runs). The short rows at 1000 runs with the plain dof "
              "(blocks - 1) read `cover_ci95` 0.923 +- 0.007 for xi (a real miss: the xi jackknife's error "
