@@ -180,7 +180,7 @@ def last_amplitude(strain, rel_err, min_strain=1.0):
 def error_dof(err, ci95, level=0.95):
     """Degrees of freedom behind an error, from its Student-t half-width ``ci95 = t(dof) err``.
 
-    The inverse of :func:`~shearjam.analysis.uncertainty.t_factor`; ``inf``
+    The inverse of ``uncertainty.t_factor``; ``inf``
     where the half-width is the Gaussian one (1.96 err) or less, NaN where
     either is not a finite positive number.
     """
@@ -283,7 +283,7 @@ def strain_interval(strain, dof, level=0.68):
     strain the truth needs lies in ``strain dof / chi^2_dof`` quantiles.
     ``dof`` is the effective one, that the error's ``_ci95`` is made with
     (:func:`error_dof`; for a blocking error ``(blocks - 1) / ERROR_SCATTER^2``,
-    :func:`~shearjam.analysis.uncertainty.interval_factor`).  The relative
+    ``uncertainty.interval_factor``).  The relative
     standard deviation of the strain is about ``sqrt(2 / dof)``: a prediction
     good to 20 % at one sigma needs ~50 effective degrees of freedom, ~110 blocks.
     """

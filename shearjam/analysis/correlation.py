@@ -441,7 +441,7 @@ class VelocityCorrelationResult(ConvergenceMixin):
     xi_n_eff, xi_dof, xi_ci95 : float
         Effective number of independent blocks, degrees of freedom of
         ``xi_err`` (blocks - 1) and the 95 % Student-t half-width (with the
-        effective dof of a blocking error, :func:`~shearjam.analysis.uncertainty.interval_factor`).
+        effective dof of a blocking error, ``uncertainty.interval_factor``).
     n_blocks : int
         Blocks behind ``xi_err`` (after the blocking analysis).
     """
