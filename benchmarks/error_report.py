@@ -25,6 +25,7 @@ left out without one.  What made docs/errors.md::
         --simulator docs/errors/simulator.json --simulator-short docs/errors/simulator_production40.json \
         --simulator-steady docs/errors/simulator_steady.json \\
         --target docs/errors/target_error.json docs/errors/target_error_pilot128.json \\
+                 docs/errors/target_error_pilot128x4.json \\
                  docs/errors/target_error_own_rule.json docs/errors/target_error_pilot128_own_rule.json \\
                  docs/errors/target_error_pilot128_own_rule_seeds4-7.json \\
         --xi-segments docs/errors/xi_segments.json \\
@@ -284,7 +285,12 @@ def _target_text(by_pilot):
             f"runs, strain {long_4.predicted_min:.3g}): {int(long_4.within_20pct)} of {int(long_4.rows)} stops within "
             f"20 % (median stop/predicted {long_4.median_stop_over_predicted:.2f}, stops "
             f"{long_4.stop_strain_min:.3g}-{long_4.stop_strain_max:.3g}), {int(long_4.errors_at_target)} with the "
-            f"run's own errors at the target, {int(long_4.stop_in_interval68)} inside the 68 % interval.")
+            f"run's own errors at the target, {int(long_4.stop_in_interval68)} inside the 68 % interval. The stops "
+            "sit near the prediction partly by construction: the pilots' dof outweigh a run's own at its stop, "
+            "so the pooled stop is the prediction corrected by the run's records in proportion to their dof; "
+            f"the runs' own errors at the stop, {long_4.own_err_min:.3g}-{long_4.own_err_max:.3g}, say the same "
+            "law independently. The prediction itself is as good as the pooled pilots' error estimate "
+            "(its 68 % interval above).")
     if long_o is not None:
         out.append(f"Last session's own-error rule with the same pilots: {int(long_o.within_20pct)} of "
                    f"{int(long_o.rows)} within 20 %, stops {long_o.stop_strain_min:.3g}-{long_o.stop_strain_max:.3g}.")
@@ -542,7 +548,8 @@ def main(argv=None):
         pooled_at_target=("pooled_at_target", "sum"), stop_in_interval68=("in_interval68", "sum"),
         median_stop_over_predicted=("stop_over_predicted", "median"),
         stop_strain_min=("stopped_strain", "min"), stop_strain_max=("stopped_strain", "max"),
-        predicted_min=("predicted_strain", "min"), predicted_max=("predicted_strain", "max")).reset_index()
+        predicted_min=("predicted_strain", "min"), predicted_max=("predicted_strain", "max"),
+        own_err_min=("worst_rel_err", "min"), own_err_max=("worst_rel_err", "max")).reset_index()
     lines += ["## 6. Runs that stop at a target error", "",
               "`python benchmarks/check_target_error.py` (pilot 8 strain, 4 seeds per case) and `... --pilot 128 "
               "--cases stress --targets 0.003 --seeds 8`, the same with `--pilots 4` "
