@@ -647,7 +647,7 @@ def main(argv=None):
               "- The xi error (jackknife over time blocks) is right on the synthetic standing wave (section 1) "
               "and, on the simulator, for windows past the first 160-320 strain after the packing and for whole "
               "640-strain runs (section 2b); over the first window independent packings agree about twice "
-              "better than their errors say (ratios 0.43-0.56), which no single run can see.",
+              "better than their errors say (ratios 0.43-0.61), which no single run can see.",
               "- xi's parabola is fitted over the bins around the lowest one; where the well's minimum sits "
               "half-way between two bins (C(x) equal at both), runs of one state point take either bin, the "
               "two fits differ in value and in noise, and the errors vary wildly from run to run: at phi "
