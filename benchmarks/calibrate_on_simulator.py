@@ -20,7 +20,7 @@ chi^2 with 28 degrees of freedom: ``pooled_ratio`` is known to about 13 %.
 The warm-up matters for xi at rate 1e-2: seeds started from fresh packings
 agree better over their first 160-320 strain than their errors say (ratio
 0.61 and 0.47 there, 24 and 16 seeds), while later windows and whole 640-strain
-runs agree with them (docs/errors.md, section 2a): ``--warmup-strain``
+runs agree with them (docs/errors.md, section 2b): ``--warmup-strain``
 (one per rate, in the order of ``--rates``) measures the steady state.
 
 Prints a markdown table per observable pooled and per row, then a JSON object
