@@ -81,9 +81,39 @@ class Accumulator:
         if self.record_kind is None:
             raise InputError(f"{type(self).__name__} takes whole frames, not recorded batches")
         mask, g = self._axis.steady_many(batch.strain, batch.time)
-        if mask.any():
-            self._consume_batch(batch, mask, g)
-            self._log_convergence(float(np.max(np.asarray(g, dtype=float)[mask])))
+        rows = np.flatnonzero(mask)
+        g = np.asarray(g, dtype=float)
+        log = self.__dict__.setdefault("_convergence", convergence.new_log())
+        if rows.size and log["start"] is None:
+            log["start"] = float(g[rows[0]])     # the first steady sample, as update() has it
+        lo = 0
+        split = True
+        while lo < rows.size:
+            # up to the sample at which a convergence record is due, as update() frame by frame
+            # takes it, so that the records do not depend on how the samples were batched
+            due = self._record_due(g[rows[lo:]]) if split else None
+            hi = rows.size if due is None else lo + due + 1
+            if lo == 0 and hi == rows.size:
+                part = mask
+            else:
+                part = np.zeros_like(mask)
+                part[rows[lo:hi]] = True
+            before = log["next"]
+            self._consume_batch(batch, part, g)
+            self._log_convergence(float(np.max(g[rows[lo:hi]])))
+            # a record too early for a result is tried again at the next call, not per sample
+            split = log["next"] != before
+            lo = hi
+
+    def _record_due(self, g):
+        """Index into the steady strains ``g`` of the first sample at which a record is due, or None."""
+        log = self._convergence
+        if g.size == 0 or log["start"] is None:
+            return None
+        start = log["start"]
+        with np.errstate(invalid="ignore"):
+            due = np.flatnonzero(np.isfinite(g) & (g - start >= log["next"] - 1e-12))
+        return int(due[0]) if due.size else None
 
     def _log_convergence(self, strain):
         """Record (strain, wall seconds, estimates, errors, n_eff) at doubling steady strains."""

@@ -17,6 +17,21 @@ Two tools, both independent of what is averaged:
 import numpy as np
 from scipy import stats
 
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency
+    njit = None
+
+
+def _scatter_add_py(sums, counts, blocks, columns, values):
+    """``sums[b, c] += v`` and ``counts[b, c] += 1`` entry by entry, in order (as ``np.add.at``)."""
+    for e in range(values.shape[0]):
+        sums[blocks[e], columns[e]] += values[e]
+        counts[blocks[e], columns[e]] += 1.0
+
+
+_scatter_add = njit(cache=True, nogil=True)(_scatter_add_py) if njit is not None else _scatter_add_py
+
 
 class BlockSums:
     """Sums and counts of an array per block of consecutive frame indices.
@@ -54,6 +69,24 @@ class BlockSums:
         self.sums[b] += values
         self.counts[b] += counts
 
+    def add_rows(self, first, values, counts=1.0):
+        """Add ``values[r]`` (with ``counts``) at frame ``first + r`` for every row r, as ``add`` one by one.
+
+        Rows that fall in the same block are added to it in order, and blocks
+        are merged at the same frames as :meth:`add` merges them, so the sums
+        are those of the loop of :meth:`add`, bit for bit.
+        """
+        values = np.asarray(values, dtype=float)
+        r, total = 0, values.shape[0]
+        while r < total:
+            self._fit(first + r)
+            # rows up to the frame that needs the next merge go in with this block length
+            end = min(total, self.max_blocks * self.block_length - first)
+            b = (first + np.arange(r, end)) // self.block_length
+            np.add.at(self.sums, b, values[r:end])
+            np.add.at(self.counts, b, counts)
+            r = end
+
     def add_many(self, indices, columns, values):
         """Add scalar ``values[i]`` at frame ``indices[i]``, flat entry ``columns[i]``."""
         indices = np.asarray(indices)
@@ -63,8 +96,8 @@ class BlockSums:
         b = indices // self.block_length
         flat_s = self.sums.reshape(self.max_blocks, -1)
         flat_c = self.counts.reshape(self.max_blocks, -1)
-        np.add.at(flat_s, (b, columns), values)
-        np.add.at(flat_c, (b, columns), 1.0)
+        _scatter_add(flat_s, flat_c, b.astype(np.int64), np.asarray(columns, dtype=np.int64),
+                     np.asarray(values, dtype=float))
 
     def coarse(self, block_length):
         """Sums and counts over blocks of at least ``block_length`` frames.

@@ -77,12 +77,35 @@ def binned_pair_sums(v, n, sumsq, count):
     driver), transformed at once.
     """
     nx = v.shape[-1]
-    # the rows' power spectra summed, then one inverse transform (it is linear)
-    pv = np.fft.irfft(_power(np.fft.rfft(v, axis=-1)).sum(-2), n=nx, axis=-1)
-    pn = np.fft.irfft(_power(np.fft.rfft(n, axis=-1)).sum(-2), n=nx, axis=-1)
+    pv = _row_power_sums(v)
+    pn = _row_power_sums(n)
     pv[..., 0] -= sumsq
     pn[..., 0] -= count
     return _fold(pv, nx), _fold(pn, nx)
+
+
+#: Bytes of binned field transformed at a time: a batch of frames in one transform would
+#: leave the cache (the spectra are twice the field's size) and run ~1.5x slower.
+_FFT_CHUNK_BYTES = 1 << 18
+
+
+def _row_power_sums(field):
+    """Inverse transform of the rows' power spectra summed over rows (it is linear): (..., nx).
+
+    Leading axes (frames) are transformed a few at a time; each frame's
+    numbers are those of one transform of the whole batch.
+    """
+    nx = field.shape[-1]
+    if field.ndim < 3:
+        return np.fft.irfft(_power(np.fft.rfft(field, axis=-1)).sum(-2), n=nx, axis=-1)
+    lead = field.shape[:-2]
+    frames = field.reshape((-1,) + field.shape[-2:])
+    step = max(1, _FFT_CHUNK_BYTES // max(1, frames[0].nbytes))
+    out = np.empty((frames.shape[0], nx))
+    for lo in range(0, frames.shape[0], step):
+        part = frames[lo:lo + step]
+        out[lo:lo + step] = np.fft.irfft(_power(np.fft.rfft(part, axis=-1)).sum(-2), n=nx, axis=-1)
+    return out.reshape(lead + (nx,))
 
 
 def _power(z):
@@ -181,7 +204,8 @@ class VelocityCorrelation(Accumulator):
     def record_options(self, box):
         """The options of ``driver.record("velocity_grid", ...)`` for a driver of cell ``box``."""
         nx, ny, _, _ = _geometry(box, self.bin_width, self.strip_width)
-        return {"grid": (nx, ny), "offsets": self._peek_offsets}
+        # borrow: the grids are transformed right away, none kept
+        return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True}
 
     # the grid offsets: one per frame seen (transient frames included), in the generator's order,
     # so that frames and batches recorded by the driver get the same ones
@@ -251,14 +275,21 @@ class VelocityCorrelation(Accumulator):
         lx, ly = batch.meta["box"]
         self._start((lx, ly, 0.0))
         rows = np.flatnonzero(mask)
+        if rows[-1] - rows[0] + 1 == rows.size:     # a slice: no copy of the grids
+            rows = slice(rows[0], rows[-1] + 1)
         v, n = batch.grid[rows, 0], batch.grid[rows, 1]
         count = float(n[0].sum())            # particles per frame (integer counts: exact)
-        sv, sn = binned_pair_sums(v, n, batch.sumsq[rows], count)
-        contributions = np.zeros((rows.size, 3, sv.shape[-1]))
+        sumsq = np.asarray(batch.sumsq)[rows]
+        sv, sn = binned_pair_sums(v, n, sumsq, count)
+        contributions = np.zeros((sv.shape[0], 3, sv.shape[-1]))
         contributions[:, 0], contributions[:, 1] = sv, sn
-        contributions[:, 2, 0] = batch.sumsq[rows] / count
-        for b, row in enumerate(rows):
-            self._add(contributions[b], g[row])
+        contributions[:, 2, 0] = sumsq / count
+        strains = np.asarray(g)[rows]
+        self._blocks.add_rows(self._k, contributions, counts=1.0)
+        if self._g[0] is None:
+            self._g[0] = float(strains[0])
+        self._g[1] = float(strains[-1])
+        self._k += strains.size
 
     def _record_scalars(self):
         """xi, its error and independent blocks, without C(x)'s errors and table."""

@@ -77,7 +77,8 @@ class MobileClusters(Accumulator):
 
     def record_options(self, box):
         """The options of ``driver.record("mobile", ...)``: the threshold speed, d0/t0."""
-        return {"speed": self.threshold * 1.0 * self.rate}      # as mobile_mask: threshold * d0 * rate
+        # as mobile_mask: threshold * d0 * rate; borrow: the last row's labels and positions are copied
+        return {"speed": self.threshold * 1.0 * self.rate, "borrow": True}
 
     def _consume(self, frame, g):
         n = frame.n_particles
@@ -102,8 +103,10 @@ class MobileClusters(Accumulator):
     def _consume_batch(self, batch, mask, g):
         rows = np.flatnonzero(mask)
         n = batch.labels.shape[1]
-        for row in rows:
-            self._add(batch.count[row] / n, batch.hist[row])
+        self._fraction.extend((np.asarray(batch.count)[rows] / n).tolist())
+        if self._size_counts is None:
+            self._size_counts = np.zeros(batch.hist.shape[-1], dtype=np.int64)
+        self._size_counts += np.asarray(batch.hist)[rows].sum(axis=0)      # integers: exact in any order
         last = rows[-1]
         labels = batch.labels[last].copy()
         lx, ly = batch.meta["box"]
@@ -111,6 +114,14 @@ class MobileClusters(Accumulator):
         self._snapshot = dict(positions=batch.positions[last].copy(), box=(lx, ly, float(batch.tilt[last])),
                               mobile=labels >= 0, labels=labels, strain=g[last],
                               radii=None if radii is None else np.array(radii, dtype=float))
+
+    def _record_scalars(self):
+        """The mobile fraction with its error and independent samples, without the size table."""
+        if not self._fraction:
+            raise InputError("no steady-state frames accumulated")
+        est = series_error(np.array(self._fraction))
+        return {"mobile_fraction": est.mean, "mobile_fraction_err": est.err,
+                "mobile_fraction_n_eff": est.n_eff}
 
     def result(self):
         """Return a :class:`MobileClustersResult`."""

@@ -158,6 +158,9 @@ else:  # pragma: no cover
 
 _MAX_LEVELS = 16
 
+#: Samples per batch asked of the driver's compiled records (its buffer is capped at 32 MB).
+_RECORD_BATCH = 256
+
 
 class TransverseMSD(Accumulator):
     """Accumulator of the transverse MSD versus strain (on the fly or stored).
@@ -252,9 +255,17 @@ class TransverseMSD(Accumulator):
         y = np.ascontiguousarray(frame.nonaffine_displacement[:, 1], dtype=float)
         self._feed(np.array([g]), y[None, :])
 
+    def record_options(self, box):
+        """The driver records the y component only and lends its buffer (the rings copy what they keep)."""
+        return {"components": "y", "borrow": True, "batch": _RECORD_BATCH}
+
     def _consume_batch(self, batch, mask, g):
         values = np.asarray(batch.values)
-        self._feed(g[mask], np.ascontiguousarray(values[mask, :, 1], dtype=float))
+        y = values.shape[-1] - 1      # (B, N, 2) x and y, or (B, N, 1) y only (components="y")
+        rows = np.flatnonzero(mask)
+        if rows[-1] - rows[0] + 1 == rows.size:     # a slice: no copy of a lent, y-only buffer
+            rows = slice(rows[0], rows[-1] + 1)
+        self._feed(g[rows], np.ascontiguousarray(values[rows, :, y], dtype=float))
 
     def _feed(self, g, ys):
         """Samples at strains ``g`` with transverse displacements ``ys`` (one row each)."""
@@ -327,14 +338,7 @@ class TransverseMSD(Accumulator):
 
     def result(self):
         """Return a :class:`TransverseMSDResult` (accumulation may continue)."""
-        if self._blocks is None or self._dg is None:
-            raise InputError("no steady-state frames accumulated (run longer than discard_strain)")
-        spacing = self._spacing()
-        sums = self._blocks.sums.reshape(self._blocks.max_blocks, -1)
-        counts = self._blocks.counts.reshape(self._blocks.max_blocks, -1)
-        tot_s, tot_c = sums.sum(0), counts.sum(0)
-        frames = self._lags()
-        keep = tot_c > 0
+        spacing, frames, keep, tot_s, tot_c = self._totals()
         order = np.argsort(frames[keep])
         lag_frames = frames[keep][order]
         msd = (tot_s[keep] / tot_c[keep])[order]
@@ -348,6 +352,22 @@ class TransverseMSD(Accumulator):
         res = TransverseMSDResult(table, rate=self.rate, n_particles=self._n, n_frames=self._k,
                                   total_strain=self._k * spacing, **est)
         return self._with_convergence(res)
+
+    def _totals(self):
+        """Strain per frame, lag of every slot (frames), slots with data, summed MSD and counts per slot."""
+        if self._blocks is None or self._dg is None:
+            raise InputError("no steady-state frames accumulated (run longer than discard_strain)")
+        sums = self._blocks.sums.reshape(self._blocks.max_blocks, -1)
+        counts = self._blocks.counts.reshape(self._blocks.max_blocks, -1)
+        tot_s, tot_c = sums.sum(0), counts.sum(0)
+        return self._spacing(), self._lags(), tot_c > 0, tot_s, tot_c
+
+    def _record_scalars(self):
+        """D/rate with its error and independent samples, without the MSD table."""
+        spacing, frames, keep, tot_s, tot_c = self._totals()
+        est = self._estimate(frames, keep, tot_s, tot_c, spacing)
+        return {"D_over_rate": est["D_over_rate"], "D_over_rate_err": est["D_over_rate_err"],
+                "D_over_rate_n_eff": est["n_eff"]}
 
     def _spacing(self):
         """Strain per frame: the mean over the run (a single difference of float32 strains is ~1e-6 off)."""

@@ -51,7 +51,13 @@ class FlowCurve(Accumulator):
         self.requires = (frozenset({"radii", "contacts"}) if stress == "virial"
                          else frozenset({"pressure", "shear_stress"}))
         self.record_kind = None if stress == "virial" else "stress"
+        # (strain, time, p, sigma) per steady frame: tuples from update(), (k, 4) arrays from
+        # update_batch(); _table() joins them into one array (a record needs them all)
         self._rows = []
+
+    def record_options(self, box):
+        """The driver's stress records: lent (the rows are copied here) in large batches (4 numbers a sample)."""
+        return {"borrow": True, "batch": 1024}
 
     def _check_fields(self, frame):
         has_stress = frame.pressure is not None and frame.shear_stress is not None
@@ -72,13 +78,30 @@ class FlowCurve(Accumulator):
     def _consume_batch(self, batch, mask, g):
         cols = (g[mask], np.asarray(batch.time, float)[mask], np.asarray(batch.pressure, float)[mask],
                 np.asarray(batch.shear_stress, float)[mask])
-        self._rows.extend(zip(*(c.tolist() for c in cols)))
+        self._rows.append(np.column_stack(cols))
+
+    def _table(self):
+        """All rows as one (n, 4) array; ``self._rows`` is left holding just that array."""
+        if not self._rows:
+            raise InputError("no steady-state frames accumulated")
+        if len(self._rows) > 1 or not isinstance(self._rows[0], np.ndarray):
+            parts, run = [], []
+            for r in self._rows:            # runs of tuples (frames) become arrays, in order
+                if isinstance(r, np.ndarray):
+                    if run:
+                        parts.append(np.array(run, dtype=float).reshape(-1, 4))
+                        run = []
+                    parts.append(r)
+                else:
+                    run.append(r)
+            if run:
+                parts.append(np.array(run, dtype=float).reshape(-1, 4))
+            self._rows = [np.concatenate(parts)]
+        return self._rows[0]
 
     def _record_scalars(self):
         """p and sigma with their errors and independent samples, without the result's table."""
-        if not self._rows:
-            raise InputError("no steady-state frames accumulated")
-        rows = np.array(self._rows, dtype=float)
+        rows = self._table()
         out = {}
         for name, col in (("pressure", 2), ("shear_stress", 3)):
             est = series_error(rows[:, col])
@@ -87,10 +110,9 @@ class FlowCurve(Accumulator):
 
     def result(self):
         """Return a :class:`FlowCurveResult`."""
-        if not self._rows:
-            raise InputError("no steady-state frames accumulated")
+        rows = self._table()
         import pandas as pd
-        table = pd.DataFrame(self._rows, columns=["strain", "time", "pressure", "shear_stress"])
+        table = pd.DataFrame(rows, columns=["strain", "time", "pressure", "shear_stress"])
         return self._with_convergence(FlowCurveResult(table, rate=self.rate))
 
 

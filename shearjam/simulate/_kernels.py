@@ -1004,6 +1004,18 @@ def rebuild(pos, nad, ref, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
 
 
 @njit(cache=True, error_model="numpy")
+def _displacement_row(out, nad, perm):
+    """One displacement sample, component-major in the atoms' order: ``out`` (2, N) x and y, or (1, N) y only."""
+    if out.shape[0] == 2:
+        for i in range(nad.shape[0]):
+            out[0, perm[i]] = nad[i, 0]
+            out[1, perm[i]] = nad[i, 1]
+    else:
+        for i in range(nad.shape[0]):
+            out[0, perm[i]] = nad[i, 1]
+
+
+@njit(cache=True, error_model="numpy")
 def _due_recorders(g, rec_kind, rec_interval, rec_next):
     """Bit masks (stress, displacement, whole-configuration) of the recorders due at step g; advances them."""
     smask = 0
@@ -1051,7 +1063,8 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
     step, advanced here) sample step g when ``rec_next[r] == g``: stress
     rows (strain, tau_xx, tau_yy, tau_xy) go to ``rs_vals`` with the step
     and the mask of due recorders; displacement rows (strain, nad in
-    original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
+    original order, component-major: ``rd_vals`` (rows, 2, N) x and y or
+    (rows, 1, N) y only) to ``rd_*``.  ``rec_fill`` counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
     Whole-configuration recorders get their rows from
     :func:`sample_frames` (buffers ``frames``).
@@ -1146,9 +1159,7 @@ def run_steps(nsteps, step0, pos, nad, ref, forces, radii, perm, fscr, iscr, cel
                 rd_steps[row] = g
                 rd_mask[row] = dmask
                 rd_strain[row] = strain
-                for i in range(n):
-                    rd_vals[row, perm[i], 0] = nad[i, 0]
-                    rd_vals[row, perm[i], 1] = nad[i, 1]
+                _displacement_row(rd_vals[row], nad, perm)
                 rec_fill[REC_DISPLACEMENT] = row + 1
                 full = full or row + 1 == rd_steps.shape[0]
             if fmask != 0:
@@ -1251,14 +1262,25 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
         g[1, q] = 0.0
     s = 0.0
     for o in range(n):
-        vy = forces[inv[o], 1] / eta
-        col = int(math.floor((shifted[o, 0] % Lx) / hx)) % nx
-        line = int(math.floor(shifted[o, 1] / hy)) % ny
-        cell = line * nx + col
+        x = shifted[o, 0]
+        if not 0.0 <= x < Lx:          # (x % Lx is x itself there: skip the fmod)
+            x = x % Lx
+        cell = _cell_index(shifted[o, 1] / hy, ny) * nx + _cell_index(x / hx, nx)
+        f = forces[inv[o], 1]
+        vy = f if eta == 1.0 else f / eta
         g[0, cell] += vy
         g[1, cell] += 1.0
         s += vy * vy
     sumsq[row] = s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cell_index(u, n):
+    """``int(floor(u)) % n`` (Python's modulo), without the integer division for 0 <= u < n."""
+    c = int(math.floor(u))
+    if c < 0 or c >= n:
+        c %= n
+    return c
 
 
 @njit(cache=True, error_model="numpy")
@@ -1280,11 +1302,12 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pox, pnb, psr, npairs,
         parent[o] = o
         rank_of[o] = -1
     for p in range(npairs):
-        i, j, _, _, _, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
-        if d > 0.0:
-            a = perm[i]
-            b = perm[j]
-            if lab[a] > 0 and lab[b] > 0:
+        # only pairs of two mobile disks join clusters: test that before the overlap's sqrt
+        a = perm[pi[p]]
+        b = perm[pj[p]]
+        if lab[a] > 0 and lab[b] > 0:
+            _, _, _, _, _, d = _pair_overlap(pos, pi, pj, pox, pnb, psr, p, Ly, xy)
+            if d > 0.0:
                 ra = _find(parent, a)
                 rb = _find(parent, b)
                 if ra < rb:

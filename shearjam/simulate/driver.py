@@ -784,7 +784,7 @@ class OverdampedShear(MolecularDynamics):
             self._records = Recordings()
         return self._records
 
-    def record(self, kind, interval, callback, *, batch=64, **options):
+    def record(self, kind, interval, callback, *, batch=64, borrow=False, **options):
         """Sample ``kind`` every ``interval`` steps inside the step loop, in batches.
 
         On the compiled path the samples are taken inside the numba loop,
@@ -836,6 +836,11 @@ class OverdampedShear(MolecularDynamics):
             be shorter).  For displacements the loop's own buffer is capped at
             32 MB and larger batches are assembled in Python.  Batches of the
             whole-configuration kinds are delivered whenever the loop returns.
+        borrow : bool
+            The callback only reads the batch while it runs and keeps none of
+            its arrays, which are then views of the loop's own buffers (no
+            copy), delivered whenever the loop returns, at most ``batch``
+            samples at a time.
         **options
             ``"velocity_grid"``: ``grid=(nx, ny)`` cells of Lx/nx by Ly/ny,
             positions wrapped into the cell of the reduced tilt and shifted
@@ -843,6 +848,9 @@ class OverdampedShear(MolecularDynamics):
             samples (``offsets(k)`` returns (k, 2) fractions and must not
             consume them: each delivered batch says which it used).
             ``"mobile"``: ``speed``, the threshold of ``|F|/eta``, d0/t0.
+            ``"nonaffine_displacement"``: ``components="y"`` records the y
+            (transverse) component only (``values`` (B, N, 1); the loop then
+            copies half as much), default ``"xy"``.
 
         Returns
         -------
@@ -864,7 +872,7 @@ class OverdampedShear(MolecularDynamics):
         if kind not in self.record_kinds:
             raise InputError(f"record kind {kind!r} needs the compiled path (a SoftDisks calculator); "
                              f"available here: {sorted(self.record_kinds)}")
-        return self._recordings().add(kind, interval, callback, batch, self.nsteps, options)
+        return self._recordings().add(kind, interval, callback, batch, self.nsteps, options, borrow)
 
     @property
     def record_kinds(self):
@@ -899,7 +907,8 @@ class OverdampedShear(MolecularDynamics):
                 r.add(dict(rows, pressure=np.array([fr.pressure]),
                            shear_stress=np.array([fr.shear_stress])), self.dt)
             else:
-                r.add(dict(rows, values=fr.nonaffine_displacement[None]), self.dt)
+                nad = fr.nonaffine_displacement[None]
+                r.add(dict(rows, values=nad if r.options["components"] == "xy" else nad[:, :, 1:]), self.dt)
 
     def call_observers(self):
         """Record (generic path), deliver waiting samples if an observer is due, call observers."""

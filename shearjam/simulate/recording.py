@@ -31,6 +31,12 @@ FRAME_KINDS = frozenset({"velocity_grid", "mobile"})
 KIND_OPTIONS = {"stress": (), "nonaffine_displacement": (), "velocity_grid": ("grid", "offsets"),
                 "mobile": ("speed",)}
 
+#: Options a kind may take, with their defaults.
+KIND_DEFAULTS = {"nonaffine_displacement": {"components": "xy"}}
+
+#: What ``components`` of a displacement recorder may say, and which rows of the loop's buffer it reads.
+DISPLACEMENT_COMPONENTS = ("xy", "y")
+
 #: The buffers of the whole-configuration samplers, in the order
 #: :func:`._kernels.sample_frames` unpacks them.
 FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain", "vg_sumsq", "vg_grid",
@@ -63,7 +69,10 @@ class RecordBatch:
         shear stress sigma = -tau_xy, k/d0 (B,), as ``frame()`` gives them.
     values : numpy.ndarray
         ``kind == "nonaffine_displacement"`` only: (B, N, 2), d0, rows in the
-        atoms' order (as ``frame().nonaffine_displacement``).
+        atoms' order (as ``frame().nonaffine_displacement``); (B, N, 1), the y
+        component only, for a recorder of ``components="y"`` (``meta["components"]``
+        names them).  A view of the loop's buffer (component-major) for a
+        recorder with ``borrow=True``.
     grid, sumsq, offsets : numpy.ndarray
         ``kind == "velocity_grid"`` only: ``grid[b, 0]`` the sum of the
         transverse velocities v_y = F_y/eta (d0/t0) and ``grid[b, 1]`` the
@@ -77,7 +86,7 @@ class RecordBatch:
         ``tilt`` (B,).
     meta : dict
         Per-recorder constants: ``box`` (Lx, Ly) for the frame kinds, ``radii``
-        (N,) for ``mobile``.
+        (N,) for ``mobile``, ``components`` for ``nonaffine_displacement``.
     """
 
     def __init__(self, kind, steps, strain, time, meta=None, **arrays):
@@ -105,14 +114,17 @@ class RecordBatch:
 class Recorder:
     """One registration of ``record()``: kind, interval, callback and its pending rows."""
 
-    def __init__(self, kind, interval, callback, batch, nsteps, options=None):
+    def __init__(self, kind, interval, callback, batch, nsteps, options=None, borrow=False):
         self.kind = kind
         self.code = RECORD_KINDS[kind]
         self.interval = interval
         self.callback = callback
         self.batch = batch
         self.options = dict(options or {})
-        self.meta = {}
+        # borrow: the callback reads the loop's buffers during the call and keeps nothing,
+        # so its rows are handed over as views, without a copy, at every drain
+        self.borrow = bool(borrow)
+        self.meta = {"components": self.options["components"]} if kind == "nonaffine_displacement" else {}
         # same timing as ASE observers: step 0 of the first run, later the
         # next multiple of interval after the current step
         self.next = 0 if nsteps == 0 else (nsteps // interval + 1) * interval
@@ -127,6 +139,16 @@ class Recorder:
     def flush(self, dt):
         if self.pending:
             self._deliver(None, dt)
+
+    def lend(self, rows, dt):
+        """Deliver ``rows`` (views of the loop's buffers) now, in batches of at most ``batch``."""
+        total = len(rows["steps"])
+        for lo in range(0, total, self.batch):
+            part = rows if total <= self.batch else {name: a[lo:lo + self.batch] for name, a in rows.items()}
+            out = dict(part)
+            steps = out.pop("steps")
+            strain = out.pop("strain")
+            self.callback(RecordBatch(self.kind, steps, strain, steps * dt, meta=self.meta, **out))
 
     def _deliver(self, size, dt):
         if len(self.pending) == 1:       # the usual case: no copy
@@ -155,9 +177,15 @@ def check_record_args(kind, interval, callback, batch, options=None):
         raise InputError(f"record callback must be callable, got {callback!r}")
     options = dict(options or {})
     wanted = KIND_OPTIONS[kind]
-    if set(options) != set(wanted):
-        raise InputError(f"record kind {kind!r} takes the options {list(wanted) or 'none'}, "
+    defaults = KIND_DEFAULTS.get(kind, {})
+    if not set(wanted) <= set(options) <= set(wanted) | set(defaults):
+        optional = f" (optional: {sorted(defaults)})" if defaults else ""
+        raise InputError(f"record kind {kind!r} takes the options {list(wanted) or 'none'}{optional}, "
                          f"got {sorted(options) or 'none'}")
+    options = {**defaults, **options}
+    if kind == "nonaffine_displacement" and options["components"] not in DISPLACEMENT_COMPONENTS:
+        raise InputError(f"record components must be one of {list(DISPLACEMENT_COMPONENTS)}, "
+                         f"got {options['components']!r}")
     if kind == "velocity_grid":
         grid = options["grid"]
         if (len(grid) != 2 or any(isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1
@@ -172,6 +200,18 @@ def check_record_args(kind, interval, callback, batch, options=None):
             raise InputError(f"record speed must be a non-negative number (d0/t0), got {speed!r}")
         options["speed"] = float(speed)
     return kind, int(interval), int(batch), options
+
+
+def _rows_of(owners, idx, borrow):
+    """The rows of recorder ``idx`` in a frame buffer (``owners``: recorder of each row).
+
+    A slice (a view, for a recorder that borrows) when they are consecutive,
+    as they are when one recorder of the kind is due; else an index array.
+    """
+    sel = np.flatnonzero(owners == idx)
+    if borrow and sel.size and sel[-1] - sel[0] + 1 == sel.size:
+        return slice(int(sel[0]), int(sel[-1]) + 1)
+    return sel
 
 
 def _row_capacity(recorders, row_bytes):
@@ -191,10 +231,10 @@ class Recordings:
         self._buffers = None
         self._shape = None
 
-    def add(self, kind, interval, callback, batch, nsteps, options=None):
+    def add(self, kind, interval, callback, batch, nsteps, options=None, borrow=False):
         if len(self.recorders) >= _MAX_RECORDERS:
             raise InputError(f"at most {_MAX_RECORDERS} recorders per driver")
-        rec = Recorder(kind, interval, callback, batch, nsteps, options)
+        rec = Recorder(kind, interval, callback, batch, nsteps, options, borrow)
         self.recorders.append(rec)
         self._buffers = None
         return rec
@@ -214,15 +254,18 @@ class Recordings:
         by the whole-configuration kinds (grid cell sizes; the snapshot radii).
         """
         rs_cap = max([r.batch for r in self.recorders if r.code == K.REC_STRESS], default=1)
-        rd_cap = max([r.batch for r in self.recorders if r.code == K.REC_DISPLACEMENT], default=0)
+        displacements = [r for r in self.recorders if r.code == K.REC_DISPLACEMENT]
+        rd_cap = max([r.batch for r in displacements], default=0)
+        # the loop writes x only when some recorder reads it
+        rd_comp = 2 if any(r.options["components"] == "xy" for r in displacements) else 1
         if rd_cap:
-            rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (16 * max(n, 1))))
+            rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (8 * rd_comp * max(n, 1))))
         grids = [r for r in self.recorders if r.code == K.REC_VGRID]
         mobiles = [r for r in self.recorders if r.code == K.REC_MOBILE]
         cells = max([r.options["grid"][0] * r.options["grid"][1] for r in grids], default=0)
         vg_cap = _row_capacity(grids, 16 * cells)
         mb_cap = _row_capacity(mobiles, 40 * n)
-        shape = (len(self.recorders), rs_cap, rd_cap, n, vg_cap, cells, mb_cap, len(mobiles))
+        shape = (len(self.recorders), rs_cap, rd_cap, rd_comp, n, vg_cap, cells, mb_cap, len(mobiles))
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
             nr = len(self.recorders)
@@ -243,7 +286,7 @@ class Recordings:
                 np.zeros(len(RECORD_KINDS), np.int64),
                 np.empty(rs_cap, np.int64), np.empty(rs_cap, np.int64), np.empty((rs_cap, 4)),
                 np.empty(rd_rows, np.int64), np.empty(rd_rows, np.int64), np.empty(rd_rows),
-                np.empty((rd_rows, n if rd_cap else 0, 2)),
+                np.empty((rd_rows, rd_comp, n if rd_cap else 0)),
                 frames,
             ]
             self._shape = shape
@@ -286,8 +329,11 @@ class Recordings:
                            strain=rs_vals[:m, K.REC_STRAIN], pressure=p, shear_stress=sigma)
         m = int(fill[K.REC_DISPLACEMENT])
         if m:
-            self._dispatch(K.REC_DISPLACEMENT, rd_steps[:m], rd_mask[:m], dt,
-                           strain=rd_strain[:m], values=rd_vals[:m])
+            # (B, N, components) views of the component-major rows
+            both = rd_vals[:m].transpose(0, 2, 1)
+            values = {"xy": both, "y": both[:, :, -1:]}
+            self._dispatch(K.REC_DISPLACEMENT, rd_steps[:m], rd_mask[:m], dt, strain=rd_strain[:m],
+                           values=lambda r: values[r.options["components"]])
         m_grid, m_mobile = int(fill[K.REC_VGRID]), int(fill[K.REC_MOBILE])
         if m_grid or m_mobile:
             self._drain_frames(frames, m_grid, m_mobile, dt)
@@ -298,33 +344,47 @@ class Recordings:
         f = dict(zip(FRAME_BUFFERS, frames))
         for idx, r in enumerate(self.recorders):
             if r.code == K.REC_VGRID and m_grid:
-                sel = np.flatnonzero(f["vg_rec"][:m_grid] == idx)
-                if sel.size:
+                sel = _rows_of(f["vg_rec"][:m_grid], idx, r.borrow)
+                k = len(f["vg_steps"][sel])
+                if k:
                     nx, ny = r.options["grid"]
-                    r.add({"steps": f["vg_steps"][sel], "strain": f["vg_strain"][sel],
-                           "grid": f["vg_grid"][sel, :, :nx * ny].reshape(sel.size, 2, ny, nx),
-                           "sumsq": f["vg_sumsq"][sel], "offsets": f["offsets"][idx, :sel.size].copy()}, dt)
-                    r.flush(dt)
+                    self._hand(r, dt, {"steps": f["vg_steps"][sel], "strain": f["vg_strain"][sel],
+                                       "grid": f["vg_grid"][sel, :, :nx * ny].reshape(k, 2, ny, nx),
+                                       "sumsq": f["vg_sumsq"][sel], "offsets": f["offsets"][idx, :k].copy()})
             elif r.code == K.REC_MOBILE and m_mobile:
-                sel = np.flatnonzero(f["mb_rec"][:m_mobile] == idx)
-                if sel.size:
-                    r.add({"steps": f["mb_steps"][sel], "strain": f["mb_strain"][sel],
-                           "count": f["mb_count"][sel], "hist": f["mb_hist"][sel],
-                           "labels": f["mb_labels"][sel], "positions": f["mb_pos"][sel],
-                           "tilt": f["mb_xy"][sel]}, dt)
-                    r.flush(dt)
+                sel = _rows_of(f["mb_rec"][:m_mobile], idx, r.borrow)
+                if len(f["mb_steps"][sel]):
+                    self._hand(r, dt, {"steps": f["mb_steps"][sel], "strain": f["mb_strain"][sel],
+                                       "count": f["mb_count"][sel], "hist": f["mb_hist"][sel],
+                                       "labels": f["mb_labels"][sel], "positions": f["mb_pos"][sel],
+                                       "tilt": f["mb_xy"][sel]})
         if m_grid:
             self._refill_offsets()
 
+    @staticmethod
+    def _hand(r, dt, rows):
+        """Deliver a frame recorder's rows now: lent as they are, or copied (fancy indexing did)."""
+        if r.borrow:
+            r.lend(rows, dt)
+        else:
+            r.add(rows, dt)
+            r.flush(dt)
+
     def _dispatch(self, code, steps, mask, dt, **arrays):
+        """Hand each recorder of kind ``code`` its rows (an array may be ``f(recorder) -> array``)."""
         for bit, r in enumerate(self.recorders):
             if r.code != code:
                 continue
             sel = (mask >> bit) & 1 == 1
-            if sel.all():                  # the usual case: one contiguous copy
-                r.add({name: a.copy() for name, a in dict(arrays, steps=steps).items()}, dt)
+            rows = {name: a(r) if callable(a) else a for name, a in dict(arrays, steps=steps).items()}
+            if sel.all():                  # the usual case: the rows as they are, or one copy
+                if r.borrow:
+                    r.lend(rows, dt)
+                else:
+                    r.add({name: np.array(a) for name, a in rows.items()}, dt)
             elif sel.any():                # (boolean indexing copies)
-                r.add({name: a[sel] for name, a in dict(arrays, steps=steps).items()}, dt)
+                picked = {name: a[sel] for name, a in rows.items()}
+                r.lend(picked, dt) if r.borrow else r.add(picked, dt)
 
     # ---------------------------------------------------------------- generic path
     def due(self, nsteps):
