@@ -295,8 +295,9 @@ class VelocityCorrelation(Accumulator):
         """xi, its error and independent blocks, without C(x)'s errors and table."""
         sums, counts, x = self._pooled()
         total, nframes = sums.sum(0), counts.sum()
-        _, xi_stats = _jackknife_errors(sums, counts, total, nframes, x, curve_errors=False)
-        return {"xi": _curve(total, nframes, x)[1], "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
+        full = _curve(total, nframes, x)
+        _, xi_stats = _jackknife_errors(sums, counts, total, nframes, x, curve_errors=False, full=full)
+        return {"xi": full[1], "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
 
     def _pooled(self):
         """Per-block sums (blocks, 3, bins), frames per block and the bin positions x (d0)."""
@@ -319,7 +320,7 @@ class VelocityCorrelation(Accumulator):
         total = sums.sum(0)
         nframes = frame_counts.sum()
         c, xi = _curve(total, nframes, x)
-        c_err, xi_stats = _jackknife_errors(sums, frame_counts, total, nframes, x)
+        c_err, xi_stats = _jackknife_errors(sums, frame_counts, total, nframes, x, full=(c, xi))
         import pandas as pd
         table = pd.DataFrame({"x": x, "C": c * total[2, 0] / nframes, "C_norm": c, "C_norm_err": c_err})
         res = VelocityCorrelationResult(table, xi=xi, xi_err=xi_stats.err, half_box=lx / 2,
@@ -328,21 +329,22 @@ class VelocityCorrelation(Accumulator):
         return self._with_convergence(res)
 
 
-def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True):
+def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True, full=None):
     """Errors of C(x)/C(0) and xi from delete-one-block jackknife pseudo-values.
 
     The pseudo-values ``n theta - (n - 1) theta_(-b)`` of time-ordered blocks
     are a time series whose mean is the jackknife estimate; their error is
     :func:`~shearjam.analysis.uncertainty.series_error`'s, so blocks shorter
     than the correlation time (e.g. one frame each in a short run) still give
-    a calibrated error, with its degrees of freedom.
+    a calibrated error, with its degrees of freedom.  ``full``: the
+    ``_curve(total, nframes, x)`` of the caller, not computed again.
     """
     n_b = sums.shape[0]
     nan = float("nan")
     no_xi = MeanError(nan, nan, nan, nan, int(n_b))
     if n_b < 4:
         return np.full(x.size, nan), no_xi
-    c_full, xi_full = _curve(total, nframes, x)
+    c_full, xi_full = _curve(total, nframes, x) if full is None else full
     # every replicate fits its parabola over the bins the full sample chose: a replicate
     # that chose its own bins (its lowest bin moved by one) jumped by ~0.1 bin, i.e. its
     # pseudo-value by ~0.1 n_b bins, and those jumps made 11 % of 30-frame errors > 2x the

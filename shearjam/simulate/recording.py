@@ -41,11 +41,17 @@ DISPLACEMENT_COMPONENTS = ("xy", "y")
 #: :func:`._kernels.sample_frames` unpacks them.
 FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain", "vg_sumsq", "vg_grid",
                  "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
-                 "mb_labels", "mb_pos", "wrapped", "shifted", "scratch")
+                 "mb_labels", "mb_pos", "wrapped", "shifted", "scratch", "inv_stamp")
 
 #: At most this many bytes in each of the compiled loop's row buffers
 #: (displacement rows are N x 2 float64); larger batches are assembled in Python.
 _DISPLACEMENT_BUFFER_BYTES = 1 << 25
+
+#: At most this many bytes in a displacement buffer whose recorders all borrow it: the
+#: loop then returns more often, but a buffer larger than the core's cache evicts the
+#: step's own arrays (measured: a 16 MB buffer at N = 8192 cost 5 ns per disk and sample,
+#: four times the copy itself).
+_LENT_BUFFER_BYTES = 1 << 20
 
 #: Recorders per driver at most (each is one bit of a row's int64 mask).
 _MAX_RECORDERS = 62
@@ -259,7 +265,8 @@ class Recordings:
         # the loop writes x only when some recorder reads it
         rd_comp = 2 if any(r.options["components"] == "xy" for r in displacements) else 1
         if rd_cap:
-            rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (8 * rd_comp * max(n, 1))))
+            cap = _LENT_BUFFER_BYTES if all(r.borrow for r in displacements) else _DISPLACEMENT_BUFFER_BYTES
+            rd_cap = max(1, min(rd_cap, cap // (8 * rd_comp * max(n, 1))))
         grids = [r for r in self.recorders if r.code == K.REC_VGRID]
         mobiles = [r for r in self.recorders if r.code == K.REC_MOBILE]
         cells = max([r.options["grid"][0] * r.options["grid"][1] for r in grids], default=0)
@@ -269,7 +276,7 @@ class Recordings:
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
             nr = len(self.recorders)
-            whole = n if (grids or mobiles) else 0
+            whole = n if (grids or mobiles or displacements) else 0
             mb_n = n if mobiles else 0
             frames = (np.zeros((nr, 4)), np.zeros((nr, vg_cap, 2)), np.zeros(nr, np.int64),
                       np.empty(vg_cap, np.int64), np.empty(vg_cap, np.int64), np.empty(vg_cap),
@@ -278,7 +285,8 @@ class Recordings:
                       np.empty(mb_cap), np.empty(mb_cap), np.empty(mb_cap, np.int64),
                       np.empty((mb_cap, mb_n + 1), np.int64), np.empty((mb_cap, mb_n), np.int64),
                       np.empty((mb_cap, mb_n, 2)),
-                      np.empty((whole, 2)), np.empty((whole, 2)), np.empty((4, whole), np.int64))
+                      np.empty((whole, 2)), np.empty((whole, 2)), np.empty((4, whole), np.int64),
+                      np.full(1, -1, np.int64))
             self._buffers = [
                 np.array([r.code for r in self.recorders], np.int64),
                 np.array([r.interval for r in self.recorders], np.int64),
@@ -294,6 +302,7 @@ class Recordings:
         b[2][:] = [r.next for r in self.recorders]
         b[3][:] = 0
         frames = b[11]
+        frames[-1][0] = -1         # the inverse order is made again (the loop state may be new)
         geom, speed = frames[0], frames[8]
         for idx, r in enumerate(self.recorders):
             if r.code == K.REC_VGRID:

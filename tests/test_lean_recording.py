@@ -1,0 +1,143 @@
+"""The cheap paths of a scene's observers give the numbers of the plain ones.
+
+Lent (``borrow=True``) and y-only displacement records, convergence records
+split at their strains, block sums added a batch at a time, C(x)'s transforms
+a few frames at a time: each is checked against the code path it replaces.
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from shearjam.analysis import FlowCurve, MobileClusters, TransverseMSD, VelocityCorrelation
+from shearjam.analysis.blocks import BlockSums
+from shearjam.analysis.correlation import binned_pair_sums
+from shearjam.analysis.sampling import attach
+from shearjam.errors import InputError
+from shearjam.simulate import OverdampedShear, SoftDisks, random_packing
+
+RATE = 1e-2
+
+
+def _driver(n=96, seed=4, rate=RATE):
+    atoms = random_packing(n, 0.85, seed=seed)
+    atoms.calc = SoftDisks()
+    OverdampedShear(atoms, 0.0, dt=0.1).run(200)
+    atoms.info["shear_strain"] = 0.0
+    dyn = OverdampedShear(atoms, rate, dt=0.1)
+    dyn.run(33)                      # off the sampling grid
+    return dyn
+
+
+def test_lent_and_y_only_displacements_equal_the_copied_rows():
+    dyn = _driver()
+    copied, lent, y_only = [], [], []
+    dyn.record("nonaffine_displacement", 3, copied.append, batch=5)
+    # a lent batch is valid only during the call: keep copies of what it held
+    dyn.record("nonaffine_displacement", 3, lambda b: lent.append((b.steps.copy(), b.values.copy())),
+               batch=5, borrow=True)
+    dyn.record("nonaffine_displacement", 3,
+               lambda b: y_only.append((b.steps.copy(), b.values.copy(), b.meta["components"])),
+               batch=4, borrow=True, components="y")
+    dyn.run(100)
+    dyn.run(62)                      # to step 195, a sampled step
+    steps = np.concatenate([b.steps for b in copied])
+    values = np.concatenate([b.values for b in copied])
+    assert values.shape[1:] == (96, 2) and len(steps) == 54
+    np.testing.assert_array_equal(np.concatenate([s for s, _ in lent]), steps)
+    np.testing.assert_array_equal(np.concatenate([v for _, v in lent]), values)
+    np.testing.assert_array_equal(np.concatenate([s for s, _, _ in y_only]), steps)
+    np.testing.assert_array_equal(np.concatenate([v for _, v, _ in y_only]), values[:, :, 1:])
+    assert all(len(s) <= 4 for s, _, _ in y_only) and {c for _, _, c in y_only} == {"y"}
+    # the last sample equals the driver's own displacement at that step
+    np.testing.assert_array_equal(values[-1], dyn.nonaffine_displacement)
+
+
+def test_y_only_alone_and_bad_components():
+    dyn = _driver()
+    got = []
+    dyn.record("nonaffine_displacement", 7, lambda b: got.append(b.values[:, :, 0].copy()),
+               borrow=True, components="y")
+    dyn.run(72)                      # to step 105, a sampled step
+    assert np.concatenate(got).shape == (11, 96)
+    np.testing.assert_array_equal(got[-1][-1], dyn.nonaffine_displacement[:, 1])
+    with pytest.raises(InputError, match="components"):
+        dyn.record("nonaffine_displacement", 7, print, components="z")
+    with pytest.raises(InputError, match="options"):
+        dyn.record("stress", 7, print, components="y")
+
+
+FAST = 5e-2                  # 0.005 strain a step: records up to a steady strain of 8 in 2400 steps
+INTERVALS = {"msd": 2, "stress": 2, "corr": 10, "mobile": 7}
+
+
+def _wired(compiled):
+    dyn = _driver(rate=FAST)
+    accs = {"msd": TransverseMSD(rate=FAST, discard_strain=0.5, window=(0.1, 2.0), lags_per_level=8),
+            "stress": FlowCurve(rate=FAST, discard_strain=0.5),
+            "corr": VelocityCorrelation(rate=FAST, discard_strain=0.5, seed=2),
+            "mobile": MobileClusters(FAST, discard_strain=0.5, threshold=1.0)}
+    attach(dyn, accs, INTERVALS, compiled=compiled)
+    dyn.run(1300)
+    dyn.run(1101)
+    dyn.flush_records()
+    return accs
+
+
+def test_convergence_records_fall_at_their_strains_whatever_the_batching():
+    """The compiled records (lent, batched) give the frame path's convergence rows, not batch ends."""
+    by_frame, by_record = _wired(False), _wired(True)
+    for name in by_frame:
+        a, b = by_frame[name].result(), by_record[name].result()
+        assert a.scalars() == pytest.approx(b.scalars(), rel=1e-12, abs=1e-15, nan_ok=True), name
+        ca, cb = (r.convergence.drop(columns="wall_s") for r in (a, b))
+        pd.testing.assert_frame_equal(ca, cb, rtol=1e-12, atol=1e-15)
+        strains = np.unique(ca.strain.to_numpy())[:-1]        # (the last row is the result's)
+        # the record at 0.5, 1, 2, 4, 8 steady strain is taken at the first sample past it
+        spacing = INTERVALS[name] * FAST * 0.1
+        targets = 0.5 * 2.0 ** np.arange(5)
+        assert strains.size == targets.size, (name, strains)
+        assert np.all((strains >= targets - 1e-9) & (strains < targets + spacing)), (name, strains)
+
+
+def test_block_rows_equal_adds_one_by_one():
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=(150, 3, 5))
+    one, rows = BlockSums((3, 5), max_blocks=8), BlockSums((3, 5), max_blocks=8)
+    for k, v in enumerate(values):
+        one.add(k, v, counts=1.0)
+    for lo, hi in ((0, 3), (3, 40), (40, 41), (41, 150)):      # across several merges
+        rows.add_rows(lo, values[lo:hi], counts=1.0)
+    assert one.block_length == rows.block_length == 32
+    np.testing.assert_array_equal(one.sums, rows.sums)
+    np.testing.assert_array_equal(one.counts, rows.counts)
+
+
+def test_pair_sums_of_a_batch_equal_those_frame_by_frame():
+    """The transforms go a few frames at a time: each frame's sums are those of its own transform."""
+    rng = np.random.default_rng(5)
+    ny, nx, frames = 40, 90, 23          # 40 x 90 x 8 bytes: 8 frames per transform
+    v = rng.normal(size=(frames, ny, nx))
+    n = rng.integers(0, 3, size=(frames, ny, nx)).astype(float)
+    sumsq = (v * v).sum(axis=(1, 2))
+    sv, sn = binned_pair_sums(v, n, sumsq, 100.0)
+    for f in range(frames):
+        one_v, one_n = binned_pair_sums(v[f], n[f], sumsq[f], 100.0)
+        np.testing.assert_allclose(sv[f], one_v, rtol=0, atol=1e-12 * sumsq[f])
+        np.testing.assert_array_equal(sn[f], one_n)           # integer counts: exact
+    whole_v, _ = binned_pair_sums(v[None], n[None], sumsq[:1], 100.0)      # a leading axis of one
+    np.testing.assert_array_equal(whole_v[0, 0], sv[0])
+
+
+def test_record_split_when_a_record_is_too_early():
+    """A record that cannot be made yet is tried again later, and the batch is consumed whole."""
+    acc = FlowCurve(discard_strain=0.0)
+    calls = []
+    acc._record_scalars = lambda: calls.append(len(acc._table())) or (_ for _ in ()).throw(InputError("early"))
+    batch = SimpleNamespace(steps=np.arange(60), strain=0.02 * np.arange(60), time=0.2 * np.arange(60),
+                            pressure=np.ones(60), shear_stress=np.zeros(60))
+    acc.update_batch(batch)
+    # due at strain 0.5 (sample 25): tried there, failed, the rest taken at once and tried at its end
+    assert calls == [26, 60] and len(acc._table()) == 60
