@@ -47,12 +47,6 @@ FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain",
 #: (displacement rows are N x 2 float64); larger batches are assembled in Python.
 _DISPLACEMENT_BUFFER_BYTES = 1 << 25
 
-#: At most this many bytes in a displacement buffer whose recorders all borrow it: the
-#: loop then returns more often, but a buffer larger than the core's cache evicts the
-#: step's own arrays (measured: a 16 MB buffer at N = 8192 cost 5 ns per disk and sample,
-#: four times the copy itself).
-_LENT_BUFFER_BYTES = 1 << 20
-
 #: Recorders per driver at most (each is one bit of a row's int64 mask).
 _MAX_RECORDERS = 62
 
@@ -265,8 +259,7 @@ class Recordings:
         # the loop writes x only when some recorder reads it
         rd_comp = 2 if any(r.options["components"] == "xy" for r in displacements) else 1
         if rd_cap:
-            cap = _LENT_BUFFER_BYTES if all(r.borrow for r in displacements) else _DISPLACEMENT_BUFFER_BYTES
-            rd_cap = max(1, min(rd_cap, cap // (8 * rd_comp * max(n, 1))))
+            rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (8 * rd_comp * max(n, 1))))
         grids = [r for r in self.recorders if r.code == K.REC_VGRID]
         mobiles = [r for r in self.recorders if r.code == K.REC_MOBILE]
         cells = max([r.options["grid"][0] * r.options["grid"][1] for r in grids], default=0)
