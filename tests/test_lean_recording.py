@@ -141,3 +141,21 @@ def test_record_split_when_a_record_is_too_early():
     acc.update_batch(batch)
     # due at strain 0.5 (sample 25): tried there, failed, the rest taken at once and tried at its end
     assert calls == [26, 60] and len(acc._table()) == 60
+
+
+def test_generic_path_takes_the_same_record_options():
+    """A driver without the compiled loop records y-only, lent batches in Python: same numbers."""
+    results = []
+    for compiled in (False, True):
+        atoms = _driver(n=48).atoms
+        dyn = OverdampedShear(atoms, RATE, dt=0.1, fast=False)
+        accs = {"msd": TransverseMSD(rate=RATE, discard_strain=0.0, window=(0.01, 0.2), lags_per_level=4),
+                "stress": FlowCurve(rate=RATE, discard_strain=0.0)}
+        how = attach(dyn, accs, {"msd": 3, "stress": 5}, compiled=compiled)
+        assert set(how.values()) == {"record" if compiled else "frame"}
+        dyn.run(400)
+        results.append({name: acc.result() for name, acc in accs.items()})
+    for name in results[0]:
+        a, b = results[0][name], results[1][name]
+        assert a.scalars() == pytest.approx(b.scalars(), rel=1e-12, abs=1e-15, nan_ok=True), name
+        pd.testing.assert_frame_equal(a.to_frame(), b.to_frame(), rtol=1e-12, atol=1e-15)
