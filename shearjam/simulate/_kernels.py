@@ -1118,6 +1118,33 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
 
 
 @njit(cache=True, error_model="numpy")
+def _displacement_row(out, base, du, inv):
+    """One displacement sample base + du, component-major in the atoms' order: ``out`` (2, N) x and y, or (1, N) y only.
+
+    Gathered through ``inv`` (row of each atom): sequential writes, twice as
+    fast as scattering through ``perm`` at N = 8192.
+    """
+    if out.shape[0] == 2:
+        for o in range(inv.shape[0]):
+            i = inv[o]
+            out[0, o] = base[i, 0] + du[i, 0]
+            out[1, o] = base[i, 1] + du[i, 1]
+    else:
+        for o in range(inv.shape[0]):
+            i = inv[o]
+            out[0, o] = base[i, 1] + du[i, 1]
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_order(perm, inv, stamp, builds):
+    """``inv[perm[i]] = i``, unless already done since list build number ``builds`` (``stamp``)."""
+    if stamp[0] != builds:
+        for i in range(perm.shape[0]):
+            inv[perm[i]] = i
+        stamp[0] = builds
+
+
+@njit(cache=True, error_model="numpy")
 def _due_recorders(g, rec_kind, rec_interval, rec_next):
     """Bit masks (stress, displacement, whole-configuration) of the recorders due at step g; advances them."""
     smask = 0
@@ -1165,7 +1192,9 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
     step, advanced here) sample step g when ``rec_next[r] == g``: stress
     rows (strain, tau_xx, tau_yy, tau_xy) go to ``rs_vals`` with the step
     and the mask of due recorders; displacement rows (strain, the non-affine
-    displacement base + du in original order) to ``rd_*``.  ``rec_fill`` counts the rows written; when
+    displacement base + du in original order, component-major: ``rd_vals``
+    (rows, 2, N) x and y or (rows, 1, N) y only) to ``rd_*``.  ``rec_fill``
+    counts the rows written; when
     a buffer is full the call returns STATUS_RECORDS after that sample.
     Whole-configuration recorders get their rows from
     :func:`sample_frames` (buffers ``frames``).
@@ -1264,9 +1293,10 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
                                         nbands, shift, k, alpha, vir, smask != 0, splits)
                 istate[FORCES_VALID] = 1
                 if _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces,
-                                   base, du, perm, pi, pj, pcode, psr, npairs, shift, nbands, vir,
-                                   rec_kind, rec_fill, rs_steps, rs_mask, rs_vals, rd_steps,
-                                   rd_mask, rd_strain, rd_vals, frames):
+                                   base, du, perm, istate[NREBUILDS], pi, pj, pcode, psr,
+                                   npairs, shift, nbands, vir, rec_kind, rec_fill, rs_steps,
+                                   rs_mask, rs_vals, rd_steps, rd_mask, rd_strain, rd_vals,
+                                   frames):
                     return STATUS_RECORDS, done, -1
         if not moved:
             if done == nsteps:
@@ -1307,11 +1337,10 @@ def _far2(skin, dgamma, srmax):
 
 @njit(cache=True, error_model="numpy")
 def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces, base, du, perm,
-                    pi, pj, pcode, psr, npairs, shift, nbands, vir, rec_kind, rec_fill,
+                    builds, pi, pj, pcode, psr, npairs, shift, nbands, vir, rec_kind, rec_fill,
                     rs_steps, rs_mask, rs_vals, rd_steps, rd_mask, rd_strain, rd_vals, frames):
     """Rows of the recorders due at step g (masks of :func:`_due_recorders`); True when a
-    buffer is full."""
-    n = pos.shape[0]
+    buffer is full.  ``builds``: the list builds so far (the atoms' rows change only there)."""
     full = False
     if smask != 0:
         txx = 0.0
@@ -1335,9 +1364,9 @@ def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces
         rd_steps[row] = g
         rd_mask[row] = dmask
         rd_strain[row] = strain
-        for i in range(n):
-            rd_vals[row, perm[i], 0] = base[i, 0] + du[i, 0]
-            rd_vals[row, perm[i], 1] = base[i, 1] + du[i, 1]
+        inv = frames[19][0]            # (scratch: the atoms' rows; perm changes at builds only)
+        _inverse_order(perm, inv, frames[20], builds)
+        _displacement_row(rd_vals[row], base, du, inv)
         rec_fill[REC_DISPLACEMENT] = row + 1
         full = full or row + 1 == rd_steps.shape[0]
     if fmask != 0:
@@ -1412,14 +1441,25 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
         g[1, q] = 0.0
     s = 0.0
     for o in range(n):
-        vy = forces[inv[o], 1] / eta
-        col = int(math.floor((shifted[o, 0] % Lx) / hx)) % nx
-        line = int(math.floor(shifted[o, 1] / hy)) % ny
-        cell = line * nx + col
+        x = shifted[o, 0]
+        if not 0.0 <= x < Lx:          # (x % Lx is x itself there: skip the fmod)
+            x = x % Lx
+        cell = _cell_index(shifted[o, 1] / hy, ny) * nx + _cell_index(x / hx, nx)
+        f = forces[inv[o], 1]
+        vy = f if eta == 1.0 else f / eta
         g[0, cell] += vy
         g[1, cell] += 1.0
         s += vy * vy
     sumsq[row] = s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cell_index(u, n):
+    """``int(floor(u)) % n`` (Python's modulo), without the integer division for 0 <= u < n."""
+    c = int(math.floor(u))
+    if c < 0 or c >= n:
+        c %= n
+    return c
 
 
 @njit(cache=True, error_model="numpy")
@@ -1441,11 +1481,12 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr, npairs, pe
         parent[o] = o
         rank_of[o] = -1
     for p in range(npairs):
-        i, j, _, _, _, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
-        if d > 0.0:
-            a = perm[i]
-            b = perm[j]
-            if lab[a] > 0 and lab[b] > 0:
+        # only pairs of two mobile disks join clusters: test that before the overlap's sqrt
+        a = perm[pi[p]]
+        b = perm[pj[p]]
+        if lab[a] > 0 and lab[b] > 0:
+            _, _, _, _, _, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
+            if d > 0.0:
                 ra = _find(parent, a)
                 rb = _find(parent, b)
                 if ra < rb:
@@ -1481,7 +1522,7 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, 
     """
     (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid,
      speed, mb_steps, mb_rec, mb_strain, mb_xy, mb_count, mb_hist, mb_labels, mb_pos,
-     wrapped, shifted, scratch) = frames
+     wrapped, shifted, scratch, _) = frames
     n = pos.shape[0]
     inv = scratch[0]
     xyd = reduce_tilt(xy, Lx)
