@@ -192,7 +192,7 @@ def finite_size_figure(table):
         ax.set_yscale("log")
         ax.set_xlabel(r"box side $L$ ($d_0$)")
         ax.set_ylabel(label)
-    axes[0].legend(fontsize=6.5, ncol=1, loc="upper left")
+    axes[0].legend(fontsize=6.5, ncol=1, loc="best")
     axes[0].set_title(r"rigid-cluster size $\xi$ against $L$ (x: $\xi > L/4$)", fontsize=9)
     axes[1].set_title(r"$D/\dot\gamma$ against $L$", fontsize=9)
     fig.tight_layout()
