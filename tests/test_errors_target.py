@@ -1,6 +1,8 @@
 """--target-error: production stops at a checkpoint once every relative error reaches the target;
 a resumed run stops at the same step."""
 
+import contextlib
+
 import pytest
 
 from shearjam.errors import InputError
@@ -10,6 +12,25 @@ from shearjam.sweep.scene import Scene
 
 SCENE = dict(n=32, phi=0.86, rate=5e-2, warmup_strain=0.5, production_strain=40.0,
              observables=("stress",), relax_steps=500, seed=4, checkpoint_strain=1.0)
+
+
+@contextlib.contextmanager
+def _interrupted_after_checkpoint(monkeypatch, n):
+    """Within the block, a run is interrupted (KeyboardInterrupt) right after its n-th checkpoint."""
+    saves = {"n": 0}
+    real_save = runner.save_checkpoint
+
+    def save_then_die(*args, **kwargs):
+        real_save(*args, **kwargs)
+        saves["n"] += 1
+        if saves["n"] == n:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "save_checkpoint", save_then_die)
+    try:
+        yield
+    finally:
+        monkeypatch.setattr(runner, "save_checkpoint", real_save)
 
 
 def test_stops_at_the_target_and_resumed_equals_uninterrupted(tmp_path, monkeypatch):
@@ -25,19 +46,8 @@ def test_stops_at_the_target_and_resumed_equals_uninterrupted(tmp_path, monkeypa
     assert prov["production_steps_done"] % scene.checkpoint_steps == 0
 
     # interrupt a second run after its 4th checkpoint, then resume it
-    saves = {"n": 0}
-    real_save = runner.save_checkpoint
-
-    def save_then_die(*args, **kwargs):
-        real_save(*args, **kwargs)
-        saves["n"] += 1
-        if saves["n"] == 4:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(runner, "save_checkpoint", save_then_die)
-    with pytest.raises(KeyboardInterrupt):
+    with _interrupted_after_checkpoint(monkeypatch, 4), pytest.raises(KeyboardInterrupt):
         run_scene(scene, tmp_path / "b", progress=False, target_error=target)
-    monkeypatch.setattr(runner, "save_checkpoint", real_save)
     second = run_scene(scene, tmp_path / "b", progress=False, target_error=target)
     assert second["provenance"]["resumed"]
     assert second["provenance"]["production_steps_done"] == prov["production_steps_done"]
@@ -196,19 +206,8 @@ def test_a_pilot_pools_its_law_with_the_run_and_a_resumed_run_keeps_it(tmp_path,
     assert prov["target_pooled_rel_err"]["pressure"] == pytest.approx(pooled, rel=1e-6)
     assert pooled <= 0.05
     # interrupted after its 2nd checkpoint and resumed without naming the pilot: same stop
-    saves = {"n": 0}
-    real_save = runner.save_checkpoint
-
-    def save_then_die(*args, **kwargs):
-        real_save(*args, **kwargs)
-        saves["n"] += 1
-        if saves["n"] == 3:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(runner, "save_checkpoint", save_then_die)
-    with pytest.raises(KeyboardInterrupt):
+    with _interrupted_after_checkpoint(monkeypatch, 3), pytest.raises(KeyboardInterrupt):
         run_scene(scene, tmp_path / "b", progress=False, target_error=target, pilot=tmp_path / "pilot")
-    monkeypatch.setattr(runner, "save_checkpoint", real_save)
     again = run_scene(scene, tmp_path / "b", progress=False, target_error=target)
     assert again["provenance"]["production_steps_done"] == prov["production_steps_done"]
 
