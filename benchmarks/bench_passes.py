@@ -18,9 +18,12 @@ With ``--baseline FILE`` (the ``shearjam/simulate/_kernels.py`` of another
 checkout) its one-thread pair pass, move, pair search and Gershgorin bound
 are timed in the same alternation, on the same state, and its forces are
 compared with this checkout's bit for bit (it gets the same list in its
-float64 records).  Kernel files of two layouts are
-understood: ``pair_forces_serial``/``move_serial`` (since the vectorised
-passes) and the older ``pair_forces``/``_update_rows``.
+float64 records).  Kernel files of three layouts are
+understood: this checkout's pair records (image codes, ``image_shifts``;
+then the baseline's one-sweep step and whole list build are timed too, and
+its forces must equal these bit for bit), ``pair_forces_serial``/
+``move_serial`` with float64 image records (since the vectorised passes)
+and the older ``pair_forces``/``_update_rows``.
 
     python benchmarks/bench_passes.py --n 8192 --reps 300 --baseline /tmp/kbase/shearjam/simulate/_kernels.py
 
@@ -60,6 +63,64 @@ def _load_baseline(path, tmp):
         raise SystemExit(f"bench_passes: error: {path} is not a shearjam kernel file "
                          f"(needs {', '.join(new_layout)} or {', '.join(old_layout)})")
     return module
+
+
+def _rebuild_cpu(kernels, st, Lx, Ly, xy, skin):
+    """Thread CPU seconds of one whole list build (wrap, cell sort, permutations, search) by
+    ``kernels`` on a fresh copy of the driver state ``st``."""
+    args = [a.copy() for a in (st.pos, st.base, st.du, st.radii, st.perm, st.fscr, st.iscr,
+                               st.cell_start)]
+    args += [Lx, Ly, xy, skin] + [a.copy() for a in st.pairs] + [st.band_pairs.copy(),
+                                                                  st.rows.copy()]
+    t0 = time.thread_time()
+    kernels.rebuild(*args)
+    return time.thread_time() - t0
+
+
+def same_layout_baseline(baseline, passes, env):
+    """Add the passes of a baseline with this checkout's pair records (image codes) to
+    ``passes``; ``env``: measure_passes' locals.  Its pair forces must be these bit for bit."""
+    e = env
+    n = e["n"]
+    flat = e["flat"]
+    args = e["kernel_args"]
+    old_forces = np.zeros((n, 2))
+    old_moved = [a.copy() for a in e["moved"]]
+    old_fused = [a.copy() for a in e["moved"]]
+    counts1 = np.zeros((1, 3), np.int64)
+
+    def baseline_pair_forces():
+        old_forces[:] = 0.0
+        baseline.pair_forces_serial(flat, old_forces.reshape(-1), *args, 2.0, e["vir"], False)
+
+    def baseline_move():
+        baseline.move_serial(*(a.reshape(-1) for a in old_moved), 0.1, 1e-5, 1.0, 0.01, counts1)
+
+    search = [a.copy() for a in e["search"]]
+
+    def baseline_list_search():
+        baseline.build_pairs_cells(e["pos"], e["radii"], e["cell_start"], e["ncx"], e["ncy"],
+                                   e["Lx"], e["Ly"], e["xy"], e["dyn"].skin, *search)
+
+    fused_args = (e["pi"], e["pj"], e["pcode"], e["psr"], e["rows"], e["nrows"], e["nbands"],
+                  e["shift"], 1.0, 2.0, 0.1, 1e-5, 1.0, 0.01, counts1)
+    params = baseline.fused_step.py_func.__code__.co_varnames
+    if "ring" in params:
+        ring = baseline.sweep_ring(e["rows"], e["nrows"], e["nbands"], 1)
+
+        def baseline_step_one_sweep():
+            baseline.fused_step(*(a.reshape(-1) for a in old_fused[:3]), ring, *fused_args)
+    else:
+        def baseline_step_one_sweep():
+            baseline.fused_step(*(a.reshape(-1) for a in old_fused[:3]), *fused_args)
+
+    passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
+                  baseline_list_search=baseline_list_search,
+                  baseline_step_one_sweep=baseline_step_one_sweep)
+    baseline_pair_forces()
+    e["serial"]()
+    if not np.array_equal(old_forces, e["forces"]):
+        raise SystemExit("bench_passes: the baseline's forces differ from this checkout's")
 
 
 def measure_passes(n, reps, baseline=None, threads=2):
@@ -160,7 +221,9 @@ def measure_passes(n, reps, baseline=None, threads=2):
         old_search = [np.empty(cap, np.uint32), np.empty(cap, np.uint32)] + \
             [np.empty(cap) for _ in range(3)]
         old_vir = np.zeros((1, 3))
-        if hasattr(baseline, "pair_forces_serial"):
+        if hasattr(baseline, "image_shifts"):
+            same_layout_baseline(baseline, passes, locals())
+        elif hasattr(baseline, "pair_forces_serial"):
             def baseline_pair_forces():
                 old_forces[:] = 0.0
                 baseline.pair_forces_serial(flat, old_forces.reshape(-1), pi, pj, pox, pnb64, psr,
@@ -196,32 +259,25 @@ def measure_passes(n, reps, baseline=None, threads=2):
             baseline.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, dyn.skin,
                                        *old_search)
 
-        passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
-                      baseline_list_search=baseline_list_search)
-        baseline_pair_forces()
-        serial()
-        # the image shift is one sum now (na Lx + nb xy), so wrapped pairs round differently
-        if not np.allclose(old_forces, forces, rtol=1e-9, atol=1e-12):
-            raise SystemExit("bench_passes: the baseline's forces differ from this checkout's")
+        if not hasattr(baseline, "image_shifts"):
+            passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
+                          baseline_list_search=baseline_list_search)
+            baseline_pair_forces()
+            serial()
+            # the image shift is one sum now (na Lx + nb xy), so wrapped pairs round differently
+            if not np.allclose(old_forces, forces, rtol=1e-9, atol=1e-12):
+                raise SystemExit("bench_passes: the baseline's forces differ from this "
+                                 "checkout's")
     if threads > 1:
         serial()
         one = forces.copy()
         threaded()
         if not np.array_equal(one, forces):
             raise SystemExit("bench_passes: the threaded pair pass differs from the serial one")
-    # a whole list build (wrap, cell sort, permutations, search), on a fresh copy each time
-    def rebuild():
-        pos2, base2, du2, radii2, perm2 = (a.copy() for a in (st.pos, st.base, st.du, st.radii,
-                                                               st.perm))
-        t0 = time.thread_time()
-        K.rebuild(pos2, base2, du2, radii2, perm2, st.fscr.copy(), st.iscr.copy(),
-                  st.cell_start.copy(), Lx, Ly, xy, dyn.skin, *(a.copy() for a in st.pairs),
-                  bands.copy(), st.rows.copy())
-        return time.thread_time() - t0
-
     for f in passes.values():
         f()
-    rebuild_cpu = min(rebuild() for _ in range(max(3, min(reps, 10))))
+    rebuild_cpu = min(_rebuild_cpu(K, st, Lx, Ly, xy, dyn.skin)
+                      for _ in range(max(3, min(reps, 10))))
     best = dict.fromkeys(list(passes) + list(threaded_passes), float("inf"))
     best_cpu = dict(best)
     for group in (passes, threaded_passes):
@@ -237,6 +293,14 @@ def measure_passes(n, reps, baseline=None, threads=2):
     # and the wall minimum then includes time spent descheduled
     result["cpu"] = {name: t / n * 1e9 for name, t in best_cpu.items()}
     result["cpu"]["rebuild"] = rebuild_cpu / n * 1e9
+    if baseline is not None and hasattr(baseline, "image_shifts"):
+        # whole builds of both, alternately (each on a fresh copy of the state)
+        times = {"rebuild": [], "baseline_rebuild": []}
+        for _ in range(max(3, min(reps, 10))):
+            times["rebuild"].append(_rebuild_cpu(K, st, Lx, Ly, xy, dyn.skin))
+            times["baseline_rebuild"].append(_rebuild_cpu(baseline, st, Lx, Ly, xy, dyn.skin))
+        for name, t in times.items():
+            result["cpu"][name] = min(t) / n * 1e9
     result.update(n=n, pairs_per_disk=m / n, bands=nbands, reps=reps,
                   load_avg_1min=os.getloadavg()[0])
     return result

@@ -72,6 +72,9 @@ MAX_BANDS = 16
 SWEEP_BATCH = 2048
 # most image codes of a pair list (uint16 codes; a cell list uses 9)
 MAX_CODES = 4096
+# pairs ahead of the one-sweep step's pair loop that its records are prefetched (64 and 256
+# cost the same at N = 1e6, 1024 a little more)
+PREFETCH_PAIRS = np.uint64(64)
 
 # recorder kinds of run_steps (and of _samplers: the whole-configuration ones)
 REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
@@ -90,20 +93,27 @@ def reduce_tilt(xy, L):
     return xy
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _wrap_point(x, y, Lx, Ly, xy):
+    """(x, y) wrapped into the cell a=(Lx,0), b=(xy,Ly), with the fractional coordinates
+    u = y / Ly of the result and w = (x - u xy) / Lx before the shift by -floor(w) Lx."""
+    ny = math.floor(y / Ly)
+    y = y - ny * Ly
+    x = x - ny * xy
+    if y >= Ly:      # rounding of a tiny negative y
+        y -= Ly
+        x -= xy
+    u = y / Ly
+    w = (x - u * xy) / Lx
+    nx = math.floor(w)
+    return x - nx * Lx, y, u, w, nx
+
+
 @njit(cache=True, error_model="numpy")
 def wrap_positions(pos, Lx, Ly, xy):
     """Wrap Cartesian positions in place into the cell a=(Lx,0), b=(xy,Ly)."""
     for i in range(pos.shape[0]):
-        ny = math.floor(pos[i, 1] / Ly)
-        y = pos[i, 1] - ny * Ly
-        x = pos[i, 0] - ny * xy
-        if y >= Ly:      # rounding of a tiny negative y
-            y -= Ly
-            x -= xy
-        nx = math.floor((x - y / Ly * xy) / Lx)
-        x -= nx * Lx
-        pos[i, 0] = x
-        pos[i, 1] = y
+        pos[i, 0], pos[i, 1], _, _, _ = _wrap_point(pos[i, 0], pos[i, 1], Lx, Ly, xy)
 
 
 def cell_grid(Lx, Ly, xy, rcut):
@@ -131,20 +141,55 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
     rebuilt list is the same whatever the history.
     """
     n = pos.shape[0]
-    ncell = ncx * ncy
     cell = np.empty(n, np.int64)
-    for c in range(ncell + 1):
+    for c in range(ncx * ncy + 1):
         cell_start[c] = 0
     for i in range(n):
         sy = pos[i, 1] / Ly
         sx = (pos[i, 0] - sy * xy) / Lx
-        cy = int(math.floor(sy * ncy))
-        cx = int(math.floor(sx * ncx))
-        cy = min(max(cy, 0), ncy - 1)
-        cx = min(max(cx, 0), ncx - 1)
-        c = cy * ncx + cx
-        cell[i] = c
-        cell_start[c + 1] += 1
+        _count_cell(cell, cell_start, i, sx, sy, ncx, ncy)
+    _sort_by_cell(cell, key, order, cell_start, ncx * ncy)
+
+
+@njit(cache=True, error_model="numpy")
+def wrap_and_cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
+    """:func:`wrap_positions`, then :func:`cell_sort`, in one pass over the positions.
+
+    The same positions and cells: the fractional coordinates of the wrap
+    are those of the sort (``u``; ``w`` when the wrap did not shift x,
+    where the two differ at most in the sign of a zero, which gives the
+    same cell).  Saves a pass over the positions and two divisions per disk.
+    """
+    n = pos.shape[0]
+    cell = np.empty(n, np.int64)
+    for c in range(ncx * ncy + 1):
+        cell_start[c] = 0
+    for i in range(n):
+        x, y, u, w, nx = _wrap_point(pos[i, 0], pos[i, 1], Lx, Ly, xy)
+        pos[i, 0] = x
+        pos[i, 1] = y
+        if nx != 0.0:
+            w = (x - u * xy) / Lx
+        _count_cell(cell, cell_start, i, w, u, ncx, ncy)
+    _sort_by_cell(cell, key, order, cell_start, ncx * ncy)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _count_cell(cell, cell_start, i, sx, sy, ncx, ncy):
+    """cell[i] = the cell of fractional coordinates (sx, sy), counted in cell_start[cell + 1]."""
+    cy = int(math.floor(sy * ncy))
+    cx = int(math.floor(sx * ncx))
+    cy = min(max(cy, 0), ncy - 1)
+    cx = min(max(cx, 0), ncx - 1)
+    c = cy * ncx + cx
+    cell[i] = c
+    cell_start[c + 1] += 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sort_by_cell(cell, key, order, cell_start, ncell):
+    """The counting sort of :func:`cell_sort` from the cells and their counts."""
+    n = cell.shape[0]
     for c in range(ncell):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:ncell].copy()
@@ -571,6 +616,32 @@ _harmonic_step4 = _pair_step4(False)
 _hertzian_step4 = _pair_step4(True)
 
 
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """Hint the cache to fetch ``array[index]`` (no load: an index past the end is harmless)."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, value=args[0]).data
+        ptr = builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(8).as_pointer())
+        i32 = ir.IntType(32)
+        fn = builder.module.globals.get("llvm.prefetch.p0") or ir.Function(
+            builder.module, ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32]),
+            "llvm.prefetch.p0")
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+    return types.none(array, index), codegen
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _prefetch_pairs(pi, pj, pcode, psr, p):
+    """Prefetch the pair records PREFETCH_PAIRS ahead of pair p (at large N the hardware
+    prefetchers stop at every 4 KiB page of each of the four streams)."""
+    q = p + PREFETCH_PAIRS
+    _prefetch(psr, q)
+    _prefetch(pi, q)
+    _prefetch(pj, q)
+    _prefetch(pcode, q)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _separations4(pos, pi, pj, pcode, psr, p, shift):
     """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
@@ -612,7 +683,8 @@ def _virial4(t, dx, dy, f):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial):
+def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial,
+                prefetch=False):
     """Pair forces of pairs lo..hi-1 scattered in pair order; their virial sums if ``virial``.
 
     Harmonic and Hertzian contacts take the pairs four at a time: without
@@ -623,6 +695,11 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
     virial summed in pair order.  The grouping does not change a bit of the
     forces (per lane the scalar operations).  Other exponents (a pow per
     pair) stay scalar.
+
+    With ``prefetch`` (the one-sweep step, no virial) the pair records
+    PREFETCH_PAIRS ahead are prefetched: at N = 1e6 that took 14% off the
+    sweep (13.5 -> 11.5 ns CPU per disk, load ~8; 5% at 65536), but it cost
+    8% in the pass of the N = 8192 two-pass step, whose list is in L2.
     """
     one = np.uint64(1)
     four = np.uint64(4)
@@ -636,6 +713,10 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
             f = _harmonic_forces4(k, sr, dx, dy)
             _scatter4(forces, pi, pj, p, f)
             t = _virial4(t, dx, dy, f)
+    elif alpha == 2.0 and prefetch:
+        for p in range(lo, end4, four):
+            _prefetch_pairs(pi, pj, pcode, psr, p)
+            _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.0:
         for p in range(lo, end4, four):
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
@@ -645,6 +726,10 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
             f = _hertzian_forces4(k, sr, dx, dy)
             _scatter4(forces, pi, pj, p, f)
             t = _virial4(t, dx, dy, f)
+    elif alpha == 2.5 and prefetch:
+        for p in range(lo, end4, four):
+            _prefetch_pairs(pi, pj, pcode, psr, p)
+            _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5:
         for p in range(lo, end4, four):
             _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
@@ -861,7 +946,7 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
             while end < r1 and rows[end - 1, 3] - rows[cy, 2] < SWEEP_BATCH:
                 end += 1
             _pair_range(pos, forces, pi, pj, pcode, psr, np.uint64(rows[cy, 0]),
-                        np.uint64(rows[end - 1, 1]), shift, k, alpha, False)
+                        np.uint64(rows[end - 1, 1]), shift, k, alpha, False, True)
             first = cy + 1 if cy == r0 and band % 2 == 0 else cy
             if first < end:
                 _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
@@ -1081,12 +1166,12 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
     """
     n = pos.shape[0]
     xy = reduce_tilt(xy, Lx)
-    wrap_positions(pos, Lx, Ly, xy)
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radii[i])
     ncx, ncy = _cell_grid_jit(Lx, Ly, xy, 2.0 * rmax + skin)
     if ncx < 3 or ncy < 3:
+        wrap_positions(pos, Lx, Ly, xy)
         _fold_displacement(base, du)
         npairs, nbands, ka, kb = build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pcode,
                                                    psr, band_pairs)
@@ -1095,7 +1180,7 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
     cell_start = cell_start_buf[:ncell + 1] if cell_start_buf.shape[0] > ncell \
         else np.empty(ncell + 1, np.int64)
     order = iscr[:n]
-    cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
+    wrap_and_cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
     _gather_rows(pos, order, fscr)
     # the total non-affine displacement, gathered into base (du is its scratch, then 0)
     for i in range(n):
