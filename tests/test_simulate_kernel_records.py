@@ -372,26 +372,3 @@ def test_one_thread_pair_pass_equals_the_threaded_passes_bit_for_bit():
     out = subprocess.run([sys.executable, "-c", _PASSES_AGREE], env=env, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]
-
-
-def test_wrap_and_cell_sort_equals_the_wrap_then_the_sort():
-    # the list build's one-pass wrap and cell sort against wrap_positions then cell_sort, bit
-    # for bit: positions far outside the cell, on its edges and corners, signed zeros
-    rng = np.random.default_rng(7)
-    Lx, Ly, xy = 23.0, 17.5, -4.25
-    ncx, ncy = 9, 7
-    pos = np.concatenate([rng.uniform(-3 * Lx, 3 * Lx, (3000, 2)),
-                          rng.uniform(0.0, 1.0, (3000, 2)) * (Lx, Ly),
-                          [[0.0, 0.0], [-0.0, -0.0], [-0.0, 0.0], [Lx, 0.0], [0.0, Ly],
-                           [Lx, Ly], [xy, Ly], [-1e-300, 0.0], [0.0, -1e-300],
-                           [Lx * (1 - 1e-16), Ly * (1 - 1e-16)], [xy + Lx, Ly]]])
-    key = rng.permutation(len(pos))
-    a, b = pos.copy(), pos.copy()
-    starts = [np.empty(ncx * ncy + 1, np.int64) for _ in range(2)]
-    orders = [np.empty(len(pos), np.int64) for _ in range(2)]
-    K.wrap_positions(a, Lx, Ly, xy)
-    K.cell_sort(a, Lx, Ly, xy, ncx, ncy, key, orders[0], starts[0])
-    K.wrap_and_cell_sort(b, Lx, Ly, xy, ncx, ncy, key, orders[1], starts[1])
-    assert a.tobytes() == b.tobytes()
-    assert np.array_equal(orders[0], orders[1]) and np.array_equal(starts[0], starts[1])
-    assert starts[0][-1] == len(pos) and len(np.unique(orders[0])) == len(pos)

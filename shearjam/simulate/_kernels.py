@@ -93,27 +93,20 @@ def reduce_tilt(xy, L):
     return xy
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _wrap_point(x, y, Lx, Ly, xy):
-    """(x, y) wrapped into the cell a=(Lx,0), b=(xy,Ly), with the fractional coordinates
-    u = y / Ly of the result and w = (x - u xy) / Lx before the shift by -floor(w) Lx."""
-    ny = math.floor(y / Ly)
-    y = y - ny * Ly
-    x = x - ny * xy
-    if y >= Ly:      # rounding of a tiny negative y
-        y -= Ly
-        x -= xy
-    u = y / Ly
-    w = (x - u * xy) / Lx
-    nx = math.floor(w)
-    return x - nx * Lx, y, u, w, nx
-
-
 @njit(cache=True, error_model="numpy")
 def wrap_positions(pos, Lx, Ly, xy):
     """Wrap Cartesian positions in place into the cell a=(Lx,0), b=(xy,Ly)."""
     for i in range(pos.shape[0]):
-        pos[i, 0], pos[i, 1], _, _, _ = _wrap_point(pos[i, 0], pos[i, 1], Lx, Ly, xy)
+        ny = math.floor(pos[i, 1] / Ly)
+        y = pos[i, 1] - ny * Ly
+        x = pos[i, 0] - ny * xy
+        if y >= Ly:      # rounding of a tiny negative y
+            y -= Ly
+            x -= xy
+        nx = math.floor((x - y / Ly * xy) / Lx)
+        x -= nx * Lx
+        pos[i, 0] = x
+        pos[i, 1] = y
 
 
 def cell_grid(Lx, Ly, xy, rcut):
@@ -141,55 +134,20 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
     rebuilt list is the same whatever the history.
     """
     n = pos.shape[0]
+    ncell = ncx * ncy
     cell = np.empty(n, np.int64)
-    for c in range(ncx * ncy + 1):
+    for c in range(ncell + 1):
         cell_start[c] = 0
     for i in range(n):
         sy = pos[i, 1] / Ly
         sx = (pos[i, 0] - sy * xy) / Lx
-        _count_cell(cell, cell_start, i, sx, sy, ncx, ncy)
-    _sort_by_cell(cell, key, order, cell_start, ncx * ncy)
-
-
-@njit(cache=True, error_model="numpy")
-def wrap_and_cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
-    """:func:`wrap_positions`, then :func:`cell_sort`, in one pass over the positions.
-
-    The same positions and cells: the fractional coordinates of the wrap
-    are those of the sort (``u``; ``w`` when the wrap did not shift x,
-    where the two differ at most in the sign of a zero, which gives the
-    same cell).  Saves a pass over the positions and two divisions per disk.
-    """
-    n = pos.shape[0]
-    cell = np.empty(n, np.int64)
-    for c in range(ncx * ncy + 1):
-        cell_start[c] = 0
-    for i in range(n):
-        x, y, u, w, nx = _wrap_point(pos[i, 0], pos[i, 1], Lx, Ly, xy)
-        pos[i, 0] = x
-        pos[i, 1] = y
-        if nx != 0.0:
-            w = (x - u * xy) / Lx
-        _count_cell(cell, cell_start, i, w, u, ncx, ncy)
-    _sort_by_cell(cell, key, order, cell_start, ncx * ncy)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _count_cell(cell, cell_start, i, sx, sy, ncx, ncy):
-    """cell[i] = the cell of fractional coordinates (sx, sy), counted in cell_start[cell + 1]."""
-    cy = int(math.floor(sy * ncy))
-    cx = int(math.floor(sx * ncx))
-    cy = min(max(cy, 0), ncy - 1)
-    cx = min(max(cx, 0), ncx - 1)
-    c = cy * ncx + cx
-    cell[i] = c
-    cell_start[c + 1] += 1
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _sort_by_cell(cell, key, order, cell_start, ncell):
-    """The counting sort of :func:`cell_sort` from the cells and their counts."""
-    n = cell.shape[0]
+        cy = int(math.floor(sy * ncy))
+        cx = int(math.floor(sx * ncx))
+        cy = min(max(cy, 0), ncy - 1)
+        cx = min(max(cx, 0), ncx - 1)
+        c = cy * ncx + cx
+        cell[i] = c
+        cell_start[c + 1] += 1
     for c in range(ncell):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:ncell].copy()
@@ -633,8 +591,8 @@ def _prefetch(typingctx, array, index):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _prefetch_pairs(pi, pj, pcode, psr, p):
-    """Prefetch the pair records PREFETCH_PAIRS ahead of pair p (at large N the hardware
-    prefetchers stop at every 4 KiB page of each of the four streams)."""
+    """Prefetch the pair records PREFETCH_PAIRS ahead of pair p (at large N; likely why it
+    pays: the hardware prefetchers stop at each 4 KiB page of each of the four streams)."""
     q = p + PREFETCH_PAIRS
     _prefetch(psr, q)
     _prefetch(pi, q)
@@ -1166,12 +1124,12 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
     """
     n = pos.shape[0]
     xy = reduce_tilt(xy, Lx)
+    wrap_positions(pos, Lx, Ly, xy)
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radii[i])
     ncx, ncy = _cell_grid_jit(Lx, Ly, xy, 2.0 * rmax + skin)
     if ncx < 3 or ncy < 3:
-        wrap_positions(pos, Lx, Ly, xy)
         _fold_displacement(base, du)
         npairs, nbands, ka, kb = build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pcode,
                                                    psr, band_pairs)
@@ -1180,7 +1138,7 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
     cell_start = cell_start_buf[:ncell + 1] if cell_start_buf.shape[0] > ncell \
         else np.empty(ncell + 1, np.int64)
     order = iscr[:n]
-    wrap_and_cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
+    cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
     _gather_rows(pos, order, fscr)
     # the total non-affine displacement, gathered into base (du is its scratch, then 0)
     for i in range(n):
