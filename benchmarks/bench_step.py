@@ -86,6 +86,8 @@ def measure(n, steps, threads=1, phi=0.84, rate=1e-4, dt=0.1, *, seed=0, relax_s
         "n": int(n),
         "steps": int(steps),
         "threads": int(threads),
+        # the threads the driver ran on (one when the load leaves no free core per thread)
+        "threads_used": int(dyn._threads_used),
         "ns_per_particle_step": elapsed / (n * steps) * 1e9,
         # CPU time of this process: on a shared, loaded machine a better
         # estimate of the cost on a free core than the wall time
@@ -248,7 +250,8 @@ def main(argv=None):
         print("bench_step: error: give one --n without --record or --baseline", file=sys.stderr)
         return 2
     r = measure(args.n[0], args.steps, args.threads, args.phi, args.rate, args.dt)
-    print(f"N = {r['n']}, {r['steps']} steps, {r['threads']} thread(s), phi = {r['phi']}, "
+    print(f"N = {r['n']}, {r['steps']} steps, {r['threads']} thread(s) asked, "
+          f"{r['threads_used']} used, phi = {r['phi']}, "
           f"rate = {r['rate']}, dt = {r['dt']}")
     print(f"numba compile / cache load: {r['compile_s']:.2f} s")
     print(f"time per particle-step:     {r['ns_per_particle_step']:.2f} ns wall, "

@@ -114,6 +114,7 @@ def main(argv=None):
             times.update({("shearjam", t): [] for t in threads})
             times.update({("baseline", t): [] for t in baseline})
             cpu = {key: [] for key in times if key[0] != "lammps"}
+            used = {key: [] for key in cpu}         # threads the driver ran on, per timing
             for _ in range(args.reps):
                 for r in ranks:
                     run = run_lammps(decks[r], nprocs=r)
@@ -127,12 +128,14 @@ def main(argv=None):
                             result = measure_baseline(args.baseline, n, steps, t)
                         times[(code, t)].append(float(result["ns_per_particle_step"]))
                         cpu[(code, t)].append(float(result["cpu_ns_per_particle_step"]))
+                        used[(code, t)].append(result.get("threads_used"))
             for (code, width), values in times.items():
                 row = {"code": code, "n": n, "steps": steps,
                        "ranks_or_threads": width, "ns_per_particle_step": min(values),
                        "all_ns_per_particle_step": values}
                 if (code, width) in cpu:
                     row["cpu_ns_per_particle_step"] = min(cpu[(code, width)])
+                    row["threads_used"] = used[(code, width)]
                 rows.append(row)
     load_after = load_average()
 
@@ -162,7 +165,8 @@ def main(argv=None):
         print(f"{row['code']:10s} {row['n']:7d} {row['ranks_or_threads']:13d} {row['steps']:7d} "
               f"{row['ns_per_particle_step']:17.2f}   ({reps})"
               + (f"  CPU {row['cpu_ns_per_particle_step']:.2f}" if "cpu_ns_per_particle_step" in row
-                 else ""))
+                 else "")
+              + (f"  threads used {row['threads_used']}" if row.get("threads_used") else ""))
     for entry in ratios:
         text = ", ".join(f"{k} = {v:.3f}" for k, v in entry.items() if k != "n" and v is not None)
         print(f"N = {entry['n']}: {text or 'no shearjam timing'}")

@@ -871,13 +871,12 @@ def _move_range(pos, forces, du, c, dstrain, lim2, far2, lo, hi):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, counts, t):
-    """:func:`_move_range` of disks lo..hi-1, its counts added to ``counts[t]``."""
+def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, tally):
+    """:func:`_move_range` of disks lo..hi-1; returns ``tally`` (n far, n bad, worst) with its
+    counts added."""
     nfar, nbad, worst = _move_range(pos, forces, du, c, dstrain, lim2, far2,
                                     np.uint64(lo), np.uint64(hi))
-    counts[t, 0] += nfar
-    counts[t, 1] += nbad
-    counts[t, 2] = max(counts[t, 2], worst)
+    return tally[0] + nfar, tally[1] + nbad, max(tally[2], worst)
 
 
 # not inlined: called from the prange bodies of fused_step_threads (see _pair_bands)
@@ -892,8 +891,11 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
     0) still reach: that row moves right after that band.  Rows go in
     batches of about SWEEP_BATCH disks (pairs of consecutive rows of a band
     are consecutive in the list), small enough to stay in cache, large
-    enough that the move's loop is long.
+    enough that the move's loop is long.  The counts of the moves are
+    kept in registers and added to ``counts[t]`` at the end (the rows of
+    ``counts`` of two threads share a cache line).
     """
+    tally = (0, 0, -1)
     for s in range(s0, s1):
         band = _band_of(s, nbands)
         r0 = band * nrows // nbands
@@ -907,14 +909,17 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
                         np.uint64(rows[end - 1, 1]), shift, k, alpha, False, True)
             first = cy + 1 if cy == r0 and band % 2 == 0 else cy
             if first < end:
-                _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
-                            rows[end - 1, 3], counts, t)
+                tally = _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
+                                    rows[end - 1, 3], tally)
             cy = end
         above = (band + 1) % nbands
         if above % 2 == 0:
             row = above * nrows // nbands
-            _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[row, 2],
-                        rows[row, 3], counts, t)
+            tally = _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[row, 2],
+                                rows[row, 3], tally)
+    counts[t, 0] += tally[0]
+    counts[t, 1] += tally[1]
+    counts[t, 2] = max(counts[t, 2], tally[2])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
