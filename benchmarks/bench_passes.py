@@ -104,15 +104,9 @@ def same_layout_baseline(baseline, passes, env):
 
     fused_args = (e["pi"], e["pj"], e["pcode"], e["psr"], e["rows"], e["nrows"], e["nbands"],
                   e["shift"], 1.0, 2.0, 0.1, 1e-5, 1.0, 0.01, counts1)
-    params = baseline.fused_step.py_func.__code__.co_varnames
-    if "ring" in params:
-        ring = baseline.sweep_ring(e["rows"], e["nrows"], e["nbands"], 1)
 
-        def baseline_step_one_sweep():
-            baseline.fused_step(*(a.reshape(-1) for a in old_fused[:3]), ring, *fused_args)
-    else:
-        def baseline_step_one_sweep():
-            baseline.fused_step(*(a.reshape(-1) for a in old_fused[:3]), *fused_args)
+    def baseline_step_one_sweep():
+        baseline.fused_step(*(a.reshape(-1) for a in old_fused[:3]), *fused_args)
 
     passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
                   baseline_list_search=baseline_list_search,
@@ -326,7 +320,10 @@ def main(argv=None):
     for name, value in r.items():
         if name in r["cpu"]:
             print(f"  {name:30s} {value:7.2f} ns per disk (CPU {r['cpu'][name]:7.2f})")
-    print(f"  {'rebuild (whole list build)':30s}         ns per disk (CPU {r['cpu']['rebuild']:7.2f})")
+    for name in ("rebuild", "baseline_rebuild"):
+        if name in r["cpu"]:
+            print(f"  {name + ' (whole list build)':30s}         ns per disk "
+                  f"(CPU {r['cpu'][name]:7.2f})")
     print(json.dumps(r))
     return 0
 
