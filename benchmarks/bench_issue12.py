@@ -12,7 +12,9 @@ a two-thread run is run on one thread), then runs, each in its own process:
    each, alternately (target: N = 1e6 at most 1.5x the N = 8192 figure),
    and, with ``--baseline DIR``, the baseline checkout in the same
    alternation;
-3. a bandwidth check for the two-thread figure: ``bench_step.py --n 65536``
+3. ``bench_passes.py --n 8192 --threads 2``: the one-thread and two-thread
+   passes and sweeps alone (where a two-thread step loses);
+4. a bandwidth check for the two-thread figure: ``bench_step.py --n 65536``
    on one thread alone, then two such processes at once; if each of the two
    is much slower than the one alone, two threads of this loop are bound by
    the memory shared by the cores, not by the threading.
@@ -99,6 +101,14 @@ def main(argv=None):
                                    "ratio_large_over_small": best[large] / best[small]}
         print(f"  {code:9s} N = {small} {best[small]:.2f}, N = {large} {best[large]:.2f} ns per "
               f"particle-step (min of 2): ratio {best[large] / best[small]:.3f}")
+
+    passes = _run(ROOT, "bench_passes.py", "--n", small, "--reps", 200, "--threads", 2)
+    threaded = {name: passes[name] for name in (
+        "pair_forces_serial", "pair_forces_threads2", "move_serial", "move_threads2",
+        "step_two_passes", "step_one_sweep", "step_one_sweep_threads2")}
+    result["passes_two_threads"] = threaded
+    print(f"  N = {small} passes, ns per disk wall: " + ", ".join(
+        f"{name} {value:.2f}" for name, value in threaded.items()))
 
     alone = _step(ROOT, mid, 3000)
     procs = [subprocess.Popen([sys.executable, str(HERE / "bench_step.py"), "--n", str(mid),

@@ -9,7 +9,8 @@ loop's pass, even bands then odd bands, on ``--threads`` threads, checked
 bit for bit against the serial one), the move with the Verlet test (serial:
 one thread; prange: threads), a whole step without samples both ways
 (``step_two_passes``: the pass, then the move; ``step_one_sweep``: the
-one-sweep step of the loop from 32768 disks), the pair-list search and the
+one-sweep step of the loop from 32768 disks, and on ``--threads`` threads
+``step_one_sweep_threads``: every threaded step), the pair-list search and the
 Gershgorin bound of a rebuild, and a whole list build (``rebuild``: wrap,
 cell sort, permutations and search; CPU only, on a fresh copy each time).  Wall and thread CPU time are both
 reported (minimum of each).
@@ -201,8 +202,16 @@ def measure_passes(n, reps, baseline=None, threads=2):
     threaded_passes = {}
     if threads > 1:
         K.set_threads(threads)
+        sweep_state = [a.copy() for a in moved]
+
+        def step_sweep_threads():
+            K.fused_step_threads(*(a.reshape(-1) for a in sweep_state), pi, pj, pcode, psr,
+                                 bands, rows, nrows, nbands, shift, 1.0, 2.0, 0.1, 1e-5, 1.0,
+                                 0.01, counts, splits)
+
         threaded_passes = {f"pair_forces_threads{threads}": threaded,
-                           f"move_threads{threads}": move}
+                           f"move_threads{threads}": move,
+                           f"step_one_sweep_threads{threads}": step_sweep_threads}
     if baseline is not None:
         # the same list in the float64 records of the earlier kernels (same pairs, same order)
         na = pcode.astype(np.int64) % (2 * plist.ka + 1) - plist.ka
