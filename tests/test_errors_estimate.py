@@ -64,6 +64,33 @@ def test_sweep_estimate_with_target_error_reads_pilot_records(tmp_path, capsys):
     assert "--estimate" in err and "Traceback" not in err
 
 
+def test_sweep_estimate_prints_the_68_interval_from_the_pilots_dof(tmp_path, capsys):
+    """With the pilot's result.json, each scene's strain and the total get the interval its error's dof allows."""
+    import json
+    from shearjam.analysis.convergence import strain_interval
+    from shearjam.analysis.uncertainty import t_factor
+    toml = tmp_path / "sweep.toml"
+    toml.write_text('[scene]\nn = 32\nwarmup_strain = 0.5\nobservables = ["stress"]\nproduction_strain = 4.0\n'
+                    '[grid]\nphi = [0.80]\nrate = [1e-2]\nseed = [1]\n')
+    scene = Sweep.from_toml(toml).scenes()[0]
+    g = 2.0 ** np.arange(0, 4)
+    conv = pd.DataFrame({"observable": "pressure", "strain": g, "wall_s": 10.0 * g, "estimate": 1.0,
+                         "err": 0.1 / np.sqrt(g), "rel_err": 0.1 / np.sqrt(g), "n_eff": g})
+    folder = tmp_path / "pilot" / scene.name
+    folder.mkdir(parents=True)
+    conv.to_csv(folder / "convergence.csv", index=False)
+    err = 0.1 / np.sqrt(8.0)
+    (folder / "result.json").write_text(json.dumps({"observables": {
+        "pressure": 1.0, "pressure_err": err, "pressure_ci95": err * t_factor(12.0)}}))
+    assert main(["sweep", str(toml), "--out", str(tmp_path / "o"), "--estimate", "--target-error", "0.01",
+                 "--pilot", str(tmp_path / "pilot")]) == 0
+    out = capsys.readouterr().out
+    lo, hi = strain_interval(100.0, 12.0)
+    assert lo < 100.0 < hi and hi / lo > 1.5  # 12 dof: the strain is known to ~+-40 %
+    line = next(line for line in out.splitlines() if line.startswith("68 % interval"))
+    assert f"{lo * 10 / 3600:.3g} - {hi * 10 / 3600:.3g} core-hours, against 0.278" in line
+
+
 def test_error_dof_inverts_the_student_t_factor():
     from shearjam.analysis.convergence import error_dof
     from shearjam.analysis.uncertainty import t_factor

@@ -6,6 +6,7 @@ Ctrl-C (exit 130) or SIGTERM (exit 143) stops the workers at once, writes
 ``results.csv`` for the finished scenes and says how to resume.
 """
 
+import json
 import os
 import signal
 import sys
@@ -93,7 +94,7 @@ def _targets_text(targets):
     return ", ".join(f"{k} {100 * v:g}%" for k, v in targets.items())
 
 
-def planned_strain(convergence, targets):
+def planned_strain(convergence, targets, scalars=None):
     """Steady strain at which each targeted scalar reaches its relative error, from a pilot's records.
 
     Parameters
@@ -102,6 +103,11 @@ def planned_strain(convergence, targets):
         A pilot scene's ``convergence.csv``.
     targets : float or dict
         One relative error for every scalar, or ``{scalar: relative error}``.
+    scalars : dict, optional
+        The pilot's result scalars (``result.json`` ``observables``): their
+        ``X_err`` and ``X_ci95`` give the degrees of freedom of each error and
+        so the 68 % interval of each predicted strain (``strain_lo68``,
+        ``strain_hi68``; :func:`shearjam.analysis.convergence.strain_interval`).
 
     Returns
     -------
@@ -111,8 +117,12 @@ def planned_strain(convergence, targets):
         (:func:`shearjam.analysis.convergence.predict_strain`, whose
         ``rel_err = A / sqrt(strain)`` law gives strain = (A / target)^2).
     """
-    from ..analysis.convergence import predict_strain
-    return predict_strain(convergence, targets)
+    from ..analysis.convergence import error_dof, predict_strain
+    dof = None
+    if scalars is not None:
+        dof = {name: error_dof(scalars.get(f"{name}_err", float("nan")), scalars.get(f"{name}_ci95", float("nan")))
+               for name in convergence.observable.unique()}
+    return predict_strain(convergence, targets, dof=dof)
 
 
 def _estimate_target(sweep, args):
@@ -134,15 +144,24 @@ def _estimate_target(sweep, args):
     for scene in sweep.scenes():
         path = os.path.join(pilot, scene.name, "convergence.csv")
         row = {"scene": scene.name, "phi": scene.phi, "rate": scene.rate, "seed": scene.seed}
+        result_path = os.path.join(pilot, scene.name, "result.json")
         if os.path.exists(path):
-            pred = planned_strain(pd.read_csv(path), targets)
+            scalars = None
+            if os.path.exists(result_path):
+                with open(result_path) as fh:
+                    scalars = json.load(fh).get("observables", {})
+            pred = planned_strain(pd.read_csv(path), targets, scalars)
             planned = min(pred["strain"], scene.production_strain)
             per_strain = pred["seconds_per_strain"] / 3600
-            row.update(strain=pred["strain"], limiting=pred["limiting"], core_hours=pred["strain"] * per_strain,
-                       planned_strain=planned, planned_core_hours=(planned + scene.warmup_strain) * per_strain)
+            lo, hi = pred.get("strain_lo68", np.nan), pred.get("strain_hi68", np.nan)
+            row.update(strain=pred["strain"], strain_lo68=lo, strain_hi68=hi, limiting=pred["limiting"],
+                       core_hours=pred["strain"] * per_strain, core_hours_lo68=lo * per_strain,
+                       core_hours_hi68=hi * per_strain, planned_strain=planned,
+                       planned_core_hours=(planned + scene.warmup_strain) * per_strain)
         else:
-            row.update(strain=np.nan, limiting="no pilot", core_hours=np.nan, planned_strain=np.nan,
-                       planned_core_hours=np.nan)
+            row.update(strain=np.nan, strain_lo68=np.nan, strain_hi68=np.nan, limiting="no pilot",
+                       core_hours=np.nan, core_hours_lo68=np.nan, core_hours_hi68=np.nan,
+                       planned_strain=np.nan, planned_core_hours=np.nan)
         rows.append(row)
     table = pd.DataFrame(rows)
     print(table.to_string(index=False))
@@ -152,4 +171,11 @@ def _estimate_target(sweep, args):
     print(f"total: {table.core_hours.sum():.3g} core-hours of production to reach {what} (pilot runs in "
           f"{pilot}; {missing} scene(s) without a pilot record); planned, with each scene's strain capped at "
           f"its production_strain and the warm-up counted: {table.planned_core_hours.sum():.3g} core-hours")
+    with_interval = table.core_hours_lo68.notna()
+    if with_interval.any():
+        # summing the bounds treats the scenes' errors as fully correlated: wider than the truth
+        print(f"68 % interval of the production total (pilots with a result.json, {int(with_interval.sum())} "
+              f"scene(s); per-scene bounds summed, an upper bound on the spread): "
+              f"{table.core_hours_lo68[with_interval].sum():.3g} - {table.core_hours_hi68[with_interval].sum():.3g} "
+              f"core-hours, against {table.core_hours[with_interval].sum():.3g}")
     return 0
