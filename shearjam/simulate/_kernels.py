@@ -817,7 +817,7 @@ def move(pos, forces, du, c, dstrain, lim2, far2, counts):
     r += c F + dstrain y e_x, the non-affine displacement since the list
     build du += c F (the total is the build's value plus du: one array fewer
     to stream than a running total and its value at the build).  Per
-    block (row of ``counts``, (nblock, 3)): the number of particles whose
+    block (row of ``counts``, (nblock, >= 3)): the number of particles whose
     displacement since the list build du has |du|^2 >= far2, the number
     whose step was not below sqrt(lim2) or whose new position is not finite,
     and the largest such index (-1: none).  Counts and an integer max, not a
@@ -871,12 +871,13 @@ def _move_range(pos, forces, du, c, dstrain, lim2, far2, lo, hi):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, tally):
-    """:func:`_move_range` of disks lo..hi-1; returns ``tally`` (n far, n bad, worst) with its
-    counts added."""
+def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, counts, t):
+    """:func:`_move_range` of disks lo..hi-1, its counts added to ``counts[t]``."""
     nfar, nbad, worst = _move_range(pos, forces, du, c, dstrain, lim2, far2,
                                     np.uint64(lo), np.uint64(hi))
-    return tally[0] + nfar, tally[1] + nbad, max(tally[2], worst)
+    counts[t, 0] += nfar
+    counts[t, 1] += nbad
+    counts[t, 2] = max(counts[t, 2], worst)
 
 
 # not inlined: called from the prange bodies of fused_step_threads (see _pair_bands)
@@ -891,11 +892,8 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
     0) still reach: that row moves right after that band.  Rows go in
     batches of about SWEEP_BATCH disks (pairs of consecutive rows of a band
     are consecutive in the list), small enough to stay in cache, large
-    enough that the move's loop is long.  The counts of the moves are
-    kept in registers and added to ``counts[t]`` at the end (the rows of
-    ``counts`` of two threads share a cache line).
+    enough that the move's loop is long.
     """
-    tally = (0, 0, -1)
     for s in range(s0, s1):
         band = _band_of(s, nbands)
         r0 = band * nrows // nbands
@@ -909,17 +907,14 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
                         np.uint64(rows[end - 1, 1]), shift, k, alpha, False, True)
             first = cy + 1 if cy == r0 and band % 2 == 0 else cy
             if first < end:
-                tally = _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
-                                    rows[end - 1, 3], tally)
+                _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
+                            rows[end - 1, 3], counts, t)
             cy = end
         above = (band + 1) % nbands
         if above % 2 == 0:
             row = above * nrows // nbands
-            tally = _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[row, 2],
-                                rows[row, 3], tally)
-    counts[t, 0] += tally[0]
-    counts[t, 1] += tally[1]
-    counts[t, 2] = max(counts[t, 2], tally[2])
+            _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[row, 2],
+                        rows[row, 3], counts, t)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1254,7 +1249,7 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
     layer; with several, :func:`pair_forces_threads` (even bands, then odd
     bands, split between the threads) and :func:`move` run on one numba
     thread per block.  The result does not depend on the number of blocks
-    or threads, bit for bit.  ``counts`` (nblock, 3), ``splits`` (2,
+    or threads, bit for bit.  ``counts`` (nblock, >= 3), ``splits`` (2,
     nblock + 1) and ``vir`` (MAX_BANDS, 3) are scratch; ``band_pairs``
     (MAX_BANDS + 1,) and ``rows`` (R, 4) belong to the list.
 

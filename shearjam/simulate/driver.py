@@ -128,7 +128,9 @@ class _FastState:
     def set_threads(self, threads):
         """Per-block scratch of the loop's parallel passes (one block per thread)."""
         if self.counts is None or self.counts.shape[0] != threads:
-            self.counts = np.zeros((threads, 3), np.int64)
+            # (n far, n bad, worst) per thread in columns 0-2; a row of 128 bytes, so the
+            # threads, which update their rows in every sweep batch, share no cache line
+            self.counts = np.zeros((threads, 16), np.int64)
             self.splits = np.zeros((2, threads + 1), np.int64)
 
     def to_original_order(self, a):
