@@ -432,8 +432,8 @@ def _lane_forces(width, hertzian):
 
     ``f(k, sr, dx, dy)`` with tuples of ``width`` floats returns the tuple
     (f_x of each pair, then f_y of each) of :func:`_pair_force`'s expressions
-    evaluated lane by lane (:func:`_emit_pair_forces`).  Used on sampled
-    steps, where the separations are needed for the virial.  IEEE sqrt,
+    evaluated lane by lane (:func:`_emit_pair_forces`), for separations
+    computed elsewhere (``benchmarks/bench_vector_width.py``).  IEEE sqrt,
     division, products and sums are correctly rounded per lane, so the
     values are the scalar ones bit for bit.
 
@@ -483,7 +483,7 @@ _harmonic_forces4 = _lane_forces(4, False)
 _hertzian_forces4 = _lane_forces(4, True)
 
 
-def _pair_step4(hertzian):
+def _pair_step4(hertzian, virial=False):
     """An intrinsic: the whole pair-pass step of pairs p..p+3, as LLVM vector IR.
 
     ``f(forces, pos, pi, pj, pcode, psr, p, shift, k)`` (flat (2N,)
@@ -501,9 +501,16 @@ def _pair_step4(hertzian):
     which is what bounds the scalar pass.  Memory accesses stay in program
     order (LLVM cannot prove that ``forces`` and ``pos`` do not alias, and
     need not).
+
+    With ``virial`` (sampled steps) it also returns the four pairs' virial
+    terms as a tuple of 12 floats: f_x d_x of each pair, then f_y d_y, then
+    (f_x d_y + f_y d_x) / 2, the products of :func:`_virial_add` lane by
+    lane (the caller sums them in pair order: the same bits).
     """
+    terms = types.UniTuple(types.float64, 12)
+
     def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, shift, k):
-        sig = types.none(forces, pos, pi, pj, pcode, psr, p, shift, k)
+        sig = (terms if virial else types.none)(forces, pos, pi, pj, pcode, psr, p, shift, k)
         return sig, codegen
 
     def codegen(context, builder, signature, args):
@@ -562,38 +569,25 @@ def _pair_step4(hertzian):
             builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
             ptr, fj = vec2_at(fdat, j)
             builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
-        return context.get_dummy_value()
+        if not virial:
+            return context.get_dummy_value()
+        half = ir.Constant(v4, [0.5] * 4)
+        parts = (builder.fmul(fx, dx), builder.fmul(fy, dy),
+                 builder.fmul(half, builder.fadd(builder.fmul(fx, dy), builder.fmul(fy, dx))))
+        out = context.get_constant_undef(terms)
+        for a, part in enumerate(parts):
+            for lane in range(4):
+                out = builder.insert_value(out, builder.extract_element(part, c32(lane)), 4 * a + lane)
+        return out
 
+    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_step4{'_virial' if virial else ''}"
     return intrinsic(typer)
 
 
 _harmonic_step4 = _pair_step4(False)
 _hertzian_step4 = _pair_step4(True)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _separations4(pos, pi, pj, pcode, psr, p, shift):
-    """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
-    one = np.uint64(1)
-    p1 = p + one
-    p2 = p1 + one
-    p3 = p2 + one
-    dx0, dy0 = _pair_separation(pos, pi, pj, pcode, p, shift)
-    dx1, dy1 = _pair_separation(pos, pi, pj, pcode, p1, shift)
-    dx2, dy2 = _pair_separation(pos, pi, pj, pcode, p2, shift)
-    dx3, dy3 = _pair_separation(pos, pi, pj, pcode, p3, shift)
-    return ((dx0, dx1, dx2, dx3), (dy0, dy1, dy2, dy3),
-            (psr[p], psr[p1], psr[p2], psr[p3]))
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _scatter4(forces, pi, pj, p, f):
-    """Scatter the forces ``f`` (4 f_x, then 4 f_y) of pairs p..p+3, in pair order."""
-    one = np.uint64(1)
-    _scatter_one(forces, pi, pj, p, f[0], f[4], one)
-    _scatter_one(forces, pi, pj, p + one, f[1], f[5], one)
-    _scatter_one(forces, pi, pj, p + np.uint64(2), f[2], f[6], one)
-    _scatter_one(forces, pi, pj, p + np.uint64(3), f[3], f[7], one)
+_harmonic_step4_virial = _pair_step4(False, virial=True)
+_hertzian_step4_virial = _pair_step4(True, virial=True)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -603,26 +597,26 @@ def _virial_add(t, fx, fy, dx, dy):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _virial4(t, dx, dy, f):
-    """The virial sums plus those of pairs p..p+3, in pair order."""
-    t = _virial_add(t, f[0], f[4], dx[0], dy[0])
-    t = _virial_add(t, f[1], f[5], dx[1], dy[1])
-    t = _virial_add(t, f[2], f[6], dx[2], dy[2])
-    return _virial_add(t, f[3], f[7], dx[3], dy[3])
+def _virial_terms4(t, a):
+    """The virial sums plus the terms ``a`` of pairs p..p+3 (:func:`_pair_step4`), in pair order."""
+    txx, tyy, txy = t
+    for lane in range(4):
+        txx += a[lane]
+        tyy += a[4 + lane]
+        txy += a[8 + lane]
+    return txx, tyy, txy
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial):
     """Pair forces of pairs lo..hi-1 scattered in pair order; their virial sums if ``virial``.
 
-    Harmonic and Hertzian contacts take the pairs four at a time: without
-    the virial each group is one :func:`_pair_step4` (loads, separations,
-    forces and scatter as vector IR); on sampled steps (the virial) the
-    separations are loaded scalar, the sqrt/divide part is 4-wide
-    (:func:`_lane_forces`) and the forces are scattered pair by pair, the
-    virial summed in pair order.  The grouping does not change a bit of the
-    forces (per lane the scalar operations).  Other exponents (a pow per
-    pair) stay scalar.
+    Harmonic and Hertzian contacts take the pairs four at a time: each
+    group is one :func:`_pair_step4` (loads, separations, forces and
+    scatter as vector IR), which on sampled steps (the virial) also returns
+    the pairs' virial products, summed here in pair order.  The grouping
+    does not change a bit of the forces or of the virial (per lane the
+    scalar operations).  Other exponents (a pow per pair) stay scalar.
     """
     one = np.uint64(1)
     four = np.uint64(4)
@@ -632,19 +626,13 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
     # one loop per law and per virial flag (a test inside costs)
     if alpha == 2.0 and virial:
         for p in range(lo, end4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pcode, psr, p, shift)
-            f = _harmonic_forces4(k, sr, dx, dy)
-            _scatter4(forces, pi, pj, p, f)
-            t = _virial4(t, dx, dy, f)
+            t = _virial_terms4(t, _harmonic_step4_virial(forces, pos, pi, pj, pcode, psr, p, shift, k))
     elif alpha == 2.0:
         for p in range(lo, end4, four):
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5 and virial:
         for p in range(lo, end4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pcode, psr, p, shift)
-            f = _hertzian_forces4(k, sr, dx, dy)
-            _scatter4(forces, pi, pj, p, f)
-            t = _virial4(t, dx, dy, f)
+            t = _virial_terms4(t, _hertzian_step4_virial(forces, pos, pi, pj, pcode, psr, p, shift, k))
     elif alpha == 2.5:
         for p in range(lo, end4, four):
             _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
