@@ -48,12 +48,8 @@ from ..errors import InputError
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums
+from ._ring import ring_update as _ring_update, ring_update_py as _ring_update_py
 from .uncertainty import diffusive_msd_covariance, t_factor
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency
-    njit = None
 
 
 def lags_in_window(strain, frames, keep, window, n_frames, min_blocks, spacing):
@@ -104,57 +100,6 @@ def log_strain_weights(g):
     w = np.diff(edges)
     return w / w.sum()
 
-
-def _ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
-    """Feed samples ``k0, k0+1, ...`` (rows of ``ys``) into the multiple-level ring buffers.
-
-    ``buffers[level]`` is (N, m): particle-major, so that the squared
-    displacements against all ``m`` slots of a level are summed in one pass
-    over the particles (``m`` independent sums, each in particle order).  For
-    every sample and every level whose stride divides its index, the mean
-    squared displacements against the up to ``m - 1`` earlier positions of
-    that level are written to ``values`` with their origin index and flat lag
-    column ``level * m + j``; the sample then enters the level's ring.
-    Returns the number of entries written.
-    """
-    count = 0
-    n_levels = buffers.shape[0]
-    nb, n = ys.shape
-    acc = np.zeros(m)
-    for b in range(nb):
-        k = k0 + b
-        y = ys[b]
-        level, stride = 0, 1
-        while level < n_levels and (k == 0 or (stride <= k and k % stride == 0)):
-            c = k // stride if k else 0
-            buf = buffers[level]
-            nvalid = min(filled[level], m - 1)
-            if nvalid:
-                acc[:] = 0.0
-                for i in range(n):
-                    yi = y[i]
-                    for slot in range(m):
-                        d = buf[i, slot] - yi
-                        acc[slot] += d * d
-                for j in range(1, nvalid + 1):
-                    origins[count] = k - j * stride
-                    columns[count] = level * m + j
-                    values[count] = acc[(c - j) % m] / n
-                    count += 1
-            slot = c % m
-            for i in range(n):
-                buf[i, slot] = y[i]
-            filled[level] += 1
-            level += 1
-            # strides beyond k never divide it again; never let them overflow
-            stride = stride * m if stride <= k // m else k + 1
-    return count
-
-
-if njit is not None:
-    _ring_update = njit(cache=True, nogil=True)(_ring_update_py)
-else:  # pragma: no cover
-    _ring_update = _ring_update_py
 
 _MAX_LEVELS = 16
 
