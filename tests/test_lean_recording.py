@@ -183,3 +183,24 @@ def test_compiled_ring_update_equals_the_python_loop_bit_for_bit(m):
     for a, b in zip(out[0][2], out[1][2]):
         for x, y in zip(a, b):
             np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("ny, nx", [(31, 63), (9, 64), (89, 177), (3, 5), (1, 4)])
+def test_direct_row_pair_sums_equal_the_transforms_to_rounding(ny, nx):
+    """C(x)'s row pair sums summed directly are the FFT's: counts exact integers, velocities to rounding."""
+    from shearjam.analysis import correlation
+    from shearjam.analysis._rowsums import row_pair_sums_py
+    rng = np.random.default_rng(nx)
+    v = rng.normal(size=(4, ny, nx))
+    n = rng.integers(0, 4, size=(4, ny, nx)).astype(float)
+    fft = [correlation._fold(correlation._row_power_sums(f), nx) for f in (v, n)]
+    direct = [correlation._direct_pair_sums(f) for f in (v, n)]
+    scale = np.abs(fft[0]).max()
+    np.testing.assert_allclose(direct[0], fft[0], rtol=0, atol=1e-13 * scale)
+    np.testing.assert_array_equal(direct[1], np.round(fft[1]))        # integer counts: exact
+    reference = np.empty_like(direct[0])
+    row_pair_sums_py(v, reference)                 # the plain loops (one product, one sum per term)
+    np.testing.assert_allclose(direct[0], reference, rtol=0, atol=1e-13 * scale)
+    # a strided batch (a view of the recorder's (B, 2, ny, nx) buffer) gives the same sums
+    both = np.stack([v, n], axis=1)
+    np.testing.assert_array_equal(correlation._direct_pair_sums(both[:, 0]), direct[0])

@@ -20,7 +20,8 @@ position of the negative minimum of ``C(x)/C(0)``; it cannot exceed ``Lx/2``.
 ``method="grid"``
     (default) velocities and counts binned on a grid of cells ``h_x * h_y``
     shifted by a random offset each frame; pairs in the same row ``c`` cells
-    apart are summed by FFTs along x, O(N + cells log cells).  Averaged over
+    apart are summed along x (directly for rows of up to 191 cells,
+    O(N + cells nx); by FFTs beyond, O(N + cells log nx)).  Averaged over
     offsets, a pair in the same row ``k`` cells apart has exactly the tent
     weight above, so the grid estimator is an unbiased estimate of the pair
     definition (tested).
@@ -39,6 +40,7 @@ from ..system import nearest_image, wrap_positions
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums
+from ._rowsums import row_pair_sums
 from .uncertainty import MeanError, interval_factor, series_error, series_errors
 
 
@@ -74,14 +76,33 @@ def binned_pair_sums(v, n, sumsq, count):
 
     ``sumsq`` (sum of the squared values) and ``count`` (number of values)
     remove the self pairs; leading axes are frames (a batch recorded by the
-    driver), transformed at once.
+    driver), summed at once.  Rows of up to ``2 * _DIRECT_LAGS - 1`` cells
+    are summed directly (:func:`._rowsums.row_pair_sums`: exact counts, the
+    velocity sums those of the transforms to rounding, cheaper at these
+    sizes); longer rows by FFTs.
     """
     nx = v.shape[-1]
-    pv = _row_power_sums(v)
-    pn = _row_power_sums(n)
+    if nx // 2 + 1 <= _DIRECT_LAGS:
+        pv, pn = _direct_pair_sums(v), _direct_pair_sums(n)
+    else:
+        pv, pn = _fold(_row_power_sums(v), nx), _fold(_row_power_sums(n), nx)
     pv[..., 0] -= sumsq
     pn[..., 0] -= count
-    return _fold(pv, nx), _fold(pn, nx)
+    return pv, pn
+
+
+#: Most lags (nx // 2 + 1) summed directly: three passes of 32 lags.  At 89 x 177 cells
+#: (N = 8192; 177 = 3 x 59) direct sums cost ~110 us a field against ~180 us for the FFTs,
+#: at 31 x 63 (N = 1024) ~8 us against ~11; they grow as nx^2 and lose to the FFTs beyond.
+_DIRECT_LAGS = 96
+
+
+def _direct_pair_sums(field):
+    """Folded row pair sums (..., nx // 2 + 1) of a field (..., ny, nx), summed directly."""
+    frames = np.asarray(field, dtype=float).reshape((-1,) + field.shape[-2:])
+    out = np.empty((frames.shape[0], field.shape[-1] // 2 + 1))
+    row_pair_sums(frames, out)
+    return out.reshape(field.shape[:-2] + out.shape[-1:])
 
 
 #: Bytes of binned field transformed at a time: a batch of frames in one transform would
