@@ -502,19 +502,26 @@ def _pair_step4(hertzian, virial=False):
     order (LLVM cannot prove that ``forces`` and ``pos`` do not alias, and
     need not).
 
-    With ``virial`` (sampled steps) it also returns the four pairs' virial
-    terms as a tuple of 12 floats: f_x d_x of each pair, then f_y d_y, then
-    (f_x d_y + f_y d_x) / 2, the products of :func:`_virial_add` lane by
-    lane (the caller sums them in pair order: the same bits).
+    With ``virial`` (sampled steps) the intrinsic is instead
+    ``f(forces, pos, pi, pj, pcode, psr, lo, end, shift, k)``: the same step
+    for the groups p = lo, lo + 4, ... < end (end - lo a multiple of 4) as
+    one LLVM loop, the products of :func:`_virial_add` (f_x d_x, f_y d_y,
+    (f_x d_y + f_y d_x) / 2) summed 4-wide in vector registers: pair
+    lo + 4 m + l into lane l, in pair order.  It returns the 12 lane sums
+    (4 of tau_xx, then of tau_yy, then of tau_xy).  Summed through scalars,
+    pair by pair, the virial cost a shuffle per term (~60 % of the pass).
     """
     terms = types.UniTuple(types.float64, 12)
 
-    def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, shift, k):
-        sig = (terms if virial else types.none)(forces, pos, pi, pj, pcode, psr, p, shift, k)
-        return sig, codegen
+    if virial:
+        def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, end, shift, k):
+            return terms(forces, pos, pi, pj, pcode, psr, p, end, shift, k), codegen
+    else:
+        def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, shift, k):
+            return types.none(forces, pos, pi, pj, pcode, psr, p, shift, k), codegen
 
     def codegen(context, builder, signature, args):
-        p, k = args[6], args[8]
+        p, k = args[6], args[-1]
         t = signature.args
         dbl = ir.DoubleType()
         i32 = ir.IntType(32)
@@ -526,7 +533,7 @@ def _pair_step4(hertzian, virial=False):
             return context.make_array(ty)(context, builder, value=val).data
 
         fdat, pdat, idat, jdat, cdat, rdat = (data(ty, v) for ty, v in zip(t[:6], args[:6]))
-        sdat = data(t[7], args[7])
+        sdat = data(t[-2], args[-2])
 
         def c32(x):
             return ir.Constant(i32, x)
@@ -541,53 +548,82 @@ def _pair_step4(hertzian, virial=False):
             ptr = builder.gep(base, [index2], inbounds=True)
             return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
 
-        seps = []
-        rows = []
-        one64 = ir.Constant(i64, 1)
-        for lane in range(4):
-            q = builder.add(p, ir.Constant(i64, lane))
-            ii = builder.zext(load_at(idat, q), i64)
-            jj = builder.zext(load_at(jdat, q), i64)
-            cc = builder.zext(load_at(cdat, q), i64)
-            i = builder.shl(ii, one64)                                      # 2 i as uint64
-            j = builder.shl(jj, one64)
-            _, ri = vec2_at(pdat, i)
-            _, rj = vec2_at(pdat, j)
-            _, sh = vec2_at(sdat, builder.shl(cc, one64))
-            seps.append(builder.fadd(builder.fsub(ri, rj), sh))
-            rows.append((i, j))
-        a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
-        b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
-        dx = shuffle(a, b, [0, 2, 4, 6])
-        dy = shuffle(a, b, [1, 3, 5, 7])
-        sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True), v4.as_pointer()),
-                          align=8)
-        fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
-        for lane, (i, j) in enumerate(rows):
-            f = shuffle(fx, fy, [lane, lane + 4])
-            ptr, fi = vec2_at(fdat, i)
-            builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
-            ptr, fj = vec2_at(fdat, j)
-            builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+        def group(p):
+            """The step of pairs p..p+3; returns their (f_x, f_y, d_x, d_y) vectors."""
+            seps = []
+            rows = []
+            one64 = ir.Constant(i64, 1)
+            for lane in range(4):
+                q = builder.add(p, ir.Constant(i64, lane))
+                ii = builder.zext(load_at(idat, q), i64)
+                jj = builder.zext(load_at(jdat, q), i64)
+                cc = builder.zext(load_at(cdat, q), i64)
+                i = builder.shl(ii, one64)                                      # 2 i as uint64
+                j = builder.shl(jj, one64)
+                _, ri = vec2_at(pdat, i)
+                _, rj = vec2_at(pdat, j)
+                _, sh = vec2_at(sdat, builder.shl(cc, one64))
+                seps.append(builder.fadd(builder.fsub(ri, rj), sh))
+                rows.append((i, j))
+            a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
+            b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
+            dx = shuffle(a, b, [0, 2, 4, 6])
+            dy = shuffle(a, b, [1, 3, 5, 7])
+            sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True),
+                                              v4.as_pointer()), align=8)
+            fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
+            for lane, (i, j) in enumerate(rows):
+                f = shuffle(fx, fy, [lane, lane + 4])
+                ptr, fi = vec2_at(fdat, i)
+                builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+                ptr, fj = vec2_at(fdat, j)
+                builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+            return fx, fy, dx, dy
+
         if not virial:
+            group(p)
             return context.get_dummy_value()
+        end = args[7]
+        zero = ir.Constant(v4, [0.0] * 4)
         half = ir.Constant(v4, [0.5] * 4)
+        entry = builder.block
+        loop = builder.append_basic_block("virial.loop")
+        done = builder.append_basic_block("virial.done")
+        builder.cbranch(builder.icmp_unsigned("<", p, end), loop, done)
+        builder.position_at_end(loop)
+        q = builder.phi(i64)
+        sums = [builder.phi(v4) for _ in range(3)]
+        q.add_incoming(p, entry)
+        for v in sums:
+            v.add_incoming(zero, entry)
+        fx, fy, dx, dy = group(q)
         parts = (builder.fmul(fx, dx), builder.fmul(fy, dy),
                  builder.fmul(half, builder.fadd(builder.fmul(fx, dy), builder.fmul(fy, dx))))
+        new = [builder.fadd(v, part) for v, part in zip(sums, parts)]
+        qnext = builder.add(q, ir.Constant(i64, 4))
+        body_end = builder.block
+        q.add_incoming(qnext, body_end)
+        for v, n in zip(sums, new):
+            v.add_incoming(n, body_end)
+        builder.cbranch(builder.icmp_unsigned("<", qnext, end), loop, done)
+        builder.position_at_end(done)
+        totals = [builder.phi(v4) for _ in range(3)]
         out = context.get_constant_undef(terms)
-        for a, part in enumerate(parts):
+        for a, (total, n) in enumerate(zip(totals, new)):
+            total.add_incoming(zero, entry)
+            total.add_incoming(n, body_end)
             for lane in range(4):
-                out = builder.insert_value(out, builder.extract_element(part, c32(lane)), 4 * a + lane)
+                out = builder.insert_value(out, builder.extract_element(total, c32(lane)), 4 * a + lane)
         return out
 
-    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_step4{'_virial' if virial else ''}"
+    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_{'range4_virial' if virial else 'step4'}"
     return intrinsic(typer)
 
 
 _harmonic_step4 = _pair_step4(False)
 _hertzian_step4 = _pair_step4(True)
-_harmonic_step4_virial = _pair_step4(False, virial=True)
-_hertzian_step4_virial = _pair_step4(True, virial=True)
+_harmonic_range4_virial = _pair_step4(False, virial=True)
+_hertzian_range4_virial = _pair_step4(True, virial=True)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -597,14 +633,11 @@ def _virial_add(t, fx, fy, dx, dy):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _virial_terms4(t, a):
-    """The virial sums plus the terms ``a`` of pairs p..p+3 (:func:`_pair_step4`), in pair order."""
-    txx, tyy, txy = t
-    for lane in range(4):
-        txx += a[lane]
-        tyy += a[4 + lane]
-        txy += a[8 + lane]
-    return txx, tyy, txy
+def _virial_of_lanes(lanes):
+    """(tau_xx, tau_yy, tau_xy) of the lane sums of a virial range (:func:`_pair_step4`): ((l0 + l1) + l2) + l3."""
+    return (((lanes[0] + lanes[1]) + lanes[2]) + lanes[3],
+            ((lanes[4] + lanes[5]) + lanes[6]) + lanes[7],
+            ((lanes[8] + lanes[9]) + lanes[10]) + lanes[11])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -613,10 +646,13 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
 
     Harmonic and Hertzian contacts take the pairs four at a time: each
     group is one :func:`_pair_step4` (loads, separations, forces and
-    scatter as vector IR), which on sampled steps (the virial) also returns
-    the pairs' virial products, summed here in pair order.  The grouping
-    does not change a bit of the forces or of the virial (per lane the
-    scalar operations).  Other exponents (a pow per pair) stay scalar.
+    scatter as vector IR); on sampled steps one loop of such groups that
+    also sums the virial 4-wide (pair lo + 4 m + l into lane l, the lanes
+    then added ((0 + 1) + 2) + 3), the remaining pairs added in order.  The
+    grouping does not change a bit of the forces (per lane the scalar
+    operations); the virial's order is fixed for a band whatever the number
+    of threads, and equals the plain pair-order sum to rounding.  Other
+    exponents (a pow per pair) stay scalar.
     """
     one = np.uint64(1)
     four = np.uint64(4)
@@ -625,14 +661,14 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
     start = end4
     # one loop per law and per virial flag (a test inside costs)
     if alpha == 2.0 and virial:
-        for p in range(lo, end4, four):
-            t = _virial_terms4(t, _harmonic_step4_virial(forces, pos, pi, pj, pcode, psr, p, shift, k))
+        t = _virial_of_lanes(_harmonic_range4_virial(forces, pos, pi, pj, pcode, psr, lo, end4,
+                                                       shift, k))
     elif alpha == 2.0:
         for p in range(lo, end4, four):
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5 and virial:
-        for p in range(lo, end4, four):
-            t = _virial_terms4(t, _hertzian_step4_virial(forces, pos, pi, pj, pcode, psr, p, shift, k))
+        t = _virial_of_lanes(_hertzian_range4_virial(forces, pos, pi, pj, pcode, psr, lo, end4,
+                                                       shift, k))
     elif alpha == 2.5:
         for p in range(lo, end4, four):
             _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
