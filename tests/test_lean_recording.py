@@ -204,3 +204,37 @@ def test_direct_row_pair_sums_equal_the_transforms_to_rounding(ny, nx):
     # a strided batch (a view of the recorder's (B, 2, ny, nx) buffer) gives the same sums
     both = np.stack([v, n], axis=1)
     np.testing.assert_array_equal(correlation._direct_pair_sums(both[:, 0]), direct[0])
+
+
+def test_fast_wrap_and_floor_quotient_are_the_exact_ones_bit_for_bit():
+    """The grid sampler's division-free wrap of a point inside the cell and its floors by reciprocal."""
+    from numba import njit
+    from shearjam.simulate import _kernels as K
+
+    @njit
+    def fast(points, Lx, Ly, xy, h):
+        out = np.empty_like(points)
+        cells = np.empty(points.shape, np.int64)
+        for i in range(points.shape[0]):
+            x, y = K._wrap_point(points[i, 0], points[i, 1], Lx, Ly, xy, 1.0 / Lx, 1.0 / Ly)
+            out[i, 0], out[i, 1] = x, y
+            cells[i, 0] = K._floor_quotient(points[i, 0], h, 1.0 / h)
+            cells[i, 1] = K._floor_quotient(points[i, 1], h, 1.0 / h)
+        return out, cells
+
+    rng = np.random.default_rng(2)
+    lx, ly, h = 31.36930433493474, 31.36930433493474, 31.36930433493474 / 63
+    for xy in (0.0, 7.3, -15.6, lx / 2):
+        inside = rng.uniform(0, 1, (20000, 2)) * [lx, ly]
+        inside[:, 0] += inside[:, 1] / ly * xy
+        k = rng.integers(-2, 3, (4000, 2)).astype(float)        # on and next to the cell's edges
+        edges = np.stack([k[:, 0] * lx + k[:, 1] * xy, k[:, 1] * ly], axis=1)
+        edges += rng.integers(-2, 3, edges.shape) * np.spacing(np.abs(edges) + 1.0)
+        grid = rng.integers(-70, 140, (4000, 2)) * h               # multiples of the cell size
+        points = np.concatenate([inside, rng.uniform(-2 * lx, 3 * lx, (4000, 2)), edges, grid,
+                                 np.nextafter(grid, -np.inf), [[-0.0, 0.0], [0.0, -0.0]]])
+        got, cells = fast(points, lx, ly, xy, h)
+        want = points.copy()
+        K.wrap_positions(want, lx, ly, xy)
+        np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+        np.testing.assert_array_equal(cells, np.floor(points / h).astype(np.int64))

@@ -1388,14 +1388,14 @@ def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces
         rd_steps[row] = g
         rd_mask[row] = dmask
         rd_strain[row] = strain
-        inv = frames[19][0]            # (scratch: the atoms' rows; perm changes at builds only)
-        _inverse_order(perm, inv, frames[20], builds)
+        inv = frames[18][0]            # (scratch: the atoms' rows; perm changes at builds only)
+        _inverse_order(perm, inv, frames[19], builds)
         _displacement_row(rd_vals[row], base, du, inv)
         rec_fill[REC_DISPLACEMENT] = row + 1
         full = full or row + 1 == rd_steps.shape[0]
     if fmask != 0:
-        full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj,
-                             pcode, psr, npairs, shift, rec_kind, rec_fill, frames) or full
+        full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, pi,
+                             pj, pcode, psr, npairs, shift, rec_kind, rec_fill, frames) or full
     return full
 
 
@@ -1443,8 +1443,8 @@ def _find(parent, a):
 
 
 @njit(cache=True, error_model="numpy")
-def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces, eta, Lx, Ly, xyd,
-                   grid, sumsq):
+def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd, grid,
+                   sumsq):
     """Bin v_y and counts of recorder r's next sample into ``grid[row]`` (2, G); sum v_y^2."""
     n = wrapped.shape[0]
     nx = int(geom[r, 0])
@@ -1455,20 +1455,24 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
     cursor[r] = c + 1
     ox = offsets[r, c, 0] * hx
     oy = offsets[r, c, 1] * hy
-    for o in range(n):
-        shifted[o, 0] = wrapped[o, 0] + ox
-        shifted[o, 1] = wrapped[o, 1] + oy
-    wrap_positions(shifted, Lx, Ly, xyd)
+    iLx = 1.0 / Lx
+    iLy = 1.0 / Ly
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
     g = grid[row]
     for q in range(nx * ny):
         g[0, q] = 0.0
         g[1, q] = 0.0
     s = 0.0
     for o in range(n):
-        x = shifted[o, 0]
-        if not 0.0 <= x < Lx:          # (x % Lx is x itself there: skip the fmod)
-            x = x % Lx
-        cell = _cell_index(shifted[o, 1] / hy, ny) * nx + _cell_index(x / hx, nx)
+        x, y = _wrap_point(wrapped[o, 0] + ox, wrapped[o, 1] + oy, Lx, Ly, xyd, iLx, iLy)
+        # x % Lx (Python's modulo) without the fmod call: exact for -Lx <= x < 2 Lx
+        if x < 0.0:
+            x = x + Lx if x >= -Lx else x % Lx
+        elif x >= Lx:
+            x = x - Lx if x < 2.0 * Lx else x % Lx
+        cell = (_cell_index(_floor_quotient(y, hy, ihy), ny) * nx
+                + _cell_index(_floor_quotient(x, hx, ihx), nx))
         f = forces[inv[o], 1]
         vy = f if eta == 1.0 else f / eta
         g[0, cell] += vy
@@ -1478,12 +1482,55 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _cell_index(u, n):
-    """``int(floor(u)) % n`` (Python's modulo), without the integer division for 0 <= u < n."""
-    c = int(math.floor(u))
+def _cell_index(f, n):
+    """``int(f) % n`` (Python's modulo) of an integral float ``f``, without the integer division for 0 <= f < n."""
+    c = int(f)
     if c < 0 or c >= n:
         c %= n
     return c
+
+
+#: A quotient this close to an integer (relative to 1) is divided exactly (see _floor_quotient).
+_NEAR_INTEGER = 1e-9
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _floor_quotient(a, b, inv_b):
+    """``floor(a / b)`` by the reciprocal ``inv_b = 1 / b``, dividing only near an integer.
+
+    a * inv_b differs from the rounded a / b by a few ulps, so their floors
+    differ only within ~1e-15 of an integer; there (within 1e-9) the
+    division is done: the result is floor(a / b) exactly, for any a.
+    """
+    q = a * inv_b
+    f = math.floor(q)
+    if q - f < _NEAR_INTEGER or q - f > 1.0 - _NEAR_INTEGER:
+        f = math.floor(a / b)
+    return f
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wrap_point(x, y, Lx, Ly, xy, iLx, iLy):
+    """:func:`wrap_positions` of one point, the same bits, without its divisions for a point inside the cell.
+
+    Inside the cell (0 <= y < Ly and 0 <= (x - y xy / Ly) / Lx < 1) the wrap
+    moves nothing: the floors are 0 and x - 0 xy is returned (its bits).
+    The test uses the reciprocals ``iLx``, ``iLy``, with a margin of 1e-9
+    (far above their rounding); a point near an edge, or outside, takes
+    the full wrap.
+    """
+    if 0.0 <= y < Ly:
+        u = (x - y * iLy * xy) * iLx
+        if _NEAR_INTEGER < u < 1.0 - _NEAR_INTEGER:
+            return x - 0.0 * xy, y
+    ny = math.floor(y / Ly)
+    y = y - ny * Ly
+    x = x - ny * xy
+    if y >= Ly:      # rounding of a tiny negative y
+        y -= Ly
+        x -= xy
+    nx = math.floor((x - y / Ly * xy) / Lx)
+    return x - nx * Lx, y
 
 
 @njit(cache=True, error_model="numpy")
@@ -1537,26 +1584,28 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr, npairs, pe
 
 
 @njit(cache=True, error_model="numpy")
-def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, pcode, psr,
-                  npairs, shift, rec_kind, rec_fill, frames):
+def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, pi, pj, pcode,
+                  psr, npairs, shift, rec_kind, rec_fill, frames):
     """Rows of the ``"velocity_grid"`` and ``"mobile"`` recorders due at step g (bits of ``fmask``).
+
+    ``builds``: the list builds so far (the inverse of ``perm`` is made again only after one).
 
     Returns True when a buffer has no room left for another sample of every
     recorder of its kind (the caller then returns STATUS_RECORDS).
     """
     (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid,
      speed, mb_steps, mb_rec, mb_strain, mb_xy, mb_count, mb_hist, mb_labels, mb_pos,
-     wrapped, shifted, scratch, _) = frames
+     wrapped, scratch, inv_stamp) = frames
     n = pos.shape[0]
     inv = scratch[0]
+    _inverse_order(perm, inv, inv_stamp, builds)
     xyd = reduce_tilt(xy, Lx)
+    iLx = 1.0 / Lx
+    iLy = 1.0 / Ly
     # the frame's positions: original order, wrapped into the cell of the reduced tilt
-    for i in range(n):
-        o = perm[i]
-        inv[o] = i
-        wrapped[o, 0] = pos[i, 0]
-        wrapped[o, 1] = pos[i, 1]
-    wrap_positions(wrapped, Lx, Ly, xyd)
+    for o in range(n):
+        i = inv[o]
+        wrapped[o, 0], wrapped[o, 1] = _wrap_point(pos[i, 0], pos[i, 1], Lx, Ly, xyd, iLx, iLy)
     n_grid = 0
     n_mobile = 0
     for r in range(rec_kind.shape[0]):
@@ -1572,8 +1621,8 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, 
             vg_steps[row] = g
             vg_rec[row] = r
             vg_strain[row] = strain
-            _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces, eta,
-                           Lx, Ly, xyd, vg_grid, vg_sumsq)
+            _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd,
+                           vg_grid, vg_sumsq)
             rec_fill[REC_VGRID] = row + 1
         elif kind == REC_MOBILE:
             row = rec_fill[REC_MOBILE]

@@ -41,7 +41,7 @@ DISPLACEMENT_COMPONENTS = ("xy", "y")
 #: :func:`._kernels.sample_frames` unpacks them.
 FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain", "vg_sumsq", "vg_grid",
                  "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
-                 "mb_labels", "mb_pos", "wrapped", "shifted", "scratch", "inv_stamp")
+                 "mb_labels", "mb_pos", "wrapped", "scratch", "inv_stamp")
 
 #: At most this many bytes in each of the compiled loop's row buffers
 #: (displacement rows are N x 2 float64); larger batches are assembled in Python.
@@ -278,7 +278,7 @@ class Recordings:
                       np.empty(mb_cap), np.empty(mb_cap), np.empty(mb_cap, np.int64),
                       np.empty((mb_cap, mb_n + 1), np.int64), np.empty((mb_cap, mb_n), np.int64),
                       np.empty((mb_cap, mb_n, 2)),
-                      np.empty((whole, 2)), np.empty((whole, 2)), np.empty((4, whole), np.int64),
+                      np.empty((whole, 2)), np.empty((4, whole), np.int64),
                       np.full(1, -1, np.int64))
             self._buffers = [
                 np.array([r.code for r in self.recorders], np.int64),
