@@ -238,3 +238,26 @@ def test_fast_wrap_and_floor_quotient_are_the_exact_ones_bit_for_bit():
         K.wrap_positions(want, lx, ly, xy)
         np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
         np.testing.assert_array_equal(cells, np.floor(points / h).astype(np.int64))
+
+
+@pytest.mark.parametrize("speed", [0.0, 0.37, 1e-300])
+def test_mobile_threshold_decided_as_hypot_at_and_next_to_it(speed):
+    """The mobile sampler's |v|^2 short cut gives hypot's decisions, at the threshold and beyond the float range."""
+    from shearjam.simulate import _kernels as K
+    rng = np.random.default_rng(7)
+    angle = rng.uniform(0, 2 * np.pi, 4000)
+    scale = np.concatenate([np.full(1000, speed), np.nextafter(np.full(1000, speed), np.inf),
+                            np.nextafter(np.full(1000, speed), -np.inf), rng.uniform(0, 2 * speed + 1, 1000)])
+    forces = np.stack([scale * np.cos(angle), scale * np.sin(angle)], axis=1)
+    forces = np.concatenate([forces, [[0.0, 0.0], [1e-170, 0.0], [0.0, -1e-200], [1e200, 1e200],
+                                      [-1e155, 3e154]]])
+    n = forces.shape[0]
+    for eta in (1.0, 0.7):
+        labels, hist = np.empty((1, n), np.int64), np.empty((1, n + 1), np.int64)
+        count = K._mobile(0, 0, np.array([speed]), np.arange(n), forces, eta, np.zeros((n, 2)),
+                          np.zeros(1, np.uint32), np.zeros(1, np.uint32), np.zeros(1, np.uint16),
+                          np.zeros(1), 0, np.arange(n), np.zeros(2), np.zeros((4, n), np.int64),
+                          labels, hist)
+        want = np.hypot(forces[:, 0] / eta, forces[:, 1] / eta) > speed
+        np.testing.assert_array_equal(labels[0] >= 0, want)
+        assert count == want.sum()

@@ -1490,8 +1490,10 @@ def _cell_index(f, n):
     return c
 
 
-#: A quotient this close to an integer (relative to 1) is divided exactly (see _floor_quotient).
-_NEAR_INTEGER = 1e-9
+#: Relative margin of the samplers' short cuts, far above their rounding: a quotient this close
+#: to an integer is divided exactly (_floor_quotient), a point this close to the cell's edge is
+#: wrapped in full (_wrap_point), a speed this close to the mobile threshold takes hypot (_mobile).
+_MARGIN = 1e-9
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1504,7 +1506,7 @@ def _floor_quotient(a, b, inv_b):
     """
     q = a * inv_b
     f = math.floor(q)
-    if q - f < _NEAR_INTEGER or q - f > 1.0 - _NEAR_INTEGER:
+    if q - f < _MARGIN or q - f > 1.0 - _MARGIN:
         f = math.floor(a / b)
     return f
 
@@ -1521,7 +1523,7 @@ def _wrap_point(x, y, Lx, Ly, xy, iLx, iLy):
     """
     if 0.0 <= y < Ly:
         u = (x - y * iLy * xy) * iLx
-        if _NEAR_INTEGER < u < 1.0 - _NEAR_INTEGER:
+        if _MARGIN < u < 1.0 - _MARGIN:
             return x - 0.0 * xy, y
     ny = math.floor(y / Ly)
     y = y - ny * Ly
@@ -1543,12 +1545,24 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr, npairs, pe
     size = scratch[3]
     lab = labels[row]
     count = 0
+    # |v| > speed decided on |v|^2 away from the threshold (hypot is a library call); within
+    # 1e-9 of it, or where |v|^2 may have under- or overflowed, by hypot: the same decisions
+    s2 = speed[r] * speed[r]
+    above = s2 * (1.0 + _MARGIN)
+    below = s2 * (1.0 - _MARGIN)
     for o in range(n):
         i = inv[o]
-        vx = forces[i, 0] / eta
-        vy = forces[i, 1] / eta
-        lab[o] = 1 if math.hypot(vx, vy) > speed[r] else -1
-        count += lab[o] > 0
+        vx = forces[i, 0] if eta == 1.0 else forces[i, 0] / eta
+        vy = forces[i, 1] if eta == 1.0 else forces[i, 1] / eta
+        h2 = vx * vx + vy * vy
+        if above < h2 < math.inf:
+            mobile = True
+        elif 1e-280 < h2 < below:
+            mobile = False
+        else:
+            mobile = math.hypot(vx, vy) > speed[r]
+        lab[o] = 1 if mobile else -1
+        count += mobile
         parent[o] = o
         rank_of[o] = -1
     for p in range(npairs):
