@@ -194,7 +194,8 @@ def test_direct_row_pair_sums_equal_the_transforms_to_rounding(ny, nx):
     v = rng.normal(size=(4, ny, nx))
     n = rng.integers(0, 4, size=(4, ny, nx)).astype(float)
     fft = [correlation._fold(correlation._row_power_sums(f), nx) for f in (v, n)]
-    direct = [correlation._direct_pair_sums(f) for f in (v, n)]
+    direct = [correlation._direct_pair_sums(v), correlation._direct_pair_sums(n, counts=True)]
+    np.testing.assert_array_equal(direct[1], correlation._direct_pair_sums(n))     # float32: exact
     scale = np.abs(fft[0]).max()
     np.testing.assert_allclose(direct[0], fft[0], rtol=0, atol=1e-13 * scale)
     np.testing.assert_array_equal(direct[1], np.round(fft[1]))        # integer counts: exact

@@ -83,7 +83,7 @@ def binned_pair_sums(v, n, sumsq, count):
     """
     nx = v.shape[-1]
     if nx // 2 + 1 <= _DIRECT_LAGS:
-        pv, pn = _direct_pair_sums(v), _direct_pair_sums(n)
+        pv, pn = _direct_pair_sums(v), _direct_pair_sums(n, counts=True)
     else:
         pv, pn = _fold(_row_power_sums(v), nx), _fold(_row_power_sums(n), nx)
     pv[..., 0] -= sumsq
@@ -97,11 +97,11 @@ def binned_pair_sums(v, n, sumsq, count):
 _DIRECT_LAGS = 96
 
 
-def _direct_pair_sums(field):
-    """Folded row pair sums (..., nx // 2 + 1) of a field (..., ny, nx), summed directly."""
+def _direct_pair_sums(field, counts=False):
+    """Folded row pair sums (..., nx // 2 + 1) of a field (..., ny, nx), summed directly (``counts``: of particle counts)."""
     frames = np.asarray(field, dtype=float).reshape((-1,) + field.shape[-2:])
     out = np.empty((frames.shape[0], field.shape[-1] // 2 + 1))
-    row_pair_sums(frames, out)
+    row_pair_sums(frames, out, counts)
     return out.reshape(field.shape[:-2] + out.shape[-1:])
 
 
