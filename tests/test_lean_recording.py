@@ -189,7 +189,7 @@ def test_compiled_ring_update_equals_the_python_loop_bit_for_bit(m):
 def test_direct_row_pair_sums_equal_the_transforms_to_rounding(ny, nx):
     """C(x)'s row pair sums summed directly are the FFT's: counts exact integers, velocities to rounding."""
     from shearjam.analysis import correlation
-    from shearjam.analysis._rowsums import row_pair_sums_py
+    from shearjam.analysis._vectorised import row_pair_sums_py
     rng = np.random.default_rng(nx)
     v = rng.normal(size=(4, ny, nx))
     n = rng.integers(0, 4, size=(4, ny, nx)).astype(float)

@@ -40,7 +40,7 @@ from ..system import nearest_image, wrap_positions
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums
-from ._rowsums import row_pair_sums
+from ._vectorised import row_pair_sums
 from .uncertainty import MeanError, interval_factor, series_error, series_errors
 
 
@@ -77,7 +77,7 @@ def binned_pair_sums(v, n, sumsq, count):
     ``sumsq`` (sum of the squared values) and ``count`` (number of values)
     remove the self pairs; leading axes are frames (a batch recorded by the
     driver), summed at once.  Rows of up to ``2 * _DIRECT_LAGS - 1`` cells
-    are summed directly (:func:`._rowsums.row_pair_sums`: exact counts, the
+    are summed directly (:func:`._vectorised.row_pair_sums`: exact counts, the
     velocity sums those of the transforms to rounding, cheaper at these
     sizes); longer rows by FFTs.
     """

@@ -48,7 +48,7 @@ from ..errors import InputError
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums
-from ._ring import ring_update as _ring_update, ring_update_py as _ring_update_py
+from ._vectorised import ring_update as _ring_update, ring_update_py as _ring_update_py
 from .uncertainty import diffusive_msd_covariance, t_factor
 
 
