@@ -163,26 +163,28 @@ def test_generic_path_takes_the_same_record_options():
 
 @pytest.mark.parametrize("m", [16, 5])
 def test_compiled_ring_update_equals_the_python_loop_bit_for_bit(m):
-    """The 16-slot ring pass (vector registers, sample stored in the same pass) is the plain loop's numbers."""
+    """The 16-slot ring pass (vector registers, two samples a pass) is the plain loop's numbers.
+
+    The reference is fed one sample a call, so it never pairs samples.
+    """
     from shearjam.analysis.msd import _ring_update, _ring_update_py
     rng = np.random.default_rng(11)
     n, frames = 37, 3 * m * m + 5          # three levels, an odd particle count
     ys = np.cumsum(rng.normal(size=(frames, n)), axis=0)
     out = []
-    for update in (_ring_update, _ring_update_py):
+    for update, size_of_call in ((_ring_update, 23), (_ring_update_py, 1)):
         buffers, filled = np.zeros((3, n, m)), np.zeros(16, np.int64)
         size = frames * (m - 1) * 2 + (m - 1) * 16
         origins, columns, values = np.empty(size, np.int64), np.empty(size, np.int64), np.empty(size)
         rows = []
-        for lo in range(0, frames, 23):         # batches that cross level boundaries
-            count = update(buffers, filled, lo, ys[lo:lo + 23], m, origins, columns, values)
+        for lo in range(0, frames, size_of_call):      # (23: batches that cross level boundaries)
+            count = update(buffers, filled, lo, ys[lo:lo + size_of_call], m, origins, columns, values)
             rows.append((origins[:count].copy(), columns[:count].copy(), values[:count].copy()))
-        out.append((buffers, filled, rows))
+        out.append((buffers, filled, [np.concatenate(r) for r in zip(*rows)]))
     np.testing.assert_array_equal(out[0][0], out[1][0])
     np.testing.assert_array_equal(out[0][1], out[1][1])
-    for a, b in zip(out[0][2], out[1][2]):
-        for x, y in zip(a, b):
-            np.testing.assert_array_equal(x, y)
+    for x, y in zip(out[0][2], out[1][2]):
+        np.testing.assert_array_equal(x, y)
 
 
 @pytest.mark.parametrize("ny, nx", [(31, 63), (9, 64), (89, 177), (3, 5), (1, 4)])

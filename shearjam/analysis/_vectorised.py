@@ -15,7 +15,9 @@ is its compiled form, in which the inner pass :func:`level_sums` becomes
 :func:`_level_sums_numba`: for rings of 16 slots (the default
 ``lags_per_level``) one LLVM loop over the particles (:func:`_ring_pass16`)
 with the 16 sums held in two 8-wide vector registers and the new sample
-written into its slot in the same pass.  Per slot the sum is over the
+written into its slot in the same pass; on level 0 two consecutive samples
+share a pass (:func:`level_sums2`, :func:`_ring_pass16x2`: the ring, the
+pass's memory traffic, is read once for both).  Per slot the sum is over the
 particles in order with the same operations (d = ring - y, sum += d * d),
 so the numbers are those of the Python loop bit for bit; the generic loop
 kept the sums in memory and ran ~2x slower (a store-to-load chain per
@@ -56,7 +58,8 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency
     njit = None
 
-__all__ = ["ring_update", "ring_update_py", "level_sums", "row_pair_sums", "row_pair_sums_py"]
+__all__ = ["ring_update", "ring_update_py", "level_sums", "level_sums2", "row_pair_sums",
+           "row_pair_sums_py"]
 
 
 def level_sums(buf, y, slot, acc):
@@ -76,6 +79,12 @@ def level_sums(buf, y, slot, acc):
         buf[i, slot] = y[i]
 
 
+def level_sums2(buf, y1, y2, slot1, slot2, acc1, acc2):
+    """:func:`level_sums` of two consecutive samples: ``y1`` into ``slot1``, then ``y2`` into ``slot2``."""
+    level_sums(buf, y1, slot1, acc1)
+    level_sums(buf, y2, slot2, acc2)
+
+
 def ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
     """Feed samples ``k0, k0+1, ...`` (rows of ``ys``) into the multiple-level ring buffers.
 
@@ -93,6 +102,8 @@ def ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
     n_levels = buffers.shape[0]
     nb, n = ys.shape
     acc = np.zeros(m)
+    acc_next = np.zeros(m)
+    ahead = False          # this sample's level-0 sums were taken with the previous sample's
     for b in range(nb):
         k = k0 + b
         y = ys[b]
@@ -103,11 +114,21 @@ def ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
             nvalid = min(filled[level], m - 1)
             slot = c % m
             if nvalid:
-                level_sums(buf, y, slot, acc)     # the sums against every slot; y into its slot
+                # the sums against every slot, y into its slot; on level 0 two samples a pass
+                # (the ring read once for both: the same numbers, the pass is memory-bound)
+                sums = acc
+                if level == 0 and ahead:
+                    sums = acc_next
+                    ahead = False
+                elif level == 0 and b + 1 < nb:
+                    level_sums2(buf, y, ys[b + 1], slot, (k + 1) % m, acc, acc_next)
+                    ahead = True
+                else:
+                    level_sums(buf, y, slot, acc)
                 for j in range(1, nvalid + 1):
                     origins[count] = k - j * stride
                     columns[count] = level * m + j
-                    values[count] = acc[(c - j) % m] / n
+                    values[count] = sums[(c - j) % m] / n
                     count += 1
             else:
                 for i in range(n):
@@ -229,6 +250,87 @@ if njit is not None:
             return out
 
         return result(buf, y, slot), codegen
+
+    @intrinsic
+    def _ring_pass16x2(typingctx, buf, y1, y2, slot1, slot2):
+        """:func:`level_sums2` of a 16-slot ring in one LLVM loop: the 16 sums of y1, then of y2.
+
+        Per particle the row is read once; y2's differences are taken
+        against the row with y1 in ``slot1`` (a lane select), as after
+        :func:`level_sums` of y1.
+        """
+        if not (isinstance(buf, types.Array) and buf.ndim == 2 and buf.layout == "C"
+                and buf.dtype == types.float64
+                and all(isinstance(y, types.Array) and y.ndim == 1 and y.dtype == types.float64
+                        for y in (y1, y2))
+                and all(isinstance(q, types.Integer) for q in (slot1, slot2))):
+            return None
+        result = types.UniTuple(types.float64, 32)
+
+        def codegen(context, builder, signature, args):
+            dbl = ir.DoubleType()
+            i64 = ir.IntType(64)
+            i32 = ir.IntType(32)
+            v8 = ir.VectorType(dbl, 8)
+            vi = ir.VectorType(i64, 8)
+            barr = context.make_array(signature.args[0])(context, builder, value=args[0])
+            ys = [context.make_array(signature.args[q])(context, builder, value=args[q])
+                  for q in (1, 2)]
+            slots = [context.cast(builder, args[q], signature.args[q], types.int64) for q in (3, 4)]
+            n = builder.extract_value(barr.shape, 0)
+            bdat = barr.data
+            # lanes of the row that hold slot1 (the two halves of the 16 slots)
+            firsts = [builder.icmp_signed("==", ir.Constant(vi, list(range(8 * q, 8 * q + 8))),
+                                          _splat(builder, slots[0], vi)) for q in range(2)]
+            zero = ir.Constant(v8, [0.0] * 8)
+            i, acc, finish = _counted_loop(builder, n, "ring2", [zero] * 4)
+            yv = []
+            ydat = []
+            for yarr in ys:
+                stride = builder.extract_value(yarr.strides, 0)      # bytes (y may be a strided view)
+                base = builder.bitcast(yarr.data, ir.IntType(8).as_pointer())
+                x = builder.load(builder.bitcast(builder.gep(base, [builder.mul(i, stride)]),
+                                                 dbl.as_pointer()))
+                ydat.append(x)
+                yv.append(_splat(builder, x, v8))
+            row = builder.mul(i, ir.Constant(i64, 16))
+            new = [None] * 4
+            for q in range(2):
+                ptr = builder.gep(bdat, [builder.add(row, ir.Constant(i64, 8 * q))], inbounds=True)
+                r = builder.load(builder.bitcast(ptr, v8.as_pointer()), align=8)
+                d = builder.fsub(r, yv[0])
+                new[q] = builder.fadd(acc[q], builder.fmul(d, d))
+                e = builder.fsub(builder.select(firsts[q], yv[0], r), yv[1])
+                new[2 + q] = builder.fadd(acc[2 + q], builder.fmul(e, e))
+            for x, slot in zip(ydat, slots):       # y1 into its slot, then y2 into its
+                builder.store(x, builder.gep(bdat, [builder.add(row, slot)], inbounds=True))
+            out = context.get_constant_undef(result)
+            for q, total in enumerate(finish(new)):
+                for lane in range(8):
+                    out = builder.insert_value(
+                        out, builder.extract_element(total, ir.Constant(i32, lane)), 8 * q + lane)
+            return out
+
+        return result(buf, y1, y2, slot1, slot2), codegen
+
+    @overload(level_sums2, jit_options={"cache": True, "nogil": True})
+    def _level_sums2_numba(buf, y1, y2, slot1, slot2, acc1, acc2):
+        if not (isinstance(buf, types.Array) and buf.layout == "C"):
+            def generic(buf, y1, y2, slot1, slot2, acc1, acc2):
+                _level_sums_loop(buf, y1, slot1, acc1)
+                _level_sums_loop(buf, y2, slot2, acc2)
+            return generic
+
+        def impl(buf, y1, y2, slot1, slot2, acc1, acc2):
+            if buf.shape[1] != 16:
+                _level_sums_loop(buf, y1, slot1, acc1)
+                _level_sums_loop(buf, y2, slot2, acc2)
+                return
+            sums = _ring_pass16x2(buf, y1, y2, slot1, slot2)
+            for s in range(16):
+                acc1[s] = sums[s]
+                acc2[s] = sums[16 + s]
+        return impl
 
     @overload(level_sums, jit_options={"cache": True, "nogil": True})
     def _level_sums_numba(buf, y, slot, acc):
