@@ -208,64 +208,32 @@ if njit is not None:
 
     _level_sums_loop = njit(cache=True, nogil=True)(level_sums)
 
-    @intrinsic
-    def _ring_pass16(typingctx, buf, y, slot):
-        """:func:`level_sums` of a 16-slot ring as one LLVM loop: returns the 16 sums as a tuple."""
-        if not (isinstance(buf, types.Array) and buf.ndim == 2 and buf.layout == "C"
-                and buf.dtype == types.float64 and isinstance(y, types.Array) and y.ndim == 1
-                and y.dtype == types.float64 and isinstance(slot, types.Integer)):
-            return None
-        result = types.UniTuple(types.float64, 16)
+    def _ring_pass16_of(count):
+        """An intrinsic: :func:`level_sums` of ``count`` (1 or 2) consecutive samples of a 16-slot ring.
 
-        def codegen(context, builder, signature, args):
-            dbl = ir.DoubleType()
-            i64 = ir.IntType(64)
-            i32 = ir.IntType(32)
-            v8 = ir.VectorType(dbl, 8)
-            barr = context.make_array(signature.args[0])(context, builder, value=args[0])
-            yarr = context.make_array(signature.args[1])(context, builder, value=args[1])
-            slot_ = context.cast(builder, args[2], signature.args[2], types.int64)
-            n = builder.extract_value(barr.shape, 0)
-            ystride = builder.extract_value(yarr.strides, 0)      # bytes (y may be a strided view)
-            bdat = barr.data
-            ydat = builder.bitcast(yarr.data, ir.IntType(8).as_pointer())
-            zero = ir.Constant(v8, [0.0] * 8)
-            i, acc, finish = _counted_loop(builder, n, "ring", [zero, zero])
-            yi = builder.load(builder.bitcast(builder.gep(ydat, [builder.mul(i, ystride)]),
-                                              dbl.as_pointer()))
-            yv = _splat(builder, yi, v8)
-            row = builder.mul(i, ir.Constant(i64, 16))
-            new = []
-            for q, a in enumerate(acc):
-                ptr = builder.gep(bdat, [builder.add(row, ir.Constant(i64, 8 * q))], inbounds=True)
-                d = builder.fsub(builder.load(builder.bitcast(ptr, v8.as_pointer()), align=8), yv)
-                new.append(builder.fadd(a, builder.fmul(d, d)))
-            # the new sample into its slot, after the row was read
-            builder.store(yi, builder.gep(bdat, [builder.add(row, slot_)], inbounds=True))
-            out = context.get_constant_undef(result)
-            for q, total in enumerate(finish(new)):
-                for lane in range(8):
-                    out = builder.insert_value(
-                        out, builder.extract_element(total, ir.Constant(i32, lane)), 8 * q + lane)
-            return out
-
-        return result(buf, y, slot), codegen
-
-    @intrinsic
-    def _ring_pass16x2(typingctx, buf, y1, y2, slot1, slot2):
-        """:func:`level_sums2` of a 16-slot ring in one LLVM loop: the 16 sums of y1, then of y2.
-
-        Per particle the row is read once; y2's differences are taken
-        against the row with y1 in ``slot1`` (a lane select), as after
-        :func:`level_sums` of y1.
+        ``f(buf, y1, slot1)`` or ``f(buf, y1, y2, slot1, slot2)``: one LLVM
+        loop over the particles, each row of 16 slots read once into two
+        8-wide registers, the 16 sums of each sample in registers; the
+        second sample's differences are taken against the row with y1 in
+        ``slot1`` (a lane select), as after :func:`level_sums` of y1; the
+        samples are then stored into their slots, in order.  Returns the
+        16 sums of y1 (then of y2) as a tuple.
         """
-        if not (isinstance(buf, types.Array) and buf.ndim == 2 and buf.layout == "C"
-                and buf.dtype == types.float64
-                and all(isinstance(y, types.Array) and y.ndim == 1 and y.dtype == types.float64
-                        for y in (y1, y2))
-                and all(isinstance(q, types.Integer) for q in (slot1, slot2))):
-            return None
-        result = types.UniTuple(types.float64, 32)
+        def check(buf, ys, slots):
+            return (isinstance(buf, types.Array) and buf.ndim == 2 and buf.layout == "C"
+                    and buf.dtype == types.float64
+                    and all(isinstance(y, types.Array) and y.ndim == 1 and y.dtype == types.float64
+                            for y in ys)
+                    and all(isinstance(q, types.Integer) for q in slots))
+
+        result = types.UniTuple(types.float64, 16 * count)
+        if count == 1:
+            def typer(typingctx, buf, y1, slot1):
+                return (result(buf, y1, slot1), codegen) if check(buf, (y1,), (slot1,)) else None
+        else:
+            def typer(typingctx, buf, y1, y2, slot1, slot2):
+                return ((result(buf, y1, y2, slot1, slot2), codegen)
+                        if check(buf, (y1, y2), (slot1, slot2)) else None)
 
         def codegen(context, builder, signature, args):
             dbl = ir.DoubleType()
@@ -274,35 +242,34 @@ if njit is not None:
             v8 = ir.VectorType(dbl, 8)
             vi = ir.VectorType(i64, 8)
             barr = context.make_array(signature.args[0])(context, builder, value=args[0])
-            ys = [context.make_array(signature.args[q])(context, builder, value=args[q])
-                  for q in (1, 2)]
-            slots = [context.cast(builder, args[q], signature.args[q], types.int64) for q in (3, 4)]
+            ys = [context.make_array(signature.args[1 + q])(context, builder, value=args[1 + q])
+                  for q in range(count)]
+            slots = [context.cast(builder, args[1 + count + q], signature.args[1 + count + q],
+                                  types.int64) for q in range(count)]
             n = builder.extract_value(barr.shape, 0)
             bdat = barr.data
-            # lanes of the row that hold slot1 (the two halves of the 16 slots)
-            firsts = [builder.icmp_signed("==", ir.Constant(vi, list(range(8 * q, 8 * q + 8))),
-                                          _splat(builder, slots[0], vi)) for q in range(2)]
+            # lanes of the row (its two halves) that hold slot1
+            firsts = [builder.icmp_signed("==", ir.Constant(vi, list(range(8 * h, 8 * h + 8))),
+                                          _splat(builder, slots[0], vi)) for h in range(2)]
             zero = ir.Constant(v8, [0.0] * 8)
-            i, acc, finish = _counted_loop(builder, n, "ring2", [zero] * 4)
-            yv = []
-            ydat = []
+            i, acc, finish = _counted_loop(builder, n, "ring", [zero] * (2 * count))
+            values = []
             for yarr in ys:
                 stride = builder.extract_value(yarr.strides, 0)      # bytes (y may be a strided view)
                 base = builder.bitcast(yarr.data, ir.IntType(8).as_pointer())
-                x = builder.load(builder.bitcast(builder.gep(base, [builder.mul(i, stride)]),
-                                                 dbl.as_pointer()))
-                ydat.append(x)
-                yv.append(_splat(builder, x, v8))
+                values.append(builder.load(builder.bitcast(builder.gep(base, [builder.mul(i, stride)]),
+                                                           dbl.as_pointer())))
+            splats = [_splat(builder, x, v8) for x in values]
             row = builder.mul(i, ir.Constant(i64, 16))
-            new = [None] * 4
-            for q in range(2):
-                ptr = builder.gep(bdat, [builder.add(row, ir.Constant(i64, 8 * q))], inbounds=True)
+            new = [None] * (2 * count)
+            for h in range(2):
+                ptr = builder.gep(bdat, [builder.add(row, ir.Constant(i64, 8 * h))], inbounds=True)
                 r = builder.load(builder.bitcast(ptr, v8.as_pointer()), align=8)
-                d = builder.fsub(r, yv[0])
-                new[q] = builder.fadd(acc[q], builder.fmul(d, d))
-                e = builder.fsub(builder.select(firsts[q], yv[0], r), yv[1])
-                new[2 + q] = builder.fadd(acc[2 + q], builder.fmul(e, e))
-            for x, slot in zip(ydat, slots):       # y1 into its slot, then y2 into its
+                for q in range(count):
+                    d = builder.fsub(r, splats[q])
+                    new[2 * q + h] = builder.fadd(acc[2 * q + h], builder.fmul(d, d))
+                    r = builder.select(firsts[h], splats[0], r)      # (y1 in its slot, for y2)
+            for x, slot in zip(values, slots):     # the samples into their slots, in order
                 builder.store(x, builder.gep(bdat, [builder.add(row, slot)], inbounds=True))
             out = context.get_constant_undef(result)
             for q, total in enumerate(finish(new)):
@@ -311,7 +278,11 @@ if njit is not None:
                         out, builder.extract_element(total, ir.Constant(i32, lane)), 8 * q + lane)
             return out
 
-        return result(buf, y1, y2, slot1, slot2), codegen
+        typer.__name__ = f"_ring_pass16x{count}"
+        return intrinsic(typer)
+
+    _ring_pass16 = _ring_pass16_of(1)
+    _ring_pass16x2 = _ring_pass16_of(2)
 
     @overload(level_sums2, jit_options={"cache": True, "nogil": True})
     def _level_sums2_numba(buf, y1, y2, slot1, slot2, acc1, acc2):
