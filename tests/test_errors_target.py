@@ -205,6 +205,8 @@ def test_a_pilot_pools_its_law_with_the_run_and_a_resumed_run_keeps_it(tmp_path,
                               error_dof(obs["pressure_err"], obs["pressure_ci95"])) / g ** 0.5
     assert prov["target_pooled_rel_err"]["pressure"] == pytest.approx(pooled, rel=1e-6)
     assert pooled <= 0.05
+    # and the error the run reports at its stop is at most the target too
+    assert obs["pressure_err"] / abs(obs["pressure"]) <= 0.05
     # interrupted after its 2nd checkpoint and resumed without naming the pilot: same stop
     with _interrupted_after_checkpoint(monkeypatch, 3), pytest.raises(KeyboardInterrupt):
         run_scene(scene, tmp_path / "b", progress=False, target_error=target, pilot=tmp_path / "pilot")

@@ -85,7 +85,8 @@ def run_scene(scene, out_dir, progress=True, target_error=None, pilot=None):
         the pilot's prediction is made from, so the run stops where the pilot
         predicted unless its own records say otherwise, in proportion to their
         weight.  Production stops once every targeted scalar's pooled error
-        ``A / sqrt(strain)`` is at most its target; the pooled error at the stop
+        ``A / sqrt(strain)`` and its own current error are at most its target
+        (so the error the run reports is at most the target); the pooled error at the stop
         is in ``provenance["target_pooled_rel_err"]`` and the pilot's laws in
         ``provenance["target_pilot"]`` (kept in the checkpoint: a resumed run
         uses the pilot it started with).  Pooling assumes the pilot's law is
@@ -344,7 +345,8 @@ def target_status(accumulators, targets, d_window_hi=float("inf"), pilot=None):
         the law pooled over pilot and run
         (:func:`~shearjam.analysis.convergence.pooled_amplitude` of the pilot's
         last record and the run's current error, each ``rel_err sqrt(strain)``,
-        the run's degrees of freedom from its ``X_ci95``), and it alone decides.
+        the run's degrees of freedom from its ``X_ci95``), and it and the
+        run's own error decide.
 
     Returns
     -------
@@ -360,9 +362,11 @@ def target_status(accumulators, targets, d_window_hi=float("inf"), pilot=None):
     scatters by 10-20 % from one record to the next and stopping at the first
     time a noisy estimate crosses the target stops early; the current one,
     so that the error reported at the stop is at most the target.  With a
-    pilot the pooled law alone: requiring the run's own noisy error as well
-    would stop late whenever it sits above the law (the stop strain goes as
-    the error squared), which is the scatter the pilot is there to remove.
+    pilot the smoothed error is the pooled law, and the run's own error is
+    still required: with the pooled law alone, 1 of 8 runs (four 128-strain
+    pilots, docs/errors.md section 6) stopped with its own error 1.3 % above
+    the target, which the issue does not allow.  Both are functions of the
+    checkpointed state, so a resumed run stops at the same checkpoint.
     """
     from ..analysis.convergence import error_dof, fit_amplitude, headline, pooled_amplitude
     rel, smoothed, reached = {}, {}, bool(targets)
@@ -399,10 +403,8 @@ def target_status(accumulators, targets, d_window_hi=float("inf"), pilot=None):
                 smoothed[name] = amp / np.sqrt(g) if g > 0 else float("nan")
             else:
                 smoothed[name] = float("nan")
-            if law is not None:
-                ok = smoothed[name] <= targets[name]
-            else:
-                ok = rel[name] <= targets[name] and smoothed[name] <= targets[name]
+            # the run's own error too, so that the error it reports at the stop is at most the target
+            ok = rel[name] <= targets[name] and smoothed[name] <= targets[name]
             reached = reached and bool(ok)
     return {"reached": reached and seen == set(targets), "rel_err": rel, "smoothed": smoothed}
 
