@@ -30,6 +30,7 @@ as the last line (also written to ``--out``).
 import argparse
 import json
 import os
+import pickle
 import sys
 import tempfile
 import time
@@ -37,6 +38,8 @@ import time
 import numpy as np
 from scipy import stats
 
+from shearjam.simulate import OverdampedShear
+from shearjam.sweep import runner
 from shearjam.sweep.runner import run_scene
 from shearjam.sweep.scene import Scene
 
@@ -61,13 +64,62 @@ def ratio_interval(ratio, dof, level=0.68):
     return float(ratio * np.sqrt(dof / lo)), float(ratio * np.sqrt(dof / hi))
 
 
-def run_point(cfg, phi, rate, work):
-    """Scalars of every seed at one (phi, rate): list of dicts (observables and wall seconds)."""
+def run_keeping_accumulators(sc):
+    """Run ``sc`` as the scene runner does (warm-up, then production sampled) and return its accumulators.
+
+    No files: the accumulators themselves are what ``--store`` keeps, so that
+    the same runs can be analysed again by later estimators.
+    """
+    state = runner._initial_state(sc)
+    driver = OverdampedShear.from_state_dict(state["driver"])
+    for steps, accumulators in ((sc.warmup_steps, None), (sc.production_steps, runner.make_accumulators(sc))):
+        if accumulators is not None:
+            runner._sample(driver, sc, accumulators)
+        done = 0
+        while done < steps:
+            block = min(runner._block_steps(sc), steps - done)
+            driver.run(block)
+            done += block
+    return accumulators
+
+
+def scalars_of(accumulators):
+    """The scene's observables from its accumulators, as the runner writes them to result.json."""
+    out = {}
+    for acc in accumulators.values():
+        for key, value in acc.result().scalars().items():
+            out[key] = float(value)
+    return out
+
+
+def run_point(cfg, phi, rate, work, store=None):
+    """Scalars of every seed at one (phi, rate): list of dicts (observables and wall seconds).
+
+    With ``store`` (a folder), each seed's accumulators are pickled there and
+    a seed already stored is not run again but analysed with the current
+    estimators (a campaign can be resumed, split over processes, and re-analysed).
+    """
     runs = []
-    for seed in range(cfg["seeds"]):
+    for seed in range(cfg["first_seed"], cfg["first_seed"] + cfg["seeds"]):
         sc = scene(cfg["n"], phi, rate, seed, cfg["warmup_strain"][rate], cfg["production_strain"][rate])
-        res = run_scene(sc, os.path.join(work, f"{sc.name}"), progress=False)
-        runs.append(dict(res["observables"], wall_s=res["provenance"]["wall_s"]))
+        if store is None:
+            res = run_scene(sc, os.path.join(work, f"{sc.name}"), progress=False)
+            runs.append(dict(res["observables"], wall_s=res["provenance"]["wall_s"], seed=seed))
+            continue
+        path = os.path.join(store, f"{sc.name}.pkl")
+        if os.path.exists(path):
+            with open(path, "rb") as fh:
+                kept = pickle.load(fh)
+        elif cfg.get("analyse_only"):
+            continue
+        else:
+            t0 = time.perf_counter()
+            kept = {"accumulators": run_keeping_accumulators(sc)}
+            kept["wall_s"] = time.perf_counter() - t0
+            with open(path + ".tmp", "wb") as fh:
+                pickle.dump(kept, fh)
+            os.replace(path + ".tmp", path)
+        runs.append(dict(scalars_of(kept["accumulators"]), wall_s=kept["wall_s"], seed=seed))
     return runs
 
 
@@ -125,6 +177,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 64, 3 seeds, one state point (seconds)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per state point (default 8)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first_seed .. first_seed + seeds - 1")
+    ap.add_argument("--groups", type=int, default=1,
+                    help="also report the seeds split, in seed order, into this many equal groups (rows per group)")
+    ap.add_argument("--store", default=None,
+                    help="folder keeping each run's accumulators: stored runs are re-analysed, not re-run")
+    ap.add_argument("--analyse-only", action="store_true",
+                    help="with --store: analyse the stored runs only, run nothing")
     ap.add_argument("--out", default=None, help="also write the JSON object to this file")
     ap.add_argument("--phis", type=float, nargs="*", default=None, help="state points' phi (default 0.80 0.88)")
     ap.add_argument("--rates", type=float, nargs="*", default=None, help="rates (default 1e-2 1e-3)")
@@ -139,6 +198,10 @@ def main(argv=None):
             cfg[key] = tuple(getattr(args, key))
     if args.seeds is not None:
         cfg["seeds"] = args.seeds
+    cfg["first_seed"] = args.first_seed
+    cfg["analyse_only"] = bool(args.analyse_only)
+    if args.store:
+        os.makedirs(args.store, exist_ok=True)
     for key in ("warmup_strain", "production_strain"):
         given = getattr(args, key)
         if given is not None:
@@ -148,14 +211,19 @@ def main(argv=None):
                 return 2
             cfg[key] = dict(zip(cfg["rates"], given))
     t0 = time.perf_counter()
-    rows, walls = [], {}
+    rows, walls, group_rows = [], {}, []
     with tempfile.TemporaryDirectory() as work:
         for phi in cfg["phis"]:
             for rate in cfg["rates"]:
                 t1 = time.perf_counter()
-                runs = run_point(cfg, phi, rate, work)
+                runs = run_point(cfg, phi, rate, work, args.store)
                 walls[f"{phi}_{rate}"] = round(time.perf_counter() - t1, 1)
                 rows += summarise(runs, phi, rate)
+                size = len(runs) // args.groups
+                if args.groups > 1 and size > 1:
+                    for g in range(args.groups):
+                        part = summarise(runs[g * size:(g + 1) * size], phi, rate)
+                        group_rows += [dict(r, group=g, first_seed=runs[g * size]["seed"]) for r in part]
                 print(f"# phi {phi} rate {rate}: {walls[f'{phi}_{rate}']} s", file=sys.stderr)
     pool = pooled(rows)
     print(f"N = {cfg['n']}, {cfg['seeds']} seeds per (phi, rate), dt 0.1; warm-up / production strain "
@@ -164,11 +232,15 @@ def main(argv=None):
     print()
     print(_md(rows, ["phi", "rate", "observable", "seeds", "mean", "scatter", "mean_err", "ratio",
                      "ratio_lo68", "ratio_hi68", "within_1_3"]))
+    if group_rows:
+        print(f"\nThe same seeds in {args.groups} groups (in seed order):\n")
+        print(_md(group_rows, ["phi", "rate", "observable", "group", "first_seed", "seeds", "scatter",
+                               "mean_err", "ratio", "ratio_lo68", "ratio_hi68", "within_1_3"]))
     result = {"benchmark": "calibrate_on_simulator", "config": {k: (v if not isinstance(v, dict) else
                                                                    {str(a): b for a, b in v.items()})
                                                                for k, v in cfg.items()},
               "wall_s": round(time.perf_counter() - t0, 1), "point_wall_s": walls,
-              "pooled": pool, "rows": rows}
+              "pooled": pool, "rows": rows, "group_rows": group_rows}
     line = json.dumps(result)
     if args.out:
         with open(args.out, "w") as fh:
