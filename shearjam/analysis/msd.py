@@ -30,12 +30,19 @@ origins and overlap, so their errors are strongly correlated.  Its variance is
 origin grids, of the MSD of independent Brownian walkers with the measured
 D/rate (:func:`~shearjam.analysis.uncertainty.diffusive_msd_covariance`; the
 kinisi / Bullerjahn et al. 2020 idea).  Real particles move collectively and
-their displacements are not Gaussian, which multiplies ``C`` by a factor that
-in the diffusive regime does not depend on the lag: it is measured as the
-ratio of the observed to the predicted variance of time blocks (of
-:class:`~shearjam.analysis.blocks.BlockSums`) at the window's first lag,
-where the run has the most blocks (``error_amplitude``; 1 for independent
-walkers).  The error has ``n_blocks - 1`` degrees of freedom (Student-t
+their displacements are not Gaussian, which multiplies each lag's variance by a
+factor (1 for independent walkers) that depends on the lag where
+Delta^2/(2 gamma) is still changing (on our simulator at phi 0.88, rate 1e-2 it
+falls from ~1.6 at gamma 1 to ~0.5 at gamma 16).  It is measured at every lag
+with at least 3 time blocks (of :class:`~shearjam.analysis.blocks.BlockSums`),
+as the ratio of the observed to the predicted variance of the blocks, and
+fitted with ``log factor = c0 + c1 log gamma`` (:func:`amplitude_law`: each
+block length one measurement, weighted by its degrees of freedom; the slope
+kept only where it lowers the weighted residual by more than 2, Akaike's
+rule); the covariance is ``D^1/2 C D^1/2`` with ``D`` the fitted factors
+(``error_amplitude`` at the first lag, ``error_amplitude_slope`` = ``c1``).
+The error's degrees of freedom are those of the fitted factor where the
+error's variance sits (at most ``n_blocks - 1`` of the first lag; Student-t
 interval ``D_over_rate_ci95``).  The window's upper end is capped at
 1/``min_blocks`` of the steady run (every particle then has ``min_blocks``
 non-overlapping displacements at the longest lag); ``window_capped`` says so.
@@ -43,6 +50,7 @@ The naive scatter over lags (``D_over_rate_err_naive``) is far too small.
 """
 
 import numpy as np
+from scipy import optimize, special
 
 from ..errors import InputError
 from .base import Accumulator
@@ -386,7 +394,7 @@ class TransverseMSD(Accumulator):
                                       spacing)
         empty = dict(D_over_rate=nan, D_over_rate_err=nan, D_over_rate_err_naive=nan,
                      window_used=(nan, nan), window_capped=capped, n_blocks=0, n_eff=nan,
-                     dof=nan, error_amplitude=nan)
+                     dof=nan, error_amplitude=nan, error_amplitude_slope=nan)
         if not cand.size:
             return empty
         g = strain[cand]
@@ -403,46 +411,132 @@ class TransverseMSD(Accumulator):
         step_var = 2.0 * value * spacing      # diffusive model: Delta^2 = step_var * lag
         jac = w / (2.0 * g)
         cov = diffusive_msd_covariance(lags, strides, n_frames - 1 - lags, step_var, self._n)
-        var_model = float(jac @ cov @ jac)
-        amp, n_b = self._amplitude(cand, g, lags, strides, step_var)
-        if not np.isfinite(amp):
+        law = amplitude_law(self._amplitudes(cand, g, lags, strides, step_var))
+        n_b = self._first_lag_blocks(lags[0])
+        if law is None:
             return dict(out, n_blocks=n_b)
-        err = float(np.sqrt(amp * var_model))
-        return dict(out, D_over_rate_err=err, n_blocks=n_b, dof=float(n_b - 1),
-                    n_eff=float(2.0 * value ** 2 / err ** 2), error_amplitude=float(amp))
+        # each lag's MSD scaled by its own factor: the covariance D^1/2 C D^1/2
+        dx = np.log(g) - law["x0"]
+        scale = np.sqrt(np.exp(law["c0"] + law["c1"] * dx))
+        terms = (jac * scale)[:, None] * cov * (jac * scale)[None, :]
+        var = float(terms.sum())
+        if not var > 0:
+            return dict(out, n_blocks=n_b)
+        err = float(np.sqrt(var))
+        # the error's log variance from the law's: d log var / d c1 is the variance-weighted mean of dx
+        x_eff = float(np.sum(terms * 0.5 * (dx[:, None] + dx[None, :])) / var)
+        grad = np.array([1.0, x_eff])
+        # block lengths share their data (coarser blocks are sums of finer ones), so their
+        # pooled dof overstate what the error rests on: at most the first lag's blocks - 1
+        dof = min(dof_of_log_variance(float(grad @ law["cov"] @ grad)), float(n_b - 1))
+        return dict(out, D_over_rate_err=err, n_blocks=n_b, dof=dof,
+                    n_eff=float(2.0 * value ** 2 / err ** 2), error_amplitude=float(scale[0] ** 2),
+                    error_amplitude_slope=law["c1"])
+
+    def _first_lag_blocks(self, lag):
+        """Time blocks at least ``lag`` frames long (those of the window's first lag)."""
+        length = self._blocks.coarse(int(lag))[2]
+        return int(max(0, (self._k - int(lag)) // length))
 
     def _strides(self):
         """Origin spacing of every lag slot, frames (float: high levels overflow int64)."""
         return np.repeat(float(self.m) ** np.arange(_MAX_LEVELS), self.m)
 
-    def _amplitude(self, cand, g, lags, strides, step_var):
-        """Observed / independent-walker variance of D/rate over time blocks at the first lag.
+    def _amplitudes(self, cand, g, lags, strides, step_var):
+        """Observed / independent-walker variance of the block values of every lag with >= 3 blocks.
 
         Correlated particles (collective motion) or non-Gaussian displacements
         make the MSD noisier than the independent-walker covariance says, by a
-        factor that, in the diffusive regime, does not depend on the lag: it is
-        measured where the run has the most independent blocks (the window's
-        first lag, blocks at least that long).  Neighbouring blocks overlap in
-        time, which lowers the sample variance of the blocks by ``2 C_1 / n``;
-        the model's ``C_1`` is taken off the prediction.  Returns the factor and
-        the number of blocks (NaN below 3 blocks).
+        factor that depends on the lag where Delta^2/(2 gamma) is still
+        changing.  For each lag of the window, its MSD over time blocks at
+        least as long as the lag (:meth:`BlockSums.coarse`) gives a block
+        variance; neighbouring blocks overlap in time, which lowers it by
+        ``2 C_1 / n``, and the model's ``C_1`` is taken off the prediction.
+        Lags that share a block length share their blocks, so their factors
+        are strongly correlated: each lag is returned with the number of lags
+        of its block length, over which its weight is split in the fit.
+
+        Returns
+        -------
+        list of (float, float, int, int)
+            ``(log strain, factor, blocks, lags sharing its block length)`` per lag.
         """
-        a0, s0 = int(lags[0]), int(strides[0])
-        bs, bc, length = self._blocks.coarse(a0)
-        n_b = int(max(0, (self._k - a0) // length))
-        if n_b < 3:
-            return float("nan"), n_b
-        col = cand[0]
-        bs = bs.reshape(bs.shape[0], -1)[:n_b, col]
-        bc = bc.reshape(bc.shape[0], -1)[:n_b, col]
-        block_values = bs / bc / (2.0 * g[0])
-        # variance of one block's mean and of the mean of two neighbouring blocks
-        one, two = (float(diffusive_msd_covariance([a0], [s0], [span - 1], step_var, self._n)[0, 0])
-                    for span in (length, 2 * length))
-        var_one = one / (2.0 * g[0]) ** 2
-        c_adj = 2.0 * two / (2.0 * g[0]) ** 2 - var_one
-        expected = var_one - 2.0 * c_adj / n_b
-        return float(np.var(block_values, ddof=1) / expected), n_b
+        points, lengths = [], []
+        for i in range(cand.size):
+            a0, s0 = int(lags[i]), int(strides[i])
+            bs, bc, length = self._blocks.coarse(a0)
+            n_b = int(max(0, (self._k - a0) // length))
+            if n_b < 3:
+                continue
+            col = cand[i]
+            bs = bs.reshape(bs.shape[0], -1)[:n_b, col]
+            bc = bc.reshape(bc.shape[0], -1)[:n_b, col]
+            block_values = bs / bc / (2.0 * g[i])
+            # variance of one block's mean and of the mean of two neighbouring blocks
+            one, two = (float(diffusive_msd_covariance([a0], [s0], [span - 1], step_var, self._n)[0, 0])
+                        for span in (length, 2 * length))
+            var_one = one / (2.0 * g[i]) ** 2
+            c_adj = 2.0 * two / (2.0 * g[i]) ** 2 - var_one
+            expected = var_one - 2.0 * c_adj / n_b
+            points.append((float(np.log(g[i])), float(np.var(block_values, ddof=1) / expected), n_b))
+            lengths.append(length)
+        return [p + (lengths.count(length),) for p, length in zip(points, lengths)]
+
+
+def amplitude_law(points):
+    """Fit ``log factor = c0 + c1 (log gamma - x0)`` to the per-block-length factors of a D/rate error.
+
+    Parameters
+    ----------
+    points : list of (float, float, int, int)
+        ``(log strain, factor, blocks, lags sharing the blocks)`` (``TransverseMSD._amplitudes``).
+
+    Returns
+    -------
+    dict or None
+        ``c0``, ``c1``, ``x0`` and ``cov`` (2 x 2 covariance of ``c0``, ``c1``);
+        None without a point of at least 3 blocks.
+
+    Notes
+    -----
+    A factor from ``n`` blocks is ``chi^2_nu / nu`` times the true one
+    (``nu = n - 1``): its log has mean ``psi(nu/2) - log(nu/2)`` and
+    variance ``psi_1(nu/2)``, so each point's log is corrected by that mean
+    and weighted by the inverse variance (a long lag's few blocks count
+    little), split over the lags that share those blocks (one block length
+    counts as one measurement; its lags' trend still informs the slope).
+    One point (a short run) gives a constant factor (``c1 = 0``).
+    """
+    pts = [p for p in points if p[2] >= 3 and np.isfinite(p[1]) and p[1] > 0]
+    if not pts:
+        return None
+    x = np.array([p[0] for p in pts])
+    nu = np.array([p[2] - 1.0 for p in pts])
+    y = np.log([p[1] for p in pts]) - (special.digamma(nu / 2) - np.log(nu / 2))
+    var = special.polygamma(1, nu / 2)
+    w = 1.0 / (var * np.array([p[3] for p in pts], dtype=float))
+    x0 = float(np.sum(w * x) / np.sum(w))
+    c0 = float(np.sum(w * y) / np.sum(w))
+    sxx = float(np.sum(w * (x - x0) ** 2))
+    if len(pts) < 2 or not sxx > 0:
+        return {"c0": c0, "c1": 0.0, "x0": x0, "cov": np.array([[1.0 / np.sum(w), 0.0], [0.0, 0.0]])}
+    c1 = float(np.sum(w * (x - x0) * y) / sxx)
+    constant = {"c0": c0, "c1": 0.0, "x0": x0, "cov": np.array([[1.0 / np.sum(w), 0.0], [0.0, 0.0]])}
+    # the slope only where the data ask for it (Akaike: it must lower the weighted residual by more
+    # than 2); a slope fitted from a few blocks' noise would scatter the error more than it corrects
+    if c1 ** 2 * sxx <= 2.0:
+        return constant
+    return {"c0": c0, "c1": c1, "x0": x0, "cov": np.array([[1.0 / np.sum(w), 0.0], [0.0, 1.0 / sxx]])}
+
+
+def dof_of_log_variance(var_log):
+    """Degrees of freedom ``nu`` of a variance estimate whose log has variance ``var_log`` (``psi_1(nu/2)``)."""
+    if not var_log > 0:
+        return float("inf")
+    hi = 1e8
+    if special.polygamma(1, hi / 2) >= var_log:
+        return hi
+    return float(optimize.brentq(lambda nu: special.polygamma(1, nu / 2) - var_log, 1e-6, hi, xtol=1e-6))
 
 
 class TransverseMSDResult(ConvergenceMixin):
@@ -467,13 +561,18 @@ class TransverseMSDResult(ConvergenceMixin):
     n_blocks : int
         Time blocks behind the error's amplitude (at the window's shortest lags).
     dof : float
-        Degrees of freedom of the error (``n_blocks - 1``): intervals are Student-t.
+        Degrees of freedom of the error (of its fitted factor, at most
+        ``n_blocks - 1``): intervals are Student-t.
     n_eff : float
         Equivalent number of independent Gaussian squared displacements,
         ``2 (D/rate)^2 / err^2``.
     error_amplitude : float
-        Observed block variance over the independent-walker prediction (1 for
-        independent Gaussian walkers; larger for collective motion).
+        Observed block variance over the independent-walker prediction at
+        the window's first lag, from the fitted law (1 for independent
+        Gaussian walkers; larger for collective motion).
+    error_amplitude_slope : float
+        ``d log(factor) / d log(gamma)`` of that law (0 where the data do not
+        ask for a slope).
     D_over_rate_ci95 : float
         Half-width of the 95 % Student-t interval.
     """
@@ -481,7 +580,7 @@ class TransverseMSDResult(ConvergenceMixin):
     def __init__(self, msd, *, rate, n_particles, n_frames, total_strain, D_over_rate,
                  D_over_rate_err, D_over_rate_err_naive, window_used, n_blocks,
                  window_capped=False, n_eff=float("nan"), dof=float("nan"),
-                 error_amplitude=float("nan")):
+                 error_amplitude=float("nan"), error_amplitude_slope=float("nan")):
         self.msd = msd
         self.rate = rate
         self.n_particles = n_particles
@@ -496,6 +595,7 @@ class TransverseMSDResult(ConvergenceMixin):
         self.n_eff = n_eff
         self.dof = dof
         self.error_amplitude = error_amplitude
+        self.error_amplitude_slope = error_amplitude_slope
         self.D_over_rate_ci95 = t_factor(dof) * D_over_rate_err
 
     @property
@@ -521,6 +621,7 @@ class TransverseMSDResult(ConvergenceMixin):
         return {**self.scalars(), "D_over_rate_err_naive": self.D_over_rate_err_naive,
                 "window_used": list(self.window_used), "n_blocks": self.n_blocks,
                 "dof": self.dof, "error_amplitude": self.error_amplitude,
+                "error_amplitude_slope": self.error_amplitude_slope,
                 "n_particles": self.n_particles, "n_frames_steady": self.n_frames,
                 "steady_strain": self.total_strain, "rate": self.rate,
                 "msd": {k: v.tolist() for k, v in self.msd.items()}}
