@@ -105,3 +105,44 @@ def test_accumulator_needs_velocities():
     acc = VelocityCorrelation(discard_strain=0.0)
     with pytest.raises(Exception, match="velocities"):
         acc.update(Frame(positions=np.zeros((3, 2)), box=(5.0, 5.0, 0.0), strain=0.0))
+
+
+def _asymmetric_well(x0, x):
+    """C(x)/C(0) with its minimum at x0, steeper towards 0 than beyond (as on our simulator)."""
+    u = x / x0
+    c = -np.where(u < 1, u ** 8 * np.exp(8 * (1 - u)), np.exp(-10 * (u - 1) ** 2))
+    c[0] = 1.0
+    return c
+
+
+def test_xi_is_continuous_when_the_minimum_passes_between_two_bins():
+    from shearjam.analysis.correlation import _minimum
+    x = np.arange(30) * 0.5
+    err = np.full(x.size, 0.003)
+    # the lowest bin flips from x = 4.0 to 4.5; its parabola spans 5 bins (half-width 2), so the
+    # two bins' fits differ at the tie
+    centres = np.linspace(4.1, 4.4, 301)
+    hard = np.array([_minimum(_asymmetric_well(x0, x), x) for x0 in centres])
+    soft = np.array([_minimum(_asymmetric_well(x0, x), x, err=err) for x0 in centres])
+    steps = np.abs(np.diff(centres))[0]
+    # the plain lowest bin's parabola jumps where the bin flips (0.036 in one step of 0.001);
+    # the soft choice moves about as the minimum does
+    assert np.max(np.abs(np.diff(hard))) > 20 * steps
+    assert np.max(np.abs(np.diff(soft))) < 3 * steps
+    # far from the flip the neighbours' weights vanish: the plain value
+    assert soft[0] == pytest.approx(hard[0], abs=1e-9) and soft[-1] == pytest.approx(hard[-1], abs=1e-9)
+
+
+def test_the_stored_profile_gives_the_accumulators_xi():
+    from shearjam.sweep.reanalyse import xi_from_correlation
+    rng = np.random.default_rng(2)
+    box = (30.0, 20.0, 0.0)
+    acc = VelocityCorrelation(discard_strain=0.0, seed=2)
+    for k in range(40):
+        pos = np.column_stack([rng.uniform(0, box[0], 600), rng.uniform(0, box[1], 600)])
+        vy = np.cos(2 * np.pi * pos[:, 0] / 6.5 + rng.uniform(0, 2 * np.pi)) + rng.normal(0, 1.0, 600)
+        acc.update(Frame(positions=pos, box=box, time=float(k), strain=0.1 * k,
+                         velocities=np.column_stack([np.zeros(600), vy])))
+    res = acc.result()
+    assert np.isfinite(res.xi) and np.isfinite(res.xi_err)
+    assert xi_from_correlation(res.table, box[0])["xi"] == pytest.approx(res.xi, rel=1e-12)
