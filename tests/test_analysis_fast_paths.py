@@ -47,37 +47,19 @@ def _reference_series_error(series, min_blocks=4):
     return MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
 
 
-def _reference_soft_minimum(c, x, weight):
-    """The weighted vertex, one curve and one bin at a time."""
-    return sum(w * correlation._minimum(c, x, correlation._bins_around(c, j)) for j, w in enumerate(weight) if w > 0)
-
-
-def _reference_weights(c, err):
-    """The lowest bin and its neighbours, each weighted by the chance that it is the lowest (a loop)."""
-    from scipy import stats
-    k = correlation._fit_bins(c)[0]
-    w = np.zeros(c.size)
-    w[k] = 0.5
-    for j in (k - 1, k + 1):
-        if c[j] < 0:
-            w[j] = stats.norm.cdf(-(c[j] - c[k]) / np.hypot(err[j], err[k]))
-    return w / w.sum()
-
-
 def _reference_jackknife(sums, frame_counts, total, nframes, x):
-    """The C(x) jackknife as a loop: one replicate, one parabola, one blocking analysis at a time."""
+    """The C(x) jackknife as it was: one replicate, one parabola, one blocking analysis at a time."""
     n_b = sums.shape[0]
-    c_full, _ = correlation._curve(total, nframes, x)
-    jk_c = np.array([correlation._curve(total - sums[b], nframes - frame_counts[b], x)[0] for b in range(n_b)])
+    c_full, xi_full = correlation._curve(total, nframes, x)
+    fit_bins = correlation._fit_bins(c_full)
+    jk = [correlation._curve(total - sums[b], nframes - frame_counts[b], x, fit_bins) for b in range(n_b)]
+    jk_c, jk_xi = np.array([c for c, _ in jk]), np.array([xi for _, xi in jk])
     c_err = np.full(x.size, np.nan)
     for k in range(1, x.size):
         if np.all(np.isfinite(jk_c[:, k])):
             c_err[k] = _reference_series_error(n_b * c_full[k] - (n_b - 1) * jk_c[:, k]).err
     c_err[0] = 0.0
-    weight = _reference_weights(c_full, c_err)
-    xi_full = _reference_soft_minimum(c_full, x, weight)
-    jk_xi = np.array([_reference_soft_minimum(c, x, weight) for c in jk_c])
-    return c_err, _reference_series_error(n_b * xi_full - (n_b - 1) * jk_xi), xi_full
+    return c_err, _reference_series_error(n_b * xi_full - (n_b - 1) * jk_xi)
 
 
 def _block_sums(n_b, bins, seed, empty_bin=None):
@@ -99,9 +81,8 @@ def _block_sums(n_b, bins, seed, empty_bin=None):
 def test_vectorised_jackknife_equals_the_loop(n_b, empty_bin):
     sums, counts, x = _block_sums(n_b, 31, seed=n_b, empty_bin=empty_bin)
     total, nframes = sums.sum(0), counts.sum()
-    ref_err, ref_xi, ref_value = _reference_jackknife(sums, counts, total, nframes, x)
-    got_err, got_xi, got_value = correlation._jackknife_errors(sums, counts, total, nframes, x)
-    assert got_value == pytest.approx(ref_value, rel=1e-10)
+    ref_err, ref_xi = _reference_jackknife(sums, counts, total, nframes, x)
+    got_err, got_xi = correlation._jackknife_errors(sums, counts, total, nframes, x)
     assert np.isfinite(ref_xi.err)
     if empty_bin is not None:            # one replicate is NaN there: no error for that bin
         assert np.isnan(ref_err[empty_bin])

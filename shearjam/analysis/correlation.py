@@ -296,8 +296,8 @@ class VelocityCorrelation(Accumulator):
         sums, counts, x = self._pooled()
         total, nframes = sums.sum(0), counts.sum()
         full = _curve(total, nframes, x)
-        _, xi_stats, xi = _jackknife_errors(sums, counts, total, nframes, x, full=full)
-        return {"xi": xi, "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
+        _, xi_stats = _jackknife_errors(sums, counts, total, nframes, x, curve_errors=False, full=full)
+        return {"xi": full[1], "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
 
     def _pooled(self):
         """Per-block sums (blocks, 3, bins), frames per block and the bin positions x (d0)."""
@@ -320,7 +320,7 @@ class VelocityCorrelation(Accumulator):
         total = sums.sum(0)
         nframes = frame_counts.sum()
         c, xi = _curve(total, nframes, x)
-        c_err, xi_stats, xi = _jackknife_errors(sums, frame_counts, total, nframes, x, full=(c, xi))
+        c_err, xi_stats = _jackknife_errors(sums, frame_counts, total, nframes, x, full=(c, xi))
         import pandas as pd
         table = pd.DataFrame({"x": x, "C": c * total[2, 0] / nframes, "C_norm": c, "C_norm_err": c_err})
         res = VelocityCorrelationResult(table, xi=xi, xi_err=xi_stats.err, half_box=lx / 2,
@@ -329,8 +329,8 @@ class VelocityCorrelation(Accumulator):
         return self._with_convergence(res)
 
 
-def _jackknife_errors(sums, frame_counts, total, nframes, x, full=None):
-    """Errors of C(x)/C(0), and xi with its error, from delete-one-block jackknife pseudo-values.
+def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True, full=None):
+    """Errors of C(x)/C(0) and xi from delete-one-block jackknife pseudo-values.
 
     The pseudo-values ``n theta - (n - 1) theta_(-b)`` of time-ordered blocks
     are a time series whose mean is the jackknife estimate; their error is
@@ -338,85 +338,30 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x, full=None):
     than the correlation time (e.g. one frame each in a short run) still give
     a calibrated error, with its degrees of freedom.  ``full``: the
     ``_curve(total, nframes, x)`` of the caller, not computed again.
-
-    xi is the soft choice of the lowest bin (:func:`_soft_weights`, with the
-    per-bin errors of C found here); the replicates keep its weights.
-    Returns ``(C errors, xi's MeanError, xi)``; with fewer than 4 blocks (no
-    errors) xi is the plain lowest bin's.
     """
     n_b = sums.shape[0]
     nan = float("nan")
     no_xi = MeanError(nan, nan, nan, nan, int(n_b))
-    c_full, xi_hard = _curve(total, nframes, x) if full is None else full
     if n_b < 4:
-        return np.full(x.size, nan), no_xi, xi_hard
+        return np.full(x.size, nan), no_xi
+    c_full, xi_full = _curve(total, nframes, x) if full is None else full
+    # every replicate fits its parabola over the bins the full sample chose: a replicate
+    # that chose its own bins (its lowest bin moved by one) jumped by ~0.1 bin, i.e. its
+    # pseudo-value by ~0.1 n_b bins, and those jumps made 11 % of 30-frame errors > 2x the
+    # true scatter (benchmarks/calibrate_errors.py, docs/errors.md)
+    fit_bins = _fit_bins(c_full)
     # all leave-one-out replicates at once: totals minus each block
     jk_c = _normalised(total[None] - sums, nframes - np.asarray(frame_counts, dtype=float))
+    jk_xi = _minima(jk_c, x, fit_bins)
     c_err = np.full(x.size, nan)
-    whole = np.flatnonzero(np.all(np.isfinite(jk_c), axis=0))
-    whole = whole[whole > 0]
-    c_err[whole] = series_errors(n_b * c_full[whole] - (n_b - 1) * jk_c[:, whole])
+    if curve_errors:                    # (a convergence record stores xi's error only)
+        whole = np.flatnonzero(np.all(np.isfinite(jk_c), axis=0))
+        whole = whole[whole > 0]
+        c_err[whole] = series_errors(n_b * c_full[whole] - (n_b - 1) * jk_c[:, whole])
     c_err[0] = 0.0
-    weight = _soft_weights(c_full, c_err)
-    if weight is None:
-        return c_err, no_xi, xi_hard
-    xi_full = float(_soft_minima(c_full[None], x, weight)[0])
-    jk_xi = _soft_minima(jk_c, x, weight)
     if not (np.isfinite(xi_full) and np.all(np.isfinite(jk_xi))):
-        return c_err, no_xi, xi_full
-    return c_err, series_error(n_b * xi_full - (n_b - 1) * jk_xi), xi_full
-
-
-def _soft_weights(c, err):
-    """Weights of the lowest bin of ``c`` and its two neighbours: the chance that each is the lowest.
-
-    The parabola that locates the minimum is fitted around the lowest bin
-    (:func:`_minima`), and where the well's bottom sits half-way between two
-    bins, which bin is the lowest is decided by noise: runs of one state point
-    took either, and their xi differed by more than their errors
-    (docs/errors.md, section 2e).  The lowest bin ``k`` gets 1/2 and each
-    neighbour ``j`` with ``C_j < 0`` gets ``Phi(-(C_j - C_k) / sqrt(err_j^2 +
-    err_k^2))`` (``Phi`` the normal distribution: the chance that ``j`` is
-    really the lower of the two), normalised.  A clear minimum keeps the plain
-    lowest bin (the neighbours' weights vanish); at a tie two bins share it
-    equally, so the weights, and xi, are continuous in the data (bins further
-    out are left out: in a wide, noisy well they would drag xi along its flat
-    bottom, by up to 3 errors on the committed scenes).  Without usable errors
-    the lowest bin alone.  Returns (bins,) weights summing to 1, or None
-    without a negative minimum.
-    """
-    from scipy import special
-    bins = _fit_bins(c)
-    if bins is None:
-        return None
-    k = bins[0]
-    weight = np.zeros(c.size)
-    weight[k] = 1.0
-    err = np.asarray(err, dtype=float)
-    if not (np.isfinite(err[k]) and err[k] > 0):
-        return weight
-    weight[k] = 0.5
-    for j in (k - 1, k + 1):
-        if 1 <= j < c.size and np.isfinite(c[j]) and c[j] < 0 and np.isfinite(err[j]):
-            weight[j] = 0.5 * special.erfc((c[j] - c[k]) / np.hypot(err[j], err[k]) / np.sqrt(2.0))
-    return weight / weight.sum()
-
-
-def _soft_minima(curves, x, weight):
-    """The vertices of the parabolas around each bin of ``weight`` (:func:`_bins_around`), averaged with it.
-
-    One row per curve (replicates, bins), every row with the same weights:
-    the jackknife replicates keep the full sample's, as they kept its bins
-    before (a replicate that chose its own bins jumped, and so did its
-    pseudo-value; docs/errors.md, section 1).
-    """
-    curves = np.asarray(curves, dtype=float)
-    out = np.zeros(curves.shape[0])
-    # the bins finite in any row: a row missing one of them is fitted without it (_minima)
-    anywhere = np.where(np.any(np.isfinite(curves), axis=0), 0.0, np.nan)
-    for j in np.flatnonzero(weight > 0):
-        out += weight[j] * _minima(curves, x, _bins_around(anywhere, int(j)))
-    return out
+        return c_err, no_xi
+    return c_err, series_error(n_b * xi_full - (n_b - 1) * jk_xi)
 
 
 def _curve(total, nframes, x, fit_bins=None):
@@ -478,17 +423,12 @@ def _fit_bins(c):
     k = int(np.argmin(inner)) + 1
     if not c[k] < 0:
         return None
-    return _bins_around(c, k)
-
-
-def _bins_around(c, k):
-    """``(k, half_width, bins)`` of the parabola around bin ``k``: ``max(1, round(0.2 k))`` either side, finite in ``c``."""
     half_width = max(1, int(round(FIT_FRACTION * k)))
     sel = np.arange(max(1, k - half_width), min(c.size, k + half_width + 1))
     return k, half_width, sel[np.isfinite(c[sel])]
 
 
-def _minimum(c, x, fit_bins=None, err=None):
+def _minimum(c, x, fit_bins=None):
     """Position of the negative minimum of c over x > 0, refined by a parabola.
 
     The parabola is a least-squares fit to the lowest bin ``k`` and
@@ -497,15 +437,8 @@ def _minimum(c, x, fit_bins=None, err=None):
     whose noise made the three-point vertex jump between bins (4x the scatter
     on a standing wave of xi = 10, and errors a jackknife could not follow;
     benchmarks/calibrate_errors.py).  ``fit_bins`` (from :func:`_fit_bins` of
-    another curve) fixes the bins.  With ``err`` (C's per-bin errors, as in
-    ``corr.csv``) the lowest bin is chosen softly, as the accumulator does
-    (:func:`_soft_weights`).
+    another curve) fixes the bins, as the jackknife replicates do.
     """
-    if err is not None:
-        weight = _soft_weights(np.asarray(c, dtype=float), err)
-        if weight is None:
-            return float("nan")
-        return float(_soft_minima(np.asarray(c, dtype=float)[None], x, weight)[0])
     if fit_bins is None:
         fit_bins = _fit_bins(c)
         if fit_bins is None:

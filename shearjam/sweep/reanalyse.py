@@ -113,7 +113,7 @@ def xi_from_correlation(corr, box_length, xi_err=float("nan")):
     from ..analysis.correlation import VelocityCorrelationResult, _minimum
     x = corr["x"].to_numpy(float)
     c = corr["C_norm"].to_numpy(float)
-    xi = _minimum(c, x, err=corr["C_norm_err"].to_numpy(float))
+    xi = _minimum(c, x)
     res = VelocityCorrelationResult(corr, xi=xi, xi_err=xi_err, half_box=box_length / 2, n_frames=0,
                                     n_blocks=0)
     return {"xi": float(xi), "xi_at_half_box": res.xi_at_half_box, "xi_significant": res.xi_significant}
