@@ -96,7 +96,10 @@ def check(n, phi, rate, label, observables, target, pilot_strain, checkpoint, wo
            if f"{k}_err" in obs and f"{k}_n_eff" in obs and np.isfinite(obs.get(f"{k}_err", np.nan))}
     worst = max(rel, key=rel.get)
     pooled = prov.get("target_pooled_rel_err") or {}
-    return {"case": label, "target": target, "pilot_strain": pilot_strain, "rule": rule,
+    # the pooled stop requires the run's own errors at the target too since this session's fix;
+    # older JSON rows with rule "pooled" are the pooled law alone
+    return {"case": label, "target": target, "pilot_strain": pilot_strain,
+            "rule": "pooled_and_own" if rule == "pooled" else rule,
             "pilots": 1 if pilots is None else len(pilots),
             "predicted_strain": pred["strain"], "limiting": pred["limiting"],
             "pilot_dof": laws.get(pred["limiting"], {}).get("dof", float("nan")),

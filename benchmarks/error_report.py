@@ -247,6 +247,132 @@ def _warmup_transient_lines(warmup):
             "Commands: " + "; ".join(f"`{c}`" for c in commands) + ".", ""]
 
 
+def _merged(paths):
+    """The rows and group rows of several calibrate_on_simulator.py JSONs (one per state-point set)."""
+    runs = [_last_json(p) for p in paths]
+    return runs, [r for run in runs for r in run["rows"]], [r for run in runs for r in run.get("group_rows", [])]
+
+
+def _seeds32_lines(new_paths, old_paths, soft_paths, moves, soft_cal):
+    """Section 2e: the lag-dependent D/rate error on 32 seeds per row, before and after; xi's soft bin choice tried."""
+    runs, rows, groups = _merged(new_paths)
+    _, old_rows, old_groups = _merged(old_paths) if old_paths else (None, [], [])
+    _, soft_rows, _ = _merged(soft_paths) if soft_paths else (None, [], [])
+    key = lambda r: (r["phi"], r["rate"], r["observable"])  # noqa: E731
+    before = {key(r): r for r in old_rows}
+    soft = {key(r): r for r in soft_rows}
+    rows = [r for r in rows if "ratio" in r]          # rows with two or more finite values
+    groups = [g for g in groups if "ratio" in g]
+    table = []
+    for r in rows:
+        b = before.get(key(r), {})
+        table.append({"phi": r["phi"], "rate": r["rate"], "observable": r["observable"], "seeds": r["seeds"],
+                      "scatter": r["scatter"], "mean_err_before": b.get("mean_err", np.nan),
+                      "ratio_before": b.get("ratio", np.nan), "mean_err": r["mean_err"], "ratio": r["ratio"],
+                      "ratio_lo68": r["ratio_lo68"], "ratio_hi68": r["ratio_hi68"], "within_1_3": r["within_1_3"],
+                      "ratio_median_err": r["ratio_median_err"]})
+    table = pd.DataFrame(table)
+    gbefore = {key(g) + (g["group"],): g for g in old_groups}
+    gtab = []
+    for (phi, rate, obs), grp in pd.DataFrame(groups).groupby(["phi", "rate", "observable"], sort=False):
+        g = grp.sort_values("group")
+        old = [gbefore.get((phi, rate, obs, k), {}) for k in g.group]
+        gtab.append({"phi": phi, "rate": rate, "observable": obs,
+                     "group_ratios_before": ", ".join(f"{o.get('ratio', np.nan):.2f}" for o in old),
+                     "group_ratios": ", ".join(f"{v:.2f}" for v in g.ratio),
+                     "within_1_3_before": int(sum(bool(o.get("within_1_3", False)) for o in old)),
+                     "within_1_3": int(g.within_1_3.sum()), "groups": len(g)})
+    gtab = pd.DataFrame(gtab)
+    cfgs = "; ".join(f"rate {', '.join(f'{r:g}' for r in run['config']['rates'])}: warm-up "
+                     f"{', '.join(f'{v:g}' for v in run['config']['warmup_strain'].values())}, production "
+                     f"{', '.join(f'{v:g}' for v in run['config']['production_strain'].values())}" for run in runs)
+    seeds = runs[0]["config"]["seeds"]
+    first = runs[0]["config"].get("first_seed", 0)
+    inside = table[table.within_1_3]
+    outside = table[~table.within_1_3]
+    d = table[table.observable == "D_over_rate"]
+    g_in, g_in_before = int(gtab.within_1_3.sum()), int(gtab.within_1_3_before.sum())
+    lines = [f"### 2e. {seeds} seeds per row, and the D/rate error's factor measured at every lag", "",
+             "The D/rate error scales the independent-walker covariance of the MSD by a factor for collective, "
+             "non-Gaussian motion. It was one factor, measured at the window's first lag; on our simulator it "
+             "depends on the lag (one run at phi 0.88, rate 1e-2, 160 strain: 1.56 at gamma 1, 0.82 at 3.8, 0.97 at "
+             "8, 0.53-0.60 at 12-16, 0.05-0.2 from the few blocks at 20-33; 7.9 at gamma 1 and 2.5-3.9 beyond 12 at "
+             "phi 0.80). It is now measured at every lag with at least 3 time blocks and fitted as a power law of "
+             "the lag (`msd.amplitude_law`; module notes of shearjam/analysis/msd.py). The choice among variants "
+             "(one factor; a power law with and without Akaike's rule for its slope; a separate level per origin "
+             "grid; the raw per-lag factors) was made on separate development runs (seeds 100-107 at phi 0.88, "
+             "rate 1e-2, warm-up 330: ratio 0.67 with the old factor, 0.78 with the power law), before the runs "
+             "below were analysed; the synthetic calibration of section 1 is for the same estimator.", "",
+             f"N = {runs[0]['config']['n']}, seeds {first}-{first + seeds - 1} per (phi, rate), dt 0.1 ({cfgs}: "
+             "rate 1e-2 past the first 320 strain after the packing, section 2a). Each run once, its "
+             "accumulators kept (`--store`), then analysed by this revision's estimators and, the same runs, "
+             "by the previous revision's (`before`; ec3ebfb). Groups of 8 are the seeds in order, fixed before "
+             "the runs. Commands (the campaign took ~40 minutes of two processes on the shared machine):", "",
+             "    python benchmarks/calibrate_on_simulator.py --phis 0.88 --rates 0.01 --warmup-strain 330 "
+             "--production-strain 160 --seeds 32 --store /tmp/simcal_steady     # and --phis 0.80",
+             "    python benchmarks/calibrate_on_simulator.py --phis 0.88 --rates 0.001 --warmup-strain 10 "
+             "--production-strain 20 --seeds 32 --store /tmp/simcal_1e3         # and --phis 0.80",
+             "    python benchmarks/calibrate_on_simulator.py --phis 0.80 0.88 --rates 0.01 --warmup-strain 330 "
+             "--production-strain 160 --seeds 32 --groups 4 --store /tmp/simcal_steady --analyse-only "
+             "--out docs/errors/simulator32_steady.json    # likewise rate 1e-3: simulator32_rate1e-3.json",
+             "    PYTHONPATH=<export of ec3ebfb> python benchmarks/calibrate_on_simulator.py ... --analyse-only "
+             "--out docs/errors/simulator32_steady_before.json", "",
+             f"Pooled over the {seeds} seeds (the scatter of {seeds} values known to ~13 %: `ratio_lo68`-`ratio_hi68` "
+             f"from chi^2_{seeds - 1}); p's, sigma's and xi's estimators did not change:", "",
+             _md(table, ".3g"), "",
+             f"{len(inside)} of {len(table)} rows within [1/1.3, 1.3] (before: "
+             f"{int(((table.ratio_before >= 1 / 1.3) & (table.ratio_before <= 1.3)).sum())}). D/rate: "
+             + ", ".join(f"phi {r.phi:g} rate {r.rate:g} {r.ratio_before:.2f} -> {r.ratio:.2f}" for r in d.itertuples())
+             + ". Outside: " + ("; ".join(f"{r.observable} at phi {r.phi:g}, rate {r.rate:g} ({r.ratio:.2f}, 68 % "
+                                          f"interval {r.ratio_lo68:.2f}-{r.ratio_hi68:.2f})"
+                                          for r in outside.itertuples()) or "none") + ".", "",
+             "The same seeds in four groups of 8, each group's ratio (a calibrated error lands inside [1/1.3, 1.3] "
+             f"in ~66 % of 8-seed groups): {g_in} of {int(gtab.groups.sum())} group-rows inside (before: "
+             f"{g_in_before}).", "", _md(gtab, ".3g"), "",
+             "The 8-seed rows of sections 2 and 2a (D/rate at phi 0.88, rate 1e-2: 0.31; xi at phi 0.88, rate 1e-3: "
+             "0.41) are not reproduced at 32 seeds: there the previous estimators read 0.76 and 0.88. The seed-0-7 "
+             "group of this campaign does not repeat those runs' values either (the code has changed since: "
+             "different trajectories from the same seeds), and 8-seed groups of one row scatter widely (xi at "
+             "phi 0.80, rate 1e-2: 0.35-1.94), so the old rows' extremes were in part the scatter of 8 seeds.", ""]
+    if soft_rows:
+        srows = []
+        for r in rows:
+            if r["observable"] != "xi":
+                continue
+            s_ = soft.get(key(r), {})
+            srows.append({"phi": r["phi"], "rate": r["rate"], "scatter": r["scatter"], "mean_err": r["mean_err"],
+                          "ratio": r["ratio"], "soft_scatter": s_.get("scatter", np.nan),
+                          "soft_mean_err": s_.get("mean_err", np.nan), "soft_ratio": s_.get("ratio", np.nan),
+                          "soft_ratio_median_err": s_.get("ratio_median_err", np.nan)})
+        lines += ["#### xi where the well's bottom sits between two bins: a soft bin choice, tried and reverted", "",
+                  "xi is the vertex of a parabola around the lowest bin of C(x). Where the bottom sits half-way "
+                  "between two bins, noise picks the lowest. For the three-bin parabolas (lowest bin at x <= 3.5 d0 with 0.5-wide "
+                  "bins) the value does not jump there (at an exact tie both three-point vertices are k + 1/2), but "
+                  "the error does: the parabola on the shallow side is weakly curved and its vertex noisy. Tried "
+                  "(commit 78c483b): the lowest bin and each neighbour weighted by the chance, from C's jackknife "
+                  "errors, that it is the lowest, xi the weighted mean of their parabolas' vertices (continuous in "
+                  "the data; replicates keep the weights). Synthetic standing wave: passes (xi-short 1000 runs "
+                  + (f"ratio {soft_cal['xi-short']['ratio']:.2f}, in_0.5_2 {soft_cal['xi-short']['in_0.5_2']:.3f}, "
+                     f"cover_ci95 {soft_cal['xi-short']['cover_ci95']:.3f}; xi-long 400 runs ratio "
+                     f"{soft_cal['xi-long']['ratio']:.2f}, in_0.5_2 {soft_cal['xi-long']['in_0.5_2']:.3f}, cover_ci95 "
+                     f"{soft_cal['xi-long']['cover_ci95']:.3f}; docs/errors/calibration_xi_soft.json)" if soft_cal else "")
+                  + ". On the 32 seeds above (docs/errors/simulator32_*_xi_soft.json) its errors were 1.5-2x the "
+                  "scatter wherever it acted (the neighbour's weakly curved parabola enters every run whose two "
+                  "lowest bins are within their errors; a linearised jackknife gives the same errors, so it is not "
+                  "the jackknife's nonlinearity), while the plain rule is calibrated on all four rows:", "",
+                  _md(pd.DataFrame(srows), ".3g"), "",
+                  "So it was reverted; xi and its error are the plain rule's, and no committed xi moves. "]
+        if moves:
+            summ = pd.DataFrame(moves["summary"])
+            lines[-1] += ("Had it been kept, the committed xi would have moved as follows (soft - plain, from every "
+                          "committed corr.csv, read only, at 78c483b; docs/errors/xi_soft_choice_moves.json; the "
+                          f"plain rule reproduces the stored xi: {moves['hard_equals_stored']}):")
+            lines += ["", _md(summ, ".3g"), ""]
+        else:
+            lines += [""]
+    return lines
+
+
 def _cal_table(rows):
     t = pd.DataFrame([dict(row=k, runs=v.get("runs"),
                            **{c: v.get(c, np.nan) for c in ("length", "truth", "mean", "scatter", "ratio",
@@ -291,6 +417,21 @@ def _target_text(by_pilot):
             f"the runs' own errors at the stop, {long_4.own_err_min:.3g}-{long_4.own_err_max:.3g}, say the same "
             "law independently. The prediction itself is as good as the pooled pilots' error estimate "
             "(its 68 % interval above).")
+    both = row("pooled_and_own", 128.0, 4)
+    if both is not None and long_4 is not None:
+        out.append(
+            f"This revision's stop (rule `pooled_and_own`, docs/errors/target_error_pilot128x4_pooled_and_own.json; "
+            "`run_scene` with a pilot now requires the run's own error at the target as well as the pooled law, "
+            "because with the pooled law alone one of the eight runs above stopped with its own error at 1.013x "
+            "the target: not capped by production_strain, stopped by the target, its pooled error 0.00300 and "
+            f"its own 0.00304): the same command, {int(both.within_20pct)} of {int(both.rows)} stops within 20 % "
+            f"(median stop/predicted {both.median_stop_over_predicted:.2f}, stops "
+            f"{both.stop_strain_min:.3g}-{both.stop_strain_max:.3g} against the prediction {both.predicted_min:.3g}), "
+            f"{int(both.errors_at_target)} of {int(both.rows)} with the run's own errors at the target (largest "
+            f"{both.own_err_max:.3g}) and {int(both.stop_in_interval68)} inside the 68 % interval. (The pooled "
+            f"pilots' prediction, {both.predicted_min:.3g}, differs from the run above, "
+            f"{long_4.predicted_min:.3g}, though the command and seeds are the same: the code changed between "
+            "the two runs of the script, and what moved the pilots' records was not looked into.)")
     if long_o is not None:
         out.append(f"Last session's own-error rule with the same pilots: {int(long_o.within_20pct)} of "
                    f"{int(long_o.rows)} within 20 %, stops {long_o.stop_strain_min:.3g}-{long_o.stop_strain_max:.3g}.")
@@ -317,6 +458,7 @@ def main(argv=None):
                     help="folder of errors.md and errors/ figures (default docs/)")
     ap.add_argument("--calibration", help="JSON last line of calibrate_errors.py (else it is run here)")
     ap.add_argument("--baseline", help="JSON last line of calibrate_errors.py run against main's estimators")
+    ap.add_argument("--calibration-before", help="JSON of calibrate_errors.py of the previous revision's estimators")
     ap.add_argument("--previous", help="JSON of calibrate_errors.py from the previous estimators (last session)")
     ap.add_argument("--xi-before", help="JSON of calibrate_errors.py --rows xi-short before the xi fix, same seeds")
     ap.add_argument("--simulator", help="JSON of calibrate_on_simulator.py (else its --quick mode is run here)")
@@ -327,6 +469,13 @@ def main(argv=None):
                                                "(the steady state; section 2a)")
     ap.add_argument("--xi-windows", nargs="+", help="JSON(s) of xi_windows_on_simulator.py (section 2b)")
     ap.add_argument("--error-of-error", help="JSON of error_of_error.py (section 6a)")
+    ap.add_argument("--seeds32", nargs="+", help="JSON(s) of calibrate_on_simulator.py --groups 4 over 32 seeds "
+                                                 "(section 2e)")
+    ap.add_argument("--seeds32-before", nargs="+", help="the same stored runs analysed by the previous estimators")
+    ap.add_argument("--seeds32-xi-soft", nargs="+", help="the same stored runs analysed with the soft xi bin choice "
+                                                         "(78c483b)")
+    ap.add_argument("--xi-moves", help="JSON of xi_soft_choice_moves.py at 78c483b (section 2e)")
+    ap.add_argument("--xi-soft-calibration", help="JSON of calibrate_errors.py xi rows at 78c483b (section 2e)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     ap.add_argument("--warmup", help="JSON of check_warmup_transient.py (the high-rate transient; "
                                      "docs/errors/warmup_transient.json holds its rows with the commands)")
@@ -339,6 +488,7 @@ def main(argv=None):
     else:
         cal = calibrate_errors.calibrate(list(cfg["cal_rows"]), cfg["cal_runs"])
     base = _last_json(args.baseline)["rows"] if args.baseline else None
+    cal_before = _last_json(args.calibration_before)["rows"] if args.calibration_before else None
     previous = _last_json(args.previous)["rows"] if args.previous else None
     xi_before = _last_json(args.xi_before)["rows"] if args.xi_before else None
     sim = _last_json(args.simulator) if args.simulator else _capture(calibrate_on_simulator.main, ["--quick"])
@@ -380,15 +530,21 @@ def main(argv=None):
              "interval contains the truth (asked 0.93-0.97), with `cover_ci95_sd`, its binomial standard "
              "error sqrt(0.95 x 0.05 / runs): 0.018 at 150 runs, so a perfectly calibrated interval lands "
              "inside 0.93-0.97 in only ~74 % of 150-run rows; 0.011 at 400 runs. `cover_2err`: +-2 errors.",
-             "", "Now (docs/errors/calibration_now.json): the xi and stress rows on fresh seeds 20000 on, 1000 "
-             "runs for the short rows (the two that read 0.925 and 0.973 at 400 and 150 runs) and for xi-long "
-             "(seeds 40000 on; it read 0.973 +- 0.011 at 400 runs, seeds 20000 on), 400 for the "
-             "stress-long rows, with the Student-t intervals of blocking errors at their effective degrees of "
-             "freedom (section 6a); the D/rate rows, whose estimator and intervals did not change, are last "
-             "session's (seeds 5000 on, 400 and 150 runs). The short rows at 1000 runs with the plain dof "
-             "(blocks - 1) read `cover_ci95` 0.923 +- 0.007 for xi (a real miss: the xi jackknife's error "
-             "scatters 1.9x more than chi^2 with its dof) and 0.947, 0.945 for p and sigma (the 0.973 of "
-             "150 runs was noise).", "", _md(_cal_table(cal), ".3g"), ""]
+             "", "Now (docs/errors/calibration_lagfactor.json): the D/rate rows with this revision's "
+             "lag-dependent error factor (section 2e) on fresh seeds 30000 on, 400 runs each "
+             "(`python benchmarks/calibrate_errors.py --only D_over_rate D_over_rate200 --runs 400 "
+             "--first-seed 30000`); the xi and stress rows, whose estimators did not change, are those of the "
+             "previous revision (docs/errors/calibration_now.json, below).", "", _md(_cal_table(cal), ".3g"), ""]
+    if cal_before:
+        lines += ["Previous revision (docs/errors/calibration_now.json, the D/rate error with one factor measured at "
+                  "the window's first lag): the xi and stress rows on fresh seeds 20000 on, 1000 "
+                  "runs for the short rows (the two that read 0.925 and 0.973 at 400 and 150 runs) and for xi-long "
+                  "(seeds 40000 on; it read 0.973 +- 0.011 at 400 runs, seeds 20000 on), 400 for the "
+                  "stress-long rows, with the Student-t intervals of blocking errors at their effective degrees of "
+                  "freedom (section 6a); the D/rate rows seeds 5000 on, 400 and 150 runs. The short rows at 1000 "
+                  "runs with the plain dof (blocks - 1) read `cover_ci95` 0.923 +- 0.007 for xi (a real miss: the "
+                  "xi jackknife's error scatters 1.9x more than chi^2 with its dof) and 0.947, 0.945 for p and "
+                  "sigma (the 0.973 of 150 runs was noise).", "", _md(_cal_table(cal_before), ".3g"), ""]
     if xi_before:
         lines += ["xi at 30 frames before and after the jackknife fix (every replicate now fits its parabola "
                   "over the bins the full sample chose), same 400 seeds "
@@ -434,9 +590,9 @@ def main(argv=None):
                       f"{r.observable} at phi {r.phi:g} ({r.ratio:.2f}, 68 % interval "
                       f"{r.ratio_lo68:.2f}-{r.ratio_hi68:.2f})"
                       for r in r3.itertuples() if not r.within_1_3) + ". With 8 seeds a calibrated error "
-                  "lands outside in ~1 row of 3; D/rate at phi 0.88 (0.31) is not noise but the known limit "
-                  "of its error factor (below), and xi's whole-run ratios over 24 and 16 seeds are in "
-                  "section 2b.", ""]
+                  "lands outside in ~1 row of 3; D/rate at phi 0.88 (0.31) was read as the limit of its one "
+                  "first-lag error factor; section 2e measures these rows again on 32 seeds, with the factor "
+                  "measured at every lag, and xi's whole-run ratios over 24 and 16 seeds are in section 2b.", ""]
     if xiwin:
         wrows = pd.DataFrame([dict(phi=w["phi"], rate=w["rate"], **r) for w in xiwin for r in w["rows"]])
         corr = pd.DataFrame([{"phi": w["phi"], "rate": w["rate"], "seeds": w["seeds"],
@@ -522,8 +678,12 @@ def main(argv=None):
               "Blocking curve of the whole series (standard error of the mean of block averages against "
               "block length; for a series whose correlation time is shorter than the blocks it is flat):", "",
               _md(blocking_curve.pivot(index="block_strain", columns="series", values="err_of_mean")
-                  .reset_index(), ".3g"), "",
-              "## 3. Systematic error against the time step", "",
+                  .reset_index(), ".3g"), ""]
+    if args.seeds32:
+        lines += _seeds32_lines(args.seeds32, args.seeds32_before, args.seeds32_xi_soft,
+                                _last_json(args.xi_moves) if args.xi_moves else None,
+                                _last_json(args.xi_soft_calibration)["rows"] if args.xi_soft_calibration else None)
+    lines += ["## 3. Systematic error against the time step", "",
               f"phi = {dt_scene[0]}, rate = {dt_scene[1]}, N = {cfg['n']}, production strain {cfg['dt_strain']}, "
               "seed 0; dt outside the explicit-Euler limit are marked unstable.", "", _md(dts, ".4g"), "",
               "Linear extrapolation to dt -> 0 (weighted by the reported errors) and the bias of dt = 0.1:", ""]
@@ -635,29 +795,26 @@ def main(argv=None):
               "- Per-run errors rest on the correlations a run can see. A series correlated over times "
               "comparable to the run (section 2d; phi 0.80, rate 1e-2 at 40 strain in section 2) gets errors "
               "that are too small and no single-run estimator can detect it; run longer or use several seeds.",
-              "- The D/rate error assumes a diffusive MSD in the window (the independent-walker covariance "
-              "scaled by one factor measured at the window's first lag). Where the MSD is not yet diffusive "
-              "there (phi 0.88, rate 1e-2 in section 2), the factor is too large and so is the error (ratio "
-              "0.44; 0.31 in the steady state, section 2a). Not changed here.",
-              "- The D/rate error factor is measured at the window's first lag (gamma ~ 1) and assumed the same "
-              "at every lag; on our simulator it is not (one run each, N = 1024, rate 1e-2, 160 strain: 2.4 at "
-              "gamma 1 falling to 1.2 at gamma 4 for phi 0.88; 7.0 falling to 3.1 for phi 0.80), because "
-              "Delta^2/(2 gamma) is still falling there. Hence errors 2x too large at phi 0.88, rate 1e-2 "
-              "(section 2); at phi 0.80 the larger first-lag factor happens to offset the slow component.",
+              "- The D/rate error rests on the covariance of independent Brownian walkers, scaled lag by lag by "
+              "a factor fitted as a power law of the lag (section 2e; 32 seeds: ratios 0.91-1.23 at phi 0.80 "
+              "and 0.88, rates 1e-2 and 1e-3). The factor also depends on the origin grid of a lag, not only "
+              "on the lag: where the MSD's ring levels meet it jumps (one run at rate 1e-2: 0.82 -> 1.37 at "
+              "gamma 3.8 -> 4.1 for phi 0.88, 6.8 -> 3.9 for phi 0.80), i.e. the time structure of the real "
+              "covariance differs from the Brownian one; the power law averages over that. At long lags the "
+              "factor rests on 3-8 blocks, so a run's error there is set mostly by the fit through its shorter lags.",
               "- The xi error (jackknife over time blocks) is right on the synthetic standing wave (section 1) "
               "and, on the simulator, for windows past the first 160-320 strain after the packing and for whole "
               "640-strain runs (section 2b); over the first window independent packings agree about twice "
               "better than their errors say (ratios 0.43-0.61), which no single run can see.",
               "- xi's parabola is fitted over the bins around the lowest one; where the well's minimum sits "
-              "half-way between two bins (C(x) equal at both), runs of one state point take either bin, the "
-              "two fits differ in value and in noise, and the errors vary wildly from run to run: at phi "
-              "0.88, rate 1e-3, 20 strain (16 seeds, warm-up 10) 7 seeds took x = 2.5 and 9 took x = 3.0, "
-              "their errors ranged 0.04-1.95 against a scatter of 0.13 (ratio 0.46 to the mean error); with "
-              "the bins fixed to the pooled choice the same runs give ratio 1.18. A blend of the two "
-              "neighbouring windows weighted by where each puts the vertex (continuous in the data) was "
-              "tried on the stored runs: ratio 0.70-0.77, errors 0.04-0.41, but 1.4-2x the scatter at phi "
-              "0.80, rate 1e-2, where the second window is weakly curved: not adopted. Finer bins "
-              "(`bin_width`) or a model of the well's shape are the fix; not done.",
+              "half-way between two bins, runs of one state point take either bin. For three-bin parabolas "
+              "(xi < 3.75 d0) the value is continuous there but the error is not: the shallow side's parabola "
+              "is weakly curved, and runs that take it report larger errors (phi 0.88, rate 1e-3, 32 seeds: "
+              "errors 0.03-0.41 against a scatter of 0.11; the mean error is nevertheless calibrated, ratio "
+              "0.88, section 2e; the 0.41-0.46 of 8-16 seeds was one run's error of 1.95). A soft bin choice "
+              "(continuous in the data) made the errors 1.5-2x too large and was reverted (section 2e). "
+              "Finer bins (`bin_width`, which changes every committed xi) or a model of the well's shape "
+              "would remove the bin choice itself; not done.",
               "- xi depends on which bins its parabola is fitted over: at phi 0.80, rate 1e-2 (production 40) "
               "the seeds' xi were 1.2395-1.2497 (five), 1.264, 1.291 and 1.296 "
               "(docs/errors/simulator_phi080_rate1e-2_production40.json, per-seed values), presumably as the "
@@ -665,6 +822,9 @@ def main(argv=None):
               "three-point parabola over either side): a systematic of up to ~0.045 d0 (4 %), larger than the "
               "statistical error of a 160-strain run (not verified bin by bin; finer bins or a fit over more "
               "bins would show it).",
+              "- p and sigma at phi 0.80, rate 1e-2 (steady state, 160 strain): errors ~1.3x larger than the "
+              "scatter of 32 seeds (ratios 0.77, 0.77; 68 % intervals 0.69-0.88), where 8 seeds had read 1.26 "
+              "and 1.20 (section 2a); the blocking error was not changed here.",
               "- A target-error run can stop only as well as its errors can be trusted: a run shorter than "
               "the slowest correlation of its series reports errors that are too small and then fall slower "
               "than 1/sqrt(strain); its pilot must be longer than that correlation for the prediction to "

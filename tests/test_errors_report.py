@@ -25,3 +25,20 @@ def test_quick_report_writes_every_section(tmp_path, capsys):
     # the pressure of a stable run is finite and the dt -> 0 value is near the measured ones
     p0 = summary["dt_extrapolation"]["pressure"]["dt0"]
     assert 0 < p0 < 1
+
+
+def test_quick_report_writes_the_32_seed_section_from_stored_runs(tmp_path, capsys):
+    import calibrate_on_simulator
+    store, sim = tmp_path / "store", tmp_path / "sim.json"
+    calibrate_on_simulator.main(["--quick", "--seeds", "4", "--groups", "2", "--store", str(store), "--out", str(sim)])
+    first = json.loads(sim.read_text())
+    # stored runs are analysed again, not run again: the same values, in no time
+    again = tmp_path / "again.json"
+    calibrate_on_simulator.main(["--quick", "--seeds", "4", "--groups", "2", "--store", str(store), "--analyse-only",
+                                 "--out", str(again)])
+    assert json.loads(again.read_text())["rows"] == first["rows"] and len(first["group_rows"]) == 2 * len(first["rows"])
+    capsys.readouterr()
+    error_report.main(["--quick", "--out", str(tmp_path), "--seeds32", str(sim), "--seeds32-before", str(again),
+                       "--seeds32-xi-soft", str(again)])
+    text = (tmp_path / "errors.md").read_text()
+    assert "### 2e. 4 seeds per row" in text and "group_ratios_before" in text and "soft_ratio" in text
