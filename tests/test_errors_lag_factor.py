@@ -103,5 +103,28 @@ def test_the_error_is_the_covariance_scaled_lag_by_lag(monkeypatch):
     cov = msd_module.diffusive_msd_covariance(lags, strides, acc._k - 1 - lags,
                                               2 * got.D_over_rate * spacing, acc._n)
     scale = np.sqrt(2.0 / g)
-    assert got.D_over_rate_err == pytest.approx(np.sqrt((jac * scale) @ cov @ (jac * scale)), rel=1e-12)
-    assert got.error_amplitude == pytest.approx(2.0 / g[0]) and got.D_over_rate == res.D_over_rate
+    terms = (jac * scale)[:, None] * cov * (jac * scale)[None, :]
+    dx = np.log(g)
+    x_eff = np.sum(terms * 0.5 * (dx[:, None] + dx[None, :])) / terms.sum()
+    fit_dof = dof_of_log_variance(0.01 * (1 + x_eff ** 2))
+    # the law is unbiased in the log: the variance is scaled back to be unbiased itself
+    unbias = np.exp(msd_module.log_chi2_mean(fit_dof))
+    assert 0.9 < unbias < 1.0
+    assert got.D_over_rate_err == pytest.approx(np.sqrt(unbias * terms.sum()), rel=1e-10)
+    assert got.error_amplitude == pytest.approx(unbias * 2.0 / g[0]) and got.D_over_rate == res.D_over_rate
+
+
+def test_a_short_run_keeps_the_measured_first_lag_factor():
+    # one block length (a constant law from one point): the error is the old single-factor
+    # error, the measured variance ratio times the model, unbiased in the variance
+    acc, res = _result(_collective_walks(160, 64, seed=0))
+    spacing, frames, keep, tot_s, tot_c = acc._totals()
+    strain = frames * spacing
+    cand, _ = msd_module.lags_in_window(strain, frames, keep, acc.window, acc._k, acc.min_blocks, spacing)
+    g = strain[cand]
+    lags = np.rint(frames[cand]).astype(np.int64)
+    strides = np.rint(acc._strides()[cand]).astype(np.int64)
+    points = acc._amplitudes(cand, g, lags, strides, 2 * res.D_over_rate * spacing)
+    assert len(points) == 1 and points[0][2] == res.n_blocks
+    assert res.error_amplitude == pytest.approx(points[0][1], rel=1e-10)
+    assert res.dof == pytest.approx(res.n_blocks - 1, rel=1e-6)

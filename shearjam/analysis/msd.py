@@ -428,9 +428,15 @@ class TransverseMSD(Accumulator):
         grad = np.array([1.0, x_eff])
         # block lengths share their data (coarser blocks are sums of finer ones), so their
         # pooled dof overstate what the error rests on: at most the first lag's blocks - 1
-        dof = min(dof_of_log_variance(float(grad @ law["cov"] @ grad)), float(n_b - 1))
+        fit_dof = dof_of_log_variance(float(grad @ law["cov"] @ grad))
+        # the law is unbiased in log(variance); the Student-t interval wants the variance itself
+        # unbiased (err^2 ~ sigma^2 chi^2_dof / dof): undo the log-mean of chi^2 at the fit's dof,
+        # which for one point gives back the measured factor
+        unbias = float(np.exp(log_chi2_mean(fit_dof))) if np.isfinite(fit_dof) else 1.0
+        err *= np.sqrt(unbias)
+        dof = min(fit_dof, float(n_b - 1))
         return dict(out, D_over_rate_err=err, n_blocks=n_b, dof=dof,
-                    n_eff=float(2.0 * value ** 2 / err ** 2), error_amplitude=float(scale[0] ** 2),
+                    n_eff=float(2.0 * value ** 2 / err ** 2), error_amplitude=float(scale[0] ** 2 * unbias),
                     error_amplitude_slope=law["c1"])
 
     def _first_lag_blocks(self, lag):
@@ -505,6 +511,9 @@ def amplitude_law(points):
     and weighted by the inverse variance (a long lag's few blocks count
     little), split over the lags that share those blocks (one block length
     counts as one measurement; its lags' trend still informs the slope).
+    The law is thus unbiased in the log; ``TransverseMSD`` scales the
+    variance back by ``exp(psi(nu/2) - log(nu/2))`` at the law's dof, so that
+    the variance itself is unbiased (one point: the measured factor).
     One point (a short run) gives a constant factor (``c1 = 0``).
     """
     pts = [p for p in points if p[2] >= 3 and np.isfinite(p[1]) and p[1] > 0]
@@ -512,7 +521,7 @@ def amplitude_law(points):
         return None
     x = np.array([p[0] for p in pts])
     nu = np.array([p[2] - 1.0 for p in pts])
-    y = np.log([p[1] for p in pts]) - (special.digamma(nu / 2) - np.log(nu / 2))
+    y = np.log([p[1] for p in pts]) - log_chi2_mean(nu)
     var = special.polygamma(1, nu / 2)
     w = 1.0 / (var * np.array([p[3] for p in pts], dtype=float))
     x0 = float(np.sum(w * x) / np.sum(w))
@@ -527,6 +536,12 @@ def amplitude_law(points):
     if c1 ** 2 * sxx <= 2.0:
         return constant
     return {"c0": c0, "c1": c1, "x0": x0, "cov": np.array([[1.0 / np.sum(w), 0.0], [0.0, 1.0 / sxx]])}
+
+
+def log_chi2_mean(nu):
+    """Mean of ``log(chi^2_nu / nu)``: ``psi(nu/2) - log(nu/2)`` (negative; -0.37 at nu = 3)."""
+    nu = np.asarray(nu, dtype=float)
+    return special.digamma(nu / 2) - np.log(nu / 2)
 
 
 def dof_of_log_variance(var_log):
