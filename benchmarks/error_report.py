@@ -796,7 +796,7 @@ def main(argv=None):
               "comparable to the run (section 2d; phi 0.80, rate 1e-2 at 40 strain in section 2) gets errors "
               "that are too small and no single-run estimator can detect it; run longer or use several seeds.",
               "- The D/rate error rests on the covariance of independent Brownian walkers, scaled lag by lag by "
-              "a factor fitted as a power law of the lag (section 2e; 32 seeds: ratios 0.91-1.23 at phi 0.80 "
+              "a factor fitted as a power law of the lag (section 2e; 32 seeds: ratios 0.92-1.26 at phi 0.80 "
               "and 0.88, rates 1e-2 and 1e-3). The factor also depends on the origin grid of a lag, not only "
               "on the lag: where the MSD's ring levels meet it jumps (one run at rate 1e-2: 0.82 -> 1.37 at "
               "gamma 3.8 -> 4.1 for phi 0.88, 6.8 -> 3.9 for phi 0.80), i.e. the time structure of the real "
