@@ -159,3 +159,108 @@ def test_generic_path_takes_the_same_record_options():
         a, b = results[0][name], results[1][name]
         assert a.scalars() == pytest.approx(b.scalars(), rel=1e-12, abs=1e-15, nan_ok=True), name
         pd.testing.assert_frame_equal(a.to_frame(), b.to_frame(), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("m", [16, 5])
+def test_compiled_ring_update_equals_the_python_loop_bit_for_bit(m):
+    """The 16-slot ring pass (vector registers, two samples a pass) is the plain loop's numbers.
+
+    The reference is fed one sample a call, so it never pairs samples.
+    """
+    from shearjam.analysis.msd import _ring_update, _ring_update_py
+    rng = np.random.default_rng(11)
+    n, frames = 37, 3 * m * m + 5          # three levels, an odd particle count
+    ys = np.cumsum(rng.normal(size=(frames, n)), axis=0)
+    out = []
+    for update, size_of_call in ((_ring_update, 23), (_ring_update_py, 1)):
+        buffers, filled = np.zeros((3, n, m)), np.zeros(16, np.int64)
+        size = frames * (m - 1) * 2 + (m - 1) * 16
+        origins, columns, values = np.empty(size, np.int64), np.empty(size, np.int64), np.empty(size)
+        rows = []
+        for lo in range(0, frames, size_of_call):      # (23: batches that cross level boundaries)
+            count = update(buffers, filled, lo, ys[lo:lo + size_of_call], m, origins, columns, values)
+            rows.append((origins[:count].copy(), columns[:count].copy(), values[:count].copy()))
+        out.append((buffers, filled, [np.concatenate(r) for r in zip(*rows)]))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    for x, y in zip(out[0][2], out[1][2]):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("ny, nx", [(31, 63), (9, 64), (89, 177), (3, 5), (1, 4)])
+def test_direct_row_pair_sums_equal_the_transforms_to_rounding(ny, nx):
+    """C(x)'s row pair sums summed directly are the FFT's: counts exact integers, velocities to rounding."""
+    from shearjam.analysis import correlation
+    from shearjam.analysis._vectorised import row_pair_sums_py
+    rng = np.random.default_rng(nx)
+    v = rng.normal(size=(4, ny, nx))
+    n = rng.integers(0, 4, size=(4, ny, nx)).astype(float)
+    fft = [correlation._fold(correlation._row_power_sums(f), nx) for f in (v, n)]
+    direct = [correlation._direct_pair_sums(v), correlation._direct_pair_sums(n, counts=True)]
+    np.testing.assert_array_equal(direct[1], correlation._direct_pair_sums(n))     # float32: exact
+    scale = np.abs(fft[0]).max()
+    np.testing.assert_allclose(direct[0], fft[0], rtol=0, atol=1e-13 * scale)
+    np.testing.assert_array_equal(direct[1], np.round(fft[1]))        # integer counts: exact
+    reference = np.empty_like(direct[0])
+    row_pair_sums_py(v, reference)                 # the plain loops (one product, one sum per term)
+    np.testing.assert_allclose(direct[0], reference, rtol=0, atol=1e-13 * scale)
+    # a strided batch (a view of the recorder's (B, 2, ny, nx) buffer) gives the same sums
+    both = np.stack([v, n], axis=1)
+    np.testing.assert_array_equal(correlation._direct_pair_sums(both[:, 0]), direct[0])
+
+
+def test_fast_wrap_and_floor_quotient_are_the_exact_ones_bit_for_bit():
+    """The grid sampler's division-free wrap of a point inside the cell and its floors by reciprocal."""
+    from numba import njit
+    from shearjam.simulate import _kernels as K
+
+    @njit
+    def fast(points, Lx, Ly, xy, h):
+        out = np.empty_like(points)
+        cells = np.empty(points.shape, np.int64)
+        for i in range(points.shape[0]):
+            x, y = K._wrap_point(points[i, 0], points[i, 1], Lx, Ly, xy, 1.0 / Lx, 1.0 / Ly)
+            out[i, 0], out[i, 1] = x, y
+            cells[i, 0] = K._floor_quotient(points[i, 0], h, 1.0 / h)
+            cells[i, 1] = K._floor_quotient(points[i, 1], h, 1.0 / h)
+        return out, cells
+
+    rng = np.random.default_rng(2)
+    lx, ly, h = 31.36930433493474, 31.36930433493474, 31.36930433493474 / 63
+    for xy in (0.0, 7.3, -15.6, lx / 2):
+        inside = rng.uniform(0, 1, (20000, 2)) * [lx, ly]
+        inside[:, 0] += inside[:, 1] / ly * xy
+        k = rng.integers(-2, 3, (4000, 2)).astype(float)        # on and next to the cell's edges
+        edges = np.stack([k[:, 0] * lx + k[:, 1] * xy, k[:, 1] * ly], axis=1)
+        edges += rng.integers(-2, 3, edges.shape) * np.spacing(np.abs(edges) + 1.0)
+        grid = rng.integers(-70, 140, (4000, 2)) * h               # multiples of the cell size
+        points = np.concatenate([inside, rng.uniform(-2 * lx, 3 * lx, (4000, 2)), edges, grid,
+                                 np.nextafter(grid, -np.inf), [[-0.0, 0.0], [0.0, -0.0]]])
+        got, cells = fast(points, lx, ly, xy, h)
+        want = points.copy()
+        K.wrap_positions(want, lx, ly, xy)
+        np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+        np.testing.assert_array_equal(cells, np.floor(points / h).astype(np.int64))
+
+
+@pytest.mark.parametrize("speed", [0.0, 0.37, 1e-300])
+def test_mobile_threshold_decided_as_hypot_at_and_next_to_it(speed):
+    """The mobile sampler's |v|^2 short cut gives hypot's decisions, at the threshold and beyond the float range."""
+    from shearjam.simulate import _kernels as K
+    rng = np.random.default_rng(7)
+    angle = rng.uniform(0, 2 * np.pi, 4000)
+    scale = np.concatenate([np.full(1000, speed), np.nextafter(np.full(1000, speed), np.inf),
+                            np.nextafter(np.full(1000, speed), -np.inf), rng.uniform(0, 2 * speed + 1, 1000)])
+    forces = np.stack([scale * np.cos(angle), scale * np.sin(angle)], axis=1)
+    forces = np.concatenate([forces, [[0.0, 0.0], [1e-170, 0.0], [0.0, -1e-200], [1e200, 1e200],
+                                      [-1e155, 3e154]]])
+    n = forces.shape[0]
+    for eta in (1.0, 0.7):
+        labels, hist = np.empty((1, n), np.int64), np.empty((1, n + 1), np.int64)
+        count = K._mobile(0, 0, np.array([speed]), np.arange(n), forces, eta, np.zeros((n, 2)),
+                          np.zeros(1, np.uint32), np.zeros(1, np.uint32), np.zeros(1, np.uint16),
+                          np.zeros(1), 0, np.arange(n), np.zeros(2), np.zeros((4, n), np.int64),
+                          labels, hist)
+        want = np.hypot(forces[:, 0] / eta, forces[:, 1] / eta) > speed
+        np.testing.assert_array_equal(labels[0] >= 0, want)
+        assert count == want.sum()

@@ -435,8 +435,8 @@ def _lane_forces(width, hertzian):
 
     ``f(k, sr, dx, dy)`` with tuples of ``width`` floats returns the tuple
     (f_x of each pair, then f_y of each) of :func:`_pair_force`'s expressions
-    evaluated lane by lane (:func:`_emit_pair_forces`).  Used on sampled
-    steps, where the separations are needed for the virial.  IEEE sqrt,
+    evaluated lane by lane (:func:`_emit_pair_forces`), for separations
+    computed elsewhere (``benchmarks/bench_vector_width.py``).  IEEE sqrt,
     division, products and sums are correctly rounded per lane, so the
     values are the scalar ones bit for bit.
 
@@ -486,7 +486,7 @@ _harmonic_forces4 = _lane_forces(4, False)
 _hertzian_forces4 = _lane_forces(4, True)
 
 
-def _pair_step4(hertzian):
+def _pair_step4(hertzian, virial=False):
     """An intrinsic: the whole pair-pass step of pairs p..p+3, as LLVM vector IR.
 
     ``f(forces, pos, pi, pj, pcode, psr, p, shift, k)`` (flat (2N,)
@@ -504,13 +504,27 @@ def _pair_step4(hertzian):
     which is what bounds the scalar pass.  Memory accesses stay in program
     order (LLVM cannot prove that ``forces`` and ``pos`` do not alias, and
     need not).
+
+    With ``virial`` (sampled steps) the intrinsic is instead
+    ``f(forces, pos, pi, pj, pcode, psr, lo, end, shift, k)``: the same step
+    for the groups p = lo, lo + 4, ... < end (end - lo a multiple of 4) as
+    one LLVM loop, the products of :func:`_virial_add` (f_x d_x, f_y d_y,
+    (f_x d_y + f_y d_x) / 2) summed 4-wide in vector registers: pair
+    lo + 4 m + l into lane l, in pair order.  It returns the 12 lane sums
+    (4 of tau_xx, then of tau_yy, then of tau_xy).  Summed through scalars,
+    pair by pair, the virial cost a shuffle per term (~60 % of the pass).
     """
-    def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, shift, k):
-        sig = types.none(forces, pos, pi, pj, pcode, psr, p, shift, k)
-        return sig, codegen
+    terms = types.UniTuple(types.float64, 12)
+
+    if virial:
+        def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, end, shift, k):
+            return terms(forces, pos, pi, pj, pcode, psr, p, end, shift, k), codegen
+    else:
+        def typer(typingctx, forces, pos, pi, pj, pcode, psr, p, shift, k):
+            return types.none(forces, pos, pi, pj, pcode, psr, p, shift, k), codegen
 
     def codegen(context, builder, signature, args):
-        p, k = args[6], args[8]
+        p, k = args[6], args[-1]
         t = signature.args
         dbl = ir.DoubleType()
         i32 = ir.IntType(32)
@@ -522,7 +536,7 @@ def _pair_step4(hertzian):
             return context.make_array(ty)(context, builder, value=val).data
 
         fdat, pdat, idat, jdat, cdat, rdat = (data(ty, v) for ty, v in zip(t[:6], args[:6]))
-        sdat = data(t[7], args[7])
+        sdat = data(t[-2], args[-2])
 
         def c32(x):
             return ir.Constant(i32, x)
@@ -537,41 +551,82 @@ def _pair_step4(hertzian):
             ptr = builder.gep(base, [index2], inbounds=True)
             return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
 
-        seps = []
-        rows = []
-        one64 = ir.Constant(i64, 1)
-        for lane in range(4):
-            q = builder.add(p, ir.Constant(i64, lane))
-            ii = builder.zext(load_at(idat, q), i64)
-            jj = builder.zext(load_at(jdat, q), i64)
-            cc = builder.zext(load_at(cdat, q), i64)
-            i = builder.shl(ii, one64)                                      # 2 i as uint64
-            j = builder.shl(jj, one64)
-            _, ri = vec2_at(pdat, i)
-            _, rj = vec2_at(pdat, j)
-            _, sh = vec2_at(sdat, builder.shl(cc, one64))
-            seps.append(builder.fadd(builder.fsub(ri, rj), sh))
-            rows.append((i, j))
-        a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
-        b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
-        dx = shuffle(a, b, [0, 2, 4, 6])
-        dy = shuffle(a, b, [1, 3, 5, 7])
-        sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True), v4.as_pointer()),
-                          align=8)
-        fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
-        for lane, (i, j) in enumerate(rows):
-            f = shuffle(fx, fy, [lane, lane + 4])
-            ptr, fi = vec2_at(fdat, i)
-            builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
-            ptr, fj = vec2_at(fdat, j)
-            builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
-        return context.get_dummy_value()
+        def group(p):
+            """The step of pairs p..p+3; returns their (f_x, f_y, d_x, d_y) vectors."""
+            seps = []
+            rows = []
+            one64 = ir.Constant(i64, 1)
+            for lane in range(4):
+                q = builder.add(p, ir.Constant(i64, lane))
+                ii = builder.zext(load_at(idat, q), i64)
+                jj = builder.zext(load_at(jdat, q), i64)
+                cc = builder.zext(load_at(cdat, q), i64)
+                i = builder.shl(ii, one64)                                      # 2 i as uint64
+                j = builder.shl(jj, one64)
+                _, ri = vec2_at(pdat, i)
+                _, rj = vec2_at(pdat, j)
+                _, sh = vec2_at(sdat, builder.shl(cc, one64))
+                seps.append(builder.fadd(builder.fsub(ri, rj), sh))
+                rows.append((i, j))
+            a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
+            b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
+            dx = shuffle(a, b, [0, 2, 4, 6])
+            dy = shuffle(a, b, [1, 3, 5, 7])
+            sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True),
+                                              v4.as_pointer()), align=8)
+            fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
+            for lane, (i, j) in enumerate(rows):
+                f = shuffle(fx, fy, [lane, lane + 4])
+                ptr, fi = vec2_at(fdat, i)
+                builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+                ptr, fj = vec2_at(fdat, j)
+                builder.store(builder.fsub(fj, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
+            return fx, fy, dx, dy
 
+        if not virial:
+            group(p)
+            return context.get_dummy_value()
+        end = args[7]
+        zero = ir.Constant(v4, [0.0] * 4)
+        half = ir.Constant(v4, [0.5] * 4)
+        entry = builder.block
+        loop = builder.append_basic_block("virial.loop")
+        done = builder.append_basic_block("virial.done")
+        builder.cbranch(builder.icmp_unsigned("<", p, end), loop, done)
+        builder.position_at_end(loop)
+        q = builder.phi(i64)
+        sums = [builder.phi(v4) for _ in range(3)]
+        q.add_incoming(p, entry)
+        for v in sums:
+            v.add_incoming(zero, entry)
+        fx, fy, dx, dy = group(q)
+        parts = (builder.fmul(fx, dx), builder.fmul(fy, dy),
+                 builder.fmul(half, builder.fadd(builder.fmul(fx, dy), builder.fmul(fy, dx))))
+        new = [builder.fadd(v, part) for v, part in zip(sums, parts)]
+        qnext = builder.add(q, ir.Constant(i64, 4))
+        body_end = builder.block
+        q.add_incoming(qnext, body_end)
+        for v, n in zip(sums, new):
+            v.add_incoming(n, body_end)
+        builder.cbranch(builder.icmp_unsigned("<", qnext, end), loop, done)
+        builder.position_at_end(done)
+        totals = [builder.phi(v4) for _ in range(3)]
+        out = context.get_constant_undef(terms)
+        for a, (total, n) in enumerate(zip(totals, new)):
+            total.add_incoming(zero, entry)
+            total.add_incoming(n, body_end)
+            for lane in range(4):
+                out = builder.insert_value(out, builder.extract_element(total, c32(lane)), 4 * a + lane)
+        return out
+
+    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_{'range4_virial' if virial else 'step4'}"
     return intrinsic(typer)
 
 
 _harmonic_step4 = _pair_step4(False)
 _hertzian_step4 = _pair_step4(True)
+_harmonic_range4_virial = _pair_step4(False, virial=True)
+_hertzian_range4_virial = _pair_step4(True, virial=True)
 
 
 @intrinsic
@@ -601,43 +656,17 @@ def _prefetch_pairs(pi, pj, pcode, psr, p):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _separations4(pos, pi, pj, pcode, psr, p, shift):
-    """((d_x), (d_y), (R_i + R_j)) of pairs p..p+3, as tuples."""
-    one = np.uint64(1)
-    p1 = p + one
-    p2 = p1 + one
-    p3 = p2 + one
-    dx0, dy0 = _pair_separation(pos, pi, pj, pcode, p, shift)
-    dx1, dy1 = _pair_separation(pos, pi, pj, pcode, p1, shift)
-    dx2, dy2 = _pair_separation(pos, pi, pj, pcode, p2, shift)
-    dx3, dy3 = _pair_separation(pos, pi, pj, pcode, p3, shift)
-    return ((dx0, dx1, dx2, dx3), (dy0, dy1, dy2, dy3),
-            (psr[p], psr[p1], psr[p2], psr[p3]))
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _scatter4(forces, pi, pj, p, f):
-    """Scatter the forces ``f`` (4 f_x, then 4 f_y) of pairs p..p+3, in pair order."""
-    one = np.uint64(1)
-    _scatter_one(forces, pi, pj, p, f[0], f[4], one)
-    _scatter_one(forces, pi, pj, p + one, f[1], f[5], one)
-    _scatter_one(forces, pi, pj, p + np.uint64(2), f[2], f[6], one)
-    _scatter_one(forces, pi, pj, p + np.uint64(3), f[3], f[7], one)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _virial_add(t, fx, fy, dx, dy):
     """(tau_xx, tau_yy, tau_xy) plus one pair's f_a d_b terms."""
     return (t[0] + fx * dx, t[1] + fy * dy, t[2] + 0.5 * (fx * dy + fy * dx))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _virial4(t, dx, dy, f):
-    """The virial sums plus those of pairs p..p+3, in pair order."""
-    t = _virial_add(t, f[0], f[4], dx[0], dy[0])
-    t = _virial_add(t, f[1], f[5], dx[1], dy[1])
-    t = _virial_add(t, f[2], f[6], dx[2], dy[2])
-    return _virial_add(t, f[3], f[7], dx[3], dy[3])
+def _virial_of_lanes(lanes):
+    """(tau_xx, tau_yy, tau_xy) of the lane sums of a virial range (:func:`_pair_step4`): ((l0 + l1) + l2) + l3."""
+    return (((lanes[0] + lanes[1]) + lanes[2]) + lanes[3],
+            ((lanes[4] + lanes[5]) + lanes[6]) + lanes[7],
+            ((lanes[8] + lanes[9]) + lanes[10]) + lanes[11])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -645,14 +674,15 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
                 prefetch=False):
     """Pair forces of pairs lo..hi-1 scattered in pair order; their virial sums if ``virial``.
 
-    Harmonic and Hertzian contacts take the pairs four at a time: without
-    the virial each group is one :func:`_pair_step4` (loads, separations,
-    forces and scatter as vector IR); on sampled steps (the virial) the
-    separations are loaded scalar, the sqrt/divide part is 4-wide
-    (:func:`_lane_forces`) and the forces are scattered pair by pair, the
-    virial summed in pair order.  The grouping does not change a bit of the
-    forces (per lane the scalar operations).  Other exponents (a pow per
-    pair) stay scalar.
+    Harmonic and Hertzian contacts take the pairs four at a time: each
+    group is one :func:`_pair_step4` (loads, separations, forces and
+    scatter as vector IR); on sampled steps one loop of such groups that
+    also sums the virial 4-wide (pair lo + 4 m + l into lane l, the lanes
+    then added ((0 + 1) + 2) + 3), the remaining pairs added in order.  The
+    grouping does not change a bit of the forces (per lane the scalar
+    operations); the virial's order is fixed for a band whatever the number
+    of threads, and equals the plain pair-order sum to rounding.  Other
+    exponents (a pow per pair) stay scalar.
 
     With ``prefetch`` (the one-sweep step, no virial) the pair records
     PREFETCH_PAIRS ahead are prefetched: at N = 1e6 that took 14% off the
@@ -666,11 +696,8 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
     start = end4
     # one loop per law and per virial flag (a test inside costs)
     if alpha == 2.0 and virial:
-        for p in range(lo, end4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pcode, psr, p, shift)
-            f = _harmonic_forces4(k, sr, dx, dy)
-            _scatter4(forces, pi, pj, p, f)
-            t = _virial4(t, dx, dy, f)
+        t = _virial_of_lanes(_harmonic_range4_virial(forces, pos, pi, pj, pcode, psr, lo, end4,
+                                                       shift, k))
     elif alpha == 2.0 and prefetch:
         for p in range(lo, end4, four):
             _prefetch_pairs(pi, pj, pcode, psr, p)
@@ -679,11 +706,8 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
         for p in range(lo, end4, four):
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5 and virial:
-        for p in range(lo, end4, four):
-            dx, dy, sr = _separations4(pos, pi, pj, pcode, psr, p, shift)
-            f = _hertzian_forces4(k, sr, dx, dy)
-            _scatter4(forces, pi, pj, p, f)
-            t = _virial4(t, dx, dy, f)
+        t = _virial_of_lanes(_hertzian_range4_virial(forces, pos, pi, pj, pcode, psr, lo, end4,
+                                                       shift, k))
     elif alpha == 2.5 and prefetch:
         for p in range(lo, end4, four):
             _prefetch_pairs(pi, pj, pcode, psr, p)
@@ -1407,14 +1431,14 @@ def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces
         rd_steps[row] = g
         rd_mask[row] = dmask
         rd_strain[row] = strain
-        inv = frames[19][0]            # (scratch: the atoms' rows; perm changes at builds only)
-        _inverse_order(perm, inv, frames[20], builds)
+        inv = frames[18][0]            # (scratch: the atoms' rows; perm changes at builds only)
+        _inverse_order(perm, inv, frames[19], builds)
         _displacement_row(rd_vals[row], base, du, inv)
         rec_fill[REC_DISPLACEMENT] = row + 1
         full = full or row + 1 == rd_steps.shape[0]
     if fmask != 0:
-        full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj,
-                             pcode, psr, npairs, shift, rec_kind, rec_fill, frames) or full
+        full = sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, pi,
+                             pj, pcode, psr, npairs, shift, rec_kind, rec_fill, frames) or full
     return full
 
 
@@ -1462,8 +1486,8 @@ def _find(parent, a):
 
 
 @njit(cache=True, error_model="numpy")
-def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces, eta, Lx, Ly, xyd,
-                   grid, sumsq):
+def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd, grid,
+                   sumsq):
     """Bin v_y and counts of recorder r's next sample into ``grid[row]`` (2, G); sum v_y^2."""
     n = wrapped.shape[0]
     nx = int(geom[r, 0])
@@ -1474,20 +1498,24 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
     cursor[r] = c + 1
     ox = offsets[r, c, 0] * hx
     oy = offsets[r, c, 1] * hy
-    for o in range(n):
-        shifted[o, 0] = wrapped[o, 0] + ox
-        shifted[o, 1] = wrapped[o, 1] + oy
-    wrap_positions(shifted, Lx, Ly, xyd)
+    iLx = 1.0 / Lx
+    iLy = 1.0 / Ly
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
     g = grid[row]
     for q in range(nx * ny):
         g[0, q] = 0.0
         g[1, q] = 0.0
     s = 0.0
     for o in range(n):
-        x = shifted[o, 0]
-        if not 0.0 <= x < Lx:          # (x % Lx is x itself there: skip the fmod)
-            x = x % Lx
-        cell = _cell_index(shifted[o, 1] / hy, ny) * nx + _cell_index(x / hx, nx)
+        x, y = _wrap_point(wrapped[o, 0] + ox, wrapped[o, 1] + oy, Lx, Ly, xyd, iLx, iLy)
+        # x % Lx (Python's modulo) without the fmod call: exact for -Lx <= x < 2 Lx
+        if x < 0.0:
+            x = x + Lx if x >= -Lx else x % Lx
+        elif x >= Lx:
+            x = x - Lx if x < 2.0 * Lx else x % Lx
+        cell = (_cell_index(_floor_quotient(y, hy, ihy), ny) * nx
+                + _cell_index(_floor_quotient(x, hx, ihx), nx))
         f = forces[inv[o], 1]
         vy = f if eta == 1.0 else f / eta
         g[0, cell] += vy
@@ -1497,12 +1525,57 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _cell_index(u, n):
-    """``int(floor(u)) % n`` (Python's modulo), without the integer division for 0 <= u < n."""
-    c = int(math.floor(u))
+def _cell_index(f, n):
+    """``int(f) % n`` (Python's modulo) of an integral float ``f``, without the integer division for 0 <= f < n."""
+    c = int(f)
     if c < 0 or c >= n:
         c %= n
     return c
+
+
+#: Relative margin of the samplers' short cuts, far above their rounding: a quotient this close
+#: to an integer is divided exactly (_floor_quotient), a point this close to the cell's edge is
+#: wrapped in full (_wrap_point), a speed this close to the mobile threshold takes hypot (_mobile).
+_MARGIN = 1e-9
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _floor_quotient(a, b, inv_b):
+    """``floor(a / b)`` by the reciprocal ``inv_b = 1 / b``, dividing only near an integer.
+
+    a * inv_b differs from the rounded a / b by a few ulps, so their floors
+    differ only within ~1e-15 of an integer; there (within 1e-9) the
+    division is done: the result is floor(a / b) exactly, for any a.
+    """
+    q = a * inv_b
+    f = math.floor(q)
+    if q - f < _MARGIN or q - f > 1.0 - _MARGIN:
+        f = math.floor(a / b)
+    return f
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wrap_point(x, y, Lx, Ly, xy, iLx, iLy):
+    """:func:`wrap_positions` of one point, the same bits, without its divisions for a point inside the cell.
+
+    Inside the cell (0 <= y < Ly and 0 <= (x - y xy / Ly) / Lx < 1) the wrap
+    moves nothing: the floors are 0 and x - 0 xy is returned (its bits).
+    The test uses the reciprocals ``iLx``, ``iLy``, with a margin of 1e-9
+    (far above their rounding); a point near an edge, or outside, takes
+    the full wrap.
+    """
+    if 0.0 <= y < Ly:
+        u = (x - y * iLy * xy) * iLx
+        if _MARGIN < u < 1.0 - _MARGIN:
+            return x - 0.0 * xy, y
+    ny = math.floor(y / Ly)
+    y = y - ny * Ly
+    x = x - ny * xy
+    if y >= Ly:      # rounding of a tiny negative y
+        y -= Ly
+        x -= xy
+    nx = math.floor((x - y / Ly * xy) / Lx)
+    return x - nx * Lx, y
 
 
 @njit(cache=True, error_model="numpy")
@@ -1515,12 +1588,24 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr, npairs, pe
     size = scratch[3]
     lab = labels[row]
     count = 0
+    # |v| > speed decided on |v|^2 away from the threshold (hypot is a library call); within
+    # 1e-9 of it, or where |v|^2 may have under- or overflowed, by hypot: the same decisions
+    s2 = speed[r] * speed[r]
+    above = s2 * (1.0 + _MARGIN)
+    below = s2 * (1.0 - _MARGIN)
     for o in range(n):
         i = inv[o]
-        vx = forces[i, 0] / eta
-        vy = forces[i, 1] / eta
-        lab[o] = 1 if math.hypot(vx, vy) > speed[r] else -1
-        count += lab[o] > 0
+        vx = forces[i, 0] if eta == 1.0 else forces[i, 0] / eta
+        vy = forces[i, 1] if eta == 1.0 else forces[i, 1] / eta
+        h2 = vx * vx + vy * vy
+        if above < h2 < math.inf:
+            mobile = True
+        elif 1e-280 < h2 < below:
+            mobile = False
+        else:
+            mobile = math.hypot(vx, vy) > speed[r]
+        lab[o] = 1 if mobile else -1
+        count += mobile
         parent[o] = o
         rank_of[o] = -1
     for p in range(npairs):
@@ -1556,26 +1641,28 @@ def _mobile(r, row, speed, inv, forces, eta, pos, pi, pj, pcode, psr, npairs, pe
 
 
 @njit(cache=True, error_model="numpy")
-def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, pcode, psr,
-                  npairs, shift, rec_kind, rec_fill, frames):
+def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, pi, pj, pcode,
+                  psr, npairs, shift, rec_kind, rec_fill, frames):
     """Rows of the ``"velocity_grid"`` and ``"mobile"`` recorders due at step g (bits of ``fmask``).
+
+    ``builds``: the list builds so far (the inverse of ``perm`` is made again only after one).
 
     Returns True when a buffer has no room left for another sample of every
     recorder of its kind (the caller then returns STATUS_RECORDS).
     """
     (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid,
      speed, mb_steps, mb_rec, mb_strain, mb_xy, mb_count, mb_hist, mb_labels, mb_pos,
-     wrapped, shifted, scratch, _) = frames
+     wrapped, scratch, inv_stamp) = frames
     n = pos.shape[0]
     inv = scratch[0]
+    _inverse_order(perm, inv, inv_stamp, builds)
     xyd = reduce_tilt(xy, Lx)
+    iLx = 1.0 / Lx
+    iLy = 1.0 / Ly
     # the frame's positions: original order, wrapped into the cell of the reduced tilt
-    for i in range(n):
-        o = perm[i]
-        inv[o] = i
-        wrapped[o, 0] = pos[i, 0]
-        wrapped[o, 1] = pos[i, 1]
-    wrap_positions(wrapped, Lx, Ly, xyd)
+    for o in range(n):
+        i = inv[o]
+        wrapped[o, 0], wrapped[o, 1] = _wrap_point(pos[i, 0], pos[i, 1], Lx, Ly, xyd, iLx, iLy)
     n_grid = 0
     n_mobile = 0
     for r in range(rec_kind.shape[0]):
@@ -1591,8 +1678,8 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, pi, pj, 
             vg_steps[row] = g
             vg_rec[row] = r
             vg_strain[row] = strain
-            _velocity_grid(r, row, geom, offsets, cursor, wrapped, shifted, inv, forces, eta,
-                           Lx, Ly, xyd, vg_grid, vg_sumsq)
+            _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd,
+                           vg_grid, vg_sumsq)
             rec_fill[REC_VGRID] = row + 1
         elif kind == REC_MOBILE:
             row = rec_fill[REC_MOBILE]
