@@ -117,11 +117,10 @@ def planned_strain(convergence, targets, scalars=None):
         (:func:`shearjam.analysis.convergence.predict_strain`, whose
         ``rel_err = A / sqrt(strain)`` law gives strain = (A / target)^2).
     """
-    from ..analysis.convergence import error_dof, predict_strain
+    from ..analysis.convergence import pilot_amplitudes, predict_strain
     dof = None
     if scalars is not None:
-        dof = {name: error_dof(scalars.get(f"{name}_err", float("nan")), scalars.get(f"{name}_ci95", float("nan")))
-               for name in convergence.observable.unique()}
+        dof = {name: law["dof"] for name, law in pilot_amplitudes(convergence, scalars).items()}
     return predict_strain(convergence, targets, dof=dof)
 
 
