@@ -373,6 +373,140 @@ def _seeds32_lines(new_paths, old_paths, soft_paths, moves, soft_cal):
     return lines
 
 
+def _stress_long_lags_lines(path):
+    """Section 2f: why p and sigma at phi 0.80, rate 1e-2 read ~0.77 over 32 seeds (calibrate_stress_long_lags.py)."""
+    res = _last_json(path)
+    rows, reps = pd.DataFrame(res["rows"]), pd.DataFrame(res["replay"])
+    segs, blk, acf = pd.DataFrame(res["segments"]), pd.DataFrame(res["blocking"]), res["acf"]
+    at = lambda t, phi, rate, obs: t[(t.phi == phi) & (t.rate == rate) & (t.observable == obs)]  # noqa: E731
+    p, s = at(rows, 0.8, 0.01, "pressure").iloc[0], at(rows, 0.8, 0.01, "shear_stress").iloc[0]
+    cut = min(c for c in res["cut"] if c > 0)
+    rep = lambda obs, c: at(reps, 0.8, 0.01, obs)[lambda t: t.cut == c].iloc[0]  # noqa: E731
+    rp, rs, wp, ws = rep("pressure", cut), rep("shear_stress", cut), rep("pressure", 0.0), rep("shear_stress", 0.0)
+    ap_ = next(a for a in acf if a["phi"] == 0.8 and a["rate"] == 0.01 and a["observable"] == "pressure")
+    as_ = next(a for a in acf if a["phi"] == 0.8 and a["rate"] == 0.01 and a["observable"] == "shear_stress")
+    seg = lambda obs: at(segs, 0.8, 0.01, obs).set_index("segment_strain").ratio  # noqa: E731
+    sp, ss = seg("pressure"), seg("shear_stress")
+    others = rows[~((rows.phi == 0.8) & (rows.rate == 0.01))]
+    rtab = rows[["phi", "rate", "observable", "seeds", "scatter", "mean_err", "ratio", "chi2_lo68", "chi2_hi68",
+                 "boot_lo68", "boot_hi68", "err_cv", "blocks_used", "ratio_common_removed", "drift_chi2",
+                 "drift_chi2_dof", "drift_chi2_p", "drift_slope_sigma"]]
+    stab = segs.assign(col=lambda t: "phi " + t.phi.map("{:g}".format) + " rate " + t.rate.map("{:g}".format)
+                       + " " + t.observable)
+    stab = {rate: stab[stab.rate == rate].pivot(index="segment_strain", columns="col", values="ratio").reset_index()
+            for rate in sorted(segs.rate.unique(), reverse=True)}
+    btab = at(blk, 0.8, 0.01, "pressure")[["block_strain", "blocks", "rms_err", "scatter_over_rms_err"]].merge(
+        at(blk, 0.8, 0.01, "shear_stress")[["blocks", "rms_err", "scatter_over_rms_err"]], on="blocks",
+        suffixes=("_p", "_sigma"))
+    acf_rows = []
+    for a in acf:
+        if a["rate"] != 0.01:
+            continue
+        acf_rows.append({k: v for k, v in a.items()})
+    atab = pd.DataFrame(acf_rows)
+    reps_t = reps[["phi", "rate", "observable", "cut", "runs", "true_over_mean_err", "in_0_5_2", "err_cv",
+                   "set_ratio_median", "set_ratio_lo68", "set_ratio_hi68", "observed_ratio", "p_low"]]
+    fig = os.path.join("errors", os.path.basename(res["figure"])) if res.get("figure") else None
+    w10 = lambda a: a.get("W_9.99", a.get("W_10", np.nan))  # noqa: E731
+    # how many jackknife errors the tail factor of p and of sigma lies below 1
+    z = sorted((1 - a["tail_factor"]) / a["tail_factor_err"] for a in (ap_, as_))
+    zs = f"{z[0]:.1f}-{z[1]:.1f}"
+    lines = [
+        "### 2f. p and sigma at phi 0.80, rate 1e-2: why 32 seeds agree better than their errors say", "",
+        f"The one row of section 2e outside [1/1.3, 1.3] is p at phi 0.80, rate 1e-2 (ratio {p.ratio:.3f}; sigma "
+        f"{s.ratio:.3f}, just inside). The stored runs of section 2e, re-analysed (no new simulation; "
+        f"docs/errors/simulator32_stress_long_lags.json, {res['wall_s']:.0f} s):", "",
+        "    python benchmarks/calibrate_stress_long_lags.py --store /tmp/simcal_steady /tmp/simcal_1e3 "
+        "--out docs/errors/simulator32_stress_long_lags.json --figure docs/errors/stress_seed_mean.png", "",
+        "Per row: the ratio with its 68 % interval from chi^2 (the scatter's own uncertainty only, as in section "
+        "2e) and from resampling seeds (`boot_*`, which also carries the scatter of the reported errors); "
+        "`err_cv` the scatter of the 32 reported errors over their mean; `blocks_used` blocks x runs at the "
+        "level the blocking read; `ratio_common_removed` the ratio of the runs with the seed mean at each "
+        "strain subtracted (a drift common to all seeds removed); `drift_chi2` that of the seed mean in 16 bins "
+        "of the run about its overall mean, from each bin's seed-to-seed error, and `drift_slope_sigma` the "
+        "slope common to all seeds in its standard errors.", "",
+        _md(rtab, ".3g"), ""]
+    if fig:
+        lines += [f"![seed mean of p and sigma against strain]({fig})", "",
+                  "Seed mean of p and sigma in 16 bins of the run, +-1 seed-to-seed error (32 seeds).", ""]
+    lines += [
+        f"**(a) A drift common to all seeds: present, small.** At phi 0.80, rate 1e-2 the seed mean is not flat: "
+        f"chi^2 {p.drift_chi2:.1f} for {int(p.drift_chi2_dof)} dof (p = {p.drift_chi2_p:.3f}) for p and "
+        f"{s.drift_chi2:.1f} (p = {s.drift_chi2_p:.3f}) for sigma, its largest excursion "
+        f"{p.drift_worst_bin_sigma:+.1f} standard errors in the bin at strain {p.drift_worst_bin_strain:.0f} "
+        f"after the packing ({int(p.drift_worst_bin_seeds_same_side)} of {int(p.seeds)} seeds on that side of "
+        "their own mean there) and a slope common to all seeds of "
+        f"{p.drift_slope_sigma:.1f} and {s.drift_slope_sigma:.1f} standard errors (its span over the run "
+        f"{p.drift_span_over_mean_err:.1f} and {s.drift_span_over_mean_err:.1f} mean errors). The other rows "
+        f"show at most {others.drift_slope_sigma.abs().max():.1f} standard errors of slope; phi 0.88, rate 1e-3 (20 "
+        "strain after a warm-up of 10) has chi^2 p = "
+        + ", ".join(f"{v:.2f}" for v in others[(others.phi == 0.88) & (others.rate == 0.001)].drift_chi2_p)
+        + " (p, sigma) without a change of its ratios on removing it. So the ensemble "
+        "at this state point still changes 330-490 strain after the packing (where the disks slowly order "
+        "into layers, section 10; that the two are linked is not shown here). A common drift enlarges every "
+        "run's blocking error and not the scatter between seeds, but removing it moves the ratio only to "
+        f"{p.ratio_common_removed:.3f} (p) and {s.ratio_common_removed:.3f} (sigma).", "",
+        "**(b) The estimator: a few per cent conservative for this correlation, not the cause.** The blocking curve "
+        "(rms over the 32 runs of the standard error from blocks of each length; `scatter_over_rms_err` 1 "
+        "where it meets the seeds' scatter) is still rising at the longest blocks:", "",
+        _md(btab, ".3g"), "",
+        f"so the correlations of p and sigma here reach tens of strain; the blocking reads 7-62 blocks and the "
+        f"32 errors scatter by {p.err_cv:.0%} and {s.err_cv:.0%} (8-15 % at phi 0.88, rate 1e-2). The pooled "
+        "autocorrelation of the 32 seeds (about the seed mean at each strain) gives the error of a run's mean "
+        "when summed to lag W (`W_*`, strain), the integrated autocorrelation time to W = T/8 (`tau_int_strain`) "
+        "and `tail_factor` = sqrt(sum over all lags / sum to T/8) with its jackknife error over seeds (the sum "
+        "over all lags is the seeds' scatter, an identity):", "",
+        _md(atab, ".3g"), "",
+        f"Summed to 10-20 strain it gives {w10(ap_):.3g} and {ap_['W_20']:.3g} for p against the mean reported "
+        f"{ap_['mean_err']:.3g} ({w10(as_):.3g}, {as_['W_20']:.3g} against {as_['mean_err']:.3g} for sigma): "
+        "the blocking reports what the correlations a run can resolve say. Gaussian series with this "
+        f"autocorrelation cut at {cut:g} x the run (20 strain, tapered to zero at 40), {int(rp.runs)} runs "
+        f"analysed by `series_error`: exact / mean reported error {rp.true_over_mean_err:.3f} (p), "
+        f"{rs.true_over_mean_err:.3f} (sigma), `in_0.5_2` {rp.in_0_5_2:.3f}, {rs.in_0_5_2:.3f}; their errors "
+        f"scatter by {rp.err_cv:.0%} and {rs.err_cv:.0%}, near the measured runs' {p.err_cv:.0%} and "
+        f"{s.err_cv:.0%}, so the replay is a fair model of what the estimator sees. The "
+        "estimator is a few per cent conservative for this shape, inside section 1's calibration, and was not "
+        "changed (no variant was tried: there is no bias of the size of the miss to remove).", "",
+        "**(c) The rest: correlations beyond ~20 strain that no 160-strain run resolves, at "
+        f"{zs} standard errors.** The tail factor is {ap_['tail_factor']:.3f} +- {ap_['tail_factor_err']:.3f} (p) and "
+        f"{as_['tail_factor']:.3f} +- {as_['tail_factor_err']:.3f} (sigma): parts of a run more than 20 strain "
+        "apart are, net, anticorrelated. Segments of each run, each analysed as a run of its own (ratio "
+        "pooled over a run's segments), show the same from both sides: errors too small for segments of 5-20 "
+        f"strain ({sp.iloc[:3].min():.2f}-{sp.iloc[:3].max():.2f} for p, {ss.iloc[:3].min():.2f}-"
+        f"{ss.iloc[:3].max():.2f} for sigma, each known to 2-5 % from its dof; "
+        "correlations of 5-40 strain that a short segment cannot see), about right at 40 strain "
+        f"({sp.iloc[3]:.2f}, {ss.iloc[3]:.2f}), too large at 80 and 160 ({sp.iloc[4]:.2f}, {sp.iloc[5]:.2f}; "
+        f"{ss.iloc[4]:.2f}, {ss.iloc[5]:.2f}):", ""]
+    for rate, t in stab.items():
+        lines += [_md(t, ".3g"), ""]
+    lines += [
+        "Replayed as Gaussian series (`cut` 0: the whole measured autocorrelation; "
+        f"{cut:g}: cut at 20 strain), in sets of 32 runs: the median and 68 % range of a set's ratio, and "
+        "`p_low`, the fraction of sets at or below the measured ratio:", "",
+        _md(reps_t, ".3g"), "",
+        f"With the whole measured autocorrelation the replay reproduces the measured row ({wp.set_ratio_median:.2f}, "
+        f"{ws.set_ratio_median:.2f}); without the tail beyond 20 strain a set of 32 seeds reads "
+        f"{p.ratio:.3f} or lower in {rp.p_low:.0%} of sets (p; sigma {rs.p_low:.0%}), and its 68 % range is "
+        f"{rp.set_ratio_lo68:.2f}-{rp.set_ratio_hi68:.2f}. Had each of the ~12 independent rows of section 2e "
+        f"(p and sigma of a state point count once) this row's {rp.p_low:.0%} chance on either side, at least one "
+        f"row this far out would turn up with probability {1 - (1 - 2 * rp.p_low) ** 12:.2f}. So 32 seeds "
+        "cannot tell whether the negative tail is physics of the slowly changing state or chance; more "
+        "seeds or much longer runs would.", "",
+        "**Cause, and what to do.** Not an estimator bug: the reported p and sigma errors at phi 0.80, rate "
+        "1e-2 are what the run's own correlations up to ~20 strain say, a few per cent conservative; the seeds "
+        f"agree better because of a small drift common to all of them (removed, the ratios read "
+        f"{p.ratio_common_removed:.2f} and {s.ratio_common_removed:.2f}) and net negative "
+        f"correlations beyond 20 strain ({zs} standard errors, not established). What matters for a user: "
+        "at a state point whose blocking curve still rises at the longest blocks (`convergence.csv`: "
+        "rel_err x sqrt(strain) still growing), correlations reach tens of strain, so a run shorter than "
+        "~40 strain gets errors too small (1.4-1.7x at 5-20 strain here) and no single-run estimator can see "
+        "it; run at least ~40 strain, quote the scatter of several seeds for the final error, and check for a "
+        "common drift (the seed mean against strain, as in the figure, or the halves of a run): here the "
+        "ensemble still changes 330-490 strain after the packing, so a warm-up beyond 500 strain would be "
+        "needed to see whether it settles (not run here).", ""]
+    return lines
+
+
 def _cal_table(rows):
     t = pd.DataFrame([dict(row=k, runs=v.get("runs"),
                            **{c: v.get(c, np.nan) for c in ("length", "truth", "mean", "scatter", "ratio",
@@ -476,6 +610,8 @@ def main(argv=None):
                                                          "(78c483b)")
     ap.add_argument("--xi-moves", help="JSON of xi_soft_choice_moves.py at 78c483b (section 2e)")
     ap.add_argument("--xi-soft-calibration", help="JSON of calibrate_errors.py xi rows at 78c483b (section 2e)")
+    ap.add_argument("--stress-long-lags", help="JSON of calibrate_stress_long_lags.py on the stored 32-seed runs "
+                                               "(section 2f)")
     ap.add_argument("--systematics", help="JSON of systematics.py (N, warm-up, collapse against core-hours)")
     ap.add_argument("--warmup", help="JSON of check_warmup_transient.py (the high-rate transient; "
                                      "docs/errors/warmup_transient.json holds its rows with the commands)")
@@ -683,6 +819,8 @@ def main(argv=None):
         lines += _seeds32_lines(args.seeds32, args.seeds32_before, args.seeds32_xi_soft,
                                 _last_json(args.xi_moves) if args.xi_moves else None,
                                 _last_json(args.xi_soft_calibration)["rows"] if args.xi_soft_calibration else None)
+    if args.stress_long_lags:
+        lines += _stress_long_lags_lines(args.stress_long_lags)
     lines += ["## 3. Systematic error against the time step", "",
               f"phi = {dt_scene[0]}, rate = {dt_scene[1]}, N = {cfg['n']}, production strain {cfg['dt_strain']}, "
               "seed 0; dt outside the explicit-Euler limit are marked unstable.", "", _md(dts, ".4g"), "",
@@ -823,8 +961,13 @@ def main(argv=None):
               "statistical error of a 160-strain run (not verified bin by bin; finer bins or a fit over more "
               "bins would show it).",
               "- p and sigma at phi 0.80, rate 1e-2 (steady state, 160 strain): errors ~1.3x larger than the "
-              "scatter of 32 seeds (ratios 0.77, 0.77; 68 % intervals 0.69-0.88), where 8 seeds had read 1.26 "
-              "and 1.20 (section 2a); the blocking error was not changed here.",
+              "scatter of 32 seeds (ratios 0.77, 0.77), where 8 seeds had read 1.26 and 1.20 (section 2a). Not "
+              "an estimator bias (section 2f): the blocking error is what the pooled autocorrelation of the 32 "
+              "seeds up to 20 strain says, and 3-5 % conservative on Gaussian series with that correlation; the "
+              "seeds share a small drift (the ensemble still changes 330-490 strain after the packing) and their "
+              "correlations beyond 20 strain are net negative at 1.6-1.8 standard errors, physics or chance (a "
+              "row this far out has a 7 % chance without that tail). At that state point correlations reach "
+              "20-40 strain, so runs of 5-20 strain report p and sigma errors 1.4-1.7x too small.",
               "- A target-error run can stop only as well as its errors can be trusted: a run shorter than "
               "the slowest correlation of its series reports errors that are too small and then fall slower "
               "than 1/sqrt(strain); its pilot must be longer than that correlation for the prediction to "
