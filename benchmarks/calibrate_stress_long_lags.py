@@ -206,8 +206,20 @@ def gaussian_series(lam, n, count, rng):
     return np.array(out[:count])
 
 
-def replay(c, n, cut, seeds, sets, observed, rng):
-    """series_error on Gaussian series with autocovariance ``c`` cut at ``cut`` x n (0: whole)."""
+def group_ratios(means, errs, size):
+    """scatter / mean error of consecutive groups of ``size`` runs (the 8-seed groups of calibrate_on_simulator.py)."""
+    k = means.size // size
+    return np.array([means[i * size:(i + 1) * size].std(ddof=1) / errs[i * size:(i + 1) * size].mean()
+                     for i in range(k)])
+
+
+def replay(c, n, cut, seeds, sets, observed, rng, group=8, observed_groups=None):
+    """series_error on Gaussian series with autocovariance ``c`` cut at ``cut`` x n (0: whole).
+
+    ``p_low``: fraction of sets of ``seeds`` runs whose ratio is at most ``observed``;
+    ``group_p_low_min``: fraction of sets whose lowest ``group``-run group ratio is at most
+    the lowest of ``observed_groups``.
+    """
     if cut > 0:
         kc = max(1, int(cut * n))
         c = c * np.clip((2 * kc - np.arange(n)) / kc, 0.0, 1.0)
@@ -215,9 +227,17 @@ def replay(c, n, cut, seeds, sets, observed, rng):
     truth = acf_error(c_eff, n, n - 1)
     x = gaussian_series(lam, n, seeds * sets, rng)
     means, errs, _ = errors_of(x)
-    r = np.array([means[i * seeds:(i + 1) * seeds].std(ddof=1) / errs[i * seeds:(i + 1) * seeds].mean()
-                  for i in range(sets)])
-    return dict(cut=float(cut), runs=int(x.shape[0]), clipped_spectrum=clipped,
+    r = group_ratios(means, errs, seeds)
+    g = None
+    if seeds >= 2 * group:      # each set's own groups, as the measured seeds were grouped
+        k = seeds // group * group
+        g = np.array([group_ratios(means[i * seeds:i * seeds + k], errs[i * seeds:i * seeds + k], group)
+                      for i in range(sets)])
+    extra = {}
+    if g is not None and observed_groups is not None and len(observed_groups):
+        extra = dict(group_p_low_min=float(np.mean(g.min(axis=1) <= np.min(observed_groups))),
+                     group_ratio_lo68=float(np.percentile(g, 16)), group_ratio_hi68=float(np.percentile(g, 84)))
+    return dict(cut=float(cut), runs=int(x.shape[0]), clipped_spectrum=clipped, **extra,
                 true_over_mean_err=float(truth / errs.mean()),
                 in_0_5_2=float(np.mean((errs > 0.5 * truth) & (errs < 2 * truth))),
                 err_cv=float(errs.std(ddof=1) / errs.mean()),
@@ -235,6 +255,15 @@ def analyse(strain, series, seeds_list, args, rng):
         ratio = scatter / float(errs.mean())
         lo, hi = ratio_interval(ratio, seeds - 1)
         blo, bhi = boot_interval(means, errs, rng)
+        # per run: the deviation from the seed mean in its own reported errors (sd 1 when calibrated)
+        z = (means - means.mean()) / errs
+        groups = group_ratios(means, errs, 8) if seeds >= 16 else np.array([])
+        lowest = int(np.argmin(groups)) if groups.size else -1
+        rest = np.delete(np.arange(seeds), np.arange(lowest * 8, lowest * 8 + 8)) if groups.size else None
+        # independent runs: their series, in blocks of 1/160 of the run, own means removed, uncorrelated
+        nb160 = max(2, min(160, n // 4))
+        blk = x[:, :n // nb160 * nb160].reshape(seeds, nb160, -1).mean(axis=2)
+        cc = np.corrcoef(blk - blk.mean(axis=1, keepdims=True))
         y = x - x.mean(axis=0)
         ymeans, yerrs, _ = errors_of(y)
         ratio_y = float(ymeans.std(ddof=1) / (yerrs.mean() * np.sqrt(seeds / (seeds - 1))))
@@ -246,7 +275,13 @@ def analyse(strain, series, seeds_list, args, rng):
                          mean_err=float(errs.mean()), ratio=ratio, chi2_lo68=lo, chi2_hi68=hi, boot_lo68=blo,
                          boot_hi68=bhi, err_cv=float(errs.std(ddof=1) / errs.mean()),
                          blocks_used=", ".join(f"{int(a)}x{int(b)}" for a, b in zip(levels, counts)),
-                         ratio_common_removed=ratio_y, **{f"drift_{k}": v for k, v in d.items()}))
+                         ratio_common_removed=ratio_y, z_sd=float(z.std(ddof=1)),
+                         z_within_1=float(np.mean(np.abs(z) < 1)), z_within_2=float(np.mean(np.abs(z) < 2)),
+                         group_ratios=", ".join(f"{v:.2f}" for v in groups),
+                         ratio_without_lowest_group=(float(means[rest].std(ddof=1) / errs[rest].mean())
+                                                     if rest is not None else float("nan")),
+                         seed_pair_corr=float(cc[np.triu_indices(seeds, 1)].mean()),
+                         **{f"drift_{k}": v for k, v in d.items()}))
         c = pooled_acf(x)
         acf = dict(observable=name)
         for frac in (1 / 256, 1 / 64, 1 / 32, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0):
@@ -269,7 +304,7 @@ def analyse(strain, series, seeds_list, args, rng):
         if args.sets > 0:
             for cut in args.cut:
                 reps.append(dict(observable=name, observed_ratio=ratio,
-                                 **replay(c, n, cut, seeds, args.sets, ratio, rng)))
+                                 **replay(c, n, cut, seeds, args.sets, ratio, rng, observed_groups=groups)))
     return rows, segs, acfs, reps, blocking, bands
 
 
@@ -300,8 +335,8 @@ def figure(path, bands_by_point):
 def _md(rows, keys):
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     for r in rows:
-        lines.append("| " + " | ".join(format(r[k], ".3g") if isinstance(r[k], float) else str(r[k])
-                                       for k in keys) + " |")
+        cells = [r.get(k, float("nan")) for k in keys]
+        lines.append("| " + " | ".join(format(v, ".3g") if isinstance(v, float) else str(v) for v in cells) + " |")
     return "\n".join(lines)
 
 
@@ -371,7 +406,8 @@ def main(argv=None):
                                           se=se.tolist()))
         bands_by_point[(phi, rate)] = bands
     keys = ["phi", "rate", "observable", "seeds", "scatter", "mean_err", "ratio", "chi2_lo68", "chi2_hi68",
-            "boot_lo68", "boot_hi68", "err_cv", "blocks_used", "ratio_common_removed", "drift_chi2",
+            "boot_lo68", "boot_hi68", "err_cv", "blocks_used", "z_sd", "z_within_1", "group_ratios",
+            "ratio_without_lowest_group", "seed_pair_corr", "ratio_common_removed", "drift_chi2",
             "drift_chi2_dof", "drift_slope_sigma", "drift_span_over_mean_err"]
     print(_md(out["rows"], keys), "\n")
     print(_md(out["segments"], ["phi", "rate", "observable", "segment_strain", "ratio", "dof"]), "\n")
@@ -383,7 +419,8 @@ def main(argv=None):
         print()
         print(_md(out["replay"], ["phi", "rate", "observable", "cut", "runs", "clipped_spectrum",
                                   "true_over_mean_err", "in_0_5_2", "err_cv", "set_ratio_median",
-                                  "set_ratio_lo68", "set_ratio_hi68", "observed_ratio", "p_low"]))
+                                  "set_ratio_lo68", "set_ratio_hi68", "observed_ratio", "p_low",
+                                  "group_ratio_lo68", "group_ratio_hi68", "group_p_low_min"]))
     if args.figure:
         figure(args.figure, bands_by_point)
         out["figure"] = args.figure

@@ -389,8 +389,11 @@ def _stress_long_lags_lines(path):
     sp, ss = seg("pressure"), seg("shear_stress")
     others = rows[~((rows.phi == 0.8) & (rows.rate == 0.01))]
     rtab = rows[["phi", "rate", "observable", "seeds", "scatter", "mean_err", "ratio", "chi2_lo68", "chi2_hi68",
-                 "boot_lo68", "boot_hi68", "err_cv", "blocks_used", "ratio_common_removed", "drift_chi2",
-                 "drift_chi2_dof", "drift_chi2_p", "drift_slope_sigma"]]
+                 "boot_lo68", "boot_hi68", "err_cv", "blocks_used", "z_sd", "z_within_1", "group_ratios",
+                 "ratio_without_lowest_group", "seed_pair_corr"]]
+    dtab = rows[["phi", "rate", "observable", "ratio", "ratio_common_removed", "drift_chi2", "drift_chi2_dof",
+                 "drift_chi2_p", "drift_slope_sigma", "drift_span_over_mean_err", "drift_worst_bin_strain",
+                 "drift_worst_bin_sigma", "drift_worst_bin_seeds_same_side"]]
     stab = segs.assign(col=lambda t: "phi " + t.phi.map("{:g}".format) + " rate " + t.rate.map("{:g}".format)
                        + " " + t.observable)
     stab = {rate: stab[stab.rate == rate].pivot(index="segment_strain", columns="col", values="ratio").reset_index()
@@ -415,22 +418,31 @@ def _stress_long_lags_lines(path):
         "### 2f. p and sigma at phi 0.80, rate 1e-2: why 32 seeds agree better than their errors say", "",
         f"The one row of section 2e outside [1/1.3, 1.3] is p at phi 0.80, rate 1e-2 (ratio {p.ratio:.3f}; sigma "
         f"{s.ratio:.3f}, just inside). The stored runs of section 2e, re-analysed (no new simulation; "
-        f"docs/errors/simulator32_stress_long_lags.json, {res['wall_s']:.0f} s):", "",
+        f"docs/errors/simulator32_stress_long_lags.json, {res['wall_s']:.0f} s on the shared 2-core machine):", "",
         "    python benchmarks/calibrate_stress_long_lags.py --store /tmp/simcal_steady /tmp/simcal_1e3 "
         "--out docs/errors/simulator32_stress_long_lags.json --figure docs/errors/stress_seed_mean.png", "",
         "Per row: the ratio with its 68 % interval from chi^2 (the scatter's own uncertainty only, as in section "
         "2e) and from resampling seeds (`boot_*`, which also carries the scatter of the reported errors); "
         "`err_cv` the scatter of the 32 reported errors over their mean; `blocks_used` blocks x runs at the "
-        "level the blocking read; `ratio_common_removed` the ratio of the runs with the seed mean at each "
-        "strain subtracted (a drift common to all seeds removed); `drift_chi2` that of the seed mean in 16 bins "
-        "of the run about its overall mean, from each bin's seed-to-seed error, and `drift_slope_sigma` the "
-        "slope common to all seeds in its standard errors.", "",
+        "level the blocking read; `z_sd` the standard deviation over runs of (run mean - seed mean) / the run's "
+        "own error, and `z_within_1` the fraction of runs within one error of the seed mean (1 and 0.68 for "
+        "calibrated Gaussian errors: the per-run view); `group_ratios` the ratios of the four 8-seed groups "
+        "of section 2e, `ratio_without_lowest_group` that of the 24 other seeds, and `seed_pair_corr` the mean "
+        "correlation of two seeds' series (blocks of 1/160 of the run, own means removed; 0 for independent "
+        "runs).", "",
         _md(rtab, ".3g"), ""]
     if fig:
         lines += [f"![seed mean of p and sigma against strain]({fig})", "",
                   "Seed mean of p and sigma in 16 bins of the run, +-1 seed-to-seed error (32 seeds).", ""]
     lines += [
-        f"**(a) A drift common to all seeds: present, small.** At phi 0.80, rate 1e-2 the seed mean is not flat: "
+        "**(a) A drift common to all seeds: present, small.** `ratio_common_removed`: the ratio of the runs "
+        "with the seed mean at each strain subtracted (scaled by sqrt(32/31) for the share of each run's own "
+        "noise that goes with it); `drift_chi2` that of the seed mean in 16 bins of the run about its overall "
+        "mean, from each bin's seed-to-seed error; `drift_slope_sigma` the slope common to all seeds in its "
+        "standard errors, `drift_span_over_mean_err` its rise over the run in mean reported errors; "
+        "`drift_worst_bin_*` the bin furthest from the mean and how many seeds lie on that side of their own "
+        "mean there.", "", _md(dtab, ".3g"), "",
+        f"At phi 0.80, rate 1e-2 the seed mean is not flat: "
         f"chi^2 {p.drift_chi2:.1f} for {int(p.drift_chi2_dof)} dof (p = {p.drift_chi2_p:.3f}) for p and "
         f"{s.drift_chi2:.1f} (p = {s.drift_chi2_p:.3f}) for sigma, its largest excursion "
         f"{p.drift_worst_bin_sigma:+.1f} standard errors in the bin at strain {p.drift_worst_bin_strain:.0f} "
@@ -467,10 +479,18 @@ def _stress_long_lags_lines(path):
         f"{s.err_cv:.0%}, so the replay is a fair model of what the estimator sees. The "
         "estimator is a few per cent conservative for this shape, inside section 1's calibration, and was not "
         "changed (no variant was tried: there is no bias of the size of the miss to remove).", "",
-        "**(c) The rest: correlations beyond ~20 strain that no 160-strain run resolves, at "
-        f"{zs} standard errors.** The tail factor is {ap_['tail_factor']:.3f} +- {ap_['tail_factor_err']:.3f} (p) and "
-        f"{as_['tail_factor']:.3f} +- {as_['tail_factor_err']:.3f} (sigma): parts of a run more than 20 strain "
-        "apart are, net, anticorrelated. Segments of each run, each analysed as a run of its own (ratio "
+        "**(c) The rest: the scatter of 32 seeds, mostly one group of 8, beyond the ~20 strain a run "
+        "resolves.** By the identity above the seeds' scatter is the pooled autocorrelation summed over all "
+        "lags; it is smaller than the sum to 20 strain by the tail factor "
+        f"{ap_['tail_factor']:.3f} +- {ap_['tail_factor_err']:.3f} (p) and "
+        f"{as_['tail_factor']:.3f} +- {as_['tail_factor_err']:.3f} (sigma), {zs} jackknife errors below 1: "
+        "either parts of a run more than 20 strain apart are, net, anticorrelated, or these 32 seeds happen to "
+        f"agree. Where it sits: the 8-seed groups read {p.group_ratios} (p) and {s.group_ratios} (sigma); "
+        f"without the lowest (seeds 24-31) the 24 others read {p.ratio_without_lowest_group:.2f} and "
+        f"{s.ratio_without_lowest_group:.2f}. The runs are independent (`seed_pair_corr` "
+        f"{p.seed_pair_corr:+.3f}) and alike in length and sampling. Per run: `z_sd` {p.z_sd:.2f} and "
+        f"{s.z_sd:.2f} (each known to ~13 %), {p.z_within_1:.0%} and {s.z_within_1:.0%} of runs within one "
+        "error of the seed mean (0.68 calibrated). Segments of each run, each analysed as a run of its own (ratio "
         "pooled over a run's segments), show the same from both sides: errors too small for segments of 5-20 "
         f"strain ({sp.iloc[:3].min():.2f}-{sp.iloc[:3].max():.2f} for p, {ss.iloc[:3].min():.2f}-"
         f"{ss.iloc[:3].max():.2f} for sigma, each known to 2-5 % from its dof; "
@@ -487,7 +507,10 @@ def _stress_long_lags_lines(path):
         f"With the whole measured autocorrelation the replay reproduces the measured row ({wp.set_ratio_median:.2f}, "
         f"{ws.set_ratio_median:.2f}); without the tail beyond 20 strain a set of 32 seeds reads "
         f"{p.ratio:.3f} or lower in {rp.p_low:.0%} of sets (p; sigma {rs.p_low:.0%}), and its 68 % range is "
-        f"{rp.set_ratio_lo68:.2f}-{rp.set_ratio_hi68:.2f}. Had each of the ~12 independent rows of section 2e "
+        f"{rp.set_ratio_lo68:.2f}-{rp.set_ratio_hi68:.2f}; its lowest 8-seed group reads as low as the measured "
+        f"one in {rp.get('group_p_low_min', np.nan):.1%} of sets (p; sigma {rs.get('group_p_low_min', np.nan):.1%}, "
+        f"with the whole autocorrelation {wp.get('group_p_low_min', np.nan):.1%} and "
+        f"{ws.get('group_p_low_min', np.nan):.1%}). Had each of the ~12 independent rows of section 2e "
         f"(p and sigma of a state point count once) this row's {rp.p_low:.0%} chance on either side, at least one "
         f"row this far out would turn up with probability {1 - (1 - 2 * rp.p_low) ** 12:.2f}. So 32 seeds "
         "cannot tell whether the negative tail is physics of the slowly changing state or chance; more "
@@ -495,8 +518,10 @@ def _stress_long_lags_lines(path):
         "**Cause, and what to do.** Not an estimator bug: the reported p and sigma errors at phi 0.80, rate "
         "1e-2 are what the run's own correlations up to ~20 strain say, a few per cent conservative; the seeds "
         f"agree better because of a small drift common to all of them (removed, the ratios read "
-        f"{p.ratio_common_removed:.2f} and {s.ratio_common_removed:.2f}) and net negative "
-        f"correlations beyond 20 strain ({zs} standard errors, not established). What matters for a user: "
+        f"{p.ratio_common_removed:.2f} and {s.ratio_common_removed:.2f}) and because one group of 8 seeds "
+        f"(24-31) lies unusually close together (the other 24 read {p.ratio_without_lowest_group:.2f} and "
+        f"{s.ratio_without_lowest_group:.2f}); as a correlation, a net anticorrelation beyond 20 strain "
+        f"at {zs} standard errors, chance or physics, not established. What matters for a user: "
         "at a state point whose blocking curve still rises at the longest blocks (`convergence.csv`: "
         "rel_err x sqrt(strain) still growing), correlations reach tens of strain, so a run shorter than "
         "~40 strain gets errors too small (1.4-1.7x at 5-20 strain here) and no single-run estimator can see "
@@ -964,9 +989,11 @@ def main(argv=None):
               "scatter of 32 seeds (ratios 0.77, 0.77), where 8 seeds had read 1.26 and 1.20 (section 2a). Not "
               "an estimator bias (section 2f): the blocking error is what the pooled autocorrelation of the 32 "
               "seeds up to 20 strain says, and 3-5 % conservative on Gaussian series with that correlation; the "
-              "seeds share a small drift (the ensemble still changes 330-490 strain after the packing) and their "
-              "correlations beyond 20 strain are net negative at 1.6-1.8 standard errors, physics or chance (a "
-              "row this far out has a 7 % chance without that tail). At that state point correlations reach "
+              "seeds share a small drift (the ensemble still changes 330-490 strain after the packing), and their "
+              "scatter is low mostly in one group of 8 seeds (24-31: p ratio 0.35; the other 24 seeds 0.88): as a "
+              "correlation, net negative beyond 20 strain at 1.6-1.8 standard errors, physics or chance (a row "
+              "this far out has a 7 % chance without that tail). Per run the errors are about right (sd of "
+              "(value - seed mean) / error 0.93, 72 % within one error). At that state point correlations reach "
               "20-40 strain, so runs of 5-20 strain report p and sigma errors 1.4-1.7x too small.",
               "- A target-error run can stop only as well as its errors can be trusted: a run shorter than "
               "the slowest correlation of its series reports errors that are too small and then fall slower "
