@@ -7,6 +7,9 @@ Sections (each a table in docs/errors.md, figures in docs/errors/):
 2. on our simulator at N = 1024: seed-to-seed scatter of D/rate, xi, p, sigma over 8 seeds
    against the mean reported error, at two phi and two rates
    (``benchmarks/calibrate_on_simulator.py``, ``--simulator JSON``), and inside one run (N = 64);
+   2f: p and sigma at phi 0.80, rate 1e-2 on the stored 32-seed runs of 2e (drift, pooled
+   autocorrelation, segments, Gaussian replay; ``benchmarks/calibrate_stress_long_lags.py``,
+   ``--stress-long-lags JSON``);
 3. systematic error against the time step (dt -> 0 extrapolation, linear in dt; N = 64);
 4. D/rate against the upper end of its window (one long run, re-evaluated; N = 64);
 5. an example convergence record (error against strain and wall seconds);
@@ -32,6 +35,7 @@ left out without one.  What made docs/errors.md::
         --xi-windows docs/errors/xi_windows_phi080.json docs/errors/xi_windows_phi088.json \\
         --error-of-error docs/errors/error_of_error.json \\
         --systematics docs/errors/systematics.json --warmup docs/errors/warmup_transient.json
+    # the full command of the current docs/errors.md is its first paragraph
     python benchmarks/error_report.py --quick --out /tmp/e  # seconds; what the tests run
 
 Prints a summary and a JSON object as the last line.
