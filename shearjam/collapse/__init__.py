@@ -14,6 +14,7 @@ docs/collapse.md for the forms, the objective and the calibration of errors.
 """
 
 from .compare import PHI_J_LITERATURE, CollapseComparison, fit_collapse_both, fit_joint_collapse_both
+from .critical import RateExponents, rate_exponents
 from .errors import CollapseInputError
 from .fit import fit_collapse, fit_joint_collapse, scan_windows
 from .forms import (FORMS, BranchFreeForm, FiniteSizeForm, ScalingForm, TwoBranchForm,
@@ -27,4 +28,5 @@ __all__ = [
     "fit_collapse_both", "fit_joint_collapse_both", "CollapseComparison", "PHI_J_LITERATURE",
     "ScalingForm", "TwoBranchForm", "BranchFreeForm", "FiniteSizeForm", "FORMS", "get_form",
     "fit_master", "houdayer_hartmann", "synthetic_table", "scaling_function",
+    "rate_exponents", "RateExponents",
 ]
