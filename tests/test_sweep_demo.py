@@ -47,6 +47,12 @@ def test_demo_quick(tmp_path):
     # the printed report puts ours beside the paper's
     assert "paper" in proc.stdout and "0.8433" in proc.stdout
     assert "slope s =" in proc.stdout
+    # the slope against the rate at phi_J, for each observable, or the reason it is missing
+    missing = {k.replace("rate exponent ", "") for k in summary["fit_errors"] if k.startswith("rate exponent")}
+    assert set(summary["rate_exponents"]) | missing == {"D/rate", "xi", "p", "sigma"}
+    assert "Rate exponents at phi_J = 0.8433" in proc.stdout
+    for res in summary["rate_exponents"].values():
+        assert res["slope_err"] > 0 and res["expected"] is not None
     assert (out / "summary.txt").read_text().strip() in proc.stdout.strip()
     table = (out / "sweep" / "results.csv").read_text().splitlines()
     assert len(table) == 1 + 18

@@ -190,6 +190,7 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
                 fits[key] = fit_collapse_table(agg, obs, seed=seed, fix={"phi_J": phi_flow})
             except Exception as exc:
                 errors[key] = f"{type(exc).__name__}: {exc}"
+    exponents = rate_exponent_fits(agg, phi_J, errors)
     slopes = diffusion_xi_slopes(agg, rate_max=0.05)
     overall = slopes[(slopes.regime == "all") & (slopes.points == "all")].iloc[0]
     slope = None if not np.isfinite(overall.slope) else {k: overall[k] for k in overall.index}
@@ -202,6 +203,8 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
                  f"anticorrelation, {int((agg.xi_cut == 'floor').sum())} points) and xi > L/{1 / XI_BOX_FRACTION:g} "
                  f"(box-limited, {int((agg.xi_cut == 'box').sum())} points))")
     lines.append("")
+    lines += rate_exponent_lines(exponents, phi_J)
+    lines.append("")
     lines += slope_lines(slopes, REGIME)
     wall = time.perf_counter() - t0
     lines.append("")
@@ -212,6 +215,7 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
                "pinned": [k for k, f in fits.items() if f.valid],
                "left_out": {k: f.warnings for k, f in fits.items() if not f.valid},
                "phi_J_held": phi_J, "D_vs_xi": slope,
+               "rate_exponents": {k: r.to_dict() for k, r in exponents.items()},
                "D_vs_xi_by_regime": json_records(slopes), "regime": REGIME,
                "xi_cut": {"floor_d0": XI_FLOOR, "box_fraction_of_L": XI_BOX_FRACTION,
                           "points": {k: int(v) for k, v in agg.xi_cut.replace("", "kept").value_counts().items()}},
@@ -221,7 +225,52 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
     atomic_write_text(os.path.join(out_dir, "summary.txt"), report + "\n")
     atomic_write_text(os.path.join(out_dir, "diffusion_vs_xi.csv"), slopes.to_csv(index=False))
     return {"fits": fits, "slope": slope, "slopes": slopes, "figures": figures, "errors": errors,
-            "wall_s": wall, "table": table, "aggregated": agg}
+            "wall_s": wall, "table": table, "aggregated": agg, "rate_exponents": exponents}
+
+
+#: Rates of the slopes at phi_J: plastic flow there (rate >> |dphi|^lambda near phi_J), and
+#: below the transient rates >= 3e-2 and the high-rate floor of xi
+RATE_EXPONENT_MAX = 1e-3
+
+#: observable -> (column, the paper's slope at phi_J from its exponents)
+RATE_EXPONENTS = {
+    "D/rate": ("D_over_rate", lambda paper: -paper["nu"] / paper["lambda"]),
+    "xi": ("xi", lambda paper: -paper["nu"] / paper["lambda"]),
+    "p": ("pressure", lambda paper: paper["kappa_p"] / paper["mu_p"]),
+    "sigma": ("shear_stress", lambda paper: paper["kappa_sigma"] / paper["mu_sigma"]),
+}
+
+
+def rate_exponent_fits(agg, phi_J, errors):
+    """d ln X / d ln rate at phi_J for D/rate, xi (its cut points left out), p and sigma.
+
+    A grid that does not bracket phi_J with 3 rates <= ``RATE_EXPONENT_MAX``
+    on each side gets an entry in ``errors`` instead.
+    """
+    from ..collapse import rate_exponents
+    from .figures import PAPER
+    out = {}
+    for name, (col, paper_slope) in RATE_EXPONENTS.items():
+        data = agg[agg.xi_cut == ""] if col == "xi" else agg
+        try:
+            out[name] = rate_exponents(data, col, error_col=f"{col}_err" if f"{col}_err" in data else None,
+                                       phi_J=phi_J, rate_max=RATE_EXPONENT_MAX, expected=paper_slope(PAPER))
+        except ValueError as exc:
+            errors[f"rate exponent {name}"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def rate_exponent_lines(exponents, phi_J):
+    """Report lines of the slopes at phi_J beside the paper's exponent ratios."""
+    lines = [f"Rate exponents at phi_J = {phi_J:g} (d ln X / d ln rate, rate <= {RATE_EXPONENT_MAX:g}, "
+             "interpolated between the two phi around it; no master curve):"]
+    names = {"D/rate": "-nu/lambda", "xi": "-nu/lambda", "p": "kappa_p/mu_p", "sigma": "kappa_sigma/mu_sigma"}
+    for name, res in exponents.items():
+        lines.append(f"  {name:7s} {res.slope:+.4f} +- {res.slope_err:.4f}   paper {names[name]} = "
+                     f"{res.expected:+.4f} ({res.deviation:+.1f} errors)")
+    if not exponents:
+        lines.append("  none: the grid does not bracket phi_J with 3 rates on each side")
+    return lines
 
 
 #: Joint fits: the paper uses one (nu, lambda) for D and xi, and one phi_J for everything.
