@@ -387,6 +387,7 @@ def _stress_long_lags_lines(path):
     cut = min(c for c in res["cut"] if c > 0)
     rep = lambda obs, c: at(reps, 0.8, 0.01, obs)[lambda t: t.cut == c].iloc[0]  # noqa: E731
     rp, rs, wp, ws = rep("pressure", cut), rep("shear_stress", cut), rep("pressure", 0.0), rep("shear_stress", 0.0)
+    mid = [rep(o, 0.25) for o in ("pressure", "shear_stress")] if 0.25 in res["cut"] else None
     ap_ = next(a for a in acf if a["phi"] == 0.8 and a["rate"] == 0.01 and a["observable"] == "pressure")
     as_ = next(a for a in acf if a["phi"] == 0.8 and a["rate"] == 0.01 and a["observable"] == "shear_stress")
     seg = lambda obs: at(segs, 0.8, 0.01, obs).set_index("segment_strain").ratio  # noqa: E731
@@ -476,7 +477,8 @@ def _stress_long_lags_lines(path):
         f"Summed to 10-20 strain it gives {w10(ap_):.3g} and {ap_['W_20']:.3g} for p against the mean reported "
         f"{ap_['mean_err']:.3g} ({w10(as_):.3g}, {as_['W_20']:.3g} against {as_['mean_err']:.3g} for sigma): "
         "the blocking reports what the correlations a run can resolve say. Gaussian series with this "
-        f"autocorrelation cut at {cut:g} x the run (20 strain, tapered to zero at 40), {int(rp.runs)} runs "
+        f"autocorrelation cut at {cut:g} x the run (20 strain, tapered to zero at 40; the cut was taken where "
+        f"the summed autocorrelation above stops rising, before any replay was run), {int(rp.runs)} runs "
         f"analysed by `series_error`: exact / mean reported error {rp.true_over_mean_err:.3f} (p), "
         f"{rs.true_over_mean_err:.3f} (sigma), `in_0.5_2` {rp.in_0_5_2:.3f}, {rs.in_0_5_2:.3f}; their errors "
         f"scatter by {rp.err_cv:.0%} and {rs.err_cv:.0%}, near the measured runs' {p.err_cv:.0%} and "
@@ -505,16 +507,21 @@ def _stress_long_lags_lines(path):
         lines += [_md(t, ".3g"), ""]
     lines += [
         "Replayed as Gaussian series (`cut` 0: the whole measured autocorrelation; "
-        f"{cut:g}: cut at 20 strain), in sets of 32 runs: the median and 68 % range of a set's ratio, and "
+        f"{cut:g}: cut at 20 strain" + ("; 0.25: at 40" if mid else "") + "), in sets of 32 runs: the median and 68 % range of a set's ratio, and "
         "`p_low`, the fraction of sets at or below the measured ratio:", "",
         _md(reps_t, ".3g"), "",
         f"With the whole measured autocorrelation the replay reproduces the measured row ({wp.set_ratio_median:.2f}, "
         f"{ws.set_ratio_median:.2f}); without the tail beyond 20 strain a set of 32 seeds reads "
-        f"{p.ratio:.3f} or lower in {rp.p_low:.0%} of sets (p; sigma {rs.p_low:.0%}), and its 68 % range is "
+        f"{p.ratio:.3f} or lower in {rp.p_low:.0%} of sets (p; sigma {rs.p_low:.0%}; each +-"
+        f"{np.sqrt(rp.p_low * (1 - rp.p_low) / res['sets']):.1%} from {res['sets']} sets), and its 68 % range is "
         f"{rp.set_ratio_lo68:.2f}-{rp.set_ratio_hi68:.2f}; its lowest 8-seed group reads as low as the measured "
         f"one in {rp.get('group_p_low_min', np.nan):.1%} of sets (p; sigma {rs.get('group_p_low_min', np.nan):.1%}, "
         f"with the whole autocorrelation {wp.get('group_p_low_min', np.nan):.1%} and "
-        f"{ws.get('group_p_low_min', np.nan):.1%}). Had each of the ~12 independent rows of section 2e "
+        f"{ws.get('group_p_low_min', np.nan):.1%})"
+        + (f"; cut at 40 strain instead (which keeps part of the negative region, 20-80 strain) "
+           f"{mid[0].true_over_mean_err:.3f} and {mid[1].true_over_mean_err:.3f} exact / mean reported, "
+           f"p_low {mid[0].p_low:.0%} and {mid[1].p_low:.0%}" if mid else "")
+        + ". Had each of the ~12 independent rows of section 2e "
         f"(p and sigma of a state point count once) this row's {rp.p_low:.0%} chance on either side, at least one "
         f"row this far out would turn up with probability {1 - (1 - 2 * rp.p_low) ** 12:.2f}. So 32 seeds "
         "cannot tell whether the negative tail is physics of the slowly changing state or chance; more "
