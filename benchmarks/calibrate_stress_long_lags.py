@@ -366,8 +366,8 @@ def main(argv=None):
     ap.add_argument("--store", nargs="+", help="folders of calibrate_on_simulator.py --store pickles")
     ap.add_argument("--quick", action="store_true", help="synthetic stored runs in a temporary folder (seconds)")
     ap.add_argument("--bins", type=int, default=16, help="bins of the seed mean per run (default 16)")
-    ap.add_argument("--cut", type=float, nargs="+", default=[0.125, 0.0],
-                    help="replay cuts, fractions of the run length (0 = the whole function; default 1/8 and 0)")
+    ap.add_argument("--cut", type=float, nargs="+", default=[0.125, 0.25, 0.0],
+                    help="replay cuts, fractions of the run length (0 = the whole function; default 1/8, 1/4, 0)")
     ap.add_argument("--sets", type=int, default=300, help="replayed sets of as many runs as seeds (default 300)")
     ap.add_argument("--seed", type=int, default=2026, help="random seed of the resampling and replays")
     ap.add_argument("--out", help="also write the JSON last line here")
