@@ -21,10 +21,16 @@ is the miss the estimator or the data
     Gaussian series with the pooled correlation function, cut at lag
     ``--cut`` x run length (tapered linearly to zero at twice that), analysed
     by ``series_error``: the estimator's bias for this correlation shape
-    (``replay_true_over_mean_err``: exact error over mean reported error; 1 =
-    unbiased) and, in sets of as many runs as there are seeds, how often a
-    set's scatter/error ratio falls as low as the one measured
-    (``replay_p_low``); ``--cut 0`` keeps the whole measured function.
+    (``true_over_mean_err`` of a ``replay`` row: exact error over mean reported
+    error; 1 = unbiased) and, in sets of as many runs as there are seeds, how
+    often a set's scatter/error ratio falls as low as the one measured
+    (``p_low``) and a set's lowest 8-run group as low as the lowest measured
+    one (``group_p_low_min``); ``--cut 0`` keeps the whole measured function.
+
+Also per row: each run's deviation from the seed mean in its own error
+(``z_sd``, ``z_within_1``), the 8-seed group ratios, the mean correlation
+between two seeds' series (``seed_pair_corr``, 0 for independent runs), the
+blocking curve (rms over runs) and the integrated autocorrelation time.
 
 The 68 % interval of the measured ratio is given two ways: from chi^2 with
 seeds - 1 dof (the scatter's own uncertainty only, as calibrate_on_simulator.py
