@@ -104,13 +104,31 @@ class BlockSums:
 
         Returns ``(sums, counts, length)`` with the leading axis over blocks.
         """
-        sums, counts, length = self.sums, self.counts, self.block_length
-        while length < block_length and sums.shape[0] > 1:
-            n = sums.shape[0] // 2 * 2
-            sums = sums[0:n:2] + sums[1:n:2]
-            counts = counts[0:n:2] + counts[1:n:2]
+        return coarsen(self.sums, self.counts, self.block_length, block_length)
+
+    def coarse_length(self, block_length):
+        """The block length :meth:`coarse` reaches for ``block_length`` (without summing anything)."""
+        rows, length = self.sums.shape[0], self.block_length
+        while length < block_length and rows > 1:
+            rows //= 2
             length *= 2
-        return sums, counts, length
+        return length
+
+
+def coarsen(sums, counts, length, block_length):
+    """Merge neighbouring blocks of ``sums``, ``counts`` (blocks first) of ``length`` frames until >= ``block_length``.
+
+    :meth:`BlockSums.coarse` of the arrays; on a slice of columns (``sums[:, cols]``)
+    it gives those columns of the whole array's result bit for bit (each sum
+    is its own), and from an earlier result of the same arrays it continues
+    where that left off, as from the start.  Returns ``(sums, counts, length)``.
+    """
+    while length < block_length and sums.shape[0] > 1:
+        n = sums.shape[0] // 2 * 2
+        sums = sums[0:n:2] + sums[1:n:2]
+        counts = counts[0:n:2] + counts[1:n:2]
+        length *= 2
+    return sums, counts, length
 
 
 def batch_means_error(values):

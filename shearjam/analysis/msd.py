@@ -55,9 +55,9 @@ from scipy import optimize, special
 from ..errors import InputError
 from .base import Accumulator
 from .convergence import ConvergenceMixin
-from .blocks import BlockSums
+from .blocks import BlockSums, coarsen
 from ._vectorised import ring_update as _ring_update, ring_update_py as _ring_update_py
-from .uncertainty import diffusive_msd_covariance, t_factor
+from .uncertainty import diffusive_msd_covariance, diffusive_msd_variance, t_factor
 
 
 def lags_in_window(strain, frames, keep, window, n_frames, min_blocks, spacing):
@@ -386,7 +386,7 @@ class TransverseMSD(Accumulator):
 
     def _first_lag_blocks(self, lag):
         """Time blocks at least ``lag`` frames long (those of the window's first lag)."""
-        length = self._blocks.coarse(int(lag))[2]
+        length = self._blocks.coarse_length(int(lag))
         return int(max(0, (self._k - int(lag)) // length))
 
     def _strides(self):
@@ -412,26 +412,39 @@ class TransverseMSD(Accumulator):
         list of (float, float, int, int)
             ``(log strain, factor, blocks, lags sharing its block length)`` per lag.
         """
-        points, lengths = [], []
+        # the window's columns only, coarsened as the (sorted) lags need: coarse(a0) of the whole
+        # array for every lag was most of a convergence record's cost; the same sums bit for bit
+        base = (self._blocks.sums.reshape(self._blocks.max_blocks, -1)[:, cand],
+                self._blocks.counts.reshape(self._blocks.max_blocks, -1)[:, cand], self._blocks.block_length)
+        coarse, reached = base, 0
+        found = []                      # (lag index, blocks, block length, block variance)
         for i in range(cand.size):
-            a0, s0 = int(lags[i]), int(strides[i])
-            bs, bc, length = self._blocks.coarse(a0)
+            a0 = int(lags[i])
+            if a0 < reached:
+                coarse = base
+            coarse = coarsen(*coarse, a0)
+            reached = a0
+            bs, bc, length = coarse
             n_b = int(max(0, (self._k - a0) // length))
             if n_b < 3:
                 continue
-            col = cand[i]
-            bs = bs.reshape(bs.shape[0], -1)[:n_b, col]
-            bc = bc.reshape(bc.shape[0], -1)[:n_b, col]
-            block_values = bs / bc / (2.0 * g[i])
-            # variance of one block's mean and of the mean of two neighbouring blocks
-            one, two = (float(diffusive_msd_covariance([a0], [s0], [span - 1], step_var, self._n)[0, 0])
-                        for span in (length, 2 * length))
-            var_one = one / (2.0 * g[i]) ** 2
-            c_adj = 2.0 * two / (2.0 * g[i]) ** 2 - var_one
+            block_values = bs[:n_b, i] / bc[:n_b, i] / (2.0 * g[i])
+            found.append((i, n_b, length, float(np.var(block_values, ddof=1))))
+        if not found:
+            return []
+        at = np.array([f[0] for f in found])
+        spans = np.array([f[2] for f in found], dtype=np.int64)
+        # variance of one block's mean and of the mean of two neighbouring blocks
+        one, two = (diffusive_msd_variance(lags[at], strides[at], width - 1, step_var, self._n)
+                    for width in (spans, 2 * spans))
+        lengths = [f[2] for f in found]
+        points = []
+        for (i, n_b, length, observed), v1, v2 in zip(found, one, two):
+            var_one = float(v1) / (2.0 * g[i]) ** 2
+            c_adj = 2.0 * float(v2) / (2.0 * g[i]) ** 2 - var_one
             expected = var_one - 2.0 * c_adj / n_b
-            points.append((float(np.log(g[i])), float(np.var(block_values, ddof=1) / expected), n_b))
-            lengths.append(length)
-        return [p + (lengths.count(length),) for p, length in zip(points, lengths)]
+            points.append((float(np.log(g[i])), observed / expected, n_b, lengths.count(length)))
+        return points
 
 
 def amplitude_law(points):
@@ -467,7 +480,7 @@ def amplitude_law(points):
     x = np.array([p[0] for p in pts])
     nu = np.array([p[2] - 1.0 for p in pts])
     y = np.log([p[1] for p in pts]) - log_chi2_mean(nu)
-    var = special.polygamma(1, nu / 2)
+    var = _trigamma(nu / 2)
     w = 1.0 / (var * np.array([p[3] for p in pts], dtype=float))
     x0 = float(np.sum(w * x) / np.sum(w))
     c0 = float(np.sum(w * y) / np.sum(w))
@@ -494,9 +507,18 @@ def dof_of_log_variance(var_log):
     if not var_log > 0:
         return float("inf")
     hi = 1e8
-    if special.polygamma(1, hi / 2) >= var_log:
+    if _trigamma(hi / 2) >= var_log:
         return hi
-    return float(optimize.brentq(lambda nu: special.polygamma(1, nu / 2) - var_log, 1e-6, hi, xtol=1e-6))
+    return float(optimize.brentq(lambda nu: _trigamma(nu / 2) - var_log, 1e-6, hi, xtol=1e-6))
+
+
+def _trigamma(x):
+    """``special.polygamma(1, x)``, bit for bit: ``polygamma`` computes ``(-1)^2 gamma(2) zeta(2, x)``.
+
+    Called directly, without polygamma's array wrapping (~5 us a call), as the
+    root search of :func:`dof_of_log_variance` calls it some 30 times per D/rate error.
+    """
+    return special.zeta(2.0, x)
 
 
 class TransverseMSDResult(ConvergenceMixin):
