@@ -19,6 +19,12 @@ from shearjam.analysis import blocks, msd, observables, uncertainty
 from shearjam.analysis.sampling import attach
 from shearjam.simulate import OverdampedShear, SoftDisks, random_packing
 
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency
+    def njit(f):
+        return f
+
 
 # ---------------------------------------------------------------- the code before the change
 def _old_blocking_levels(x, min_blocks):
@@ -70,11 +76,38 @@ def _old_amplitudes(self, cand, g, lags, strides, step_var):
     return [p + (lengths.count(length),) for p, length in zip(points, lengths)]
 
 
+def _old_pair_sum(a, sa, la, b, sb, lb):
+    total = 0.0
+    t1 = 0
+    while t1 <= la:
+        lo = t1 - b + 1
+        t2 = 0 if lo <= 0 else ((lo + sb - 1) // sb) * sb
+        hi = min(t1 + a - 1, lb)
+        while t2 <= hi:
+            ov = min(t1 + a, t2 + b) - max(t1, t2)
+            if ov > 0:
+                total += ov * ov
+            t2 += sb
+        t1 += sa
+    return total / ((la // sa + 1) * (lb // sb + 1))
+
+
+_old_pair_sum_compiled = njit(_old_pair_sum)
+
+
+def _old_msd_cov_compiled(lags, strides, last, out):
+    for p in range(lags.size):
+        for q in range(p, lags.size):
+            out[p, q] = out[q, p] = _old_pair_sum_compiled(lags[p], strides[p], last[p], lags[q], strides[q],
+                                                           last[q])
+
+
 def _use_old_formulas(monkeypatch):
     monkeypatch.setattr(uncertainty, "_blocking_levels", _old_blocking_levels)
     monkeypatch.setattr(msd.TransverseMSD, "_amplitudes", _old_amplitudes)
     monkeypatch.setattr(msd.TransverseMSD, "_first_lag_blocks", _old_first_lag_blocks)
     monkeypatch.setattr(msd, "_trigamma", lambda x: special.polygamma(1, x))
+    monkeypatch.setattr(uncertainty, "_msd_cov", _old_msd_cov_compiled)
 
 
 def _assert_same(new, old, where, rtol=1e-12):
@@ -144,6 +177,23 @@ def test_msd_variances_are_the_covariance_diagonal_bit_for_bit():
     np.testing.assert_array_equal(uncertainty.diffusive_msd_variance(lags, strides, last, 0.37, 300), one_by_one)
     with pytest.raises(ValueError):
         uncertainty.diffusive_msd_variance([4], [2], [-1])
+
+
+def test_pair_sums_by_periods_are_the_direct_double_sum_bit_for_bit():
+    # origin grids of the ring levels (powers of 16) and others, origins cut by either end
+    rng = np.random.default_rng(6)
+    grids = [1, 2, 3, 16, 48, 256]
+    for _ in range(3000):
+        sa, sb = (int(v) for v in rng.choice(grids, 2))
+        a, b = (int(v) for v in rng.integers(1, 700, 2))
+        la, lb = (int(v) for v in rng.integers(0, 4000, 2))
+        assert uncertainty._pair_sum(a, sa, la, b, sb, lb) == _old_pair_sum_compiled(a, sa, la, b, sb, lb), \
+            (a, sa, la, b, sb, lb)
+    lags, strides = np.array([16, 48, 160, 256, 768]), np.array([16, 16, 16, 256, 256])
+    cov = uncertainty.diffusive_msd_covariance(lags, strides, 20000 - 1 - lags, 0.2, 1000)
+    old = np.empty((5, 5))
+    _old_msd_cov_compiled(lags, strides, (20000 - 1 - lags) // strides * strides, old)
+    np.testing.assert_array_equal(cov, 2.0 * 0.2 ** 2 / 1000 * old)
 
 
 def test_trigamma_is_polygamma_bit_for_bit():

@@ -105,6 +105,9 @@ def _direct_pair_sums(field, counts=False):
     return out.reshape(field.shape[:-2] + out.shape[-1:])
 
 
+#: Samples per batch asked of the driver's velocity-grid records (see ``msd._RECORD_BATCH``).
+_RECORD_BATCH = 256
+
 #: Bytes of binned field transformed at a time: a batch of frames in one transform would
 #: leave the cache (the spectra are twice the field's size) and run ~1.5x slower.
 _FFT_CHUNK_BYTES = 1 << 18
@@ -225,8 +228,9 @@ class VelocityCorrelation(Accumulator):
     def record_options(self, box):
         """The options of ``driver.record("velocity_grid", ...)`` for a driver of cell ``box``."""
         nx, ny, _, _ = _geometry(box, self.bin_width, self.strip_width)
-        # borrow: the grids are transformed right away, none kept
-        return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True}
+        # borrow: the grids are transformed right away, none kept; batch: few returns of the
+        # compiled loop (the driver caps the grid buffer at 32 MB: 133 samples at N = 8192)
+        return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True, "batch": _RECORD_BATCH}
 
     # the grid offsets: one per frame seen (transient frames included), in the generator's order,
     # so that frames and batches recorded by the driver get the same ones

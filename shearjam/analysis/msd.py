@@ -111,8 +111,11 @@ def log_strain_weights(g):
 
 _MAX_LEVELS = 16
 
-#: Samples per batch asked of the driver's compiled records (its buffer is capped at 32 MB).
-_RECORD_BATCH = 256
+#: Samples per batch asked of the driver's compiled records (its buffer is capped at 32 MB:
+#: 512 samples at N = 8192).  Each batch, and each return of the compiled loop to deliver
+#: one, costs ~0.1-1 ms of Python whatever its size: 256 made the loop return 4 times per
+#: 1000 samples, ~3 ms of a 45 ms production at N = 1024 and rate 1e-1 (benchmarks/bench_observables.py).
+_RECORD_BATCH = 1024
 
 
 class TransverseMSD(Accumulator):

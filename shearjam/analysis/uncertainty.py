@@ -250,20 +250,55 @@ def _msd_cov_numpy(lags, strides, last, out):
 
 
 def _pair_sum(a, sa, la, b, sb, lb):
-    """Sum over origins t1 (grid sa, <= la) and t2 (grid sb, <= lb) of overlap^2 / (n_a n_b)."""
+    """Sum over origins t1 (grid sa, <= la) and t2 (grid sb, <= lb) of overlap^2 / (n_a n_b).
+
+    The sum over t2 for one t1 (:func:`_origin_sum`) repeats with t1 mod sb
+    wherever its t2 range is cut by neither 0 nor lb: those t1 (all but ~(a + b) / sa
+    of them) are summed one period of ``q = lcm(sa, sb) / sa`` origins at a time.
+    Every term and partial sum is an integer (exact below 2^53), so the total
+    is the direct double sum's to the bit, at O(q + (a + b) / sa) inner sums
+    instead of O(la / sa).
+    """
+    # the origins t1 whose t2 range [t1 - b + 1, t1 + a - 1] lies inside [0, lb]
+    first = ((max(0, b - 1) + sa - 1) // sa) * sa
+    top = min(la, lb - a + 1)
+    last = (top // sa) * sa if top >= 0 else -1
+    whole = (last - first) // sa + 1 if last >= first else 0
+    x, y = sa, sb
+    while y:
+        x, y = y, x % y
+    period = sb // x
     total = 0.0
     t1 = 0
     while t1 <= la:
-        lo = t1 - b + 1
-        t2 = 0 if lo <= 0 else ((lo + sb - 1) // sb) * sb
-        hi = min(t1 + a - 1, lb)
-        while t2 <= hi:
-            ov = min(t1 + a, t2 + b) - max(t1, t2)
-            if ov > 0:
-                total += ov * ov
-            t2 += sb
+        if t1 == first and whole > period:
+            cycle = 0.0
+            head = 0.0
+            for j in range(period):
+                term = _origin_sum(first + j * sa, a, b, sb, lb)
+                cycle += term
+                if j < whole % period:
+                    head += term
+            total += (whole // period) * cycle + head
+            t1 = last + sa
+            continue
+        total += _origin_sum(t1, a, b, sb, lb)
         t1 += sa
     return total / ((la // sa + 1) * (lb // sb + 1))
+
+
+def _origin_sum(t1, a, b, sb, lb):
+    """Sum over the origins t2 (grid sb, <= lb) of the squared overlap of [t1, t1 + a) and [t2, t2 + b)."""
+    total = 0.0
+    lo = t1 - b + 1
+    t2 = 0 if lo <= 0 else ((lo + sb - 1) // sb) * sb
+    hi = min(t1 + a - 1, lb)
+    while t2 <= hi:
+        ov = min(t1 + a, t2 + b) - max(t1, t2)
+        if ov > 0:
+            total += ov * ov
+        t2 += sb
+    return total
 
 
 def _msd_var_numpy(lags, strides, last, out):
@@ -272,6 +307,7 @@ def _msd_var_numpy(lags, strides, last, out):
 
 
 if njit is not None:
+    _origin_sum = njit(cache=True, nogil=True)(_origin_sum)
     _pair_sum = njit(cache=True, nogil=True)(_pair_sum)
     _msd_cov = njit(cache=True, nogil=True)(_msd_cov_numpy)
     _msd_var = njit(cache=True, nogil=True)(_msd_var_numpy)
