@@ -219,6 +219,33 @@ def test_coarsen_of_columns_continues_as_from_the_start():
         np.testing.assert_array_equal(acc.coarse(want)[0], whole[0])
 
 
+def test_column_block_variances_are_np_var_of_the_coarse_blocks():
+    rng = np.random.default_rng(8)
+    acc = blocks.BlockSums((4, 6), block_length=16, max_blocks=64)
+    frames = 3000
+    for k in range(frames):
+        acc.add(k, rng.gamma(2.0, size=(4, 6)))
+    cols = np.array([2, 3, 9, 10, 17, 23])
+    mins = np.array([16, 20, 64, 130, 700, 1500])
+    scale = rng.uniform(0.5, 2.0, cols.size)
+    n_b, lengths, var = blocks.column_block_variances(acc.sums.reshape(64, -1)[:, cols],
+                                                      acc.counts.reshape(64, -1)[:, cols], acc.block_length,
+                                                      mins, frames, scale)
+    for i, (col, lo) in enumerate(zip(cols, mins)):
+        bs, bc, length = _old_coarse(acc, lo)
+        n = (frames - lo) // length
+        assert (n_b[i], lengths[i]) == (n, length)
+        values = bs.reshape(bs.shape[0], -1)[:n, col] / bc.reshape(bc.shape[0], -1)[:n, col] / scale[i]
+        if n >= 3:
+            assert var[i] == pytest.approx(np.var(values, ddof=1), rel=1e-13, abs=0.0)
+        else:
+            assert np.isnan(var[i])
+    assert n_b[-1] < 3 <= n_b[0]
+    with pytest.raises(ValueError):
+        blocks.column_block_variances(acc.sums.reshape(64, -1)[:, :2], acc.counts.reshape(64, -1)[:, :2], 16,
+                                      [64, 16], frames, [1.0, 1.0])
+
+
 # ---------------------------------------------------------------- a real run of the four observables
 @pytest.fixture(scope="module")
 def start_state():

@@ -131,6 +131,78 @@ def coarsen(sums, counts, length, block_length):
     return sums, counts, length
 
 
+def _block_variances_py(sums, counts, block_length, min_lengths, frames, scale, n_blocks, lengths, variances):
+    """Per column ``i``: the blocks of ``sums``, ``counts`` (blocks, columns) merged pairwise until
+    at least ``min_lengths[i]`` frames long (as :func:`coarsen`; ``min_lengths`` ascending),
+    ``n_blocks[i] = (frames - min_lengths[i]) // length`` of them kept (``lengths[i]`` frames
+    each), and the sample variance (``ddof=1``) of their values ``sums / counts / scale[i]``;
+    NaN below 3 blocks.  ``sums`` and ``counts`` are overwritten.
+    """
+    rows = sums.shape[0]
+    length = block_length
+    for i in range(min_lengths.shape[0]):
+        while length < min_lengths[i] and rows > 1:
+            rows //= 2
+            for r in range(rows):
+                for j in range(sums.shape[1]):
+                    sums[r, j] = sums[2 * r, j] + sums[2 * r + 1, j]
+                    counts[r, j] = counts[2 * r, j] + counts[2 * r + 1, j]
+            length *= 2
+        n = max(0, (frames - min_lengths[i]) // length)
+        n_blocks[i] = n
+        lengths[i] = length
+        variances[i] = np.nan
+        if n >= 3:
+            total = 0.0
+            for r in range(n):
+                total += sums[r, i] / counts[r, i] / scale[i]
+            mean = total / n
+            ss = 0.0
+            for r in range(n):
+                d = sums[r, i] / counts[r, i] / scale[i] - mean
+                ss += d * d
+            variances[i] = ss / (n - 1)
+
+
+_block_variances = njit(cache=True, nogil=True)(_block_variances_py) if njit is not None else _block_variances_py
+
+
+def column_block_variances(sums, counts, block_length, min_lengths, frames, scale):
+    """Sample variances of the block values of several columns, each at its own block length.
+
+    Parameters
+    ----------
+    sums, counts : numpy.ndarray, shape (blocks, columns)
+        Per-block sums and counts of :class:`BlockSums` (its columns of interest).
+    block_length : int
+        Frames per block of ``sums``.
+    min_lengths : array_like of int, ascending
+        Column ``i`` is read at the first block length (doubling from
+        ``block_length``) of at least ``min_lengths[i]`` frames (:meth:`BlockSums.coarse`).
+    frames : int
+        Frames added: ``(frames - min_lengths[i]) // length`` blocks are complete for column ``i``.
+    scale : array_like of float
+        Column ``i``'s values are ``sums / counts / scale[i]``.
+
+    Returns
+    -------
+    n_blocks, lengths : numpy.ndarray of int
+    variances : numpy.ndarray
+        ``np.var(values, ddof=1)`` of each column's complete blocks to rounding
+        (sums in block order), NaN below 3 blocks.
+    """
+    min_lengths = np.asarray(min_lengths, dtype=np.int64)
+    if np.any(np.diff(min_lengths) < 0):
+        raise ValueError("min_lengths must be ascending")
+    n_blocks = np.empty(min_lengths.size, np.int64)
+    lengths = np.empty(min_lengths.size, np.int64)
+    variances = np.empty(min_lengths.size)
+    _block_variances(np.array(sums, dtype=float, order="C"), np.array(counts, dtype=float, order="C"),
+                     int(block_length), min_lengths, int(frames), np.asarray(scale, dtype=float),
+                     n_blocks, lengths, variances)
+    return n_blocks, lengths, variances
+
+
 def batch_means_error(values):
     """Error of the mean of block values whose neighbours overlap in time.
 

@@ -55,7 +55,7 @@ from scipy import optimize, special
 from ..errors import InputError
 from .base import Accumulator
 from .convergence import ConvergenceMixin
-from .blocks import BlockSums, coarsen
+from .blocks import BlockSums, column_block_variances
 from ._vectorised import ring_update as _ring_update, ring_update_py as _ring_update_py
 from .uncertainty import diffusive_msd_covariance, diffusive_msd_variance, t_factor
 
@@ -415,24 +415,13 @@ class TransverseMSD(Accumulator):
         list of (float, float, int, int)
             ``(log strain, factor, blocks, lags sharing its block length)`` per lag.
         """
-        # the window's columns only, coarsened as the (sorted) lags need: coarse(a0) of the whole
-        # array for every lag was most of a convergence record's cost; the same sums bit for bit
-        base = (self._blocks.sums.reshape(self._blocks.max_blocks, -1)[:, cand],
-                self._blocks.counts.reshape(self._blocks.max_blocks, -1)[:, cand], self._blocks.block_length)
-        coarse, reached = base, 0
-        found = []                      # (lag index, blocks, block length, block variance)
-        for i in range(cand.size):
-            a0 = int(lags[i])
-            if a0 < reached:
-                coarse = base
-            coarse = coarsen(*coarse, a0)
-            reached = a0
-            bs, bc, length = coarse
-            n_b = int(max(0, (self._k - a0) // length))
-            if n_b < 3:
-                continue
-            block_values = bs[:n_b, i] / bc[:n_b, i] / (2.0 * g[i])
-            found.append((i, n_b, length, float(np.var(block_values, ddof=1))))
+        # the window's columns only, coarsened as the (ascending) lags need, in one compiled pass:
+        # coarse(a0) of the whole array and np.var for every lag were most of a record's cost
+        flat = self._blocks.max_blocks, -1
+        n_bs, spans, observed = column_block_variances(
+            self._blocks.sums.reshape(flat)[:, cand], self._blocks.counts.reshape(flat)[:, cand],
+            self._blocks.block_length, lags, self._k, 2.0 * g)
+        found = [(i, int(n_bs[i]), int(spans[i]), float(observed[i])) for i in np.flatnonzero(n_bs >= 3)]
         if not found:
             return []
         at = np.array([f[0] for f in found])
