@@ -46,7 +46,8 @@ order, so the particle counts come out as exact integers (the FFTs left
 ~1e-12 of rounding) and the velocity sums agree with the transforms to
 rounding (tests/test_lean_recording.py).  Count fields that are exact in
 float32 (non-negative integers, rows below 4096 particles) are summed in
-float32: twice the lanes, the same exact sums.
+float32 when their rows are long enough (80 cells) to repay the check:
+twice the lanes, the same exact sums.
 """
 
 import numpy as np
@@ -145,6 +146,12 @@ _BLOCK = 32
 
 #: Count fields whose rows hold fewer particles than this are summed in float32 (exactly).
 _FLOAT32_ROW_TOTAL = 4096.0
+
+#: ... if their rows are at least this many cells long: on shorter rows the exactness check
+#: (:func:`_exact_in_float32`, ~1.2 ns a cell) costs more than the float32 lanes save (a frame
+#: of 31 x 63 cells, N = 1024: 4.5 us in float64, 6.0 in float32; 45 x 89: equal; 89 x 177,
+#: N = 8192: 183 vs 132 us; a loaded 2-core machine).  The sums are the same either way.
+_FLOAT32_MIN_ROW = 80
 
 
 def row_pair_sums_py(fields, out, counts=False):
@@ -427,8 +434,9 @@ if njit is not None:
         Frames are independent (one row of ``out`` each).  Per lag: each
         row's sum along ``c`` in order (fused multiply-adds), the rows'
         sums added in row order.  ``counts``: the fields are particle counts;
-        a frame that is exact in float32 (:func:`_exact_in_float32`) is summed
-        in float32, twice the lanes a register, with the same (exact) sums.
+        a frame that is exact in float32 (:func:`_exact_in_float32`) and has rows of
+        at least ``_FLOAT32_MIN_ROW`` cells is summed in float32, twice the lanes a
+        register, with the same (exact) sums.
         """
         nframes, ny, nx = fields.shape
         lags = out.shape[1]
@@ -438,7 +446,7 @@ if njit is not None:
         ext32 = (np.empty(width, np.float32), np.empty(width, np.float32))
         total = np.zeros(nblocks * _BLOCK)
         for f in range(nframes):
-            if counts and _exact_in_float32(fields, f):
+            if counts and nx >= _FLOAT32_MIN_ROW and _exact_in_float32(fields, f):
                 _frame_sums(fields, f, ext32[0], ext32[1], total)
             else:
                 _frame_sums(fields, f, ext64[0], ext64[1], total)

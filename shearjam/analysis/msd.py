@@ -49,6 +49,8 @@ non-overlapping displacements at the longest lag); ``window_capped`` says so.
 The naive scatter over lags (``D_over_rate_err_naive``) is far too small.
 """
 
+from functools import lru_cache
+
 import numpy as np
 from scipy import optimize, special
 
@@ -116,6 +118,21 @@ _MAX_LEVELS = 16
 #: one, costs ~0.1-1 ms of Python whatever its size: 256 made the loop return 4 times per
 #: 1000 samples, ~3 ms of a 45 ms production at N = 1024 and rate 1e-1 (benchmarks/bench_observables.py).
 _RECORD_BATCH = 1024
+
+
+@lru_cache(maxsize=8)
+def _slot_grids(m):
+    """Lag and origin stride of every ring slot ``level * m + j`` for ``m`` slots a level, frames (read-only).
+
+    Every convergence record asks for them; made once per ``m``.
+    """
+    lev = np.repeat(np.arange(_MAX_LEVELS), m)
+    j = np.tile(np.arange(m), _MAX_LEVELS)
+    frames = j * float(m) ** lev
+    strides = np.repeat(float(m) ** np.arange(_MAX_LEVELS), m)
+    for a in (frames, strides):
+        a.setflags(write=False)
+    return frames, strides
 
 
 class TransverseMSD(Accumulator):
@@ -287,10 +304,8 @@ class TransverseMSD(Accumulator):
 
     # ------------------------------------------------------------------ results
     def _lags(self):
-        lev = np.repeat(np.arange(_MAX_LEVELS), self.m)
-        j = np.tile(np.arange(self.m), _MAX_LEVELS)
-        frames = j * float(self.m) ** lev
-        return frames
+        """Lag of every slot, frames (float; read-only, shared by the accumulators of one ``m``)."""
+        return _slot_grids(self.m)[0]
 
     def result(self):
         """Return a :class:`TransverseMSDResult` (accumulation may continue)."""
@@ -393,8 +408,8 @@ class TransverseMSD(Accumulator):
         return int(max(0, (self._k - int(lag)) // length))
 
     def _strides(self):
-        """Origin spacing of every lag slot, frames (float: high levels overflow int64)."""
-        return np.repeat(float(self.m) ** np.arange(_MAX_LEVELS), self.m)
+        """Origin spacing of every lag slot, frames (float: high levels overflow int64; read-only)."""
+        return _slot_grids(self.m)[1]
 
     def _amplitudes(self, cand, g, lags, strides, step_var):
         """Observed / independent-walker variance of the block values of every lag with >= 3 blocks.
