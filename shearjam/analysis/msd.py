@@ -49,15 +49,17 @@ non-overlapping displacements at the longest lag); ``window_capped`` says so.
 The naive scatter over lags (``D_over_rate_err_naive``) is far too small.
 """
 
+from functools import lru_cache
+
 import numpy as np
 from scipy import optimize, special
 
 from ..errors import InputError
 from .base import Accumulator
 from .convergence import ConvergenceMixin
-from .blocks import BlockSums
+from .blocks import BlockSums, column_block_variances
 from ._vectorised import ring_update as _ring_update, ring_update_py as _ring_update_py
-from .uncertainty import diffusive_msd_covariance, t_factor
+from .uncertainty import diffusive_msd_covariance, diffusive_msd_variance, t_factor
 
 
 def lags_in_window(strain, frames, keep, window, n_frames, min_blocks, spacing):
@@ -111,8 +113,26 @@ def log_strain_weights(g):
 
 _MAX_LEVELS = 16
 
-#: Samples per batch asked of the driver's compiled records (its buffer is capped at 32 MB).
-_RECORD_BATCH = 256
+#: Samples per batch asked of the driver's compiled records (its buffer is capped at 32 MB:
+#: 512 samples at N = 8192).  Each batch, and each return of the compiled loop to deliver
+#: one, costs ~0.1-1 ms of Python whatever its size: 256 made the loop return 4 times per
+#: 1000 samples, ~3 ms of a 45 ms production at N = 1024 and rate 1e-1 (benchmarks/bench_observables.py).
+_RECORD_BATCH = 1024
+
+
+@lru_cache(maxsize=8)
+def _slot_grids(m):
+    """Lag and origin stride of every ring slot ``level * m + j`` for ``m`` slots a level, frames (read-only).
+
+    Every convergence record asks for them; made once per ``m``.
+    """
+    lev = np.repeat(np.arange(_MAX_LEVELS), m)
+    j = np.tile(np.arange(m), _MAX_LEVELS)
+    frames = j * float(m) ** lev
+    strides = np.repeat(float(m) ** np.arange(_MAX_LEVELS), m)
+    for a in (frames, strides):
+        a.setflags(write=False)
+    return frames, strides
 
 
 class TransverseMSD(Accumulator):
@@ -284,10 +304,8 @@ class TransverseMSD(Accumulator):
 
     # ------------------------------------------------------------------ results
     def _lags(self):
-        lev = np.repeat(np.arange(_MAX_LEVELS), self.m)
-        j = np.tile(np.arange(self.m), _MAX_LEVELS)
-        frames = j * float(self.m) ** lev
-        return frames
+        """Lag of every slot, frames (float; read-only, shared by the accumulators of one ``m``)."""
+        return _slot_grids(self.m)[0]
 
     def result(self):
         """Return a :class:`TransverseMSDResult` (accumulation may continue)."""
@@ -386,12 +404,12 @@ class TransverseMSD(Accumulator):
 
     def _first_lag_blocks(self, lag):
         """Time blocks at least ``lag`` frames long (those of the window's first lag)."""
-        length = self._blocks.coarse(int(lag))[2]
+        length = self._blocks.coarse_length(int(lag))
         return int(max(0, (self._k - int(lag)) // length))
 
     def _strides(self):
-        """Origin spacing of every lag slot, frames (float: high levels overflow int64)."""
-        return np.repeat(float(self.m) ** np.arange(_MAX_LEVELS), self.m)
+        """Origin spacing of every lag slot, frames (float: high levels overflow int64; read-only)."""
+        return _slot_grids(self.m)[1]
 
     def _amplitudes(self, cand, g, lags, strides, step_var):
         """Observed / independent-walker variance of the block values of every lag with >= 3 blocks.
@@ -412,26 +430,28 @@ class TransverseMSD(Accumulator):
         list of (float, float, int, int)
             ``(log strain, factor, blocks, lags sharing its block length)`` per lag.
         """
-        points, lengths = [], []
-        for i in range(cand.size):
-            a0, s0 = int(lags[i]), int(strides[i])
-            bs, bc, length = self._blocks.coarse(a0)
-            n_b = int(max(0, (self._k - a0) // length))
-            if n_b < 3:
-                continue
-            col = cand[i]
-            bs = bs.reshape(bs.shape[0], -1)[:n_b, col]
-            bc = bc.reshape(bc.shape[0], -1)[:n_b, col]
-            block_values = bs / bc / (2.0 * g[i])
-            # variance of one block's mean and of the mean of two neighbouring blocks
-            one, two = (float(diffusive_msd_covariance([a0], [s0], [span - 1], step_var, self._n)[0, 0])
-                        for span in (length, 2 * length))
-            var_one = one / (2.0 * g[i]) ** 2
-            c_adj = 2.0 * two / (2.0 * g[i]) ** 2 - var_one
+        # the window's columns only, coarsened as the (ascending) lags need, in one compiled pass:
+        # coarse(a0) of the whole array and np.var for every lag were most of a record's cost
+        flat = self._blocks.max_blocks, -1
+        n_bs, spans, observed = column_block_variances(
+            self._blocks.sums.reshape(flat)[:, cand], self._blocks.counts.reshape(flat)[:, cand],
+            self._blocks.block_length, lags, self._k, 2.0 * g)
+        found = [(i, int(n_bs[i]), int(spans[i]), float(observed[i])) for i in np.flatnonzero(n_bs >= 3)]
+        if not found:
+            return []
+        at = np.array([f[0] for f in found])
+        spans = np.array([f[2] for f in found], dtype=np.int64)
+        # variance of one block's mean and of the mean of two neighbouring blocks
+        one, two = (diffusive_msd_variance(lags[at], strides[at], width - 1, step_var, self._n)
+                    for width in (spans, 2 * spans))
+        lengths = [f[2] for f in found]
+        points = []
+        for (i, n_b, length, observed), v1, v2 in zip(found, one, two):
+            var_one = float(v1) / (2.0 * g[i]) ** 2
+            c_adj = 2.0 * float(v2) / (2.0 * g[i]) ** 2 - var_one
             expected = var_one - 2.0 * c_adj / n_b
-            points.append((float(np.log(g[i])), float(np.var(block_values, ddof=1) / expected), n_b))
-            lengths.append(length)
-        return [p + (lengths.count(length),) for p, length in zip(points, lengths)]
+            points.append((float(np.log(g[i])), observed / expected, n_b, lengths.count(length)))
+        return points
 
 
 def amplitude_law(points):
@@ -467,7 +487,7 @@ def amplitude_law(points):
     x = np.array([p[0] for p in pts])
     nu = np.array([p[2] - 1.0 for p in pts])
     y = np.log([p[1] for p in pts]) - log_chi2_mean(nu)
-    var = special.polygamma(1, nu / 2)
+    var = _trigamma(nu / 2)
     w = 1.0 / (var * np.array([p[3] for p in pts], dtype=float))
     x0 = float(np.sum(w * x) / np.sum(w))
     c0 = float(np.sum(w * y) / np.sum(w))
@@ -494,9 +514,18 @@ def dof_of_log_variance(var_log):
     if not var_log > 0:
         return float("inf")
     hi = 1e8
-    if special.polygamma(1, hi / 2) >= var_log:
+    if _trigamma(hi / 2) >= var_log:
         return hi
-    return float(optimize.brentq(lambda nu: special.polygamma(1, nu / 2) - var_log, 1e-6, hi, xtol=1e-6))
+    return float(optimize.brentq(lambda nu: _trigamma(nu / 2) - var_log, 1e-6, hi, xtol=1e-6))
+
+
+def _trigamma(x):
+    """``special.polygamma(1, x)``, bit for bit: ``polygamma`` computes ``(-1)^2 gamma(2) zeta(2, x)``.
+
+    Called directly, without polygamma's array wrapping (~5 us a call), as the
+    root search of :func:`dof_of_log_variance` calls it some 30 times per D/rate error.
+    """
+    return special.zeta(2.0, x)
 
 
 class TransverseMSDResult(ConvergenceMixin):
