@@ -31,13 +31,9 @@ import pandas as pd
 
 from .compare import PHI_J_LITERATURE
 from .errors import CollapseInputError
+from .result import _clean
 
 __all__ = ["RateExponents", "rate_exponents"]
-
-
-def _clean(x):
-    x = float(x)
-    return x if math.isfinite(x) else None
 
 
 def _power_law_fit(log_rate, log_value, sigma):

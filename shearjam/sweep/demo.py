@@ -232,12 +232,12 @@ def analyse_sweep(sweep_dir, out_dir, *, table=None, seed=0, stream=None, extra=
 #: below the transient rates >= 3e-2 and the high-rate floor of xi
 RATE_EXPONENT_MAX = 1e-3
 
-#: observable -> (column, the paper's slope at phi_J from its exponents)
+#: observable -> (column, the paper's slope at phi_J from its exponents, that slope's name)
 RATE_EXPONENTS = {
-    "D/rate": ("D_over_rate", lambda paper: -paper["nu"] / paper["lambda"]),
-    "xi": ("xi", lambda paper: -paper["nu"] / paper["lambda"]),
-    "p": ("pressure", lambda paper: paper["kappa_p"] / paper["mu_p"]),
-    "sigma": ("shear_stress", lambda paper: paper["kappa_sigma"] / paper["mu_sigma"]),
+    "D/rate": ("D_over_rate", lambda paper: -paper["nu"] / paper["lambda"], "-nu/lambda"),
+    "xi": ("xi", lambda paper: -paper["nu"] / paper["lambda"], "-nu/lambda"),
+    "p": ("pressure", lambda paper: paper["kappa_p"] / paper["mu_p"], "kappa_p/mu_p"),
+    "sigma": ("shear_stress", lambda paper: paper["kappa_sigma"] / paper["mu_sigma"], "kappa_sigma/mu_sigma"),
 }
 
 
@@ -250,7 +250,7 @@ def rate_exponent_fits(agg, phi_J, errors):
     from ..collapse import rate_exponents
     from .figures import PAPER
     out = {}
-    for name, (col, paper_slope) in RATE_EXPONENTS.items():
+    for name, (col, paper_slope, _label) in RATE_EXPONENTS.items():
         data = agg[agg.xi_cut == ""] if col == "xi" else agg
         try:
             out[name] = rate_exponents(data, col, error_col=f"{col}_err" if f"{col}_err" in data else None,
@@ -264,9 +264,8 @@ def rate_exponent_lines(exponents, phi_J):
     """Report lines of the slopes at phi_J beside the paper's exponent ratios."""
     lines = [f"Rate exponents at phi_J = {phi_J:g} (d ln X / d ln rate, rate <= {RATE_EXPONENT_MAX:g}, "
              "interpolated between the two phi around it; no master curve):"]
-    names = {"D/rate": "-nu/lambda", "xi": "-nu/lambda", "p": "kappa_p/mu_p", "sigma": "kappa_sigma/mu_sigma"}
     for name, res in exponents.items():
-        lines.append(f"  {name:7s} {res.slope:+.4f} +- {res.slope_err:.4f}   paper {names[name]} = "
+        lines.append(f"  {name:7s} {res.slope:+.4f} +- {res.slope_err:.4f}   paper {RATE_EXPONENTS[name][2]} = "
                      f"{res.expected:+.4f} ({res.deviation:+.1f} errors)")
     if not exponents:
         lines.append("  none: the grid does not bracket phi_J with 3 rates on each side")
