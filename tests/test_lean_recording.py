@@ -167,7 +167,7 @@ def test_compiled_ring_update_equals_the_python_loop_bit_for_bit(m):
 
     The reference is fed one sample a call, so it never pairs samples.
     """
-    from shearjam.analysis.msd import _ring_update, _ring_update_py
+    from shearjam.analysis._vectorised import ring_update as _ring_update, ring_update_py as _ring_update_py
     rng = np.random.default_rng(11)
     n, frames = 37, 3 * m * m + 5          # three levels, an odd particle count
     ys = np.cumsum(rng.normal(size=(frames, n)), axis=0)

@@ -58,7 +58,7 @@ from ..errors import InputError
 from .base import Accumulator
 from .convergence import ConvergenceMixin
 from .blocks import BlockSums, column_block_variances
-from ._vectorised import ring_update as _ring_update, ring_update_py as _ring_update_py
+from ._vectorised import ring_update as _ring_update
 from .uncertainty import diffusive_msd_covariance, diffusive_msd_variance, t_factor
 
 
