@@ -1488,7 +1488,62 @@ def _find(parent, a):
 @njit(cache=True, error_model="numpy")
 def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd, grid,
                    sumsq):
-    """Bin v_y and counts of recorder r's next sample into ``grid[row]`` (2, G); sum v_y^2."""
+    """Bin v_y and counts of recorder r's next sample into ``grid[row]`` (2, G); sum v_y^2.
+
+    The cells are floors of quotients by the reciprocals of the cell sizes;
+    :func:`_floor_quotient` divides where a quotient is within 1e-9 of an
+    integer, but LLVM computes that division for every disk (two divisions
+    a disk, ~1/4 of the binning's time), so here the margin is only tested
+    (:func:`_floor_near`) and a sample with any quotient that close (~4e-6
+    of the samples at N = 1024) is binned again by :func:`_velocity_grid_exact`,
+    the function this one equals bit for bit.
+    """
+    n = wrapped.shape[0]
+    nx = int(geom[r, 0])
+    ny = int(geom[r, 1])
+    hx = geom[r, 2]
+    hy = geom[r, 3]
+    c = cursor[r]
+    ox = offsets[r, c, 0] * hx
+    oy = offsets[r, c, 1] * hy
+    iLx = 1.0 / Lx
+    iLy = 1.0 / Ly
+    ihx = 1.0 / hx
+    ihy = 1.0 / hy
+    g = grid[row]
+    for q in range(nx * ny):
+        g[0, q] = 0.0
+        g[1, q] = 0.0
+    s = 0.0
+    near = False
+    for o in range(n):
+        x, y = _wrap_point(wrapped[o, 0] + ox, wrapped[o, 1] + oy, Lx, Ly, xyd, iLx, iLy)
+        # x % Lx (Python's modulo) without the fmod call: exact for -Lx <= x < 2 Lx
+        if x < 0.0:
+            x = x + Lx if x >= -Lx else x % Lx
+        elif x >= Lx:
+            x = x - Lx if x < 2.0 * Lx else x % Lx
+        fy, near_y = _floor_near(y, ihy)
+        fx, near_x = _floor_near(x, ihx)
+        near = near | near_y | near_x
+        cell = _cell_index(fy, ny) * nx + _cell_index(fx, nx)
+        f = forces[inv[o], 1]
+        vy = f if eta == 1.0 else f / eta
+        g[0, cell] += vy
+        g[1, cell] += 1.0
+        s += vy * vy
+    if near:
+        _velocity_grid_exact(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly,
+                             xyd, grid, sumsq)
+        return
+    cursor[r] = c + 1
+    sumsq[row] = s
+
+
+@njit(cache=True, error_model="numpy")
+def _velocity_grid_exact(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd,
+                         grid, sumsq):
+    """:func:`_velocity_grid` with every quotient near an integer divided (:func:`_floor_quotient`)."""
     n = wrapped.shape[0]
     nx = int(geom[r, 0])
     ny = int(geom[r, 1])
@@ -1509,7 +1564,6 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx,
     s = 0.0
     for o in range(n):
         x, y = _wrap_point(wrapped[o, 0] + ox, wrapped[o, 1] + oy, Lx, Ly, xyd, iLx, iLy)
-        # x % Lx (Python's modulo) without the fmod call: exact for -Lx <= x < 2 Lx
         if x < 0.0:
             x = x + Lx if x >= -Lx else x % Lx
         elif x >= Lx:
@@ -1552,6 +1606,16 @@ def _floor_quotient(a, b, inv_b):
     if q - f < _MARGIN or q - f > 1.0 - _MARGIN:
         f = math.floor(a / b)
     return f
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _floor_near(a, inv_b):
+    """``(floor(a * inv_b), near)``: the floor of :func:`_floor_quotient` unless ``near``
+    (the product within its margin of an integer, where that function divides)."""
+    q = a * inv_b
+    f = math.floor(q)
+    d = q - f
+    return f, (d < _MARGIN) | (d > 1.0 - _MARGIN)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
