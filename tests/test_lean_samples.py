@@ -57,3 +57,54 @@ def test_velocity_grid_is_the_dividing_binning_bit_for_bit():
                 q = wrapped[:, 0] * (1.0 / h)
                 seen_fallback |= bool(np.any(np.floor(q) != np.floor(wrapped[:, 0] / h)))
     assert seen_fallback
+
+
+# ---------------------------------------------------------------- series_error of one series
+from shearjam.analysis import uncertainty  # noqa: E402
+
+
+def _frozen_series_error(series, min_blocks=4):
+    """series_error before its compiled level choice (the array expressions)."""
+    x = np.asarray(series, dtype=float)
+    n = x.size
+    mean = float(x.mean()) if n else float("nan")
+    nan = float("nan")
+    if n < max(2, min_blocks):
+        return uncertainty.MeanError(mean, nan, nan, nan, int(n))
+    var0 = float(x.var(ddof=1))
+    if var0 == 0.0:
+        return uncertainty.MeanError(mean, 0.0, float(n), float(n - 1), int(n))
+    s, gamma, sizes = uncertainty._blocking_levels(x[:, None], min_blocks)
+    err, nb = uncertainty._blocking_choice(s, gamma, sizes)
+    err, nb = float(err[0]), float(nb[0])
+    n_eff = var0 / err ** 2 if err > 0 else float(n)
+    return uncertainty.MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
+
+
+def _series_cases():
+    rng = np.random.default_rng(4)
+    cases = []
+    for n in (2, 3, 4, 5, 7, 8, 31, 64, 100, 999, 1000, 1024, 4097):
+        for rho in (0.0, 0.6, 0.95, -0.5):
+            x = np.empty(n)
+            x[0] = rng.normal()
+            for i in range(1, n):
+                x[i] = rho * x[i - 1] + np.sqrt(1 - rho * rho) * rng.normal()
+            cases.append(x + rng.choice([0.0, 3.0, -1e4]))
+    steps = np.repeat([0.0, 1.0], 50)                     # strongly correlated: a coarse level
+    cases += [steps, np.ones(40), np.r_[np.ones(39), 2.0], np.arange(12.0),
+              np.r_[rng.normal(size=30), np.nan], np.r_[rng.normal(size=30), np.inf],
+              rng.normal(size=(200, 3))[:, 1]]            # a strided column
+    return cases
+
+
+def test_series_error_is_the_array_expressions_bit_for_bit():
+    for x in _series_cases():
+        for min_blocks in (4, 2, 8):
+            with np.errstate(invalid="ignore"):      # (the inf case: its variance)
+                new, old = uncertainty.series_error(x, min_blocks), _frozen_series_error(x, min_blocks)
+            for name in ("mean", "err", "n_eff", "dof", "n_blocks"):
+                a, b = float(getattr(new, name)), float(getattr(old, name))
+                assert (a == b) or (np.isnan(a) and np.isnan(b)), (name, x.size, min_blocks, a, b)
+    # the level choice matters: the correlated series reads a coarser level than white noise
+    assert uncertainty.series_error(np.repeat([0.0, 1.0], 50)).n_blocks < 50

@@ -138,9 +138,13 @@ def series_error(series, min_blocks=4):
     var0 = float(x.var(ddof=1))
     if var0 == 0.0:
         return MeanError(mean, 0.0, float(n), float(n - 1), int(n))
-    s, gamma, sizes = _blocking_levels(x[:, None], min_blocks)
-    err, nb = _blocking_choice(s, gamma, sizes)
-    err, nb = float(err[0]), float(nb[0])
+    # the levels and the choice of one series in one compiled call: the same numbers as
+    # _blocking_levels and _blocking_choice (~15 array expressions on arrays of a few levels,
+    # most of a stress or xi record's time)
+    levels = 0
+    while n >> levels >= min_blocks:
+        levels += 1
+    err, nb = _blocking_error(np.array(x, dtype=float), levels, _chi2_tail_quantiles(levels))
     n_eff = var0 / err ** 2 if err > 0 else float(n)
     return MeanError(mean, err, float(min(n_eff, n)), float(nb - 1), int(nb))
 
@@ -243,6 +247,49 @@ def _blocking_sums_py(x, s, gamma):
                 x[i, j] = 0.5 * (x[first + 2 * i, j] + x[first + 2 * i + 1, j])
 
 
+def _blocking_error_py(x, levels, quantiles):
+    """:func:`_blocking_choice` of :func:`_blocking_levels` for one series ``x`` (overwritten), as ``(err, blocks)``.
+
+    ``levels``: the levels of at least ``min_blocks`` rows; ``quantiles``:
+    ``_chi2_tail_quantiles(levels)``.  Every number is made by the operations
+    of the array expressions, in their order (tested bit for bit).
+    """
+    s = np.empty((levels, 1))
+    gamma = np.empty((levels, 1))
+    _blocking_sums(x.reshape(x.shape[0], 1), s, gamma)
+    sizes = np.empty(levels)
+    n = x.shape[0]
+    for level in range(levels):
+        sizes[level] = n
+        n //= 2
+    terms = np.empty(levels)
+    for level in range(levels):
+        sl = s[level, 0]
+        if sl > 0:
+            r = gamma[level, 0] / sl
+            terms[level] = sizes[level] * (r * r)
+        else:
+            terms[level] = 0.0
+    # the first level from which the tail sums of the coarser levels pass, plus one
+    first = levels - 1
+    tail = 0.0
+    found = -1
+    for level in range(levels - 1, -1, -1):
+        tail += terms[level]
+        if tail < quantiles[level]:
+            found = level
+    if found >= 0:
+        first = found + 1
+    level = min(first, levels - 1)
+    s_l, g_l, nb = s[level, 0], gamma[level, 0], sizes[level]
+    rho1 = 0.0
+    if s_l > 0:
+        rho1 = g_l / s_l + 1.0 / nb
+        if rho1 < 0.0:          # np.maximum(0.0, rho1): NaN stays NaN
+            rho1 = 0.0
+    return np.sqrt(s_l * (1.0 + 2.0 * rho1) / (nb - 1)), nb
+
+
 def _msd_cov_numpy(lags, strides, last, out):
     for p in range(lags.size):
         for q in range(p, lags.size):
@@ -312,7 +359,9 @@ if njit is not None:
     _msd_cov = njit(cache=True, nogil=True)(_msd_cov_numpy)
     _msd_var = njit(cache=True, nogil=True)(_msd_var_numpy)
     _blocking_sums = njit(cache=True, nogil=True)(_blocking_sums_py)
+    _blocking_error = njit(cache=True, nogil=True)(_blocking_error_py)
 else:  # pragma: no cover
+    _blocking_error = _blocking_error_py
     _msd_cov = _msd_cov_numpy
     _msd_var = _msd_var_numpy
     _blocking_sums = _blocking_sums_py
