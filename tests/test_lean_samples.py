@@ -108,3 +108,115 @@ def test_series_error_is_the_array_expressions_bit_for_bit():
                 assert (a == b) or (np.isnan(a) and np.isnan(b)), (name, x.size, min_blocks, a, b)
     # the level choice matters: the correlated series reads a coarser level than white noise
     assert uncertainty.series_error(np.repeat([0.0, 1.0], 50)).n_blocks < 50
+
+
+# ---------------------------------------------------------------- the xi record of C(x)
+from shearjam.analysis import correlation  # noqa: E402
+
+
+def _frozen_minimum(c, x, fit_bins=None):
+    if fit_bins is None:
+        fit_bins = correlation._fit_bins(c)
+        if fit_bins is None:
+            return float("nan")
+    k, half_width, sel = fit_bins
+    sel = sel[np.isfinite(c[sel])]
+    if sel.size < 3:
+        return float(x[k])
+    h = x[1] - x[0]
+    u = (x[sel] - x[k]) / h
+    a2, a1, _ = np.polyfit(u, c[sel], 2)
+    shift = -0.5 * a1 / a2 if a2 > 0 else 0.0
+    return float(x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h)
+
+
+def _frozen_minima(curves, x, fit_bins):
+    out = np.full(curves.shape[0], np.nan)
+    if fit_bins is None:
+        return out
+    k, half_width, sel = fit_bins
+    whole = np.all(np.isfinite(curves[:, sel]), axis=1)
+    if sel.size < 3:
+        out[whole] = float(x[k])
+    elif whole.any():
+        h = x[1] - x[0]
+        u = (x[sel] - x[k]) / h
+        lhs = np.vander(u, 3)
+        scale = np.sqrt((lhs * lhs).sum(axis=0))
+        coef = np.linalg.lstsq(lhs / scale, curves[whole][:, sel].T, rcond=u.size * np.finfo(float).eps)[0]
+        a2, a1 = coef[0] / scale[0], coef[1] / scale[1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            shift = np.where(a2 > 0, -0.5 * a1 / np.where(a2 > 0, a2, 1.0), 0.0)
+        out[whole] = x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h
+    for row in np.flatnonzero(~whole):
+        out[row] = _frozen_minimum(curves[row], x, fit_bins)
+    return out
+
+
+def _frozen_xi_record(sums, counts, x):
+    """VelocityCorrelation._record_scalars before (xi, its error and n_eff) from the pooled blocks."""
+    total, nframes = sums.sum(0), counts.sum()
+    c_full = correlation._normalised(total, nframes)
+    xi_full = _frozen_minimum(c_full, x)
+    n_b = sums.shape[0]
+    if n_b < 4:
+        return xi_full, float("nan"), float("nan")
+    fit_bins = correlation._fit_bins(c_full)
+    jk_c = correlation._normalised(total[None] - sums, nframes - np.asarray(counts, dtype=float))
+    jk_xi = _frozen_minima(jk_c, x, fit_bins)
+    if not (np.isfinite(xi_full) and np.all(np.isfinite(jk_xi))):
+        return xi_full, float("nan"), float("nan")
+    est = _frozen_series_error(n_b * xi_full - (n_b - 1) * jk_xi)
+    return xi_full, est.err, est.n_eff
+
+
+def _synthetic_blocks(rng, n_b, bins, xi_bins, holes):
+    """Block sums (n_b, 3, bins) of a standing wave with its minimum near bin ``xi_bins``."""
+    x = np.arange(bins) * 0.5
+    curve = np.cos(np.pi * np.arange(bins) / (2 * xi_bins)) * np.exp(-np.arange(bins) / (3 * xi_bins))
+    sn = rng.integers(50, 100, (n_b, bins)).astype(float)
+    sv = sn * (curve[None] + rng.normal(0, 0.05, (n_b, bins)))
+    if holes:                       # bins without a pair in some blocks (replicates stay finite)
+        sn[rng.integers(0, n_b, 3), rng.integers(1, bins, 3)] = 0.0
+        sv[sn == 0] = 0.0
+    self_term = np.zeros((n_b, bins))
+    self_term[:, 0] = rng.uniform(0.9, 1.1, n_b)
+    return np.stack([sv, sn, self_term], axis=1), np.ones(n_b), x
+
+
+def test_xi_record_is_the_record_before_bit_for_bit():
+    rng = np.random.default_rng(8)
+    acc = correlation.VelocityCorrelation(rate=0.1, discard_strain=0.0)
+    checked = 0
+    for n_b, bins, xi_bins, holes in [(50, 32, 2, False), (64, 32, 6, True), (5, 32, 3, False),
+                                      (3, 32, 2, False), (40, 89, 20, True), (30, 12, 40, False)]:
+        sums, counts, x = _synthetic_blocks(rng, n_b, bins, xi_bins, holes)
+        acc._pooled = lambda s=sums, c=counts, x=x: (s, c, x)
+        new = acc._record_scalars()
+        old = _frozen_xi_record(sums, counts, x)
+        for key, want in zip(("xi", "xi_err", "xi_n_eff"), old):
+            got = new[key]
+            assert got == want or (np.isnan(got) and np.isnan(want)), (n_b, bins, key, got, want)
+        checked += np.isfinite(old[1])
+    assert checked >= 3
+
+
+def test_replicates_with_an_empty_fit_bin_take_the_one_curve_path():
+    rng = np.random.default_rng(9)
+    sums, counts, x = _synthetic_blocks(rng, 20, 32, 6, False)
+    total, nframes = sums.sum(0), counts.sum()
+    fit_bins = correlation._fit_bins(correlation._normalised(total, nframes))
+    k, _, sel = fit_bins
+    # one block holds all pairs of one fit bin: leaving it out leaves that bin empty
+    sums[:, :2, sel[0]] = 0.0
+    sums[7, :2, sel[0]] = (5.0, 10.0)
+    total = sums.sum(0)
+    left = nframes - counts
+    jk = correlation._normalised(total[None] - sums, left)
+    assert np.isnan(jk[7, sel[0]]) and np.isfinite(jk[:7, sel]).all()
+    at = correlation._normalised_at(total, sums, left, sel)
+    assert at.tobytes() == np.ascontiguousarray(jk[:, sel]).tobytes()
+    new = correlation._minima(at, x, fit_bins, at_fit_bins=True)
+    old = _frozen_minima(jk, x, fit_bins)
+    assert new.tobytes() == old.tobytes() and np.isfinite(new[7])
+    assert correlation._minima(jk, x, fit_bins).tobytes() == old.tobytes()

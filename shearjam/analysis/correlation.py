@@ -320,9 +320,12 @@ class VelocityCorrelation(Accumulator):
         """xi, its error and independent blocks, without C(x)'s errors and table."""
         sums, counts, x = self._pooled()
         total, nframes = sums.sum(0), counts.sum()
-        full = _curve(total, nframes, x)
-        _, xi_stats = _jackknife_errors(sums, counts, total, nframes, x, curve_errors=False, full=full)
-        return {"xi": full[1], "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
+        c = _normalised(total, nframes)
+        fit_bins = _fit_bins(c)
+        xi = _minimum(c, x, fit_bins) if fit_bins is not None else float("nan")
+        _, xi_stats = _jackknife_errors(sums, counts, total, nframes, x, curve_errors=False,
+                                        full=(c, xi), fit_bins=fit_bins)
+        return {"xi": xi, "xi_err": xi_stats.err, "xi_n_eff": xi_stats.n_eff}
 
     def _pooled(self):
         """Per-block sums (blocks, 3, bins), frames per block and the bin positions x (d0)."""
@@ -354,7 +357,12 @@ class VelocityCorrelation(Accumulator):
         return self._with_convergence(res)
 
 
-def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True, full=None):
+#: ``fit_bins`` of :func:`_jackknife_errors` not given (None means "no negative minimum").
+_UNSET = object()
+
+
+def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True, full=None,
+                      fit_bins=_UNSET):
     """Errors of C(x)/C(0) and xi from delete-one-block jackknife pseudo-values.
 
     The pseudo-values ``n theta - (n - 1) theta_(-b)`` of time-ordered blocks
@@ -362,7 +370,9 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True, 
     :func:`~shearjam.analysis.uncertainty.series_error`'s, so blocks shorter
     than the correlation time (e.g. one frame each in a short run) still give
     a calibrated error, with its degrees of freedom.  ``full``: the
-    ``_curve(total, nframes, x)`` of the caller, not computed again.
+    ``_curve(total, nframes, x)`` of the caller, not computed again, and
+    ``fit_bins`` its ``_fit_bins``.  Without ``curve_errors`` the replicates
+    are normalised at the fit's bins only (the same numbers there).
     """
     n_b = sums.shape[0]
     nan = float("nan")
@@ -374,10 +384,16 @@ def _jackknife_errors(sums, frame_counts, total, nframes, x, curve_errors=True, 
     # that chose its own bins (its lowest bin moved by one) jumped by ~0.1 bin, i.e. its
     # pseudo-value by ~0.1 n_b bins, and those jumps made 11 % of 30-frame errors > 2x the
     # true scatter (benchmarks/calibrate_errors.py, docs/errors.md)
-    fit_bins = _fit_bins(c_full)
+    if fit_bins is _UNSET:
+        fit_bins = _fit_bins(c_full)
     # all leave-one-out replicates at once: totals minus each block
-    jk_c = _normalised(total[None] - sums, nframes - np.asarray(frame_counts, dtype=float))
-    jk_xi = _minima(jk_c, x, fit_bins)
+    left = nframes - np.asarray(frame_counts, dtype=float)
+    if curve_errors or fit_bins is None:
+        jk_c = _normalised(total[None] - sums, left)
+        jk_xi = _minima(jk_c, x, fit_bins)
+    else:
+        sel = fit_bins[2]
+        jk_xi = _minima(_normalised_at(total, sums, left, sel), x, fit_bins, at_fit_bins=True)
     c_err = np.full(x.size, nan)
     if curve_errors:                    # (a convergence record stores xi's error only)
         whole = np.flatnonzero(np.all(np.isfinite(jk_c), axis=0))
@@ -405,32 +421,59 @@ def _normalised(total, nframes):
     return c
 
 
-def _minima(curves, x, fit_bins):
+def _normalised_at(total, sums, left, cols):
+    """``_normalised(total[None] - sums, left)[:, cols]`` (bins ``cols`` > 0), without the other bins."""
+    part = total[None, :2, cols] - sums[:, :2, cols]
+    self0 = total[None, 2, 0] - sums[:, 2, 0]
+    sv, sn = part[:, 0], part[:, 1]
+    c0 = self0 / left
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(sn > 0, sv / np.where(sn > 0, sn, 1.0), np.nan) / c0[:, None]
+
+
+def _parabola(u, values):
+    """``(a2, a1)`` of the least-squares parabolas ``a2 u^2 + a1 u + a0`` through ``values`` at ``u``.
+
+    ``values``: (len(u),) or (len(u), curves).  :func:`numpy.polyfit`'s
+    scaled solve, step by step (its numbers, without its checks).
+    """
+    lhs = np.vander(u, 3)
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    coef = np.linalg.lstsq(lhs, values, rcond=u.size * np.finfo(float).eps)[0]
+    return coef[0] / scale[0], coef[1] / scale[1]
+
+
+def _minima(curves, x, fit_bins, at_fit_bins=False):
     """:func:`_minimum` of each row of ``curves`` (replicates, bins) over the same ``fit_bins``.
 
     The parabolas share their design matrix, so they are fitted in one
     least-squares solve (as :func:`numpy.polyfit` scales and solves it); rows
     with a non-finite value among the bins take the one-row path.
+    ``at_fit_bins``: the columns of ``curves`` are the fit's bins (``fit_bins[2]``) only.
     """
     out = np.full(curves.shape[0], np.nan)
     if fit_bins is None:
         return out
     k, half_width, sel = fit_bins
-    whole = np.all(np.isfinite(curves[:, sel]), axis=1)
+    at_sel = curves if at_fit_bins else curves[:, sel]
+    whole = np.all(np.isfinite(at_sel), axis=1)
     if sel.size < 3:
         out[whole] = float(x[k])
     elif whole.any():
         h = x[1] - x[0]
         u = (x[sel] - x[k]) / h
-        lhs = np.vander(u, 3)
-        scale = np.sqrt((lhs * lhs).sum(axis=0))
-        coef = np.linalg.lstsq(lhs / scale, curves[whole][:, sel].T, rcond=u.size * np.finfo(float).eps)[0]
-        a2, a1 = coef[0] / scale[0], coef[1] / scale[1]
+        a2, a1 = _parabola(u, at_sel[whole].T)
         with np.errstate(invalid="ignore", divide="ignore"):
             shift = np.where(a2 > 0, -0.5 * a1 / np.where(a2 > 0, a2, 1.0), 0.0)
         out[whole] = x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h
     for row in np.flatnonzero(~whole):
-        out[row] = _minimum(curves[row], x, fit_bins)
+        if at_fit_bins:          # (a replicate with a non-finite bin: at its finite ones)
+            curve = np.full(x.size, np.nan)
+            curve[sel] = curves[row]
+            out[row] = _minimum(curve, x, fit_bins)
+        else:
+            out[row] = _minimum(curves[row], x, fit_bins)
     return out
 
 
@@ -474,7 +517,7 @@ def _minimum(c, x, fit_bins=None):
         return float(x[k])
     h = x[1] - x[0]
     u = (x[sel] - x[k]) / h
-    a2, a1, _ = np.polyfit(u, c[sel], 2)
+    a2, a1 = _parabola(u, c[sel] + 0.0)        # (+ 0.0: polyfit's copy; -0.0 becomes 0.0)
     shift = -0.5 * a1 / a2 if a2 > 0 else 0.0
     return float(x[k] + np.clip(shift, -half_width - 0.5, half_width + 0.5) * h)
 
