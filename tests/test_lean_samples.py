@@ -220,3 +220,23 @@ def test_replicates_with_an_empty_fit_bin_take_the_one_curve_path():
     old = _frozen_minima(jk, x, fit_bins)
     assert new.tobytes() == old.tobytes() and np.isfinite(new[7])
     assert correlation._minima(jk, x, fit_bins).tobytes() == old.tobytes()
+
+
+# ---------------------------------------------------------------- block rows in one compiled pass
+def test_block_rows_are_np_add_at_bit_for_bit():
+    from shearjam.analysis.blocks import BlockSums
+    rng = np.random.default_rng(12)
+    values = rng.normal(size=(300, 3, 32)) * rng.uniform(0.1, 1e3, (300, 1, 1))
+    new, old = BlockSums((3, 32), max_blocks=64), BlockSums((3, 32), max_blocks=64)
+    for lo, hi in ((0, 7), (7, 150), (150, 151), (151, 300)):     # across merges (block length 8)
+        new.add_rows(lo, values[lo:hi], counts=1.0)
+        r = lo                                                     # the np.add.at loop before
+        while r < hi:
+            old._fit(r)
+            end = min(hi, old.max_blocks * old.block_length)
+            b = np.arange(r, end) // old.block_length
+            np.add.at(old.sums, b, values[r:end])
+            np.add.at(old.counts, b, 1.0)
+            r = end
+    assert new.block_length == old.block_length == 8
+    assert new.sums.tobytes() == old.sums.tobytes() and new.counts.tobytes() == old.counts.tobytes()

@@ -33,6 +33,21 @@ def _scatter_add_py(sums, counts, blocks, columns, values):
 _scatter_add = njit(cache=True, nogil=True)(_scatter_add_py) if njit is not None else _scatter_add_py
 
 
+def _add_rows_py(sums, counts, blocks, values, count):
+    """``sums[blocks[r]] += values[r]`` and ``counts[blocks[r]] += count`` row by row, in order (as ``np.add.at``).
+
+    ``sums``, ``counts`` (blocks, K) and ``values`` (rows, K) flat per row.
+    """
+    for r in range(values.shape[0]):
+        b = blocks[r]
+        for j in range(values.shape[1]):
+            sums[b, j] += values[r, j]
+            counts[b, j] += count
+
+
+_add_rows = njit(cache=True, nogil=True)(_add_rows_py) if njit is not None else _add_rows_py
+
+
 class BlockSums:
     """Sums and counts of an array per block of consecutive frame indices.
 
@@ -83,8 +98,13 @@ class BlockSums:
             # rows up to the frame that needs the next merge go in with this block length
             end = min(total, self.max_blocks * self.block_length - first)
             b = (first + np.arange(r, end)) // self.block_length
-            np.add.at(self.sums, b, values[r:end])
-            np.add.at(self.counts, b, counts)
+            if np.ndim(counts) == 0:        # one compiled pass, the same adds in the same order
+                flat = self.max_blocks, -1
+                _add_rows(self.sums.reshape(flat), self.counts.reshape(flat), b,
+                          values[r:end].reshape(end - r, -1), float(counts))
+            else:
+                np.add.at(self.sums, b, values[r:end])
+                np.add.at(self.counts, b, counts)
             r = end
 
     def add_many(self, indices, columns, values):
