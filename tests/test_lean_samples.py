@@ -240,3 +240,52 @@ def test_block_rows_are_np_add_at_bit_for_bit():
             r = end
     assert new.block_length == old.block_length == 8
     assert new.sums.tobytes() == old.sums.tobytes() and new.counts.tobytes() == old.counts.tobytes()
+
+
+# ---------------------------------------------------------------- a real run of the four observables
+from test_lean_records import _run_all_four, start_state  # noqa: E402,F401  (its fixture and scene)
+
+
+def _frozen_add_rows(self, first, values, counts=1.0):
+    values = np.asarray(values, dtype=float)
+    r, total = 0, values.shape[0]
+    while r < total:
+        self._fit(first + r)
+        end = min(total, self.max_blocks * self.block_length - first)
+        b = (first + np.arange(r, end)) // self.block_length
+        np.add.at(self.sums, b, values[r:end])
+        np.add.at(self.counts, b, counts)
+        r = end
+
+
+def _frozen_record_scalars(self):
+    sums, counts, x = self._pooled()
+    xi, err, n_eff = _frozen_xi_record(sums, counts, x)
+    return {"xi": xi, "xi_err": err, "xi_n_eff": n_eff}
+
+
+def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(start_state, monkeypatch):
+    from shearjam.analysis import blocks, mobile, stress
+    new = _run_all_four(start_state, 2)
+    with monkeypatch.context() as patch:
+        for module in (stress, correlation, mobile):
+            patch.setattr(module, "series_error", _frozen_series_error)
+        patch.setattr(correlation, "_minimum", _frozen_minimum)
+        patch.setattr(correlation, "_minima", _frozen_minima)
+        patch.setattr(correlation.VelocityCorrelation, "_record_scalars", _frozen_record_scalars)
+        patch.setattr(blocks.BlockSums, "add_rows", _frozen_add_rows)
+        old = _run_all_four(start_state, 2)
+    assert list(new) == list(old)
+    for name in new:
+        scalars, conv, _ = new[name]
+        old_scalars, old_conv, _ = old[name]
+        assert list(scalars) == list(old_scalars)
+        for key in scalars:
+            a, b = scalars[key], old_scalars[key]
+            assert a == b or (np.isnan(a) and np.isnan(b)), (name, key, a, b)
+        assert conv.shape == old_conv.shape and len(conv) >= 5, name
+        for col in conv.columns:
+            a, b = conv[col].to_numpy(), old_conv[col].to_numpy()
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (name, col)
+        assert np.isfinite(scalars[list(scalars)[1]]), name        # an error was computed
+    np.testing.assert_array_equal(new["corr"][2].table["C_norm_err"], old["corr"][2].table["C_norm_err"])
