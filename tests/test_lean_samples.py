@@ -258,6 +258,27 @@ def _frozen_add_rows(self, first, values, counts=1.0):
         r = end
 
 
+def _frozen_consume_batch(self, batch, mask, g):
+    lx, ly = batch.meta["box"]
+    self._start((lx, ly, 0.0))
+    rows = np.flatnonzero(mask)
+    if rows[-1] - rows[0] + 1 == rows.size:
+        rows = slice(rows[0], rows[-1] + 1)
+    v, n = batch.grid[rows, 0], batch.grid[rows, 1]
+    count = float(n[0].sum())
+    sumsq = np.asarray(batch.sumsq)[rows]
+    sv, sn = correlation.binned_pair_sums(v, n, sumsq, count)
+    contributions = np.zeros((sv.shape[0], 3, sv.shape[-1]))
+    contributions[:, 0], contributions[:, 1] = sv, sn
+    contributions[:, 2, 0] = sumsq / count
+    strains = np.asarray(g)[rows]
+    self._blocks.add_rows(self._k, contributions, counts=1.0)
+    if self._g[0] is None:
+        self._g[0] = float(strains[0])
+    self._g[1] = float(strains[-1])
+    self._k += strains.size
+
+
 def _frozen_record_scalars(self):
     sums, counts, x = self._pooled()
     xi, err, n_eff = _frozen_xi_record(sums, counts, x)
@@ -274,6 +295,7 @@ def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(st
         patch.setattr(correlation, "_minima", _frozen_minima)
         patch.setattr(correlation.VelocityCorrelation, "_record_scalars", _frozen_record_scalars)
         patch.setattr(blocks.BlockSums, "add_rows", _frozen_add_rows)
+        patch.setattr(correlation.VelocityCorrelation, "_consume_batch", _frozen_consume_batch)
         old = _run_all_four(start_state, 2)
     assert list(new) == list(old)
     for name in new:

@@ -264,7 +264,13 @@ class VelocityCorrelation(Accumulator):
         if not np.array_equal(used, batch.offsets):
             raise InputError("this velocity-grid batch was binned with offsets other than this "
                              "accumulator's next ones (is it recorded by two drivers?)")
-        super().update_batch(batch)
+        # the convergence records split a batch into parts (~7 in a short scene): its rows'
+        # contributions are made once, from the first part on, and added part by part
+        self._batch_cache = {}
+        try:
+            super().update_batch(batch)
+        finally:
+            del self._batch_cache
 
     def _start(self, box):
         """Geometry of the first frame; refuse a later change of Lx."""
@@ -300,15 +306,14 @@ class VelocityCorrelation(Accumulator):
         lx, ly = batch.meta["box"]
         self._start((lx, ly, 0.0))
         rows = np.flatnonzero(mask)
-        if rows[-1] - rows[0] + 1 == rows.size:     # a slice: no copy of the grids
-            rows = slice(rows[0], rows[-1] + 1)
-        v, n = batch.grid[rows, 0], batch.grid[rows, 1]
-        count = float(n[0].sum())            # particles per frame (integer counts: exact)
-        sumsq = np.asarray(batch.sumsq)[rows]
-        sv, sn = binned_pair_sums(v, n, sumsq, count)
-        contributions = np.zeros((sv.shape[0], 3, sv.shape[-1]))
-        contributions[:, 0], contributions[:, 1] = sv, sn
-        contributions[:, 2, 0] = sumsq / count
+        cache = self.__dict__.get("_batch_cache")     # (within update_batch: this batch's)
+        if cache is None:
+            contributions = _grid_contributions(batch, rows)
+        else:
+            if not cache or cache["first"] > rows[0]:
+                cache["first"] = int(rows[0])
+                cache["rows"] = _grid_contributions(batch, np.arange(rows[0], len(batch)))
+            contributions = cache["rows"][rows - cache["first"]]
         strains = np.asarray(g)[rows]
         self._blocks.add_rows(self._k, contributions, counts=1.0)
         if self._g[0] is None:
@@ -355,6 +360,20 @@ class VelocityCorrelation(Accumulator):
                                         n_frames=int(nframes), n_blocks=xi_stats.n_blocks,
                                         xi_n_eff=xi_stats.n_eff, xi_dof=xi_stats.dof)
         return self._with_convergence(res)
+
+
+def _grid_contributions(batch, rows):
+    """Per row of a velocity-grid batch: (sum v_i v_j, pair count, self term) per separation (rows, 3, bins)."""
+    if rows[-1] - rows[0] + 1 == rows.size:     # a slice: no copy of the grids
+        rows = slice(rows[0], rows[-1] + 1)
+    v, n = batch.grid[rows, 0], batch.grid[rows, 1]
+    count = float(n[0].sum())            # particles per frame (integer counts: exact)
+    sumsq = np.asarray(batch.sumsq)[rows]
+    sv, sn = binned_pair_sums(v, n, sumsq, count)
+    contributions = np.zeros((sv.shape[0], 3, sv.shape[-1]))
+    contributions[:, 0], contributions[:, 1] = sv, sn
+    contributions[:, 2, 0] = sumsq / count
+    return contributions
 
 
 #: ``fit_bins`` of :func:`_jackknife_errors` not given (None means "no negative minimum").
