@@ -97,16 +97,30 @@ def reduce_tilt(xy, L):
 def wrap_positions(pos, Lx, Ly, xy):
     """Wrap Cartesian positions in place into the cell a=(Lx,0), b=(xy,Ly)."""
     for i in range(pos.shape[0]):
-        ny = math.floor(pos[i, 1] / Ly)
-        y = pos[i, 1] - ny * Ly
-        x = pos[i, 0] - ny * xy
-        if y >= Ly:      # rounding of a tiny negative y
-            y -= Ly
-            x -= xy
-        nx = math.floor((x - y / Ly * xy) / Lx)
-        x -= nx * Lx
-        pos[i, 0] = x
-        pos[i, 1] = y
+        pos[i, 0], pos[i, 1] = _wrapped(pos[i, 0], pos[i, 1], Lx, Ly, xy)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wrapped(x, y, Lx, Ly, xy):
+    """(x, y) wrapped into the cell a=(Lx,0), b=(xy,Ly); branch-free (selects)."""
+    ny = math.floor(y / Ly)
+    y = y - ny * Ly
+    x = x - ny * xy
+    over = y >= Ly          # rounding of a tiny negative y
+    y = y - Ly if over else y
+    x = x - xy if over else x
+    nx = math.floor((x - y / Ly * xy) / Lx)
+    return x - nx * Lx, y
+
+
+@njit(cache=True, error_model="numpy")
+def _wrap_flat(pos, Lx, Ly, xy):
+    """:func:`wrap_positions` of a flat (2N,) view, unsigned indices: its divisions vectorise
+    (10.4 ns per disk at N = 1e6 as the (N, 2) loop)."""
+    one = np.uint64(1)
+    for i in range(np.uint64(pos.shape[0] // 2)):
+        ix = np.uint64(2) * i
+        pos[ix], pos[ix + one] = _wrapped(pos[ix], pos[ix + one], Lx, Ly, xy)
 
 
 def cell_grid(Lx, Ly, xy, rcut):
@@ -136,18 +150,11 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
     n = pos.shape[0]
     ncell = ncx * ncy
     cell = np.empty(n, np.int64)
+    _cells_flat(np.ascontiguousarray(pos).reshape(-1), Lx, Ly, xy, ncx, ncy, cell)
     for c in range(ncell + 1):
         cell_start[c] = 0
     for i in range(n):
-        sy = pos[i, 1] / Ly
-        sx = (pos[i, 0] - sy * xy) / Lx
-        cy = int(math.floor(sy * ncy))
-        cx = int(math.floor(sx * ncx))
-        cy = min(max(cy, 0), ncy - 1)
-        cx = min(max(cx, 0), ncx - 1)
-        c = cy * ncx + cx
-        cell[i] = c
-        cell_start[c + 1] += 1
+        cell_start[cell[i] + 1] += 1
     for c in range(ncell):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:ncell].copy()
@@ -166,6 +173,22 @@ def cell_sort(pos, Lx, Ly, xy, ncx, ncy, key, order, cell_start):
                 b -= 1
             order[b + 1] = v
 
+
+
+@njit(cache=True, error_model="numpy")
+def _cells_flat(pos, Lx, Ly, xy, ncx, ncy, cell):
+    """Cell of each disk (flat (2N,) positions; a loop of its own, unsigned indices, so that
+    its divisions vectorise: 19.3 -> 13 ns per disk for the whole sort at N = 1e6)."""
+    one = np.uint64(1)
+    for i in range(np.uint64(cell.shape[0])):
+        ix = np.uint64(2) * i
+        sy = pos[ix + one] / Ly
+        sx = (pos[ix] - sy * xy) / Lx
+        cy = np.int64(math.floor(sy * ncy))
+        cx = np.int64(math.floor(sx * ncx))
+        cy = min(max(cy, 0), ncy - 1)
+        cx = min(max(cx, 0), ncx - 1)
+        cell[i] = cy * ncx + cx
 
 
 @njit(cache=True, error_model="numpy")
@@ -1148,7 +1171,7 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
     """
     n = pos.shape[0]
     xy = reduce_tilt(xy, Lx)
-    wrap_positions(pos, Lx, Ly, xy)
+    _wrap_flat(pos.reshape(-1), Lx, Ly, xy)
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radii[i])
