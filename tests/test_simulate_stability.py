@@ -347,6 +347,15 @@ def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
         compiled = pos.copy()
         K.wrap_positions(compiled, lx, ly, xy)
         assert np.array_equal(ours, compiled)
+        flat = pos.copy()                          # the list build's vectorised loop
+        K._wrap_flat(flat.reshape(-1), lx, ly, xy)
+        assert np.array_equal(ours, flat)
+        ncx, ncy = K.cell_grid(lx, ly, xy, 1.2)
+        cells = np.empty(len(pos), np.int64)
+        K._cells_flat(ours.reshape(-1), lx, ly, xy, ncx, ncy, cells)
+        sy = ours[:, 1] / ly
+        cx = np.clip(np.floor((ours[:, 0] - sy * xy) / lx * ncx), 0, ncx - 1)
+        assert np.array_equal(cells, np.clip(np.floor(sy * ncy), 0, ncy - 1) * ncx + cx)
         np.testing.assert_allclose(ours[:, 0] + image[:, 0] * lx + image[:, 1] * xy, pos[:, 0], atol=1e-12)
         np.testing.assert_allclose(ours[:, 1] + image[:, 1] * ly, pos[:, 1], atol=1e-12)
         assert np.all((ours[:, 1] >= 0) & (ours[:, 1] < ly))
