@@ -390,3 +390,52 @@ def test_runner_relaxation_with_the_old_keys_is_bit_identical_to_the_old_loop():
         w.simplefilter("ignore", ConvergenceWarning)
         new, info = relaxed_packing(scene)
     assert info["steps"] == 1500 and np.array_equal(new.positions, old.positions)
+
+
+# ---------------------------------------------------------------- Gershgorin bound
+@pytest.mark.parametrize("alpha", [2.0, 2.5, 3.0])
+def test_gershgorin_bound_is_its_formula_bit_for_bit_and_bounds_the_hessian(alpha):
+    # the compiled bound takes harmonic and Hertzian pairs four at a time (vector IR): it must
+    # be the scalar formula, summed pair by pair into rows i then j, for any pair count
+    from shearjam.simulate import _kernels as K
+    from shearjam.simulate.pairs import gershgorin_bound, largest_hessian_eigenvalue, pair_list
+    from shearjam.system import get_radii
+    k = 1.3                 # not 1: a product by k rounds, so the order of the operations shows
+    atoms = relaxed(n=40, phi=0.95, alpha=alpha, steps=50)
+    Lx, Ly, xy = get_box(atoms)
+    plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy, skin=0.3)
+    pos = plist.pos.copy()
+    deep = [0, plist.n_pairs // 2, plist.n_pairs - 1]
+    pos[plist.j[deep]] = pos[plist.i[deep]] + 0.02  # deep overlaps: the other term of the max
+    squeezed = type(plist)(pos, plist.order, Lx, Ly, plist.xy, plist.i, plist.j, plist.code,
+                           plist.sr, plist.ka, plist.kb)
+    for pl in (plist, squeezed):
+        for m in (pl.n_pairs, pl.n_pairs - 1, pl.n_pairs - 2, pl.n_pairs - 3):
+            args = pl.arrays()
+            d = pl.separations()[:m]
+            r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+            assert r.min() > 0.0
+            delta = np.maximum(pl.sr[:m] - r, 0.0)
+            if alpha == 2.0:
+                kc = np.maximum(k, k * delta / r)
+            elif alpha == 2.5:
+                sd = np.sqrt(delta)
+                kc = np.maximum(1.5 * k * sd, k * (delta * sd) / r)
+            else:
+                with np.errstate(divide="ignore"):      # 0 ** negative: out of contact anyway
+                    kc = np.maximum((alpha - 1.0) * k * delta ** (alpha - 2.0),
+                                    k * delta ** (alpha - 1.0) / r)
+            kc = np.where((delta > 0.0) & (pl.i[:m] != pl.j[:m]), kc, 0.0)
+            want = np.zeros(len(pos))
+            for i, j, c in zip(pl.i[:m], pl.j[:m], kc):
+                want[i] += c
+                want[j] += c
+            rows = np.empty(len(pos))
+            got = K.gershgorin(args[0], *args[1:5], m, args[6], k, alpha, rows)
+            strided = np.empty((len(pos), 2))
+            again = K.gershgorin(args[0], *args[1:5], m, args[6], k, alpha, strided[:, 0])
+            assert np.array_equal(rows, want) and np.array_equal(strided[:, 0], want)
+            assert got == again == 2.0 * want.max()
+        assert (np.sqrt(np.sum(pl.separations() ** 2, axis=1)) < pl.sr).sum() > 60
+    assert gershgorin_bound(squeezed, 1.0, alpha) > gershgorin_bound(plist, 1.0, alpha)
+    assert gershgorin_bound(plist, 1.0, alpha) >= largest_hessian_eigenvalue(plist, 1.0, alpha) > 0

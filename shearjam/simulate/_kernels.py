@@ -652,6 +652,98 @@ _harmonic_range4_virial = _pair_step4(False, virial=True)
 _hertzian_range4_virial = _pair_step4(True, virial=True)
 
 
+def _bound_step4(hertzian):
+    """An intrinsic: the Gershgorin row bounds of pairs p..p+3, as LLVM vector IR.
+
+    ``f(rowsum, pos, pi, pj, pcode, psr, p, shift, k)`` (flat (2N,) ``pos``,
+    C-contiguous (N,) ``rowsum``): the loads and separations of
+    :func:`_pair_step4`, then per lane the operations of :func:`gershgorin`'s
+    scalar loop, 4-wide (r, d = max(R_i + R_j - r, 0), the harmonic bound
+    max(k, k d / r) or the Hertzian max(1.5 k sqrt(d), k (d sqrt(d)) / r),
+    zero out of contact or for a disk and its own image), added to rows i and
+    j pair by pair in pair order: the same bits as the scalar loop, with its
+    sqrt and divide (what bounds it) four at a time.
+    """
+    def typer(typingctx, rowsum, pos, pi, pj, pcode, psr, p, shift, k):
+        return types.none(rowsum, pos, pi, pj, pcode, psr, p, shift, k), codegen
+
+    def codegen(context, builder, signature, args):
+        p, k = args[6], args[8]
+        t = signature.args
+        dbl = ir.DoubleType()
+        i32 = ir.IntType(32)
+        i64 = ir.IntType(64)
+        v2 = ir.VectorType(dbl, 2)
+        v4 = ir.VectorType(dbl, 4)
+
+        def data(ty, val):
+            return context.make_array(ty)(context, builder, value=val).data
+
+        wdat, pdat, idat, jdat, cdat, rdat = (data(ty, v) for ty, v in zip(t[:6], args[:6]))
+        sdat = data(t[7], args[7])
+
+        def shuffle(a, b, mask):
+            return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
+
+        def load_at(base, index):
+            return builder.load(builder.gep(base, [index], inbounds=True))
+
+        def vec2_at(base, index2):
+            ptr = builder.gep(base, [index2], inbounds=True)
+            return builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
+
+        one64 = ir.Constant(i64, 1)
+        seps = []
+        rows = []
+        for lane in range(4):
+            q = builder.add(p, ir.Constant(i64, lane))
+            ii = builder.zext(load_at(idat, q), i64)
+            jj = builder.zext(load_at(jdat, q), i64)
+            cc = builder.zext(load_at(cdat, q), i64)
+            ri = vec2_at(pdat, builder.shl(ii, one64))
+            rj = vec2_at(pdat, builder.shl(jj, one64))
+            sh = vec2_at(sdat, builder.shl(cc, one64))
+            seps.append(builder.fadd(builder.fsub(ri, rj), sh))
+            rows.append((ii, jj))
+        a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
+        b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
+        dx = shuffle(a, b, [0, 2, 4, 6])
+        dy = shuffle(a, b, [1, 3, 5, 7])
+        sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True), v4.as_pointer()),
+                          align=8)
+        sqrt = builder.module.globals.get("llvm.sqrt.v4f64") or ir.Function(
+            builder.module, ir.FunctionType(v4, [v4]), "llvm.sqrt.v4f64")
+        r = builder.call(sqrt, [builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))])
+        zero = ir.Constant(v4, [0.0] * 4)
+        d = builder.fsub(sr, r)
+        d = builder.select(builder.fcmp_ordered(">", zero, d), zero, d)       # max(d, 0.0)
+        kv = builder.insert_element(ir.Constant(v4, ir.Undefined), k, ir.Constant(i32, 0))
+        kv = shuffle(kv, kv, [0, 0, 0, 0])
+        if hertzian:
+            sd = builder.call(sqrt, [d])
+            first = builder.fmul(builder.fmul(ir.Constant(v4, [1.5] * 4), kv), sd)
+            second = builder.fdiv(builder.fmul(kv, builder.fmul(d, sd)), r)
+        else:
+            first = kv
+            second = builder.fdiv(builder.fmul(kv, d), r)
+        kc = builder.select(builder.fcmp_ordered(">", second, first), second, first)  # max
+        kc = builder.select(builder.fcmp_ordered(">", d, zero), kc, zero)
+        for lane, (ii, jj) in enumerate(rows):
+            x = builder.extract_element(kc, ir.Constant(i32, lane))
+            x = builder.select(builder.icmp_unsigned("!=", ii, jj), x, ir.Constant(dbl, 0.0))
+            for row in (ii, jj):
+                ptr = builder.gep(wdat, [row], inbounds=True)
+                builder.store(builder.fadd(builder.load(ptr), x), ptr)
+        return context.get_dummy_value()
+
+    typer.__name__ = f"_{'hertzian' if hertzian else 'harmonic'}_bound4"
+    return intrinsic(typer)
+
+
+_harmonic_bound4 = _bound_step4(False)
+_hertzian_bound4 = _bound_step4(True)
+
+
 @intrinsic
 def _prefetch(typingctx, array, index):
     """Hint the cache to fetch ``array[index]`` (no load: an index past the end is harmless)."""
@@ -1097,36 +1189,50 @@ def gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha, rowsum):
 
     lambda_max <= max_i 2 sum_{contacts c of i} max(kn_c, |kt_c|), with
     kn = (alpha-1) k delta^(alpha-2), kt = -k delta^(alpha-1) / r.
-    ``rowsum`` (N,) is scratch.  Coincident centres give inf.
+    ``rowsum`` (N,) gets the row sums.  Coincident centres give inf.
     """
     n = pos.shape[0]
+    rows = np.ascontiguousarray(rowsum)        # itself when contiguous (the vector groups)
     for i in range(n):
-        rowsum[i] = 0.0
+        rows[i] = 0.0
     am1 = alpha - 1.0
     # one loop per law, without pow for harmonic and Hertzian contacts (a pow call per
     # pair made this bound cost as much as the rest of a list build); branch-free: a
     # pair out of contact or with its own image adds 0
+    # harmonic and Hertzian: groups of four pairs as vector IR (_bound_step4), the same bits
+    start = 0
+    if alpha == 2.0 or alpha == 2.5:
+        flat = np.ascontiguousarray(pos).reshape(-1)
+        four = np.uint64(4)
+        start = npairs // 4 * 4
+        for p in range(np.uint64(0), np.uint64(start), four):
+            if alpha == 2.0:
+                _harmonic_bound4(rows, flat, pi, pj, pcode, psr, p, shift, k)
+            else:
+                _hertzian_bound4(rows, flat, pi, pj, pcode, psr, p, shift, k)
     if alpha == 2.0:
-        for p in range(npairs):
+        for p in range(start, npairs):
             i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
             d = max(d, 0.0)
-            _add_row_bound(rowsum, i, j, max(k, k * d / r), d > 0.0 and i != j)
+            _add_row_bound(rows, i, j, max(k, k * d / r), d > 0.0 and i != j)
     elif alpha == 2.5:
-        for p in range(npairs):
+        for p in range(start, npairs):
             i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
             d = max(d, 0.0)
             sd = math.sqrt(d)
-            _add_row_bound(rowsum, i, j, max(1.5 * k * sd, k * (d * sd) / r),
+            _add_row_bound(rows, i, j, max(1.5 * k * sd, k * (d * sd) / r),
                            d > 0.0 and i != j)
     else:
         for p in range(npairs):
             i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
             if d > 0.0 and i != j:
-                _add_row_bound(rowsum, i, j, max(am1 * k * d ** (alpha - 2.0),
+                _add_row_bound(rows, i, j, max(am1 * k * d ** (alpha - 2.0),
                                                  k * d ** am1 / r), True)
+    if not rowsum.flags.c_contiguous:
+        rowsum[:] = rows
     top = 0.0
     for i in range(n):
-        top = max(top, rowsum[i])
+        top = max(top, rows[i])
     return 2.0 * top
 
 
@@ -1354,7 +1460,7 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
                     else:
                         image_shifts(ka, kb, Lx, Ly, xy, shift)
                         if dt * gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha,
-                                           fscr[:, 0]) >= 2.0 * eta:
+                                           fscr.reshape(-1)[:n]) >= 2.0 * eta:
                             return STATUS_CHECK, done, -1
             npairs = istate[NPAIRS]
             nbands = istate[NBANDS]
