@@ -21,8 +21,8 @@ are timed in the same alternation, on the same state, and its forces are
 compared with this checkout's bit for bit (it gets the same list in its
 float64 records).  Kernel files of three layouts are
 understood: this checkout's pair records (image codes, ``image_shifts``;
-then the baseline's one-sweep step and whole list build are timed too, and
-its forces must equal these bit for bit), ``pair_forces_serial``/
+then the baseline's one-sweep step, Gershgorin bound and whole list build are
+timed too, and its forces and bound must equal these bit for bit), ``pair_forces_serial``/
 ``move_serial`` with float64 image records (since the vectorised passes)
 and the older ``pair_forces``/``_update_rows``.
 
@@ -109,9 +109,18 @@ def same_layout_baseline(baseline, passes, env):
     def baseline_step_one_sweep():
         baseline.fused_step(*(a.reshape(-1) for a in old_fused[:3]), *fused_args)
 
+    rowsum = np.empty(n)
+    bound_args = (e["pos"], e["pi"], e["pj"], e["pcode"], e["psr"], e["m"], e["shift"], 1.0, 2.0)
+
+    def baseline_gershgorin():
+        baseline.gershgorin(*bound_args, rowsum)
+
     passes.update(baseline_pair_forces=baseline_pair_forces, baseline_move=baseline_move,
                   baseline_list_search=baseline_list_search,
-                  baseline_step_one_sweep=baseline_step_one_sweep)
+                  baseline_step_one_sweep=baseline_step_one_sweep,
+                  baseline_gershgorin=baseline_gershgorin)
+    if baseline.gershgorin(*bound_args, rowsum) != K.gershgorin(*bound_args, np.empty(n)):
+        raise SystemExit("bench_passes: the baseline's Gershgorin bound differs from this checkout's")
     baseline_pair_forces()
     e["serial"]()
     if not np.array_equal(old_forces, e["forces"]):
