@@ -509,6 +509,53 @@ _harmonic_forces4 = _lane_forces(4, False)
 _hertzian_forces4 = _lane_forces(4, True)
 
 
+def _emit_pair_separations(builder, p, idat, jdat, cdat, pdat, sdat, rdat):
+    """IR for the separations of the listed pairs p..p+3 (shared by the pair step and its bound).
+
+    Loads each pair's i, j (uint32) and image code (uint16), gathers r_i, r_j
+    and the image shift from the flat (2N,) positions and the shift table,
+    and returns ``(dx, dy, sr, lanes)``: the 4-wide separations r_i - r_j +
+    shift, the pairs' R_i + R_j, and per lane ``(i, j, 2 i, 2 j)`` as uint64.
+    """
+    i64 = ir.IntType(64)
+    i32 = ir.IntType(32)
+    v2 = ir.VectorType(ir.DoubleType(), 2)
+    v4 = ir.VectorType(ir.DoubleType(), 4)
+    one64 = ir.Constant(i64, 1)
+
+    def load_at(base, index):
+        return builder.load(builder.gep(base, [index], inbounds=True))
+
+    def vec2_at(base, index2):
+        ptr = builder.gep(base, [index2], inbounds=True)
+        return builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
+
+    def shuffle(a, b, mask):
+        return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
+
+    seps = []
+    lanes = []
+    for lane in range(4):
+        q = builder.add(p, ir.Constant(i64, lane))
+        ii = builder.zext(load_at(idat, q), i64)
+        jj = builder.zext(load_at(jdat, q), i64)
+        cc = builder.zext(load_at(cdat, q), i64)
+        i2 = builder.shl(ii, one64)
+        j2 = builder.shl(jj, one64)
+        ri = vec2_at(pdat, i2)
+        rj = vec2_at(pdat, j2)
+        sh = vec2_at(sdat, builder.shl(cc, one64))
+        seps.append(builder.fadd(builder.fsub(ri, rj), sh))
+        lanes.append((ii, jj, i2, j2))
+    a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
+    b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
+    dx = shuffle(a, b, [0, 2, 4, 6])
+    dy = shuffle(a, b, [1, 3, 5, 7])
+    sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True), v4.as_pointer()),
+                      align=8)
+    return dx, dy, sr, lanes
+
+
 def _pair_step4(hertzian, virial=False):
     """An intrinsic: the whole pair-pass step of pairs p..p+3, as LLVM vector IR.
 
@@ -567,38 +614,16 @@ def _pair_step4(hertzian, virial=False):
         def shuffle(a, b, mask):
             return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
 
-        def load_at(base, index):
-            return builder.load(builder.gep(base, [index], inbounds=True))
-
         def vec2_at(base, index2):
             ptr = builder.gep(base, [index2], inbounds=True)
             return ptr, builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
 
         def group(p):
             """The step of pairs p..p+3; returns their (f_x, f_y, d_x, d_y) vectors."""
-            seps = []
-            rows = []
-            one64 = ir.Constant(i64, 1)
-            for lane in range(4):
-                q = builder.add(p, ir.Constant(i64, lane))
-                ii = builder.zext(load_at(idat, q), i64)
-                jj = builder.zext(load_at(jdat, q), i64)
-                cc = builder.zext(load_at(cdat, q), i64)
-                i = builder.shl(ii, one64)                                      # 2 i as uint64
-                j = builder.shl(jj, one64)
-                _, ri = vec2_at(pdat, i)
-                _, rj = vec2_at(pdat, j)
-                _, sh = vec2_at(sdat, builder.shl(cc, one64))
-                seps.append(builder.fadd(builder.fsub(ri, rj), sh))
-                rows.append((i, j))
-            a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
-            b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
-            dx = shuffle(a, b, [0, 2, 4, 6])
-            dy = shuffle(a, b, [1, 3, 5, 7])
-            sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True),
-                                              v4.as_pointer()), align=8)
+            dx, dy, sr, lanes = _emit_pair_separations(builder, p, idat, jdat, cdat, pdat,
+                                                       sdat, rdat)
             fx, fy = _emit_pair_forces(builder, dx, dy, sr, k, hertzian)
-            for lane, (i, j) in enumerate(rows):
+            for lane, (_, _, i, j) in enumerate(lanes):
                 f = shuffle(fx, fy, [lane, lane + 4])
                 ptr, fi = vec2_at(fdat, i)
                 builder.store(builder.fadd(fi, f), builder.bitcast(ptr, v2.as_pointer()), align=8)
@@ -672,8 +697,6 @@ def _bound_step4(hertzian):
         t = signature.args
         dbl = ir.DoubleType()
         i32 = ir.IntType(32)
-        i64 = ir.IntType(64)
-        v2 = ir.VectorType(dbl, 2)
         v4 = ir.VectorType(dbl, 4)
 
         def data(ty, val):
@@ -685,32 +708,8 @@ def _bound_step4(hertzian):
         def shuffle(a, b, mask):
             return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(i32, len(mask)), mask))
 
-        def load_at(base, index):
-            return builder.load(builder.gep(base, [index], inbounds=True))
-
-        def vec2_at(base, index2):
-            ptr = builder.gep(base, [index2], inbounds=True)
-            return builder.load(builder.bitcast(ptr, v2.as_pointer()), align=8)
-
-        one64 = ir.Constant(i64, 1)
-        seps = []
-        rows = []
-        for lane in range(4):
-            q = builder.add(p, ir.Constant(i64, lane))
-            ii = builder.zext(load_at(idat, q), i64)
-            jj = builder.zext(load_at(jdat, q), i64)
-            cc = builder.zext(load_at(cdat, q), i64)
-            ri = vec2_at(pdat, builder.shl(ii, one64))
-            rj = vec2_at(pdat, builder.shl(jj, one64))
-            sh = vec2_at(sdat, builder.shl(cc, one64))
-            seps.append(builder.fadd(builder.fsub(ri, rj), sh))
-            rows.append((ii, jj))
-        a = shuffle(seps[0], seps[1], [0, 1, 2, 3])
-        b = shuffle(seps[2], seps[3], [0, 1, 2, 3])
-        dx = shuffle(a, b, [0, 2, 4, 6])
-        dy = shuffle(a, b, [1, 3, 5, 7])
-        sr = builder.load(builder.bitcast(builder.gep(rdat, [p], inbounds=True), v4.as_pointer()),
-                          align=8)
+        dx, dy, sr, lanes = _emit_pair_separations(builder, p, idat, jdat, cdat, pdat, sdat,
+                                                   rdat)
         sqrt = builder.module.globals.get("llvm.sqrt.v4f64") or ir.Function(
             builder.module, ir.FunctionType(v4, [v4]), "llvm.sqrt.v4f64")
         r = builder.call(sqrt, [builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))])
@@ -728,7 +727,7 @@ def _bound_step4(hertzian):
             second = builder.fdiv(builder.fmul(kv, d), r)
         kc = builder.select(builder.fcmp_ordered(">", second, first), second, first)  # max
         kc = builder.select(builder.fcmp_ordered(">", d, zero), kc, zero)
-        for lane, (ii, jj) in enumerate(rows):
+        for lane, (ii, jj, _, _) in enumerate(lanes):
             x = builder.extract_element(kc, ir.Constant(i32, lane))
             x = builder.select(builder.icmp_unsigned("!=", ii, jj), x, ir.Constant(dbl, 0.0))
             for row in (ii, jj):
