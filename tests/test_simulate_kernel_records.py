@@ -341,13 +341,19 @@ for threads in (2, 3):
         K.pair_forces_serial(state[0], state[1], *pairs, st.band_pairs, nbands, shift, 1.3,
                              alpha, vir1, False)
         K.move_serial(*state, 0.1, 1e-4, 4.0, 1e-6, c1)
-        for fused in ("serial", "threads"):
+        for fused in ("serial", "prefetch_du", "threads"):
             other = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.du)]
             c2 = np.zeros((threads, 3), np.int64)
             if fused == "serial":
                 c2 = np.zeros((1, 3), np.int64)
                 K.fused_step(*other, *pairs, st.rows, nrows, nbands, shift, 1.3, alpha, 0.1,
                              1e-4, 4.0, 1e-6, c2)
+            elif fused == "prefetch_du":
+                # the sweep of large N (it also prefetches du), here on a small state
+                c2 = np.zeros((1, 3), np.int64)
+                c2[0, 2] = -1
+                K._fused_bands_prefetch_du(*other, *pairs, st.rows, nrows, nbands, 0, nbands,
+                                           shift, 1.3, alpha, 0.1, 1e-4, 4.0, 1e-6, c2, 0)
             else:
                 K.fused_step_threads(*other, *pairs, st.band_pairs, st.rows, nrows, nbands,
                                      shift, 1.3, alpha, 0.1, 1e-4, 4.0, 1e-6, c2, splits)
@@ -372,3 +378,21 @@ def test_one_thread_pair_pass_equals_the_threaded_passes_bit_for_bit():
     out = subprocess.run([sys.executable, "-c", _PASSES_AGREE], env=env, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]
+
+
+def test_state_back_in_the_atoms_order_is_the_inverse_permutation():
+    # the driver's return to atoms (to_original_order): compiled for (N, 2) float rows, numpy
+    # for anything else; both must put row i of the state at atom perm[i]
+    from shearjam import random_packing
+    atoms = random_packing(300, 0.9, seed=5)
+    atoms.calc = SoftDisks()
+    dyn = OverdampedShear(atoms, 1e-3)
+    dyn.run(40)
+    st = dyn._state
+    assert st.istate[K.NREBUILDS] >= 1 and not np.array_equal(st.perm, np.arange(300))
+    rows = np.random.default_rng(2).normal(size=(300, 2))
+    out = st.to_original_order(rows)
+    assert np.array_equal(out[st.perm], rows)
+    assert np.array_equal(st.to_original_order(rows[:, 0]), out[:, 0])   # 1-D: numpy's way
+    ids = np.arange(300).reshape(-1, 1).repeat(2, axis=1)                   # ints: numpy's way
+    assert np.array_equal(st.to_original_order(ids)[st.perm], ids)

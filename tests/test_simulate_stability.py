@@ -345,8 +345,11 @@ def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
         pos[:3] = [[0.0, -1e-17], [lx, ly], [-xy, -ly]]           # on and just off the edges
         ours, image = wrap_positions(pos, (lx, ly, xy))
         compiled = pos.copy()
-        K.wrap_positions(compiled, lx, ly, xy)
+        K.wrap_positions(compiled, lx, ly, xy)     # C-contiguous: through the flat loop
         assert np.array_equal(ours, compiled)
+        strided = np.asfortranarray(pos)           # any other layout: the row loop
+        K.wrap_positions(strided, lx, ly, xy)
+        assert np.array_equal(ours, strided)
         flat = pos.copy()                          # the list build's vectorised loop
         K._wrap_flat(flat.reshape(-1), lx, ly, xy)
         assert np.array_equal(ours, flat)

@@ -75,6 +75,9 @@ MAX_CODES = 4096
 # pairs ahead of the one-sweep step's pair loop that its records are prefetched (64 and 256
 # cost the same at N = 1e6, 1024 a little more)
 PREFETCH_PAIRS = np.uint64(64)
+# from this many disks the one-sweep step also prefetches the displacements du that its moves
+# read and write (_sweep_pairs); below, du is in cache and the prefetches only cost
+SWEEP_PREFETCH_DU_MIN_DISKS = 262144
 
 # recorder kinds of run_steps (and of _samplers: the whole-configuration ones)
 REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
@@ -95,7 +98,15 @@ def reduce_tilt(xy, L):
 
 @njit(cache=True, error_model="numpy")
 def wrap_positions(pos, Lx, Ly, xy):
-    """Wrap Cartesian positions in place into the cell a=(Lx,0), b=(xy,Ly)."""
+    """Wrap Cartesian positions (N, 2) in place into the cell a=(Lx,0), b=(xy,Ly).
+
+    A C-contiguous array goes through :func:`_wrap_flat` (the same bits,
+    its divisions 4-wide: 7.5 -> ~4 ms at N = 1e6, paid at every return of
+    the driver's compiled loop to ``atoms``).
+    """
+    if pos.flags.c_contiguous:
+        _wrap_flat(np.ascontiguousarray(pos).reshape(-1), Lx, Ly, xy)
+        return
     for i in range(pos.shape[0]):
         pos[i, 0], pos[i, 1] = _wrapped(pos[i, 0], pos[i, 1], Lx, Ly, xy)
 
@@ -743,19 +754,27 @@ _harmonic_bound4 = _bound_step4(False)
 _hertzian_bound4 = _bound_step4(True)
 
 
-@intrinsic
-def _prefetch(typingctx, array, index):
-    """Hint the cache to fetch ``array[index]`` (no load: an index past the end is harmless)."""
-    def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, value=args[0]).data
-        ptr = builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(8).as_pointer())
-        i32 = ir.IntType(32)
-        fn = builder.module.globals.get("llvm.prefetch.p0") or ir.Function(
-            builder.module, ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32]),
-            "llvm.prefetch.p0")
-        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-    return types.none(array, index), codegen
+def _prefetcher(write):
+    """An intrinsic ``f(array, index)``: hint the cache to fetch ``array[index]``, for a read
+    or (``write``) a write (no load: an index past the end is harmless)."""
+    def prefetch(typingctx, array, index):
+        def codegen(context, builder, signature, args):
+            data = context.make_array(signature.args[0])(context, builder, value=args[0]).data
+            ptr = builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(8).as_pointer())
+            i32 = ir.IntType(32)
+            fn = builder.module.globals.get("llvm.prefetch.p0") or ir.Function(
+                builder.module, ir.FunctionType(ir.VoidType(), [ptr.type, i32, i32, i32]),
+                "llvm.prefetch.p0")
+            builder.call(fn, [ptr, ir.Constant(i32, int(write)), ir.Constant(i32, 3),
+                              ir.Constant(i32, 1)])
+            return context.get_dummy_value()
+        return types.none(array, index), codegen
+    prefetch.__name__ = "_prefetch_write" if write else "_prefetch"
+    return intrinsic(prefetch)
+
+
+_prefetch = _prefetcher(False)
+_prefetch_write = _prefetcher(True)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -784,8 +803,7 @@ def _virial_of_lanes(lanes):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial,
-                prefetch=False):
+def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial):
     """Pair forces of pairs lo..hi-1 scattered in pair order; their virial sums if ``virial``.
 
     Harmonic and Hertzian contacts take the pairs four at a time: each
@@ -796,12 +814,8 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
     grouping does not change a bit of the forces (per lane the scalar
     operations); the virial's order is fixed for a band whatever the number
     of threads, and equals the plain pair-order sum to rounding.  Other
-    exponents (a pow per pair) stay scalar.
-
-    With ``prefetch`` (the one-sweep step, no virial) the pair records
-    PREFETCH_PAIRS ahead are prefetched: at N = 1e6 that took 14% off the
-    sweep (13.5 -> 11.5 ns CPU per disk, load ~8; 5% at 65536), but it cost
-    8% in the pass of the N = 8192 two-pass step, whose list is in L2.
+    exponents (a pow per pair) stay scalar.  The one-sweep step has its own
+    loop (:func:`_sweep_pairs`).
     """
     one = np.uint64(1)
     four = np.uint64(4)
@@ -812,20 +826,12 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
     if alpha == 2.0 and virial:
         t = _virial_of_lanes(_harmonic_range4_virial(forces, pos, pi, pj, pcode, psr, lo, end4,
                                                        shift, k))
-    elif alpha == 2.0 and prefetch:
-        for p in range(lo, end4, four):
-            _prefetch_pairs(pi, pj, pcode, psr, p)
-            _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.0:
         for p in range(lo, end4, four):
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5 and virial:
         t = _virial_of_lanes(_hertzian_range4_virial(forces, pos, pi, pj, pcode, psr, lo, end4,
                                                        shift, k))
-    elif alpha == 2.5 and prefetch:
-        for p in range(lo, end4, four):
-            _prefetch_pairs(pi, pj, pcode, psr, p)
-            _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5:
         for p in range(lo, end4, four):
             _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
@@ -839,6 +845,42 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
             dx, dy = _pair_separation(pos, pi, pj, pcode, p, shift)
             t = _virial_add(t, fx, fy, dx, dy)
     return t
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, lo, hi, shift, k, alpha, prefetch_du):
+    """:func:`_pair_range` of pairs lo..hi-1 for the one-sweep step (no virial): the same bits.
+
+    The pair records PREFETCH_PAIRS ahead are prefetched: at N = 1e6 that
+    took 14% off the sweep (13.5 -> 11.5 ns CPU per disk, load ~8; 5% at
+    65536), but it cost 8% in the pass of the N = 8192 two-pass step, whose
+    list is in L2.  With ``prefetch_du`` so is, for a write, the
+    displacement ``du`` of each group's first disk i, which the move of the
+    batch right after these pairs reads and writes (pairs come ordered by i
+    within a band): the du stream cost the sweep ~1.6 ns per disk at
+    N = 1e6 (0.4 at 8192), and the prefetch took ~0.5-0.7 off it, but it
+    adds ~0.2 at N = 8192, where du is in cache (:func:`_fused_bands`).
+    """
+    two = np.uint64(2)
+    four = np.uint64(4)
+    end4 = lo + (hi - lo) // four * four
+    start = end4
+    if alpha == 2.0:
+        for p in range(lo, end4, four):
+            _prefetch_pairs(pi, pj, pcode, psr, p)
+            if prefetch_du:
+                _prefetch_write(du, two * np.uint64(pi[p]))
+            _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
+    elif alpha == 2.5:
+        for p in range(lo, end4, four):
+            _prefetch_pairs(pi, pj, pcode, psr, p)
+            if prefetch_du:
+                _prefetch_write(du, two * np.uint64(pi[p]))
+            _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
+    else:
+        start = lo
+    # the pairs after the last group, or all of them for other exponents
+    _pair_range(pos, forces, pi, pj, pcode, psr, start, hi, shift, k, alpha, False)
 
 
 # not inlined: a call from the prange bodies of pair_forces_threads (numba's parfor
@@ -1018,10 +1060,9 @@ def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, counts, t):
     counts[t, 2] = max(counts[t, 2], worst)
 
 
-# not inlined: called from the prange bodies of fused_step_threads (see _pair_bands)
-@njit(cache=True, error_model="numpy")
-def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
-                 k, alpha, c, dstrain, lim2, far2, counts, t):
+@njit(cache=True, error_model="numpy", inline="always")
+def _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+                    k, alpha, c, dstrain, lim2, far2, counts, t, prefetch_du):
     """Bands s0..s1-1 of a fused step: the pairs of a few rows, then the move of those rows.
 
     A disk row is finished, and no later pair reads it, once the pairs of
@@ -1041,8 +1082,8 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
             end = cy + 1
             while end < r1 and rows[end - 1, 3] - rows[cy, 2] < SWEEP_BATCH:
                 end += 1
-            _pair_range(pos, forces, pi, pj, pcode, psr, np.uint64(rows[cy, 0]),
-                        np.uint64(rows[end - 1, 1]), shift, k, alpha, False, True)
+            _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, np.uint64(rows[cy, 0]),
+                         np.uint64(rows[end - 1, 1]), shift, k, alpha, prefetch_du)
             first = cy + 1 if cy == r0 and band % 2 == 0 else cy
             if first < end:
                 _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
@@ -1053,6 +1094,38 @@ def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s
             row = above * nrows // nbands
             _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[row, 2],
                         rows[row, 3], counts, t)
+
+
+# Two compiled copies of _fused_bands_of, ``prefetch_du`` a constant in each (as a run-time
+# flag inside the loops, an earlier variant of this kind compiled ~1 ns per disk slower at
+# N = 8192).  Not inlined: called from the prange bodies of fused_step_threads (see
+# _pair_bands).
+@njit(cache=True, error_model="numpy")
+def _fused_bands_plain(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+                       k, alpha, c, dstrain, lim2, far2, counts, t):
+    """:func:`_fused_bands_of` without prefetching ``du``."""
+    _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+                    k, alpha, c, dstrain, lim2, far2, counts, t, False)
+
+
+@njit(cache=True, error_model="numpy")
+def _fused_bands_prefetch_du(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1,
+                             shift, k, alpha, c, dstrain, lim2, far2, counts, t):
+    """:func:`_fused_bands_of` prefetching ``du`` (:func:`_sweep_pairs`)."""
+    _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+                    k, alpha, c, dstrain, lim2, far2, counts, t, True)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
+                 k, alpha, c, dstrain, lim2, far2, counts, t):
+    """:func:`_fused_bands_of`, prefetching du from SWEEP_PREFETCH_DU_MIN_DISKS disks."""
+    if du.shape[0] >= 2 * SWEEP_PREFETCH_DU_MIN_DISKS:
+        _fused_bands_prefetch_du(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0,
+                                 s1, shift, k, alpha, c, dstrain, lim2, far2, counts, t)
+    else:
+        _fused_bands_plain(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1,
+                           shift, k, alpha, c, dstrain, lim2, far2, counts, t)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1259,6 +1332,19 @@ def _gather_rows(a, order, scratch):
     for i in range(order.shape[0]):
         a[i, 0] = scratch[i, 0]
         a[i, 1] = scratch[i, 1]
+
+
+@njit(cache=True, error_model="numpy")
+def scatter_rows(a, perm, out):
+    """out[perm[i]] = a[i] for the rows of (N, 2) arrays: the state back in the atoms' order.
+
+    At N = 1e6 numpy's ``out[perm] = a`` took 16 ms, this loop ~3.5 (the
+    driver does it at every return to ``atoms``).
+    """
+    for i in range(perm.shape[0]):
+        o = perm[i]
+        out[o, 0] = a[i, 0]
+        out[o, 1] = a[i, 1]
 
 
 @njit(cache=True, error_model="numpy")

@@ -135,7 +135,10 @@ class _FastState:
 
     def to_original_order(self, a):
         out = np.empty_like(a)
-        out[self.perm] = a
+        if a.ndim == 2 and a.shape[1] == 2 and a.dtype == np.float64:
+            K.scatter_rows(a, self.perm, out)
+        else:
+            out[self.perm] = a
         return out
 
     def pair_list(self, Lx, Ly):
