@@ -396,3 +396,26 @@ def test_state_back_in_the_atoms_order_is_the_inverse_permutation():
     assert np.array_equal(st.to_original_order(rows[:, 0]), out[:, 0])   # 1-D: numpy's way
     ids = np.arange(300).reshape(-1, 1).repeat(2, axis=1)                   # ints: numpy's way
     assert np.array_equal(st.to_original_order(ids)[st.perm], ids)
+
+
+@pytest.mark.parametrize("alpha", [2.0, 2.5])
+def test_calls_that_leave_their_last_forces_to_the_next_call_change_no_bit(monkeypatch, alpha):
+    # the driver's calls in the middle of a run end without their last force evaluation
+    # (the next call's first sweep makes it); chunks of 7 steps, the one-sweep step forced on,
+    # samples due at chunk ends and in between, must give one 120-step call's bits
+    from shearjam import random_packing
+    from shearjam.simulate import driver
+    atoms = random_packing(400, 0.9, seed=8)
+    atoms.calc = SoftDisks(alpha=alpha)
+    monkeypatch.setattr(driver, "_SWEEP_MIN_DISKS", 1)
+    out = {}
+    for chunk_steps in (7, 10_000):
+        monkeypatch.setattr(driver, "_CHUNK_WORK", 400 * chunk_steps)
+        dyn, stress, disp = _recorded(atoms, 120, 3, 8)
+        assert dyn.n_rebuilds >= 3
+        out[chunk_steps] = (dyn.atoms.positions.copy(), dyn.nonaffine_displacement.copy(),
+                            _series(stress, STRESS), _series(disp, DISP), dyn.n_rebuilds)
+    (pos, nad, s1, d1, b1), (pos2, nad2, s2, d2, b2) = out.values()
+    assert np.array_equal(pos, pos2) and np.array_equal(nad, nad2) and b1 == b2
+    assert all(np.array_equal(s1[k], s2[k]) for k in STRESS)
+    assert all(np.array_equal(d1[k], d2[k]) for k in DISP) and len(s1["steps"]) == 41

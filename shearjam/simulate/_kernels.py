@@ -1446,7 +1446,7 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 @njit(cache=True, error_model="numpy")
 def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cell_start_buf,
               pi, pj, pcode, psr, band_pairs, rows, shift, splits, counts, fstate, istate,
-              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check, sweep,
+              Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check, sweep, leave_last,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
               rd_steps, rd_mask, rd_strain, rd_vals, frames, vir):
     """Advance the overdamped Lees-Edwards dynamics by up to ``nsteps`` steps.
@@ -1496,6 +1496,14 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
     (:func:`fused_step`, :func:`fused_step_threads`: each row's pairs, then
     its move), the same bits as the pass and the move.
 
+    With ``leave_last`` a call that took all its ``nsteps`` (> 0) steps
+    returns without evaluating the forces of its last configuration
+    (``istate[FORCES_VALID]`` stays 0): the next call evaluates them, in its
+    first sweep when that configuration has nothing to sample, instead of a
+    pair pass here and a move alone there (the driver's calls in the middle
+    of a run, every 20 steps at N = 1e6).  Forces, samples and list builds
+    are those of one long call, bit for bit.
+
     With ``check``, every list build also bounds the largest Hessian
     eigenvalue (Gershgorin); if dt lambda / eta >= 2 may hold and the skip
     counter ``istate[CHECK_SKIP]`` is 0, the call returns STATUS_CHECK right
@@ -1520,6 +1528,8 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
     while True:
         moved = False
         if istate[FORCES_VALID] == 0:
+            if leave_last and done == nsteps and done > 0:
+                return STATUS_OK, done, -1
             if istate[NEED_REBUILD] != 0:
                 bad = first_nonfinite(pos)
                 if bad >= 0:

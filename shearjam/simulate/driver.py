@@ -632,12 +632,13 @@ class OverdampedShear(MolecularDynamics):
         try:
             while True:
                 todo = min(steps, chunk)
+                # a call with more to follow leaves its last forces to the next one's sweep
                 status, done, worst = K.run_steps(
                     todo, self.nsteps, st.pos, st.base, st.du, st.forces, st.radii, st.perm,
                     st.fscr, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows, st.shift,
                     st.splits, st.counts, st.fstate, st.istate, Lx, Ly, k, alpha, self.dt,
                     self.eta, self.rate, self.skin, 2.0 * rmax, self.check_stability, sweep,
-                    *rec, st.vir)
+                    steps > todo, *rec, st.vir)
                 self.nsteps += done
                 steps -= done
                 self._strain = float(st.fstate[K.STRAIN])
