@@ -341,19 +341,19 @@ for threads in (2, 3):
         K.pair_forces_serial(state[0], state[1], *pairs, st.band_pairs, nbands, shift, 1.3,
                              alpha, vir1, False)
         K.move_serial(*state, 0.1, 1e-4, 4.0, 1e-6, c1)
-        for fused in ("serial", "prefetch_du", "threads"):
+        for fused in ("serial", "prefetch", "threads"):
             other = [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.du)]
             c2 = np.zeros((threads, 3), np.int64)
             if fused == "serial":
                 c2 = np.zeros((1, 3), np.int64)
                 K.fused_step(*other, *pairs, st.rows, nrows, nbands, shift, 1.3, alpha, 0.1,
                              1e-4, 4.0, 1e-6, c2)
-            elif fused == "prefetch_du":
-                # the sweep of large N (it also prefetches du), here on a small state
+            elif fused == "prefetch":
+                # the sweep of large N (it also prefetches the disk state), here on a small state
                 c2 = np.zeros((1, 3), np.int64)
                 c2[0, 2] = -1
-                K._fused_bands_prefetch_du(*other, *pairs, st.rows, nrows, nbands, 0, nbands,
-                                           shift, 1.3, alpha, 0.1, 1e-4, 4.0, 1e-6, c2, 0)
+                K._fused_bands_prefetch(*other, *pairs, st.rows, nrows, nbands, 0, nbands,
+                                        shift, 1.3, alpha, 0.1, 1e-4, 4.0, 1e-6, c2, 0)
             else:
                 K.fused_step_threads(*other, *pairs, st.band_pairs, st.rows, nrows, nbands,
                                      shift, 1.3, alpha, 0.1, 1e-4, 4.0, 1e-6, c2, splits)

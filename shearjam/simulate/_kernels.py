@@ -75,9 +75,11 @@ MAX_CODES = 4096
 # pairs ahead of the one-sweep step's pair loop that its records are prefetched (64 and 256
 # cost the same at N = 1e6, 1024 a little more)
 PREFETCH_PAIRS = np.uint64(64)
-# from this many disks the one-sweep step also prefetches the displacements du that its moves
-# read and write (_sweep_pairs); below, du is in cache and the prefetches only cost
-SWEEP_PREFETCH_DU_MIN_DISKS = 262144
+# from this many disks the one-sweep step also prefetches the state of the disks it is about
+# to reach (_prefetch_state); below, the state is in cache and the prefetches only cost
+SWEEP_PREFETCH_MIN_DISKS = 262144
+# disks after a pair's partner j whose position and force _prefetch_state fetches
+PREFETCH_DISKS = np.uint64(64)
 
 # recorder kinds of run_steps (and of _samplers: the whole-configuration ones)
 REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
@@ -789,6 +791,25 @@ def _prefetch_pairs(pi, pj, pcode, psr, p):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _prefetch_state(pos, forces, du, pi, pj, p):
+    """Prefetch the disk state the one-sweep step will need after pair p, at large N.
+
+    The displacement ``du`` of the pair's disk i, for a write: the move of
+    the batch right after its pairs reads and writes it (pairs come ordered
+    by i within a band).  And the position and, for a write, the force of
+    the disk PREFETCH_DISKS after its partner j: the partners of a row's
+    disks run through the row above in order, whose state this sweep reads
+    first there (a prefetch of j itself comes too late; 48 to 192 disks
+    ahead gave the same).
+    """
+    two = np.uint64(2)
+    _prefetch_write(du, two * np.uint64(pi[p]))
+    ahead = two * (np.uint64(pj[p]) + PREFETCH_DISKS)
+    _prefetch(pos, ahead)
+    _prefetch_write(forces, ahead)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _virial_add(t, fx, fy, dx, dy):
     """(tau_xx, tau_yy, tau_xy) plus one pair's f_a d_b terms."""
     return (t[0] + fx * dx, t[1] + fy * dy, t[2] + 0.5 * (fx * dy + fy * dx))
@@ -848,34 +869,33 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, lo, hi, shift, k, alpha, prefetch_du):
+def _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, lo, hi, shift, k, alpha, prefetch_state):
     """:func:`_pair_range` of pairs lo..hi-1 for the one-sweep step (no virial): the same bits.
 
     The pair records PREFETCH_PAIRS ahead are prefetched: at N = 1e6 that
     took 14% off the sweep (13.5 -> 11.5 ns CPU per disk, load ~8; 5% at
     65536), but it cost 8% in the pass of the N = 8192 two-pass step, whose
-    list is in L2.  With ``prefetch_du`` so is, for a write, the
-    displacement ``du`` of each group's first disk i, which the move of the
-    batch right after these pairs reads and writes (pairs come ordered by i
-    within a band): the du stream cost the sweep ~1.6 ns per disk at
-    N = 1e6 (0.4 at 8192), and the prefetch took ~0.5-0.7 off it, but it
-    adds ~0.2 at N = 8192, where du is in cache (:func:`_fused_bands`).
+    list is in L2.  With ``prefetch_state`` so is the disk state that the
+    sweep reaches next (:func:`_prefetch_state`): at N = 1e6 the du stream
+    cost the sweep ~1.6 ns per disk and the state of the row above ~2.4
+    (0.4 and ~0 at 8192), and the prefetches took ~1.4 off it, but they
+    cost ~0.2 at N = 8192 and 131072, where the state is in cache
+    (:func:`_fused_bands`).
     """
-    two = np.uint64(2)
     four = np.uint64(4)
     end4 = lo + (hi - lo) // four * four
     start = end4
     if alpha == 2.0:
         for p in range(lo, end4, four):
             _prefetch_pairs(pi, pj, pcode, psr, p)
-            if prefetch_du:
-                _prefetch_write(du, two * np.uint64(pi[p]))
+            if prefetch_state:
+                _prefetch_state(pos, forces, du, pi, pj, p)
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5:
         for p in range(lo, end4, four):
             _prefetch_pairs(pi, pj, pcode, psr, p)
-            if prefetch_du:
-                _prefetch_write(du, two * np.uint64(pi[p]))
+            if prefetch_state:
+                _prefetch_state(pos, forces, du, pi, pj, p)
             _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     else:
         start = lo
@@ -1062,7 +1082,7 @@ def _move_disks(pos, forces, du, c, dstrain, lim2, far2, lo, hi, counts, t):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
-                    k, alpha, c, dstrain, lim2, far2, counts, t, prefetch_du):
+                    k, alpha, c, dstrain, lim2, far2, counts, t, prefetch_state):
     """Bands s0..s1-1 of a fused step: the pairs of a few rows, then the move of those rows.
 
     A disk row is finished, and no later pair reads it, once the pairs of
@@ -1083,7 +1103,7 @@ def _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0
             while end < r1 and rows[end - 1, 3] - rows[cy, 2] < SWEEP_BATCH:
                 end += 1
             _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, np.uint64(rows[cy, 0]),
-                         np.uint64(rows[end - 1, 1]), shift, k, alpha, prefetch_du)
+                         np.uint64(rows[end - 1, 1]), shift, k, alpha, prefetch_state)
             first = cy + 1 if cy == r0 and band % 2 == 0 else cy
             if first < end:
                 _move_disks(pos, forces, du, c, dstrain, lim2, far2, rows[first, 2],
@@ -1096,22 +1116,22 @@ def _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0
                         rows[row, 3], counts, t)
 
 
-# Two compiled copies of _fused_bands_of, ``prefetch_du`` a constant in each (as a run-time
-# flag inside the loops, an earlier variant of this kind compiled ~1 ns per disk slower at
+# Two compiled copies of _fused_bands_of, ``prefetch_state`` a constant in each (with a
+# run-time flag inside its loops a variant of the sweep compiled ~1 ns per disk slower at
 # N = 8192).  Not inlined: called from the prange bodies of fused_step_threads (see
 # _pair_bands).
 @njit(cache=True, error_model="numpy")
 def _fused_bands_plain(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
                        k, alpha, c, dstrain, lim2, far2, counts, t):
-    """:func:`_fused_bands_of` without prefetching ``du``."""
+    """:func:`_fused_bands_of` without prefetching the disk state."""
     _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
                     k, alpha, c, dstrain, lim2, far2, counts, t, False)
 
 
 @njit(cache=True, error_model="numpy")
-def _fused_bands_prefetch_du(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1,
-                             shift, k, alpha, c, dstrain, lim2, far2, counts, t):
-    """:func:`_fused_bands_of` prefetching ``du`` (:func:`_sweep_pairs`)."""
+def _fused_bands_prefetch(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1,
+                          shift, k, alpha, c, dstrain, lim2, far2, counts, t):
+    """:func:`_fused_bands_of` prefetching the disk state (:func:`_prefetch_state`)."""
     _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
                     k, alpha, c, dstrain, lim2, far2, counts, t, True)
 
@@ -1119,10 +1139,10 @@ def _fused_bands_prefetch_du(pos, forces, du, pi, pj, pcode, psr, rows, nrows, n
 @njit(cache=True, error_model="numpy", inline="always")
 def _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
                  k, alpha, c, dstrain, lim2, far2, counts, t):
-    """:func:`_fused_bands_of`, prefetching du from SWEEP_PREFETCH_DU_MIN_DISKS disks."""
-    if du.shape[0] >= 2 * SWEEP_PREFETCH_DU_MIN_DISKS:
-        _fused_bands_prefetch_du(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0,
-                                 s1, shift, k, alpha, c, dstrain, lim2, far2, counts, t)
+    """:func:`_fused_bands_of`, prefetching the disk state from SWEEP_PREFETCH_MIN_DISKS disks."""
+    if du.shape[0] >= 2 * SWEEP_PREFETCH_MIN_DISKS:
+        _fused_bands_prefetch(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0,
+                              s1, shift, k, alpha, c, dstrain, lim2, far2, counts, t)
     else:
         _fused_bands_plain(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1,
                            shift, k, alpha, c, dstrain, lim2, far2, counts, t)
