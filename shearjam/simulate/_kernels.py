@@ -73,8 +73,10 @@ SWEEP_BATCH = 2048
 # most image codes of a pair list (uint16 codes; a cell list uses 9)
 MAX_CODES = 4096
 # pairs ahead of the one-sweep step's pair loop that its records are prefetched (64 and 256
-# cost the same at N = 1e6, 1024 a little more)
+# cost the same at N = 1e6, 1024 a little more; with _prefetch_state 128 and 256 took ~0.3 ns
+# per disk more off than 64 at 1e6, and made no difference at 65536)
 PREFETCH_PAIRS = np.uint64(64)
+PREFETCH_PAIRS_FAR = np.uint64(256)
 # from this many disks the one-sweep step also prefetches the state of the disks it is about
 # to reach (_prefetch_state); below, the state is in cache and the prefetches only cost
 SWEEP_PREFETCH_MIN_DISKS = 262144
@@ -780,10 +782,10 @@ _prefetch_write = _prefetcher(True)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _prefetch_pairs(pi, pj, pcode, psr, p):
-    """Prefetch the pair records PREFETCH_PAIRS ahead of pair p (at large N; likely why it
-    pays: the hardware prefetchers stop at each 4 KiB page of each of the four streams)."""
-    q = p + PREFETCH_PAIRS
+def _prefetch_pairs(pi, pj, pcode, psr, p, ahead):
+    """Prefetch the pair records ``ahead`` pairs after pair p (at large N; likely why it pays:
+    the hardware prefetchers stop at each 4 KiB page of each of the four streams)."""
+    q = p + ahead
     _prefetch(psr, q)
     _prefetch(pi, q)
     _prefetch(pj, q)
@@ -872,28 +874,30 @@ def _pair_range(pos, forces, pi, pj, pcode, psr, lo, hi, shift, k, alpha, virial
 def _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, lo, hi, shift, k, alpha, prefetch_state):
     """:func:`_pair_range` of pairs lo..hi-1 for the one-sweep step (no virial): the same bits.
 
-    The pair records PREFETCH_PAIRS ahead are prefetched: at N = 1e6 that
-    took 14% off the sweep (13.5 -> 11.5 ns CPU per disk, load ~8; 5% at
-    65536), but it cost 8% in the pass of the N = 8192 two-pass step, whose
-    list is in L2.  With ``prefetch_state`` so is the disk state that the
-    sweep reaches next (:func:`_prefetch_state`): at N = 1e6 the du stream
-    cost the sweep ~1.6 ns per disk and the state of the row above ~2.4
-    (0.4 and ~0 at 8192), and the prefetches took ~1.4 off it, but they
-    cost ~0.2 at N = 8192 and 131072, where the state is in cache
-    (:func:`_fused_bands`).
+    The pair records PREFETCH_PAIRS ahead (PREFETCH_PAIRS_FAR with
+    ``prefetch_state``) are prefetched: at N = 1e6 that took 14% off the
+    sweep (13.5 -> 11.5 ns CPU per disk, load ~8; 5% at 65536), but it cost
+    8% in the pass of the N = 8192 two-pass step, whose list is in L2.  With
+    ``prefetch_state`` so is the disk state that the sweep reaches next
+    (:func:`_prefetch_state`): at N = 1e6 the du stream cost the sweep ~1.6
+    ns per disk and the state of the row above ~2.4 (0.4 and ~0 at 8192);
+    these prefetches and the farther pair records took ~1.8 off it (10.8 ->
+    9.0 ns CPU per disk), but they cost ~0.2 at N = 8192 and 131072, where
+    the state is in cache (:func:`_fused_bands`).
     """
     four = np.uint64(4)
     end4 = lo + (hi - lo) // four * four
     start = end4
+    ahead = PREFETCH_PAIRS_FAR if prefetch_state else PREFETCH_PAIRS
     if alpha == 2.0:
         for p in range(lo, end4, four):
-            _prefetch_pairs(pi, pj, pcode, psr, p)
+            _prefetch_pairs(pi, pj, pcode, psr, p, ahead)
             if prefetch_state:
                 _prefetch_state(pos, forces, du, pi, pj, p)
             _harmonic_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
     elif alpha == 2.5:
         for p in range(lo, end4, four):
-            _prefetch_pairs(pi, pj, pcode, psr, p)
+            _prefetch_pairs(pi, pj, pcode, psr, p, ahead)
             if prefetch_state:
                 _prefetch_state(pos, forces, du, pi, pj, p)
             _hertzian_step4(forces, pos, pi, pj, pcode, psr, p, shift, k)
