@@ -889,6 +889,7 @@ def _sweep_pairs(pos, forces, du, pi, pj, pcode, psr, lo, hi, shift, k, alpha, p
     end4 = lo + (hi - lo) // four * four
     start = end4
     ahead = PREFETCH_PAIRS_FAR if prefetch_state else PREFETCH_PAIRS
+    # one loop per law, as in _pair_range (a test inside costs)
     if alpha == 2.0:
         for p in range(lo, end4, four):
             _prefetch_pairs(pi, pj, pcode, psr, p, ahead)
