@@ -43,10 +43,10 @@ def test_velocity_grid_is_the_dividing_binning_bit_for_bit():
                 s_fast, s_exact = np.zeros(8), np.zeros(8)
                 c_fast, c_exact = np.zeros(1, np.int64), np.zeros(1, np.int64)
                 for row in range(8):
-                    K._velocity_grid(0, row, geom, offsets, c_fast, wrapped, inv, forces, eta, lx, ly,
-                                     xyd, fast, s_fast)
-                    K._velocity_grid_exact(0, row, geom, offsets, c_exact, wrapped, inv, forces, eta,
-                                           lx, ly, xyd, exact, s_exact)
+                    s_fast[row] = K._velocity_grid(0, geom, offsets, c_fast, wrapped, inv, forces, eta,
+                                                   lx, ly, xyd, fast[row])
+                    s_exact[row] = K._velocity_grid_exact(0, geom, offsets, c_exact, wrapped, inv, forces,
+                                                          eta, lx, ly, xyd, exact[row])
                 assert fast.tobytes() == exact.tobytes()
                 assert s_fast.tobytes() == s_exact.tobytes()
                 assert c_fast[0] == c_exact[0] == 8

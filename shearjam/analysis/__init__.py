@@ -18,7 +18,8 @@ that scenes, ``shearjam analyze``, the figures and the LAMMPS export read;
 :class:`Accumulator` is the base class of the accumulators.
 
 Units: lengths d0, times t0 = eta/k, stresses k (2D, force per length).
-This package never imports :mod:`shearjam.simulate`.
+Of :mod:`shearjam.simulate` it imports only the compiled kernels of two estimators
+(``_vectorised``: one file with the step loop, which uses one of them; see there).
 """
 
 from .blocks import BlockSums, batch_means_error, blocking_error

@@ -86,6 +86,11 @@ def binned_pair_sums(v, n, sumsq, count):
         pv, pn = _direct_pair_sums(v), _direct_pair_sums(n, counts=True)
     else:
         pv, pn = _fold(_row_power_sums(v), nx), _fold(_row_power_sums(n), nx)
+    return _without_self_pairs(pv, pn, sumsq, count)
+
+
+def _without_self_pairs(pv, pn, sumsq, count):
+    """Row pair sums ``pv``, ``pn`` (..., bins) less the self pairs i = j at separation 0, in place."""
     pv[..., 0] -= sumsq
     pn[..., 0] -= count
     return pv, pn
@@ -229,8 +234,11 @@ class VelocityCorrelation(Accumulator):
         """The options of ``driver.record("velocity_grid", ...)`` for a driver of cell ``box``."""
         nx, ny, _, _ = _geometry(box, self.bin_width, self.strip_width)
         # borrow: the grids are transformed right away, none kept; batch: few returns of the
-        # compiled loop (the driver caps the grid buffer at 32 MB: 133 samples at N = 8192)
-        return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True, "batch": _RECORD_BATCH}
+        # compiled loop (the driver caps the grid buffer at 32 MB: 133 grids at N = 8192);
+        # pair_sums: rows short enough to be summed directly are summed inside the loop (the
+        # same function, the same bits), and only their sums stored, not the grid
+        return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True, "batch": _RECORD_BATCH,
+                "pair_sums": nx // 2 + 1 <= _DIRECT_LAGS}
 
     # the grid offsets: one per frame seen (transient frames included), in the generator's order,
     # so that frames and batches recorded by the driver get the same ones
@@ -363,13 +371,21 @@ class VelocityCorrelation(Accumulator):
 
 
 def _grid_contributions(batch, rows):
-    """Per row of a velocity-grid batch: (sum v_i v_j, pair count, self term) per separation (rows, 3, bins)."""
+    """Per row of a velocity-grid batch: (sum v_i v_j, pair count, self term) per separation (rows, 3, bins).
+
+    The batch holds the grids, or (recorded with ``pair_sums=True``) their row pair sums.
+    """
     if rows[-1] - rows[0] + 1 == rows.size:     # a slice: no copy of the grids
         rows = slice(rows[0], rows[-1] + 1)
-    v, n = batch.grid[rows, 0], batch.grid[rows, 1]
-    count = float(n[0].sum())            # particles per frame (integer counts: exact)
     sumsq = np.asarray(batch.sumsq)[rows]
-    sv, sn = binned_pair_sums(v, n, sumsq, count)
+    pairs = getattr(batch, "pair_sums", None)
+    if pairs is None:
+        v, n = batch.grid[rows, 0], batch.grid[rows, 1]
+        count = float(n[0].sum())            # particles per frame (integer counts: exact)
+        sv, sn = binned_pair_sums(v, n, sumsq, count)
+    else:
+        count = float(batch.meta["particles"])      # (n[0].sum() of the grid: the same float)
+        sv, sn = _without_self_pairs(np.array(pairs[rows, 0]), np.array(pairs[rows, 1]), sumsq, count)
     contributions = np.zeros((sv.shape[0], 3, sv.shape[-1]))
     contributions[:, 0], contributions[:, 1] = sv, sn
     contributions[:, 2, 0] = sumsq / count

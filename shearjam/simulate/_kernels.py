@@ -50,7 +50,7 @@ import numba
 import numpy as np
 from llvmlite import ir
 from numba import njit, prange, types
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 STATUS_OK = 0
 STATUS_OVERFLOW = 1       # pair arrays too small: grow them and call again
@@ -80,6 +80,9 @@ PREFETCH_PAIRS = np.uint64(64)
 REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
 # columns of the stress record buffer
 REC_STRAIN, REC_TXX, REC_TYY, REC_TXY = 0, 1, 2, 3
+# columns of a velocity-grid recorder's geometry (frames' ``geom``): nx, ny, cell sizes, and
+# whether the loop keeps the grid's row pair sums (1.0) instead of the grid (0.0)
+GEOM_NX, GEOM_NY, GEOM_HX, GEOM_HY, GEOM_PAIR_SUMS = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, error_model="numpy")
@@ -1559,8 +1562,8 @@ def _record_samples(g, smask, dmask, fmask, strain, xy, Lx, Ly, eta, pos, forces
         rd_steps[row] = g
         rd_mask[row] = dmask
         rd_strain[row] = strain
-        inv = frames[18][0]            # (scratch: the atoms' rows; perm changes at builds only)
-        _inverse_order(perm, inv, frames[19], builds)
+        inv = frames[-2][0]            # (scratch: the atoms' rows; perm changes at builds only)
+        _inverse_order(perm, inv, frames[-1], builds)      # (the last two: scratch, inv_stamp)
         _displacement_row(rd_vals[row], base, du, inv)
         rec_fill[REC_DISPLACEMENT] = row + 1
         full = full or row + 1 == rd_steps.shape[0]
@@ -1590,7 +1593,8 @@ def set_threads(threads):
 #     the transverse velocities v_y and the particle counts binned on a grid
 #     of ``nx x ny`` cells shifted by a per-sample offset (the inputs of the
 #     grid estimator of C(x), :func:`shearjam.analysis.correlation.grid_pair_sums`),
-#     and sum v_y^2;
+#     and sum v_y^2; or (``pair_sums``) only the folded row pair sums of those two
+#     fields (:func:`_grid_pair_sums`), binned into one scratch grid;
 # ``"mobile"``
 #     the mobile particles (|F/eta| above a speed), their clusters over the
 #     contacts (union-find; labels numbered by the smallest particle id of each
@@ -1614,9 +1618,8 @@ def _find(parent, a):
 
 
 @njit(cache=True, error_model="numpy")
-def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd, grid,
-                   sumsq):
-    """Bin v_y and counts of recorder r's next sample into ``grid[row]`` (2, G); sum v_y^2.
+def _velocity_grid(r, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd, g):
+    """Bin v_y and counts of recorder r's next sample into ``g`` (2, >= nx ny); returns sum v_y^2.
 
     The cells are floors of quotients by the reciprocals of the cell sizes;
     :func:`_floor_quotient` divides where a quotient is within 1e-9 of an
@@ -1638,7 +1641,6 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx,
     iLy = 1.0 / Ly
     ihx = 1.0 / hx
     ihy = 1.0 / hy
-    g = grid[row]
     for q in range(nx * ny):
         g[0, q] = 0.0
         g[1, q] = 0.0
@@ -1661,16 +1663,14 @@ def _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx,
         g[1, cell] += 1.0
         s += vy * vy
     if near:
-        _velocity_grid_exact(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly,
-                             xyd, grid, sumsq)
-        return
+        return _velocity_grid_exact(r, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly,
+                                    xyd, g)
     cursor[r] = c + 1
-    sumsq[row] = s
+    return s
 
 
 @njit(cache=True, error_model="numpy")
-def _velocity_grid_exact(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd,
-                         grid, sumsq):
+def _velocity_grid_exact(r, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd, g):
     """:func:`_velocity_grid` with every quotient near an integer divided (:func:`_floor_quotient`)."""
     n = wrapped.shape[0]
     nx = int(geom[r, 0])
@@ -1685,7 +1685,6 @@ def _velocity_grid_exact(r, row, geom, offsets, cursor, wrapped, inv, forces, et
     iLy = 1.0 / Ly
     ihx = 1.0 / hx
     ihy = 1.0 / hy
-    g = grid[row]
     for q in range(nx * ny):
         g[0, q] = 0.0
         g[1, q] = 0.0
@@ -1703,7 +1702,7 @@ def _velocity_grid_exact(r, row, geom, offsets, cursor, wrapped, inv, forces, et
         g[0, cell] += vy
         g[1, cell] += 1.0
         s += vy * vy
-    sumsq[row] = s
+    return s
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1842,7 +1841,8 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, 
     Returns True when a buffer has no room left for another sample of every
     recorder of its kind (the caller then returns STATUS_RECORDS).
     """
-    (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid,
+    (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid, vg_pairs, vg_scratch,
+     pair_ext64, pair_ext32, pair_total,
      speed, mb_steps, mb_rec, mb_strain, mb_xy, mb_count, mb_hist, mb_labels, mb_pos,
      wrapped, scratch, inv_stamp) = frames
     n = pos.shape[0]
@@ -1870,8 +1870,16 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, 
             vg_steps[row] = g
             vg_rec[row] = r
             vg_strain[row] = strain
-            _velocity_grid(r, row, geom, offsets, cursor, wrapped, inv, forces, eta, Lx, Ly, xyd,
-                           vg_grid, vg_sumsq)
+            if geom[r, GEOM_PAIR_SUMS] != 0.0:
+                # binned into one grid that stays in cache, and only its row pair sums kept
+                # (2 (nx // 2 + 1) numbers a sample instead of 2 nx ny cells of a cold row)
+                vg_sumsq[row] = _velocity_grid(r, geom, offsets, cursor, wrapped, inv, forces,
+                                               eta, Lx, Ly, xyd, vg_scratch)
+                _grid_pair_sums(int(geom[r, GEOM_NX]), int(geom[r, GEOM_NY]), vg_scratch,
+                                vg_pairs[row], pair_ext64, pair_ext32, pair_total)
+            else:
+                vg_sumsq[row] = _velocity_grid(r, geom, offsets, cursor, wrapped, inv, forces,
+                                               eta, Lx, Ly, xyd, vg_grid[row])
             rec_fill[REC_VGRID] = row + 1
         elif kind == REC_MOBILE:
             row = rec_fill[REC_MOBILE]
@@ -1891,6 +1899,17 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, 
 
 
 @njit(cache=True, error_model="numpy")
+def _grid_pair_sums(nx, ny, grid, pairs, ext64, ext32, total):
+    """Folded row pair sums (self pairs included) of the v_y and count fields of ``grid`` (2, >= nx ny)
+    into ``pairs[0]`` and ``pairs[1]`` (>= nx // 2 + 1 each): what the analysis makes of the grid
+    (:func:`field_pair_sums`, the count field as counts), bit for bit."""
+    cells = nx * ny
+    lags = nx // 2 + 1
+    field_pair_sums(grid[0, :cells].reshape((ny, nx)), pairs[0, :lags], False, ext64, ext32, total)
+    field_pair_sums(grid[1, :cells].reshape((ny, nx)), pairs[1, :lags], True, ext64, ext32, total)
+
+
+@njit(cache=True, error_model="numpy")
 def _offsets_left(cursor, rec_kind, capacity):
     """Fewest offsets left to any velocity-grid recorder."""
     left = capacity
@@ -1898,3 +1917,429 @@ def _offsets_left(cursor, rec_kind, capacity):
         if rec_kind[r] == REC_VGRID:
             left = min(left, capacity - cursor[r])
     return left
+
+
+# ---------------------------------------------------------------------------- estimators' inner loops
+# The compiled inner loops of two estimators of shearjam.analysis (re-exported, with their
+# plain-Python references and notes, by shearjam/analysis/_vectorised.py): the MSD's ring
+# update and C(x)'s row pair sums.  They live in this file because the step loop sums C(x)'s
+# row pairs of each velocity-grid sample itself (:func:`_grid_pair_sums`, called by
+# :func:`sample_frames`) with the function the analysis uses on stored grids
+# (:func:`field_pair_sums`), and numba's cache of a function notices edits of its own file
+# only: compiled code here must not call compiled code (or intrinsics, or their IR helpers)
+# of another file.  The Python functions below are what numba compiles here (the
+# ``level_sums`` overloads, ``ring_update``).
+
+
+def level_sums(buf, y, slot, acc):
+    """``acc[s] = sum_i (buf[i, s] - y[i])**2`` over the particles in order, for every slot s; then ``buf[:, slot] = y``.
+
+    ``buf`` (N, m) is one ring level (particle-major), ``y`` (N,) the new
+    sample, ``acc`` (m,) receives the sums.
+    """
+    m = buf.shape[1]
+    acc[:] = 0.0
+    for i in range(buf.shape[0]):
+        yi = y[i]
+        for s in range(m):
+            d = buf[i, s] - yi
+            acc[s] += d * d
+    for i in range(buf.shape[0]):
+        buf[i, slot] = y[i]
+
+
+def level_sums2(buf, y1, y2, slot1, slot2, acc1, acc2):
+    """:func:`level_sums` of two consecutive samples: ``y1`` into ``slot1``, then ``y2`` into ``slot2``."""
+    level_sums(buf, y1, slot1, acc1)
+    level_sums(buf, y2, slot2, acc2)
+
+
+def ring_update_py(buffers, filled, k0, ys, m, origins, columns, values):
+    """Feed samples ``k0, k0+1, ...`` (rows of ``ys``) into the multiple-level ring buffers.
+
+    ``buffers[level]`` is (N, m): particle-major, so that the squared
+    displacements against all ``m`` slots of a level are summed in one pass
+    over the particles (``m`` independent sums, each in particle order;
+    :func:`level_sums`, which also writes the sample into its slot).  For
+    every sample and every level whose stride divides its index, the mean
+    squared displacements against the up to ``m - 1`` earlier positions of
+    that level are written to ``values`` with their origin index and flat lag
+    column ``level * m + j``; the sample then enters the level's ring.
+    Returns the number of entries written.
+    """
+    count = 0
+    n_levels = buffers.shape[0]
+    nb, n = ys.shape
+    acc = np.zeros(m)
+    acc_next = np.zeros(m)
+    ahead = False          # this sample's level-0 sums were taken with the previous sample's
+    for b in range(nb):
+        k = k0 + b
+        y = ys[b]
+        level, stride = 0, 1
+        while level < n_levels and (k == 0 or (stride <= k and k % stride == 0)):
+            c = k // stride if k else 0
+            buf = buffers[level]
+            nvalid = min(filled[level], m - 1)
+            slot = c % m
+            if nvalid:
+                # the sums against every slot, y into its slot; on level 0 two samples a pass
+                # (the ring read once for both: the same numbers, the pass is memory-bound)
+                sums = acc
+                if level == 0 and ahead:
+                    sums = acc_next
+                    ahead = False
+                elif level == 0 and b + 1 < nb:
+                    level_sums2(buf, y, ys[b + 1], slot, (k + 1) % m, acc, acc_next)
+                    ahead = True
+                else:
+                    level_sums(buf, y, slot, acc)
+                for j in range(1, nvalid + 1):
+                    origins[count] = k - j * stride
+                    columns[count] = level * m + j
+                    values[count] = sums[(c - j) % m] / n
+                    count += 1
+            else:
+                for i in range(n):
+                    buf[i, slot] = y[i]
+            filled[level] += 1
+            level += 1
+            # strides beyond k never divide it again; never let them overflow
+            stride = stride * m if stride <= k // m else k + 1
+    return count
+
+
+
+#: Lags summed per pass over a row (512 bits of accumulators per 8 or 16 lags).
+_BLOCK = 32
+
+#: Count fields whose rows hold fewer particles than this are summed in float32 (exactly).
+_FLOAT32_ROW_TOTAL = 4096.0
+
+#: ... if their rows are at least this many cells long: on shorter rows the exactness check
+#: (:func:`_exact_in_float32`, ~1.2 ns a cell) costs more than the float32 lanes save (a frame
+#: of 31 x 63 cells, N = 1024: 4.5 us in float64, 6.0 in float32; 45 x 89: equal; 89 x 177,
+#: N = 8192: 183 vs 132 us; a loaded 2-core machine).  The sums are the same either way.
+_FLOAT32_MIN_ROW = 80
+
+
+def _counted_loop(builder, n, name, starts):
+    """Open an LLVM loop c = 0 .. n - 1 that carries the values ``starts`` (phis).
+
+    Returns ``(c, phis, finish)``; ``finish(new)`` closes the loop with the
+    carried values' next ones and returns their values after it (``starts``
+    when n <= 0).
+    """
+    i64 = ir.IntType(64)
+    entry = builder.block
+    loop = builder.append_basic_block(name + ".loop")
+    done = builder.append_basic_block(name + ".done")
+    builder.cbranch(builder.icmp_signed(">", n, ir.Constant(i64, 0)), loop, done)
+    builder.position_at_end(loop)
+    c = builder.phi(i64)
+    phis = [builder.phi(s.type) for s in starts]
+    c.add_incoming(ir.Constant(i64, 0), entry)
+    for phi, s in zip(phis, starts):
+        phi.add_incoming(s, entry)
+
+    def finish(new):
+        cnext = builder.add(c, ir.Constant(i64, 1))
+        body_end = builder.block
+        c.add_incoming(cnext, body_end)
+        for phi, v in zip(phis, new):
+            phi.add_incoming(v, body_end)
+        builder.cbranch(builder.icmp_signed("<", cnext, n), loop, done)
+        builder.position_at_end(done)
+        after = [builder.phi(s.type) for s in starts]      # (phis first in a block)
+        for phi, s, v in zip(after, starts, new):
+            phi.add_incoming(s, entry)
+            phi.add_incoming(v, body_end)
+        return after
+
+    return c, phis, finish
+
+
+def _splat(builder, x, vt):
+    """The vector of type ``vt`` with every lane ``x``."""
+    i32 = ir.IntType(32)
+    v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(i32, 0))
+    return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(i32, vt.count), [0] * vt.count))
+
+
+_level_sums_loop = njit(cache=True, nogil=True)(level_sums)
+
+
+def _ring_pass16_of(count):
+    """An intrinsic: :func:`level_sums` of ``count`` (1 or 2) consecutive samples of a 16-slot ring.
+
+    ``f(buf, y1, slot1)`` or ``f(buf, y1, y2, slot1, slot2)``: one LLVM
+    loop over the particles, each row of 16 slots read once into two
+    8-wide registers, the 16 sums of each sample in registers; the
+    second sample's differences are taken against the row with y1 in
+    ``slot1`` (a lane select), as after :func:`level_sums` of y1; the
+    samples are then stored into their slots, in order.  Returns the
+    16 sums of y1 (then of y2) as a tuple.
+    """
+    def check(buf, ys, slots):
+        return (isinstance(buf, types.Array) and buf.ndim == 2 and buf.layout == "C"
+                and buf.dtype == types.float64
+                and all(isinstance(y, types.Array) and y.ndim == 1 and y.dtype == types.float64
+                        for y in ys)
+                and all(isinstance(q, types.Integer) for q in slots))
+
+    result = types.UniTuple(types.float64, 16 * count)
+    if count == 1:
+        def typer(typingctx, buf, y1, slot1):
+            return (result(buf, y1, slot1), codegen) if check(buf, (y1,), (slot1,)) else None
+    else:
+        def typer(typingctx, buf, y1, y2, slot1, slot2):
+            return ((result(buf, y1, y2, slot1, slot2), codegen)
+                    if check(buf, (y1, y2), (slot1, slot2)) else None)
+
+    def codegen(context, builder, signature, args):
+        dbl = ir.DoubleType()
+        i64 = ir.IntType(64)
+        i32 = ir.IntType(32)
+        v8 = ir.VectorType(dbl, 8)
+        vi = ir.VectorType(i64, 8)
+        barr = context.make_array(signature.args[0])(context, builder, value=args[0])
+        ys = [context.make_array(signature.args[1 + q])(context, builder, value=args[1 + q])
+              for q in range(count)]
+        slots = [context.cast(builder, args[1 + count + q], signature.args[1 + count + q],
+                              types.int64) for q in range(count)]
+        n = builder.extract_value(barr.shape, 0)
+        bdat = barr.data
+        # lanes of the row (its two halves) that hold slot1
+        firsts = [builder.icmp_signed("==", ir.Constant(vi, list(range(8 * h, 8 * h + 8))),
+                                      _splat(builder, slots[0], vi)) for h in range(2)]
+        zero = ir.Constant(v8, [0.0] * 8)
+        i, acc, finish = _counted_loop(builder, n, "ring", [zero] * (2 * count))
+        values = []
+        for yarr in ys:
+            stride = builder.extract_value(yarr.strides, 0)      # bytes (y may be a strided view)
+            base = builder.bitcast(yarr.data, ir.IntType(8).as_pointer())
+            values.append(builder.load(builder.bitcast(builder.gep(base, [builder.mul(i, stride)]),
+                                                       dbl.as_pointer())))
+        splats = [_splat(builder, x, v8) for x in values]
+        row = builder.mul(i, ir.Constant(i64, 16))
+        new = [None] * (2 * count)
+        for h in range(2):
+            ptr = builder.gep(bdat, [builder.add(row, ir.Constant(i64, 8 * h))], inbounds=True)
+            r = builder.load(builder.bitcast(ptr, v8.as_pointer()), align=8)
+            for q in range(count):
+                d = builder.fsub(r, splats[q])
+                new[2 * q + h] = builder.fadd(acc[2 * q + h], builder.fmul(d, d))
+                r = builder.select(firsts[h], splats[0], r)      # (y1 in its slot, for y2)
+        for x, slot in zip(values, slots):     # the samples into their slots, in order
+            builder.store(x, builder.gep(bdat, [builder.add(row, slot)], inbounds=True))
+        out = context.get_constant_undef(result)
+        for q, total in enumerate(finish(new)):
+            for lane in range(8):
+                out = builder.insert_value(
+                    out, builder.extract_element(total, ir.Constant(i32, lane)), 8 * q + lane)
+        return out
+
+    typer.__name__ = f"_ring_pass16x{count}"
+    return intrinsic(typer)
+
+
+_ring_pass16 = _ring_pass16_of(1)
+
+
+_ring_pass16x2 = _ring_pass16_of(2)
+
+
+@overload(level_sums2, jit_options={"cache": True, "nogil": True})
+def _level_sums2_numba(buf, y1, y2, slot1, slot2, acc1, acc2):
+    if not (isinstance(buf, types.Array) and buf.layout == "C"):
+        def generic(buf, y1, y2, slot1, slot2, acc1, acc2):
+            _level_sums_loop(buf, y1, slot1, acc1)
+            _level_sums_loop(buf, y2, slot2, acc2)
+        return generic
+
+    def impl(buf, y1, y2, slot1, slot2, acc1, acc2):
+        if buf.shape[1] != 16:
+            _level_sums_loop(buf, y1, slot1, acc1)
+            _level_sums_loop(buf, y2, slot2, acc2)
+            return
+        sums = _ring_pass16x2(buf, y1, y2, slot1, slot2)
+        for s in range(16):
+            acc1[s] = sums[s]
+            acc2[s] = sums[16 + s]
+    return impl
+
+
+@overload(level_sums, jit_options={"cache": True, "nogil": True})
+def _level_sums_numba(buf, y, slot, acc):
+    if not (isinstance(buf, types.Array) and buf.layout == "C"):
+        return lambda buf, y, slot, acc: _level_sums_loop(buf, y, slot, acc)
+
+    def impl(buf, y, slot, acc):
+        if buf.shape[1] != 16:
+            _level_sums_loop(buf, y, slot, acc)
+            return
+        sums = _ring_pass16(buf, y, slot)
+        for s in range(16):
+            acc[s] = sums[s]
+    return impl
+
+
+@intrinsic
+def _lag_block(typingctx, ext_a, ext_b, nx, k0, total):
+    """``total[k0 + l] += sum_c a[c] a[c + k0 + l]``, then the same sums of b, for l < 32.
+
+    ``ext_a``, ``ext_b``: each row followed by its periodic continuation
+    (``a[c] = ext_a[c]`` for c < nx), float64 or float32; c runs over
+    0 .. nx - 1 in order, one fused multiply-add per term, the 64 sums
+    in 512-bit registers (8 float64 or 16 float32 lanes; two rows:
+    independent chains, so the adds overlap).
+    """
+    if not (all(isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
+                and a.dtype in (types.float64, types.float32) for a in (ext_a, ext_b))
+            and ext_a.dtype == ext_b.dtype
+            and isinstance(nx, types.Integer) and isinstance(k0, types.Integer)
+            and isinstance(total, types.Array) and total.ndim == 1 and total.layout == "C"
+            and total.dtype == types.float64):
+        return None
+    dtype = ext_a.dtype
+    lanes = 8 if dtype == types.float64 else 16
+
+    def codegen(context, builder, signature, args):
+        flt = context.get_value_type(dtype)
+        i64 = ir.IntType(64)
+        vt = ir.VectorType(flt, lanes)
+        nvec = _BLOCK // lanes
+        name = f"llvm.fma.v{lanes}f{64 if lanes == 8 else 32}"
+        fma = builder.module.globals.get(name) or ir.Function(
+            builder.module, ir.FunctionType(vt, [vt, vt, vt]), name)
+        data = [context.make_array(signature.args[q])(context, builder, value=args[q]).data
+                for q in range(2)]
+        n = context.cast(builder, args[2], signature.args[2], types.int64)
+        k0_ = context.cast(builder, args[3], signature.args[3], types.int64)
+        zero = ir.Constant(vt, [0.0] * lanes)
+        c, acc, finish = _counted_loop(builder, n, "lags", [zero] * (2 * nvec))
+        base = builder.add(c, k0_)
+        new = []
+        for q, dat in enumerate(data):
+            xv = _splat(builder, builder.load(builder.gep(dat, [c], inbounds=True)), vt)
+            for w in range(nvec):
+                ptr = builder.gep(dat, [builder.add(base, ir.Constant(i64, lanes * w))], inbounds=True)
+                y = builder.load(builder.bitcast(ptr, vt.as_pointer()), align=4)
+                new.append(builder.call(fma, [xv, y, acc[q * nvec + w]]))
+        sums = finish(new)
+        # into the float64 totals: first row a's sums, then row b's
+        tdat = context.make_array(signature.args[4])(context, builder, value=args[4]).data
+        vd = ir.VectorType(ir.DoubleType(), lanes)
+        for w in range(nvec):
+            ptr = builder.bitcast(builder.gep(tdat, [builder.add(k0_, ir.Constant(i64, lanes * w))],
+                                              inbounds=True), vd.as_pointer())
+            t = builder.load(ptr, align=8)
+            for q in range(2):
+                part = sums[q * nvec + w]
+                if lanes != 8:
+                    part = builder.fpext(part, vd)        # exact
+                t = builder.fadd(t, part)
+            builder.store(t, ptr, align=8)
+        return context.get_dummy_value()
+
+    return types.none(ext_a, ext_b, nx, k0, total), codegen
+
+
+@njit(cache=True, nogil=True)
+def _continue_row(row, ext):
+    """ext = row, row, row, ... (the periodic continuation, in ext's float type)."""
+    nx = row.shape[0]
+    j = 0
+    for c in range(ext.shape[0]):
+        ext[c] = row[j]
+        j += 1
+        if j == nx:
+            j = 0
+
+
+@njit(cache=True, nogil=True)
+def _frame_sums(field, ext_a, ext_b, total):
+    """Unfolded sums R[k] of one field (ny, nx) into ``total`` (float64, a whole number of lag blocks)."""
+    ny, nx = field.shape
+    total[:] = 0.0
+    for r in range(0, ny, 2):
+        _continue_row(field[r], ext_a)
+        if r + 1 < ny:
+            _continue_row(field[r + 1], ext_b)
+        else:
+            ext_b[:] = 0.0            # (an odd last row: its partner adds zeros)
+        for b in range(total.shape[0] // _BLOCK):
+            _lag_block(ext_a, ext_b, nx, b * _BLOCK, total)
+
+
+@njit(cache=True, nogil=True)
+def _exact_in_float32(field):
+    """Whether the field (ny, nx) holds non-negative integers whose row totals stay below 4096.
+
+    Then every product and partial sum of a row is an integer below 2^24,
+    exact in float32, and the float32 sums are the float64 ones.
+    """
+    for r in range(field.shape[0]):
+        row_total = 0.0
+        bad = False
+        for c in range(field.shape[1]):
+            x = field[r, c]
+            bad |= not (x >= 0.0 and x == np.floor(x))
+            row_total += x
+        if bad or not row_total < _FLOAT32_ROW_TOTAL:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def pair_sum_widths(nx):
+    """``(lags, width, total)``: the scratch of :func:`field_pair_sums` for rows of ``nx`` cells.
+
+    ``lags = nx // 2 + 1`` folded sums; the periodic rows of ``width``
+    cells (float64 and float32, two of each) and ``total`` float64 sums.
+    """
+    lags = nx // 2 + 1
+    nblocks = (lags + _BLOCK - 1) // _BLOCK
+    return lags, nx + nblocks * _BLOCK, nblocks * _BLOCK
+
+
+@njit(cache=True, nogil=True)
+def field_pair_sums(field, out, counts, ext64, ext32, total):
+    """Folded row pair sums ``out`` (nx // 2 + 1,) of one field (ny, nx) (see the notes above).
+
+    Per lag: each row's sum along ``c`` in order (fused multiply-adds), the
+    rows' sums added in row order.  ``counts``: the field holds particle
+    counts; one that is exact in float32 (:func:`_exact_in_float32`) with
+    rows of at least ``_FLOAT32_MIN_ROW`` cells is summed in float32, twice
+    the lanes a register, with the same (exact) sums.  ``ext64`` (2, >= width)
+    float64, ``ext32`` (2, >= width) float32 and ``total`` (>= total,) are
+    scratch (:func:`pair_sum_widths`).  The step loop calls this on its
+    velocity grid (:func:`_grid_pair_sums`), :func:`row_pair_sums` on
+    stored fields: one function, the same sums.
+    """
+    nx = field.shape[1]
+    lags = out.shape[0]
+    nblocks = (lags + _BLOCK - 1) // _BLOCK
+    width = nx + nblocks * _BLOCK
+    sums = total[:nblocks * _BLOCK]
+    if counts and nx >= _FLOAT32_MIN_ROW and _exact_in_float32(field):
+        _frame_sums(field, ext32[0, :width], ext32[1, :width], sums)
+    else:
+        _frame_sums(field, ext64[0, :width], ext64[1, :width], sums)
+    for k in range(lags):
+        out[k] = sums[k] if (k == 0 or 2 * k == nx) else 2.0 * sums[k]
+
+
+@njit(cache=True, nogil=True)
+def row_pair_sums(fields, out, counts=False):
+    """Folded row pair sums ``out`` (F, nx // 2 + 1) of the fields (F, ny, nx): :func:`field_pair_sums` of each."""
+    _, _, nx = fields.shape
+    _, width, sums = pair_sum_widths(nx)
+    ext64 = np.empty((2, width))
+    ext32 = np.empty((2, width), np.float32)
+    total = np.zeros(sums)
+    for f in range(fields.shape[0]):
+        field_pair_sums(fields[f], out[f], counts, ext64, ext32, total)
+
+
+ring_update = njit(cache=True, nogil=True)(ring_update_py)

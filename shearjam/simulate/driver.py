@@ -892,7 +892,10 @@ class OverdampedShear(MolecularDynamics):
             positions wrapped into the cell of the reduced tilt and shifted
             by ``offsets(k)[s] * (Lx/nx, Ly/ny)`` for the s-th of the next k
             samples (``offsets(k)`` returns (k, 2) fractions and must not
-            consume them: each delivered batch says which it used).
+            consume them: each delivered batch says which it used);
+            ``pair_sums=True``: the loop keeps only the grid's folded row
+            pair sums (``pair_sums``, (B, 2, nx // 2 + 1), for C(x); 16
+            (nx // 2 + 1) bytes a sample instead of 16 nx ny), not ``grid``.
             ``"mobile"``: ``speed``, the threshold of ``|F|/eta``, d0/t0.
             ``"nonaffine_displacement"``: ``components="y"`` records the y
             (transverse) component only (``values`` (B, N, 1); the loop then

@@ -32,7 +32,7 @@ KIND_OPTIONS = {"stress": (), "nonaffine_displacement": (), "velocity_grid": ("g
                 "mobile": ("speed",)}
 
 #: Options a kind may take, with their defaults.
-KIND_DEFAULTS = {"nonaffine_displacement": {"components": "xy"}}
+KIND_DEFAULTS = {"nonaffine_displacement": {"components": "xy"}, "velocity_grid": {"pair_sums": False}}
 
 #: What ``components`` of a displacement recorder may say, and which rows of the loop's buffer it reads.
 DISPLACEMENT_COMPONENTS = ("xy", "y")
@@ -40,7 +40,7 @@ DISPLACEMENT_COMPONENTS = ("xy", "y")
 #: The buffers of the whole-configuration samplers, in the order
 #: :func:`._kernels.sample_frames` unpacks them.
 FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain", "vg_sumsq", "vg_grid",
-                 "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
+                 "vg_pairs", "vg_scratch", "pair_ext64", "pair_ext32", "pair_total", "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
                  "mb_labels", "mb_pos", "wrapped", "scratch", "inv_stamp")
 
 #: At most this many bytes in each of the compiled loop's row buffers
@@ -78,7 +78,15 @@ class RecordBatch:
         transverse velocities v_y = F_y/eta (d0/t0) and ``grid[b, 1]`` the
         number of particles in each cell (row, column) of the (ny, nx) grid,
         (B, 2, ny, nx); ``sumsq`` sum v_y^2 (B,); ``offsets`` the grid shifts
-        used, as fractions of a cell (B, 2).
+        used, as fractions of a cell (B, 2).  With ``pair_sums=True`` no
+        ``grid``: ``pair_sums`` (B, 2, nx // 2 + 1), the grid's folded row
+        pair sums of the v_y field (``[:, 0]``) and of the count field
+        (``[:, 1]``), self pairs included: for separation k = 0 .. nx // 2
+        cells along a row, sum over rows and cells c of f[c] f[(c + k) mod nx],
+        doubled for 0 < k < nx / 2 (k and nx - k folded); what
+        ``shearjam.analysis.correlation.binned_pair_sums`` sums from
+        ``grid`` before it removes the self pairs (``sumsq`` and
+        ``meta["particles"]`` at k = 0).
     count, hist, labels, positions, tilt : numpy.ndarray
         ``kind == "mobile"`` only: number of mobile particles (B,); histogram
         of cluster sizes (B, N + 1); cluster label of each particle, -1 if not
@@ -86,7 +94,8 @@ class RecordBatch:
         ``tilt`` (B,).
     meta : dict
         Per-recorder constants: ``box`` (Lx, Ly) for the frame kinds, ``radii``
-        (N,) for ``mobile``, ``components`` for ``nonaffine_displacement``.
+        (N,) for ``mobile``, ``particles`` (N) for ``velocity_grid``,
+        ``components`` for ``nonaffine_displacement``.
     """
 
     def __init__(self, kind, steps, strain, time, meta=None, **arrays):
@@ -194,6 +203,9 @@ def check_record_args(kind, interval, callback, batch, options=None):
         options["grid"] = (int(grid[0]), int(grid[1]))
         if not callable(options["offsets"]):
             raise InputError("record offsets must be callable: offsets(k) -> (k, 2) fractions of a cell")
+        if not isinstance(options["pair_sums"], (bool, np.bool_)):
+            raise InputError(f"record pair_sums must be True or False, got {options['pair_sums']!r}")
+        options["pair_sums"] = bool(options["pair_sums"])
     if kind == "mobile":
         speed = options["speed"]
         if isinstance(speed, bool) or not isinstance(speed, numbers.Real) or not speed >= 0:
@@ -262,18 +274,27 @@ class Recordings:
             rd_cap = max(1, min(rd_cap, _DISPLACEMENT_BUFFER_BYTES // (8 * rd_comp * max(n, 1))))
         grids = [r for r in self.recorders if r.code == K.REC_VGRID]
         mobiles = [r for r in self.recorders if r.code == K.REC_MOBILE]
-        cells = max([r.options["grid"][0] * r.options["grid"][1] for r in grids], default=0)
-        vg_cap = _row_capacity(grids, 16 * cells)
+        # a recorder of pair sums bins into one scratch grid and keeps 2 (nx // 2 + 1) numbers
+        summed = [r.options["grid"] for r in grids if r.options["pair_sums"]]
+        cells = max([nx * ny for r in grids if not r.options["pair_sums"]
+                     for nx, ny in [r.options["grid"]]], default=0)
+        scratch_cells = max([nx * ny for nx, ny in summed], default=0)
+        widths = [K.pair_sum_widths(nx) for nx, _ in summed] or [(0, 0, 0)]
+        lags, width, sums = (max(w[q] for w in widths) for q in range(3))
+        vg_cap = _row_capacity(grids, 16 * (cells + lags))
         mb_cap = _row_capacity(mobiles, 40 * n)
-        shape = (len(self.recorders), rs_cap, rd_cap, rd_comp, n, vg_cap, cells, mb_cap, len(mobiles))
+        shape = (len(self.recorders), rs_cap, rd_cap, rd_comp, n, vg_cap, cells, lags,
+                 scratch_cells, width, sums, mb_cap, len(mobiles))
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
             nr = len(self.recorders)
             whole = n if (grids or mobiles or displacements) else 0
             mb_n = n if mobiles else 0
-            frames = (np.zeros((nr, 4)), np.zeros((nr, vg_cap, 2)), np.zeros(nr, np.int64),
+            frames = (np.zeros((nr, 5)), np.zeros((nr, vg_cap, 2)), np.zeros(nr, np.int64),
                       np.empty(vg_cap, np.int64), np.empty(vg_cap, np.int64), np.empty(vg_cap),
-                      np.empty(vg_cap), np.empty((vg_cap, 2, cells)),
+                      np.empty(vg_cap), np.empty((vg_cap if cells else 1, 2, cells)),
+                      np.empty((vg_cap if lags else 1, 2, lags)), np.empty((2, scratch_cells)),
+                      np.empty((2, width)), np.empty((2, width), np.float32), np.empty(sums),
                       np.zeros(nr), np.empty(mb_cap, np.int64), np.empty(mb_cap, np.int64),
                       np.empty(mb_cap), np.empty(mb_cap), np.empty(mb_cap, np.int64),
                       np.empty((mb_cap, mb_n + 1), np.int64), np.empty((mb_cap, mb_n), np.int64),
@@ -296,12 +317,12 @@ class Recordings:
         b[3][:] = 0
         frames = b[11]
         frames[-1][0] = -1         # the inverse order is made again (the loop state may be new)
-        geom, speed = frames[0], frames[8]
+        geom, speed = frames[0], frames[FRAME_BUFFERS.index("speed")]
         for idx, r in enumerate(self.recorders):
             if r.code == K.REC_VGRID:
                 nx, ny = r.options["grid"]
-                geom[idx] = (nx, ny, box[0] / nx, box[1] / ny)
-                r.meta = {"box": (float(box[0]), float(box[1]))}
+                geom[idx] = (nx, ny, box[0] / nx, box[1] / ny, float(r.options["pair_sums"]))
+                r.meta = {"box": (float(box[0]), float(box[1])), "particles": n}
             elif r.code == K.REC_MOBILE:
                 speed[idx] = r.options["speed"]
                 r.meta = {"box": (float(box[0]), float(box[1])), "radii": radii}
@@ -350,9 +371,13 @@ class Recordings:
                 k = len(f["vg_steps"][sel])
                 if k:
                     nx, ny = r.options["grid"]
+                    if r.options["pair_sums"]:
+                        sums = {"pair_sums": f["vg_pairs"][sel, :, :nx // 2 + 1]}
+                    else:
+                        sums = {"grid": f["vg_grid"][sel, :, :nx * ny].reshape(k, 2, ny, nx)}
                     self._hand(r, dt, {"steps": f["vg_steps"][sel], "strain": f["vg_strain"][sel],
-                                       "grid": f["vg_grid"][sel, :, :nx * ny].reshape(k, 2, ny, nx),
-                                       "sumsq": f["vg_sumsq"][sel], "offsets": f["offsets"][idx, :k].copy()})
+                                       **sums, "sumsq": f["vg_sumsq"][sel],
+                                       "offsets": f["offsets"][idx, :k].copy()})
             elif r.code == K.REC_MOBILE and m_mobile:
                 sel = _rows_of(f["mb_rec"][:m_mobile], idx, r.borrow)
                 if len(f["mb_steps"][sel]):
