@@ -1594,7 +1594,8 @@ def set_threads(threads):
 #     of ``nx x ny`` cells shifted by a per-sample offset (the inputs of the
 #     grid estimator of C(x), :func:`shearjam.analysis.correlation.grid_pair_sums`),
 #     and sum v_y^2; or (``pair_sums``) only the folded row pair sums of those two
-#     fields (:func:`_grid_pair_sums`), binned into one scratch grid;
+#     fields (:func:`_grid_pair_sums`; binned into a few scratch grids, summed
+#     a few samples at a time: :func:`flush_pair_sums`);
 # ``"mobile"``
 #     the mobile particles (|F/eta| above a speed), their clusters over the
 #     contacts (union-find; labels numbered by the smallest particle id of each
@@ -1842,7 +1843,7 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, 
     recorder of its kind (the caller then returns STATUS_RECORDS).
     """
     (geom, offsets, cursor, vg_steps, vg_rec, vg_strain, vg_sumsq, vg_grid, vg_pairs, vg_scratch,
-     pair_ext64, pair_ext32, pair_total,
+     vg_pending, pair_ext64, pair_ext32, pair_total,
      speed, mb_steps, mb_rec, mb_strain, mb_xy, mb_count, mb_hist, mb_labels, mb_pos,
      wrapped, scratch, inv_stamp) = frames
     n = pos.shape[0]
@@ -1871,12 +1872,17 @@ def sample_frames(fmask, g, strain, xy, Lx, Ly, eta, pos, forces, perm, builds, 
             vg_rec[row] = r
             vg_strain[row] = strain
             if geom[r, GEOM_PAIR_SUMS] != 0.0:
-                # binned into one grid that stays in cache, and only its row pair sums kept
-                # (2 (nx // 2 + 1) numbers a sample instead of 2 nx ny cells of a cold row)
+                # only the grid's row pair sums are kept (2 (nx // 2 + 1) numbers a sample, not
+                # 2 nx ny cells of a cold row); grids wait in a few cache-resident slots and
+                # are summed together (one sum at a time between steps cost ~1.6x as much)
+                q = vg_pending[0]
                 vg_sumsq[row] = _velocity_grid(r, geom, offsets, cursor, wrapped, inv, forces,
-                                               eta, Lx, Ly, xyd, vg_scratch)
-                _grid_pair_sums(int(geom[r, GEOM_NX]), int(geom[r, GEOM_NY]), vg_scratch,
-                                vg_pairs[row], pair_ext64, pair_ext32, pair_total)
+                                               eta, Lx, Ly, xyd, vg_scratch[q])
+                vg_pending[1 + q] = row
+                vg_pending[0] = q + 1
+                if q + 1 == vg_scratch.shape[0]:
+                    flush_pair_sums(geom, vg_rec, vg_pairs, vg_scratch, vg_pending, pair_ext64,
+                                    pair_ext32, pair_total)
             else:
                 vg_sumsq[row] = _velocity_grid(r, geom, offsets, cursor, wrapped, inv, forces,
                                                eta, Lx, Ly, xyd, vg_grid[row])
@@ -1907,6 +1913,23 @@ def _grid_pair_sums(nx, ny, grid, pairs, ext64, ext32, total):
     lags = nx // 2 + 1
     field_pair_sums(grid[0, :cells].reshape((ny, nx)), pairs[0, :lags], False, ext64, ext32, total)
     field_pair_sums(grid[1, :cells].reshape((ny, nx)), pairs[1, :lags], True, ext64, ext32, total)
+
+
+@njit(cache=True, error_model="numpy")
+def flush_pair_sums(geom, vg_rec, vg_pairs, vg_scratch, vg_pending, ext64, ext32, total):
+    """The row pair sums of the grids waiting in ``vg_scratch`` into their rows of ``vg_pairs``.
+
+    ``vg_pending``: their number, then their rows (the grid of slot q is row
+    ``vg_pending[1 + q]``'s, of recorder ``vg_rec[row]``).  Called by
+    :func:`sample_frames` when every slot is taken and by the caller before
+    it reads ``vg_pairs`` (:meth:`.recording.Recordings.drain`).
+    """
+    for q in range(vg_pending[0]):
+        row = vg_pending[1 + q]
+        r = vg_rec[row]
+        _grid_pair_sums(int(geom[r, GEOM_NX]), int(geom[r, GEOM_NY]), vg_scratch[q], vg_pairs[row],
+                        ext64, ext32, total)
+    vg_pending[0] = 0
 
 
 @njit(cache=True, error_model="numpy")

@@ -40,12 +40,18 @@ DISPLACEMENT_COMPONENTS = ("xy", "y")
 #: The buffers of the whole-configuration samplers, in the order
 #: :func:`._kernels.sample_frames` unpacks them.
 FRAME_BUFFERS = ("geom", "offsets", "cursor", "vg_steps", "vg_rec", "vg_strain", "vg_sumsq", "vg_grid",
-                 "vg_pairs", "vg_scratch", "pair_ext64", "pair_ext32", "pair_total", "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
+                 "vg_pairs", "vg_scratch", "vg_pending", "pair_ext64", "pair_ext32", "pair_total", "speed", "mb_steps", "mb_rec", "mb_strain", "mb_xy", "mb_count", "mb_hist",
                  "mb_labels", "mb_pos", "wrapped", "scratch", "inv_stamp")
 
 #: At most this many bytes in each of the compiled loop's row buffers
 #: (displacement rows are N x 2 float64); larger batches are assembled in Python.
 _DISPLACEMENT_BUFFER_BYTES = 1 << 25
+
+#: Velocity grids of pair-sum recorders binned before their row pair sums are made, at most
+#: (a burst of sums costs less a sample than one sum between steps: at N = 1024, rate 0.1, a
+#: C(x) scene's loop took ~2 ms less), and within this many bytes (~L2-resident; N = 8192: 1).
+_PAIR_SUM_SLOTS = 8
+_PAIR_SUM_SLOT_BYTES = 1 << 18
 
 #: Recorders per driver at most (each is one bit of a row's int64 mask).
 _MAX_RECORDERS = 62
@@ -282,9 +288,10 @@ class Recordings:
         widths = [K.pair_sum_widths(nx) for nx, _ in summed] or [(0, 0, 0)]
         lags, width, sums = (max(w[q] for w in widths) for q in range(3))
         vg_cap = _row_capacity(grids, 16 * (cells + lags))
+        slots = max(1, min(_PAIR_SUM_SLOTS, _PAIR_SUM_SLOT_BYTES // max(1, 16 * scratch_cells)))
         mb_cap = _row_capacity(mobiles, 40 * n)
         shape = (len(self.recorders), rs_cap, rd_cap, rd_comp, n, vg_cap, cells, lags,
-                 scratch_cells, width, sums, mb_cap, len(mobiles))
+                 scratch_cells, slots, width, sums, mb_cap, len(mobiles))
         if self._buffers is None or self._shape != shape:
             rd_rows = max(rd_cap, 1)
             nr = len(self.recorders)
@@ -293,7 +300,8 @@ class Recordings:
             frames = (np.zeros((nr, 5)), np.zeros((nr, vg_cap, 2)), np.zeros(nr, np.int64),
                       np.empty(vg_cap, np.int64), np.empty(vg_cap, np.int64), np.empty(vg_cap),
                       np.empty(vg_cap), np.empty((vg_cap if cells else 1, 2, cells)),
-                      np.empty((vg_cap if lags else 1, 2, lags)), np.empty((2, scratch_cells)),
+                      np.empty((vg_cap if lags else 1, 2, lags)),
+                      np.empty((slots, 2, scratch_cells)), np.zeros(slots + 1, np.int64),
                       np.empty((2, width)), np.empty((2, width), np.float32), np.empty(sums),
                       np.zeros(nr), np.empty(mb_cap, np.int64), np.empty(mb_cap, np.int64),
                       np.empty(mb_cap), np.empty(mb_cap), np.empty(mb_cap, np.int64),
@@ -317,6 +325,7 @@ class Recordings:
         b[3][:] = 0
         frames = b[11]
         frames[-1][0] = -1         # the inverse order is made again (the loop state may be new)
+        frames[FRAME_BUFFERS.index("vg_pending")][0] = 0      # (drain() summed any)
         geom, speed = frames[0], frames[FRAME_BUFFERS.index("speed")]
         for idx, r in enumerate(self.recorders):
             if r.code == K.REC_VGRID:
@@ -358,6 +367,10 @@ class Recordings:
             self._dispatch(K.REC_DISPLACEMENT, rd_steps[:m], rd_mask[:m], dt, strain=rd_strain[:m],
                            values=lambda r: values[r.options["components"]])
         m_grid, m_mobile = int(fill[K.REC_VGRID]), int(fill[K.REC_MOBILE])
+        if m_grid:
+            f = dict(zip(FRAME_BUFFERS, frames))
+            K.flush_pair_sums(f["geom"], f["vg_rec"], f["vg_pairs"], f["vg_scratch"], f["vg_pending"],
+                              f["pair_ext64"], f["pair_ext32"], f["pair_total"])
         if m_grid or m_mobile:
             self._drain_frames(frames, m_grid, m_mobile, dt)
         fill[:] = 0
