@@ -23,7 +23,7 @@ from shearjam.errors import InputError
 from shearjam.simulate import OverdampedShear, recording
 
 from test_lean_records import _run_all_four, start_state  # noqa: F401  (its fixture and scene)
-from test_lean_samples import _frozen_consume_batch
+from test_lean_samples import _frozen_consume_batch, _frozen_record_options
 
 
 def _offsets(seed):
@@ -91,13 +91,6 @@ def test_in_loop_pair_sums_are_the_recorded_grids_sums_bit_for_bit(start_state):
         np.testing.assert_allclose(got[:3, 0], plain, rtol=1e-12, atol=1e-12 * np.abs(plain).max())
 
 
-def _old_record_options(self, box):
-    """VelocityCorrelation.record_options before the in-loop pair sums: the grids, always."""
-    nx, ny, _, _ = correlation._geometry(box, self.bin_width, self.strip_width)
-    return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True,
-            "batch": correlation._RECORD_BATCH}
-
-
 def _same(new, old):
     assert list(new) == list(old)
     for name in new:
@@ -150,7 +143,7 @@ def test_a_run_of_the_four_observables_and_its_resume_report_the_numbers_before(
     resumed = _run_resumed(start_state, 903)
     assert asked and all(o["pair_sums"] for o in asked)          # the loop made the sums
     with monkeypatch.context() as patch:
-        patch.setattr(VelocityCorrelation, "record_options", _old_record_options)
+        patch.setattr(VelocityCorrelation, "record_options", _frozen_record_options)
         patch.setattr(VelocityCorrelation, "_consume_batch", _frozen_consume_batch)
         old = _run_all_four(start_state, 2)
     _same(new, old)

@@ -279,6 +279,13 @@ def _frozen_consume_batch(self, batch, mask, g):
     self._k += strains.size
 
 
+def _frozen_record_options(self, box):
+    """VelocityCorrelation.record_options before the in-loop pair sums: the grids, always."""
+    nx, ny, _, _ = correlation._geometry(box, self.bin_width, self.strip_width)
+    return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True,
+            "batch": correlation._RECORD_BATCH}
+
+
 def _frozen_record_scalars(self):
     sums, counts, x = self._pooled()
     xi, err, n_eff = _frozen_xi_record(sums, counts, x)
@@ -296,6 +303,7 @@ def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(st
         patch.setattr(correlation.VelocityCorrelation, "_record_scalars", _frozen_record_scalars)
         patch.setattr(blocks.BlockSums, "add_rows", _frozen_add_rows)
         patch.setattr(correlation.VelocityCorrelation, "_consume_batch", _frozen_consume_batch)
+        patch.setattr(correlation.VelocityCorrelation, "record_options", _frozen_record_options)
         old = _run_all_four(start_state, 2)
     assert list(new) == list(old)
     for name in new:
