@@ -11,19 +11,17 @@ code before (frozen below: grids recorded, their pair sums made in Python); rows
 sum directly still take the grids and the FFTs.
 """
 
-import pickle
-
 import numpy as np
 import pytest
 
-from shearjam.analysis import VelocityCorrelation, correlation, observables
+from shearjam.analysis import VelocityCorrelation, correlation
 from shearjam.analysis._vectorised import row_pair_sums, row_pair_sums_py
 from shearjam.analysis.sampling import attach
 from shearjam.errors import InputError
 from shearjam.simulate import OverdampedShear, recording
 
 from test_lean_records import _run_all_four, start_state  # noqa: F401  (its fixture and scene)
-from test_lean_samples import _frozen_consume_batch, _frozen_record_options
+from test_lean_samples import _frozen_consume_batch, _frozen_record_options, assert_same_runs
 
 
 def _offsets(seed):
@@ -91,46 +89,6 @@ def test_in_loop_pair_sums_are_the_recorded_grids_sums_bit_for_bit(start_state):
         np.testing.assert_allclose(got[:3, 0], plain, rtol=1e-12, atol=1e-12 * np.abs(plain).max())
 
 
-def _same(new, old):
-    assert list(new) == list(old)
-    for name in new:
-        scalars, conv, res = new[name]
-        old_scalars, old_conv, old_res = old[name]
-        assert list(scalars) == list(old_scalars)
-        for key in scalars:
-            a, b = scalars[key], old_scalars[key]
-            assert a == b or (np.isnan(a) and np.isnan(b)), (name, key, a, b)
-        assert conv.shape == old_conv.shape and len(conv) >= 5, name
-        for col in conv.columns:
-            a, b = conv[col].to_numpy(), old_conv[col].to_numpy()
-            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (name, col)
-    t_new, t_old = new["corr"][2].table, old["corr"][2].table
-    for col in t_new.columns:
-        assert t_new[col].to_numpy().tobytes() == t_old[col].to_numpy().tobytes(), col
-    assert np.isfinite(new["corr"][0]["xi_err"])
-
-
-def _run_resumed(state, split, steps=1900):
-    """:func:`_run_all_four` with a checkpoint (driver and accumulators pickled) after ``split`` steps."""
-    dyn = OverdampedShear.from_state_dict(state)
-    settings = observables.Settings(rate=0.1, discard_strain=0.0, seed=2, mobile_threshold=3.0)
-    accs = observables.make_accumulators(["msd", "corr", "stress", "mobile"], settings)
-    intervals = {"msd": 2, "corr": 10, "stress": 2, "mobile": 50}
-    attach(dyn, accs, intervals)
-    dyn.run(split)
-    saved = pickle.dumps((dyn.state_dict(), accs))
-    state2, accs = pickle.loads(saved)
-    dyn = OverdampedShear.from_state_dict(state2)
-    attach(dyn, accs, intervals)
-    dyn.run(steps - split)
-    dyn.flush_records()
-    out = {}
-    for name, acc in accs.items():
-        res = acc.result()
-        out[name] = (res.scalars(), res.convergence.drop(columns="wall_s"), res)
-    return out
-
-
 def test_a_run_of_the_four_observables_and_its_resume_report_the_numbers_before(start_state, monkeypatch):
     asked = []
     options = VelocityCorrelation.record_options
@@ -140,14 +98,14 @@ def test_a_run_of_the_four_observables_and_its_resume_report_the_numbers_before(
         return asked[-1]
     monkeypatch.setattr(VelocityCorrelation, "record_options", spy)
     new = _run_all_four(start_state, 2)
-    resumed = _run_resumed(start_state, 903)
+    resumed = _run_all_four(start_state, 2, resume_at=903)
     assert asked and all(o["pair_sums"] for o in asked)          # the loop made the sums
     with monkeypatch.context() as patch:
         patch.setattr(VelocityCorrelation, "record_options", _frozen_record_options)
         patch.setattr(VelocityCorrelation, "_consume_batch", _frozen_consume_batch)
         old = _run_all_four(start_state, 2)
-    _same(new, old)
-    _same(resumed, old)
+    assert_same_runs(new, old)
+    assert_same_runs(resumed, old)
 
 
 def test_rows_too_long_to_sum_directly_keep_the_grids_and_the_transforms(monkeypatch):

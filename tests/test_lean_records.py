@@ -11,6 +11,8 @@ observables (run twice from one state, once with the old formulas patched in).
 
 import math
 
+import pickle
+
 import numpy as np
 import pytest
 from scipy import special
@@ -258,13 +260,22 @@ def start_state():
     return dyn.state_dict()
 
 
-def _run_all_four(state, msd_interval, steps=1900):
-    """Every scalar and convergence row of a scene of all four observables (reference intervals)."""
+def _run_all_four(state, msd_interval, steps=1900, resume_at=None):
+    """Every scalar and convergence row of a scene of all four observables (reference intervals).
+
+    ``resume_at``: a checkpoint there (driver state and accumulators pickled, then restored).
+    """
     dyn = OverdampedShear.from_state_dict(state)
     settings = observables.Settings(rate=0.1, discard_strain=0.0, seed=2, mobile_threshold=3.0)
     accs = observables.make_accumulators(["msd", "corr", "stress", "mobile"], settings)
     intervals = {"msd": msd_interval, "corr": 10, "stress": 2, "mobile": 50}   # 0.1, 0.02, 0.5 strain
     attach(dyn, accs, intervals)
+    if resume_at is not None:
+        dyn.run(resume_at)
+        saved, accs = pickle.loads(pickle.dumps((dyn.state_dict(), accs)))
+        dyn = OverdampedShear.from_state_dict(saved)
+        attach(dyn, accs, intervals)
+        steps -= resume_at
     dyn.run(steps)
     dyn.flush_records()
     out = {}

@@ -305,6 +305,11 @@ def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(st
         patch.setattr(correlation.VelocityCorrelation, "_consume_batch", _frozen_consume_batch)
         patch.setattr(correlation.VelocityCorrelation, "record_options", _frozen_record_options)
         old = _run_all_four(start_state, 2)
+    assert_same_runs(new, old)
+
+
+def assert_same_runs(new, old):
+    """Two :func:`_run_all_four` outputs: every scalar, convergence row and C(x) column, bit for bit."""
     assert list(new) == list(old)
     for name in new:
         scalars, conv, _ = new[name]
@@ -318,4 +323,6 @@ def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(st
             a, b = conv[col].to_numpy(), old_conv[col].to_numpy()
             assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (name, col)
         assert np.isfinite(scalars[list(scalars)[1]]), name        # an error was computed
-    np.testing.assert_array_equal(new["corr"][2].table["C_norm_err"], old["corr"][2].table["C_norm_err"])
+    table, old_table = new["corr"][2].table, old["corr"][2].table
+    for col in table.columns:
+        assert table[col].to_numpy().tobytes() == old_table[col].to_numpy().tobytes(), col
