@@ -43,10 +43,10 @@ def test_velocity_grid_is_the_dividing_binning_bit_for_bit():
                 s_fast, s_exact = np.zeros(8), np.zeros(8)
                 c_fast, c_exact = np.zeros(1, np.int64), np.zeros(1, np.int64)
                 for row in range(8):
-                    K._velocity_grid(0, row, geom, offsets, c_fast, wrapped, inv, forces, eta, lx, ly,
-                                     xyd, fast, s_fast)
-                    K._velocity_grid_exact(0, row, geom, offsets, c_exact, wrapped, inv, forces, eta,
-                                           lx, ly, xyd, exact, s_exact)
+                    s_fast[row] = K._velocity_grid(0, geom, offsets, c_fast, wrapped, inv, forces, eta,
+                                                   lx, ly, xyd, fast[row])
+                    s_exact[row] = K._velocity_grid_exact(0, geom, offsets, c_exact, wrapped, inv, forces,
+                                                          eta, lx, ly, xyd, exact[row])
                 assert fast.tobytes() == exact.tobytes()
                 assert s_fast.tobytes() == s_exact.tobytes()
                 assert c_fast[0] == c_exact[0] == 8
@@ -279,6 +279,13 @@ def _frozen_consume_batch(self, batch, mask, g):
     self._k += strains.size
 
 
+def _frozen_record_options(self, box):
+    """VelocityCorrelation.record_options before the in-loop pair sums: the grids, always."""
+    nx, ny, _, _ = correlation._geometry(box, self.bin_width, self.strip_width)
+    return {"grid": (nx, ny), "offsets": self._peek_offsets, "borrow": True,
+            "batch": correlation._RECORD_BATCH}
+
+
 def _frozen_record_scalars(self):
     sums, counts, x = self._pooled()
     xi, err, n_eff = _frozen_xi_record(sums, counts, x)
@@ -296,7 +303,13 @@ def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(st
         patch.setattr(correlation.VelocityCorrelation, "_record_scalars", _frozen_record_scalars)
         patch.setattr(blocks.BlockSums, "add_rows", _frozen_add_rows)
         patch.setattr(correlation.VelocityCorrelation, "_consume_batch", _frozen_consume_batch)
+        patch.setattr(correlation.VelocityCorrelation, "record_options", _frozen_record_options)
         old = _run_all_four(start_state, 2)
+    assert_same_runs(new, old)
+
+
+def assert_same_runs(new, old):
+    """Two :func:`_run_all_four` outputs: every scalar, convergence row and C(x) column, bit for bit."""
     assert list(new) == list(old)
     for name in new:
         scalars, conv, _ = new[name]
@@ -310,4 +323,6 @@ def test_a_run_of_the_four_observables_reports_the_numbers_before_bit_for_bit(st
             a, b = conv[col].to_numpy(), old_conv[col].to_numpy()
             assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (name, col)
         assert np.isfinite(scalars[list(scalars)[1]]), name        # an error was computed
-    np.testing.assert_array_equal(new["corr"][2].table["C_norm_err"], old["corr"][2].table["C_norm_err"])
+    table, old_table = new["corr"][2].table, old["corr"][2].table
+    for col in table.columns:
+        assert table[col].to_numpy().tobytes() == old_table[col].to_numpy().tobytes(), col
