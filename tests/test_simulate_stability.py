@@ -442,3 +442,29 @@ def test_gershgorin_bound_is_its_formula_bit_for_bit_and_bounds_the_hessian(alph
         assert (np.sqrt(np.sum(pl.separations() ** 2, axis=1)) < pl.sr).sum() > 60
     assert gershgorin_bound(squeezed, 1.0, alpha) > gershgorin_bound(plist, 1.0, alpha)
     assert gershgorin_bound(plist, 1.0, alpha) >= largest_hessian_eigenvalue(plist, 1.0, alpha) > 0
+
+
+def test_the_lanczos_check_runs_blas_on_one_thread(monkeypatch):
+    # OpenBLAS's idle threads spin after a threaded call: a one-thread run used ~28 % more
+    # CPU than wall time, taken from the process on the other core (a sweep's other worker)
+    import scipy.sparse.linalg as spla
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from shearjam.simulate.pairs import largest_hessian_eigenvalue, pair_list
+    from shearjam.system import get_radii
+    atoms = relaxed(n=40, phi=0.95, steps=50)
+    Lx, Ly, xy = get_box(atoms)
+    plist = pair_list(atoms.positions[:, :2], get_radii(atoms), Lx, Ly, xy, skin=0.3)
+    seen = []
+    real = spla.eigsh
+
+    def eigsh(*args, **kwargs):
+        seen.append({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(spla, "eigsh", eigsh)
+    with threadpool_limits(limits=2, user_api="blas"):
+        outside = {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+        lam = largest_hessian_eigenvalue(plist, 1.0, 2.0)
+    assert lam > 0
+    assert seen == [{1}], (seen, outside)

@@ -206,6 +206,7 @@ def largest_hessian_eigenvalue(plist, k, alpha, max_size=40_000):
     really unstable.
     """
     from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
+    from threadpoolctl import threadpool_limits
 
     n = plist.pos.shape[0]
     if n > max_size:
@@ -224,11 +225,16 @@ def largest_hessian_eigenvalue(plist, k, alpha, max_size=40_000):
         return max(float(np.linalg.eigvalsh(0.5 * (h + h.T))[-1]), 0.0)
     op = LinearOperator((2 * n, 2 * n), matvec=matvec, dtype=np.float64)
     v0 = np.random.default_rng(12345).standard_normal(2 * n)
-    try:
-        lam = eigsh(op, k=1, which="LA", v0=v0, tol=1e-4, maxiter=2000,
-                    return_eigenvectors=False)[0]
-    except ArpackNoConvergence as exc:
-        lam = exc.eigenvalues[0] if len(exc.eigenvalues) else 0.0
+    # ARPACK's vector operations on a second BLAS thread gain nothing here (the
+    # matvec is ours), and OpenBLAS's idle threads spin afterwards: at N = 8192
+    # one-thread runs used 9.5 ns of CPU per particle-step for 7.4 of wall, the
+    # excess taken from whatever runs on the other core
+    with threadpool_limits(limits=1, user_api="blas"):
+        try:
+            lam = eigsh(op, k=1, which="LA", v0=v0, tol=1e-4, maxiter=2000,
+                        return_eigenvectors=False)[0]
+        except ArpackNoConvergence as exc:
+            lam = exc.eigenvalues[0] if len(exc.eigenvalues) else 0.0
     return max(float(lam), 0.0)
 
 
