@@ -78,10 +78,14 @@ MAX_CODES = 4096
 PREFETCH_PAIRS = np.uint64(64)
 PREFETCH_PAIRS_FAR = np.uint64(256)
 # from this many disks the one-sweep step also prefetches the state of the disks it is about
-# to reach (_prefetch_state); below, the state is in cache and the prefetches only cost
+# to reach (_prefetch_state), and a list build's search and Gershgorin bound prefetch theirs
+# (_prefetch_search, _prefetch_bound); below, the state is in cache and the prefetches only cost
 SWEEP_PREFETCH_MIN_DISKS = 262144
 # disks after a pair's partner j whose position and force _prefetch_state fetches
 PREFETCH_DISKS = np.uint64(64)
+# the list search's prefetch distances (_prefetch_search)
+SEARCH_PREFETCH_DISKS = np.uint64(64)
+SEARCH_PREFETCH_PAIRS = np.uint64(256)
 
 # recorder kinds of run_steps (and of _samplers: the whole-configuration ones)
 REC_STRESS, REC_DISPLACEMENT, REC_VGRID, REC_MOBILE = 0, 1, 2, 3
@@ -260,6 +264,20 @@ def _scan(p, cap, a, xi, yi, ri, b0, b1, code, Lx_shift, Ly_shift, pos, radii, s
     return p
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _prefetch_search(pos, radii, pi, pj, pcode, psr, b, p):
+    """Prefetch, for the list search, the row above SEARCH_PREFETCH_DISKS disks after its disk
+    b and the pair slots SEARCH_PREFETCH_PAIRS after slot p (for a write)."""
+    ahead = np.uint64(b) + SEARCH_PREFETCH_DISKS
+    _prefetch(pos, np.uint64(2) * ahead)
+    _prefetch(radii, ahead)
+    q = np.uint64(p) + SEARCH_PREFETCH_PAIRS
+    _prefetch_write(pi, q)
+    _prefetch_write(pj, q)
+    _prefetch_write(pcode, q)
+    _prefetch_write(psr, q)
+
+
 @njit(cache=True, error_model="numpy")
 def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
                       band_pairs, rows):
@@ -282,6 +300,7 @@ def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj
     """
     keep_rows = rows.shape[0] >= ncy
     cap = pj.shape[0]
+    far = pos.shape[0] >= SWEEP_PREFETCH_MIN_DISKS      # below, the prefetches only cost
     nbands = band_count(ncy)
     own = image_code(0, 0, 1, 1)
     p = 0
@@ -305,6 +324,8 @@ def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj
                 cu = up * ncx + cx
                 interior = 0 < cx < ncx - 1
                 for a in range(cell_start[c], cell_start[c + 1]):
+                    if far:
+                        _prefetch_search(pos, radii, pi, pj, pcode, psr, cell_start[cu + 1], p)
                     xi = pos[a, 0]
                     yi = pos[a, 1]
                     ri = radii[a]
@@ -1283,6 +1304,30 @@ def _add_row_bound(rowsum, i, j, kc, active):
     rowsum[j] += kc
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _prefetch_bound(flat, rowsum, pi, pj, pcode, psr, p):
+    """Prefetch, for the Gershgorin bound, the pair records PREFETCH_PAIRS_FAR after pair p and
+    the position and (for a write) row sum of the disk PREFETCH_DISKS after its partner j
+    (the sweep's pattern, :func:`_prefetch_state`)."""
+    _prefetch_pairs(pi, pj, pcode, psr, p, PREFETCH_PAIRS_FAR)
+    ahead = np.uint64(pj[p]) + PREFETCH_DISKS
+    _prefetch(flat, np.uint64(2) * ahead)
+    _prefetch_write(rowsum, ahead)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _bound_groups(rows, flat, pi, pj, pcode, psr, end, shift, k, alpha, prefetch):
+    """The Gershgorin row sums of pairs 0 <= p < end (a multiple of 4), four at a time,
+    prefetching (:func:`_prefetch_bound`) if ``prefetch`` (a constant at each call)."""
+    for p in range(np.uint64(0), np.uint64(end), np.uint64(4)):
+        if prefetch:
+            _prefetch_bound(flat, rows, pi, pj, pcode, psr, p)
+        if alpha == 2.0:
+            _harmonic_bound4(rows, flat, pi, pj, pcode, psr, p, shift, k)
+        else:
+            _hertzian_bound4(rows, flat, pi, pj, pcode, psr, p, shift, k)
+
+
 @njit(cache=True, error_model="numpy")
 def gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha, rowsum):
     """Upper bound of the largest Hessian eigenvalue (block Gershgorin), k / d0^2.
@@ -1303,13 +1348,12 @@ def gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha, rowsum):
     start = 0
     if alpha == 2.0 or alpha == 2.5:
         flat = np.ascontiguousarray(pos).reshape(-1)
-        four = np.uint64(4)
         start = npairs // 4 * 4
-        for p in range(np.uint64(0), np.uint64(start), four):
-            if alpha == 2.0:
-                _harmonic_bound4(rows, flat, pi, pj, pcode, psr, p, shift, k)
-            else:
-                _hertzian_bound4(rows, flat, pi, pj, pcode, psr, p, shift, k)
+        # two copies of the loop (a flag tested inside cost ~0.7 ns per disk at N = 8192)
+        if n >= SWEEP_PREFETCH_MIN_DISKS:
+            _bound_groups(rows, flat, pi, pj, pcode, psr, start, shift, k, alpha, True)
+        else:
+            _bound_groups(rows, flat, pi, pj, pcode, psr, start, shift, k, alpha, False)
     if alpha == 2.0:
         for p in range(start, npairs):
             i, j, dx, dy, r, d = _pair_overlap(pos, pi, pj, pcode, psr, p, shift)
