@@ -419,3 +419,38 @@ def test_calls_that_leave_their_last_forces_to_the_next_call_change_no_bit(monke
     assert np.array_equal(pos, pos2) and np.array_equal(nad, nad2) and b1 == b2
     assert all(np.array_equal(s1[k], s2[k]) for k in STRESS)
     assert all(np.array_equal(d1[k], d2[k]) for k in DISP) and len(s1["steps"]) == 41
+
+
+def test_the_prefetching_list_search_of_large_n_finds_exactly_the_pairs_in_reach():
+    # from SWEEP_PREFETCH_MIN_DISKS disks the cell search prefetches the row above and the pair
+    # slots ahead, a path no smaller test reaches: its half list must be every pair closer
+    # than R_i + R_j + skin, once, against an independent periodic k-d tree search
+    from scipy.spatial import cKDTree
+    n = int(K.SWEEP_PREFETCH_MIN_DISKS)
+    rng = np.random.default_rng(4)
+    radii = np.where(rng.random(n) < 0.5, 0.5, 0.7)
+    L = np.sqrt(np.pi * np.sum(radii ** 2) / 0.84)
+    pos = rng.random((n, 2)) * L
+    skin = 0.3
+    ncx, ncy = K.cell_grid(L, L, 0.0, 2 * radii.max() + skin)
+    order, cell_start = np.empty(n, np.int64), np.empty(ncx * ncy + 1, np.int64)
+    K.cell_sort(pos, L, L, 0.0, ncx, ncy, np.arange(n), order, cell_start)
+    pos, radii = pos[order].copy(), radii[order].copy()
+    cap = 8 * n
+    pi, pj = np.empty(cap, np.uint32), np.empty(cap, np.uint32)
+    pcode, psr = np.empty(cap, np.uint16), np.empty(cap)
+    m, _, _, _ = K.build_pairs_cells(pos, radii, cell_start, ncx, ncy, L, L, 0.0, skin, pi, pj,
+                                     pcode, psr, np.empty(K.MAX_BANDS + 1, np.int64),
+                                     np.empty((0, 4), np.int64))
+    assert 0 < m <= cap
+    lo = np.minimum(pi[:m], pj[:m]).astype(np.int64)
+    hi = np.maximum(pi[:m], pj[:m]).astype(np.int64)
+    assert np.array_equal(psr[:m], radii[lo] + radii[hi])
+    found = np.sort(lo * n + hi)
+    near = cKDTree(pos, boxsize=(L, L)).query_pairs(2 * radii.max() + skin, output_type="ndarray")
+    a, b = near[:, 0], near[:, 1]
+    d = pos[a] - pos[b]
+    d -= L * np.round(d / L)
+    keep = np.hypot(d[:, 0], d[:, 1]) < radii[a] + radii[b] + skin
+    want = np.sort(np.minimum(a, b)[keep] * n + np.maximum(a, b)[keep])
+    assert len(want) > 2 * n and np.array_equal(found, want)

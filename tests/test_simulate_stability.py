@@ -439,6 +439,18 @@ def test_gershgorin_bound_is_its_formula_bit_for_bit_and_bounds_the_hessian(alph
             again = K.gershgorin(args[0], *args[1:5], m, args[6], k, alpha, strided[:, 0])
             assert np.array_equal(rows, want) and np.array_equal(strided[:, 0], want)
             assert got == again == 2.0 * want.max()
+            if alpha in (2.0, 2.5):
+                # the four-pair loop with the prefetches of N >= 262144 disks and without
+                end = m // 4 * 4
+                part = np.zeros(len(pos))
+                for i, j, c in zip(pl.i[:end], pl.j[:end], kc[:end]):
+                    part[i] += c
+                    part[j] += c
+                for prefetch in (True, False):
+                    groups = np.zeros(len(pos))
+                    K._bound_groups(groups, args[0].reshape(-1), *args[1:5], end, args[6], k,
+                                    alpha, prefetch)
+                    assert np.array_equal(groups, part)
         assert (np.sqrt(np.sum(pl.separations() ** 2, axis=1)) < pl.sr).sum() > 60
     assert gershgorin_bound(squeezed, 1.0, alpha) > gershgorin_bound(plist, 1.0, alpha)
     assert gershgorin_bound(plist, 1.0, alpha) >= largest_hessian_eigenvalue(plist, 1.0, alpha) > 0
