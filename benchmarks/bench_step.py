@@ -187,6 +187,8 @@ def measure_against(baseline, n, steps, threads, phi, rate, dt, reps):
             series[code].append({key: r[key] for key in (
                 "ns_per_particle_step", "cpu_ns_per_particle_step", "list_builds",
                 "load_avg_1min")})
+            # the threads the driver chose (one on a busy machine: then not a threaded figure)
+            series[code][-1]["threads_used"] = r.get("threads_used", r["threads"])
     best = {code: min(x["ns_per_particle_step"] for x in v) for code, v in series.items()}
     return {"n": int(n), "steps": int(steps), "threads": int(threads), "reps": int(reps),
             "baseline": str(baseline), "series": series,
@@ -239,7 +241,8 @@ def main(argv=None):
             for code in ("new", "baseline"):
                 text = ", ".join(f"{x['ns_per_particle_step']:.2f} (CPU "
                                  f"{x['cpu_ns_per_particle_step']:.2f}, {x['list_builds']} builds,"
-                                 f" load {x['load_avg_1min']:.2f})" for x in r["series"][code])
+                                 f" load {x['load_avg_1min']:.2f}, {x['threads_used']} thread(s))"
+                                 for x in r["series"][code])
                 print(f"N = {n} {code:8s}: {text}")
             print(f"N = {n}: min new {r['new_ns_per_particle_step']:.2f} ns, baseline "
                   f"{r['baseline_ns_per_particle_step']:.2f} ns per particle-step: ratio "

@@ -963,7 +963,14 @@ def pair_forces_serial(pos, forces, pi, pj, pcode, psr, band_pairs, nbands, shif
 
 @njit(cache=True, error_model="numpy")
 def _thread_splits(band_pairs, s0, s1, nthreads, splits):
-    """Cut bands s0..s1-1 into ``nthreads`` runs of about equal pair counts (``splits``)."""
+    """Cut bands s0..s1-1 into ``nthreads`` runs of about equal pair counts (``splits``).
+
+    Each cut is the band boundary nearest its share of the pairs: the
+    first boundary at or past it gave the first thread of two five of the
+    eight even bands at N = 8192 and 65536 (62 % of the pairs; the step
+    waited for it, docs/simulate.md, ninth round).  Which thread takes a
+    band changes no result.
+    """
     lo = band_pairs[s0]
     total = band_pairs[s1] - lo
     splits[0] = s0
@@ -972,6 +979,8 @@ def _thread_splits(band_pairs, s0, s1, nthreads, splits):
         target = lo + total * t // nthreads
         while s < s1 and band_pairs[s] < target:
             s += 1
+        if s > splits[t - 1] and target - band_pairs[s - 1] < band_pairs[s] - target:
+            s -= 1
         splits[t] = s
     splits[nthreads] = s1
 
@@ -1204,30 +1213,175 @@ def fused_step(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, 
                  shift, k, alpha, c, dstrain, lim2, far2, counts, 0)
 
 
+def _flag_pointer(context, builder, signature, args):
+    """Pointer to element args[1] of the int64 array args[0] (the flag intrinsics)."""
+    data = context.make_array(signature.args[0])(context, builder, value=args[0]).data
+    return builder.gep(data, [args[1]])
+
+
+@intrinsic
+def _claim(typingctx, flags, index):
+    """flags[index] 0 -> 1 if it is 0 (atomic compare-and-swap); True if this call did it."""
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        swapped = builder.cmpxchg(_flag_pointer(context, builder, signature, args),
+                                  ir.Constant(i64, 0), ir.Constant(i64, 1), "acq_rel", "acquire")
+        return builder.extract_value(swapped, 1)
+    return types.boolean(flags, index), codegen
+
+
+@intrinsic
+def _publish(typingctx, flags, index):
+    """flags[index] = 2, a release store: what this thread wrote before is seen with it."""
+    def codegen(context, builder, signature, args):
+        builder.store_atomic(ir.Constant(ir.IntType(64), 2),
+                             _flag_pointer(context, builder, signature, args), "release", 8)
+        return context.get_dummy_value()
+    return types.none(flags, index), codegen
+
+
+@intrinsic
+def _flag(typingctx, flags, index):
+    """flags[index], an acquire load: what the publishing thread wrote before is seen after."""
+    def codegen(context, builder, signature, args):
+        return builder.load_atomic(_flag_pointer(context, builder, signature, args), "acquire", 8)
+    return types.int64(flags, index), codegen
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pairs_of_band(band_pairs, b, nbands):
+    """Pairs of band b (its list position: even bands first, then odd)."""
+    s = b // 2 if b % 2 == 0 else nbands // 2 + b // 2
+    return band_pairs[s + 1] - band_pairs[s]
+
+
+@njit(cache=True, error_model="numpy")
+def _owner_cuts(band_pairs, nbands, nruns, cuts):
+    """Cut bands 0..nbands-1 into ``nruns`` runs of whole band pairs of about equal pair counts.
+
+    ``cuts[u]`` is the first band of run u (even; ``cuts[nruns]`` =
+    nbands), each cut the even boundary nearest its share of the pairs,
+    every run at least two bands (``nruns`` <= nbands / 2).
+    """
+    total = band_pairs[nbands] - band_pairs[0]
+    cuts[0] = 0
+    b = 0
+    below = 0                   # pairs of the bands below b
+    for u in range(1, nruns):
+        target = total * u // nruns
+        while b < cuts[u - 1] + 2:
+            below += _pairs_of_band(band_pairs, b, nbands) + _pairs_of_band(band_pairs, b + 1,
+                                                                            nbands)
+            b += 2
+        while b + 2 <= nbands - 2 * (nruns - u):
+            past = below + _pairs_of_band(band_pairs, b, nbands) + \
+                _pairs_of_band(band_pairs, b + 1, nbands)
+            if past <= target or past - target < target - below:
+                below = past
+                b += 2
+            if past >= target:
+                break
+        cuts[u] = b
+    cuts[nruns] = nbands
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shift, k, alpha, c,
+                dstrain, lim2, far2, counts, t):
+    """:func:`_fused_bands` of band b alone (its pairs and the moves after them)."""
+    s = b // 2 if b % 2 == 0 else nbands // 2 + b // 2
+    _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s, s + 1, shift, k,
+                 alpha, c, dstrain, lim2, far2, counts, t)
+
+
+@njit(cache=True, error_model="numpy")
+def _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
+                     c, dstrain, lim2, far2, counts, t, cuts, claims, u):
+    """Make sure the first band of run u is done: sweep it here if no thread has, else wait.
+
+    Its state in ``claims[u]``: 0 nobody took it, 1 a thread sweeps it,
+    2 done.  A thread waits only for a band another thread took: an even
+    band, which waits for nothing, so however the threads are scheduled
+    (even one after the other on one thread) nothing deadlocks.
+    """
+    if _claim(claims, u):
+        _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, cuts[u], shift, k,
+                    alpha, c, dstrain, lim2, far2, counts, t)
+        _publish(claims, u)
+    else:
+        while _flag(claims, u) != 2:
+            pass
+
+
+@njit(cache=True, error_model="numpy")
+def _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
+               dstrain, lim2, far2, counts, t, nruns, cuts, claims):
+    """Run t's bands cuts[t]..cuts[t+1]-1 of a step: its even bands, then its odd bands.
+
+    A pair of band b touches band b and the first row of band b + 1, and
+    a disk gets its pair forces in list order (even bands, then odd): so an
+    odd band b waits for bands b - 1 and b + 1, and that is all.  Those are
+    this run's even bands, swept first, except the first band of this run
+    (b - 1) and of the next (b + 1 = cuts[t + 1], band 0 for the last run),
+    which the threads hand over through ``claims``
+    (:func:`_first_band_done`).  The first band of a run is swept first in
+    it, so a wait for it is short.
+    """
+    if t >= nruns:
+        return
+    b0 = cuts[t]
+    b1 = cuts[t + 1]
+    _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
+                     c, dstrain, lim2, far2, counts, t, cuts, claims, t)
+    for b in range(b0 + 2, b1, 2):
+        _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shift, k, alpha,
+                    c, dstrain, lim2, far2, counts, t)
+    for b in range(b0 + 1, b1, 2):
+        if b + 1 == b1:
+            _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k,
+                             alpha, c, dstrain, lim2, far2, counts, t, cuts, claims,
+                             (t + 1) % nruns)
+        _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shift, k, alpha,
+                    c, dstrain, lim2, far2, counts, t)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _start_runs(band_pairs, nbands, nthreads, cuts, claims):
+    """Runs of a threaded step (min(threads, nbands / 2)); their cuts, their claims cleared."""
+    nruns = min(nthreads, nbands // 2)
+    _owner_cuts(band_pairs, nbands, nruns, cuts)
+    for u in range(nruns):
+        claims[u] = 0
+    return nruns
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
                        nbands, shift, k, alpha, c, dstrain, lim2, far2, counts, splits):
-    """:func:`fused_step` on numba's threads: even bands, then odd bands, split by thread.
+    """:func:`fused_step` on numba's threads, one parallel region: a run of bands per thread.
 
-    Two parallel regions per step (the move needs none of its own).  In a
-    region the bands share no disk, and a first row of an even band moved
-    in the second is reached only by the band below it, handled by the same
-    thread; so the bits are those of :func:`fused_step`.  ``counts``
-    (nthreads, 3), ``splits`` (2, nthreads + 1).
+    Thread t takes the bands cuts[t]..cuts[t+1]-1 (``splits[0]``, cut at
+    even bands by pair count) and sweeps its even bands, then its odd bands
+    (:func:`_sweep_run`); the only bands two threads depend on are the
+    first band of each run, handed over by atomic flags (``splits[1]``).
+    Every disk gets its pair forces in list order and moves after the last
+    pair that reaches it, so the bits are those of :func:`fused_step`.  One
+    region instead of two (even bands, then odd) saves one fork and join of
+    the threads per step, and the runs balance whole steps, not halves.
+    ``counts`` (nthreads, 3), ``splits`` (2, nthreads + 1).
     """
     nthreads = splits.shape[1] - 1
-    half = (nbands + 1) // 2
     _clear_counts(counts)
-    _thread_splits(band_pairs, 0, half, nthreads, splits[0])
-    _thread_splits(band_pairs, half, nbands, nthreads, splits[1])
+    if nbands < 2:
+        _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, 0, nbands, shift,
+                     k, alpha, c, dstrain, lim2, far2, counts, 0)
+        return
+    cuts = splits[0]
+    claims = splits[1]
+    nruns = _start_runs(band_pairs, nbands, nthreads, cuts, claims)
     for t in prange(nthreads):
-        _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands,
-                     splits[0, t], splits[0, t + 1], shift, k, alpha, c, dstrain, lim2, far2,
-                     counts, t)
-    for t in prange(nthreads):
-        _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands,
-                     splits[1, t], splits[1, t + 1], shift, k, alpha, c, dstrain, lim2, far2,
-                     counts, t)
+        _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
+                   dstrain, lim2, far2, counts, t, nruns, cuts, claims)
 
 
 @njit(cache=True, error_model="numpy")
