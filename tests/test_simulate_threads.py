@@ -1,0 +1,149 @@
+"""The threaded step: its cuts between threads, and its bits on every schedule of the threads."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from shearjam.simulate import _kernels as K
+
+
+def _band_pairs(counts):
+    """band_pairs (list positions: even bands, then odd) of bands with these pair counts."""
+    nbands = len(counts)
+    order = list(range(0, nbands, 2)) + list(range(1, nbands, 2))
+    return np.concatenate([[0], np.cumsum([counts[b] for b in order])]).astype(np.int64)
+
+
+def test_thread_splits_cut_at_the_band_boundary_nearest_each_share():
+    # four bands of 1354, 1196, 1165, 1374 pairs then four more (N = 8192's even bands): the
+    # cut at half the pairs is after the fourth band (5089 of 10244), not after the fifth
+    counts = [1354, 1196, 1165, 1374, 1298, 1288, 1365, 1204]
+    bp = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    splits = np.zeros(3, np.int64)
+    K._thread_splits(bp, 0, 8, 2, splits)
+    assert splits.tolist() == [0, 4, 8]
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        nb = int(rng.integers(1, 9))
+        bp = np.concatenate([[0], np.cumsum(rng.integers(0, 50, nb))]).astype(np.int64)
+        for threads in (2, 3, 5):
+            splits = np.zeros(threads + 1, np.int64)
+            K._thread_splits(bp, 0, nb, threads, splits)
+            assert splits[0] == 0 and splits[-1] == nb and np.all(np.diff(splits) >= 0)
+            for t in range(1, threads):
+                target = bp[nb] * t // threads
+                # no boundary the cut may take (between its neighbours) is nearer the share
+                allowed = range(splits[t - 1], splits[t + 1] + 1)
+                assert abs(bp[splits[t]] - target) <= min(abs(bp[s] - target) for s in allowed)
+
+
+def test_owner_cuts_are_even_runs_of_about_equal_pairs():
+    rng = np.random.default_rng(2)
+    for nbands in (2, 4, 8, 16):
+        for _ in range(100):
+            counts = rng.integers(0, 200, nbands)
+            bp = _band_pairs(counts)
+            for nthreads in (1, 2, 3, 4, 16):
+                cuts = np.zeros(nthreads + 1, np.int64)
+                claims = np.ones(nthreads + 1, np.int64)
+                nruns = K._start_runs(bp, nbands, nthreads, cuts, claims)
+                assert nruns == min(nthreads, nbands // 2)
+                c = cuts[:nruns + 1]
+                assert c[0] == 0 and c[-1] == nbands and np.all(c % 2 == 0)
+                assert np.all(np.diff(c) >= 2) and np.all(claims[:nruns] == 0)
+                prefix = np.concatenate([[0], np.cumsum(counts)])
+                for u in range(1, nruns):
+                    target = prefix[-1] * u // nruns
+                    allowed = range(c[u - 1] + 2, c[u + 1] - 1, 2)
+                    assert abs(prefix[c[u]] - target) <= min(abs(prefix[e] - target)
+                                                             for e in allowed)
+    # N = 8192's bands (16): two runs of eight bands, 10156 and 10318 pairs
+    counts = [1354, 1125, 1196, 1188, 1165, 1368, 1374, 1386, 1298, 1235, 1288, 1359, 1365,
+              1329, 1204, 1240]
+    cuts = np.zeros(3, np.int64)
+    assert K._start_runs(_band_pairs(counts), 16, 2, cuts, np.zeros(3, np.int64)) == 2
+    assert cuts.tolist() == [0, 8, 16]
+
+
+_SCHEDULES_AGREE = r"""
+import numpy as np
+from shearjam import random_packing
+from shearjam.simulate import OverdampedShear, _kernels as K
+from shearjam.system import get_box
+
+atoms = random_packing(2400, 0.9, seed=5)
+dyn = OverdampedShear(atoms, 1e-3)
+dyn.run(3)
+st = dyn._state
+Lx, Ly, _ = get_box(atoms)
+m, nbands, nrows = (int(st.istate[x]) for x in (K.NPAIRS, K.NBANDS, K.NROWS))
+assert nbands == 16 and nrows > 0, (nbands, nrows)
+pairs = tuple(a[:m] for a in st.pairs)
+shift = st.pair_list(Lx, Ly).shifts()
+law = (1.3, 2.0, 0.1, 1e-4, 4.0, 1e-6)
+
+
+def fresh_state():
+    return [a.reshape(-1).copy() for a in (st.pos, st.forces * 0.0, st.du)]
+
+
+def by_hand(alpha, threads, order, preset=None):
+    # the threads of fused_step_threads run one after another on this thread, in ``order``;
+    # ``preset``: (run, state) forced into that run's claim before the first, undone after it
+    state = fresh_state()
+    counts = np.zeros((threads, 3), np.int64)
+    K._clear_counts(counts)
+    splits = np.zeros((2, threads + 1), np.int64)
+    nruns = K._start_runs(st.band_pairs, nbands, threads, splits[0], splits[1])
+    for step, t in enumerate(order):
+        if preset is not None and step == 0:
+            splits[1, preset[0]] = preset[1]
+        K._sweep_run(*state, *pairs, st.rows, nrows, nbands, shift, law[0], alpha, *law[2:],
+                     counts, t, nruns, splits[0], splits[1])
+        if preset is not None and step == 0:
+            splits[1, preset[0]] = 0
+    return state, counts
+
+
+for alpha in (2.0, 2.5):
+    ref = fresh_state()
+    c1 = np.zeros((1, 3), np.int64)
+    K.fused_step(*ref, *pairs, st.rows, nrows, nbands, shift, law[0], alpha, *law[2:], c1)
+    assert c1[0, 0] > 0 and c1[0, 2] == -1
+
+    def same(state, counts, what):
+        assert all(np.array_equal(a, b) for a, b in zip(ref, state)), what
+        assert counts[:, 0].sum() == c1[0, 0] and counts[:, 2].max() == -1, what
+
+    # on the pool's threads, and with fewer pool threads than runs (the iterations of the
+    # prange then run one after another: a wait for a band nobody took would never end)
+    for pool, threads in ((2, 2), (2, 3), (2, 8), (1, 2), (1, 8)):
+        K.set_threads(pool)
+        state = fresh_state()
+        counts = np.zeros((threads, 3), np.int64)
+        splits = np.zeros((2, threads + 1), np.int64)
+        K.fused_step_threads(*state, *pairs, st.band_pairs, st.rows, nrows, nbands, shift,
+                             law[0], alpha, *law[2:], counts, splits)
+        same(state, counts, (alpha, pool, threads))
+    # every order of the runs on one thread (a later run takes the first band of the next)
+    for threads, order in ((2, [0, 1]), (2, [1, 0]), (8, [7, 6, 5, 4, 3, 2, 1, 0]),
+                           (8, [5, 1, 7, 3, 0, 6, 2, 4]), (3, [2, 0, 1])):
+        same(*by_hand(alpha, threads, order), (alpha, threads, order))
+    # the mutation the claims prevent: run 0, told that run 1's first band b is done, sweeps
+    # band b - 1 before it (and moves the first row of b, which b's pairs then read)
+    broken, _ = by_hand(alpha, 2, [0, 1], preset=(1, 2))
+    assert not all(np.array_equal(a, b) for a, b in zip(ref, broken)), alpha
+print("agree")
+"""
+
+
+def test_threaded_step_is_the_one_thread_step_on_every_schedule():
+    # in a child process: the prange step starts numba's OpenMP layer, which the fork test
+    # needs this process free of; a deadlock would end in the timeout
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", _SCHEDULES_AGREE], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]
