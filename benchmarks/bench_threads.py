@@ -23,10 +23,12 @@ relaxation steps, 50 sheared steps, one step).  On that state, with
   the two-region steps takes when run alone on one thread (with a Python
   call, ~0.1-0.2 ns per disk at N = 8192).
 
-Minimum over ``--reps`` alternating repetitions.  Prints a line per figure
+With ``--loop-steps S`` also the whole loop (``OverdampedShear.run(S)``)
+on one thread and on ``--threads``, its list builds and their serial
+cost.  Minimum over ``--reps`` alternating repetitions.  Prints a line per figure
 and a JSON object as the last line.
 
-    python benchmarks/bench_threads.py --n 8192 --reps 300
+    python benchmarks/bench_threads.py --n 8192 --reps 300 --loop-steps 3000
 """
 
 import argparse
@@ -154,6 +156,31 @@ def _best(funcs, reps, after=None):
     return best
 
 
+def measure_loop(n, steps, threads):
+    """The whole loop (``OverdampedShear.run``) on ``threads`` threads against its parts.
+
+    Returns wall ns per particle-step of the run, its list builds, the CPU
+    ns per disk of one whole list build on the final state (serial, as in
+    the loop) and the per-particle-step share of the builds.
+    """
+    from bench_passes import _rebuild_cpu
+    dyn, = _sheared_copies(n, 0.84, 1e-4, 0.1, 0, 200, 50, 1)
+    dyn.threads = threads
+    dyn.run(max(20, min(200, steps // 10)))
+    builds0 = dyn.n_rebuilds
+    t0 = time.perf_counter()
+    dyn.run(steps)
+    wall = time.perf_counter() - t0
+    builds = dyn.n_rebuilds - builds0
+    st = dyn._state
+    Lx, Ly = float(dyn.atoms.cell[0, 0]), float(dyn.atoms.cell[1, 1])
+    build = min(_rebuild_cpu(K, st, Lx, Ly, float(st.fstate[K.XY]), dyn.skin) for _ in range(5))
+    return {"loop_ns_per_particle_step": wall / (n * steps) * 1e9, "steps": steps,
+            "builds": builds, "threads_used": int(dyn._threads_used),
+            "build_cpu_ns_per_disk": build / n * 1e9,
+            "builds_ns_per_particle_step": build * builds / (n * steps) * 1e9}
+
+
 def measure_threads(n, reps, threads):
     """Dict of the breakdown (ns per disk, counts) on bench_passes' scene of n disks."""
     compile_kernels()
@@ -277,11 +304,16 @@ def main(argv=None):
     parser.add_argument("--n", type=int, default=8192, help="number of disks")
     parser.add_argument("--reps", type=int, default=300, help="alternating repetitions (min kept)")
     parser.add_argument("--threads", type=int, default=2, help="threads (>= 2)")
+    parser.add_argument("--loop-steps", type=int, default=0,
+                        help="also time the whole loop (run) of this many steps, 1 and "
+                             "--threads threads, against its list builds")
     args = parser.parse_args(argv)
     if args.n < 4096 or args.reps < 1 or args.threads < 2:
         print("bench_threads: error: need n >= 4096, reps >= 1 and threads >= 2", file=sys.stderr)
         return 2
     r = measure_threads(args.n, args.reps, args.threads)
+    if args.loop_steps > 0:
+        r["loop"] = {str(t): measure_loop(args.n, args.loop_steps, t) for t in (1, args.threads)}
     print(f"N = {r['n']}, {r['threads']} threads, {r['bands']} bands of {r['cell_rows']} cell "
           f"rows, min of {r['reps']} (load average {r['load_avg_1min']:.1f})")
     for key, rows in r["shares"].items():
@@ -296,6 +328,11 @@ def main(argv=None):
         for name, value in r[key].items():
             print(f"  {key} {name:21s} {np.round(value, 3).tolist()} ns per disk")
     print(f"  empty region {r['empty_region_us']:.2f} us")
+    for t, x in r.get("loop", {}).items():
+        print(f"  whole loop, {t} thread(s) asked, {x['threads_used']} used: "
+              f"{x['loop_ns_per_particle_step']:.3f} ns per particle-step, {x['builds']} builds "
+              f"in {x['steps']} steps, {x['build_cpu_ns_per_disk']:.1f} ns CPU per disk each: "
+              f"{x['builds_ns_per_particle_step']:.3f} ns per particle-step")
     print(json.dumps(r))
     return 0
 
