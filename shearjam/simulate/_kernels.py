@@ -1219,6 +1219,12 @@ def _flag_pointer(context, builder, signature, args):
     return builder.gep(data, [args[1]])
 
 
+def _flag_args(flags, index):
+    """Whether the flag intrinsics take these types: a contiguous int64 vector, an integer."""
+    return (isinstance(flags, types.Array) and flags.dtype == types.int64 and flags.ndim == 1
+            and flags.layout == "C" and isinstance(index, types.Integer))
+
+
 @intrinsic
 def _claim(typingctx, flags, index):
     """flags[index] 0 -> 1 if it is 0 (atomic compare-and-swap); True if this call did it."""
@@ -1227,6 +1233,8 @@ def _claim(typingctx, flags, index):
         swapped = builder.cmpxchg(_flag_pointer(context, builder, signature, args),
                                   ir.Constant(i64, 0), ir.Constant(i64, 1), "acq_rel", "acquire")
         return builder.extract_value(swapped, 1)
+    if not _flag_args(flags, index):
+        return None
     return types.boolean(flags, index), codegen
 
 
@@ -1237,6 +1245,8 @@ def _publish(typingctx, flags, index):
         builder.store_atomic(ir.Constant(ir.IntType(64), 2),
                              _flag_pointer(context, builder, signature, args), "release", 8)
         return context.get_dummy_value()
+    if not _flag_args(flags, index):
+        return None
     return types.none(flags, index), codegen
 
 
@@ -1245,13 +1255,21 @@ def _flag(typingctx, flags, index):
     """flags[index], an acquire load: what the publishing thread wrote before is seen after."""
     def codegen(context, builder, signature, args):
         return builder.load_atomic(_flag_pointer(context, builder, signature, args), "acquire", 8)
+    if not _flag_args(flags, index):
+        return None
     return types.int64(flags, index), codegen
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _position_of_band(b, nbands):
+    """Where band b's pairs come in the list (even bands, then odd; inverse of :func:`_band_of`)."""
+    return b // 2 if b % 2 == 0 else nbands // 2 + b // 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _pairs_of_band(band_pairs, b, nbands):
-    """Pairs of band b (its list position: even bands first, then odd)."""
-    s = b // 2 if b % 2 == 0 else nbands // 2 + b // 2
+    """Pairs of band b."""
+    s = _position_of_band(b, nbands)
     return band_pairs[s + 1] - band_pairs[s]
 
 
@@ -1289,7 +1307,7 @@ def _owner_cuts(band_pairs, nbands, nruns, cuts):
 def _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shift, k, alpha, c,
                 dstrain, lim2, far2, counts, t):
     """:func:`_fused_bands` of band b alone (its pairs and the moves after them)."""
-    s = b // 2 if b % 2 == 0 else nbands // 2 + b // 2
+    s = _position_of_band(b, nbands)
     _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s, s + 1, shift, k,
                  alpha, c, dstrain, lim2, far2, counts, t)
 
