@@ -31,7 +31,10 @@ bands' pairs never share a disk with each other, nor do the odd ones: two
 threads can scatter forces of different even bands (then of different odd
 bands) with no conflict, and every disk still receives its pair forces in
 list order.  The forces, and the virial (summed per band, then over bands
-in order), are therefore the same bits for any number of threads.
+in order), are therefore the same bits for any number of threads.  The
+one-sweep step on threads (:func:`fused_step_threads`) needs no second
+region: each thread sweeps a run of bands, even ones first, and an odd
+band waits only for the two even bands beside it (:func:`_sweep_run`).
 
 Status codes returned by :func:`run_steps` are the ``STATUS_*`` constants.
 
