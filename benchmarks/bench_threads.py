@@ -18,7 +18,9 @@ relaxation steps, 50 sheared steps, one step).  On that state, with
   slower one, and the region's cost beyond its busiest thread, can be
   read off;
 - a step in a compiled loop of 20 steps on one list (``loop_one_thread``,
-  ``loop_threads``: no Python call per step, as in ``run_steps``);
+  ``loop_threads``, and the two-region steps ``loop_two_regions_before`` /
+  ``_now``: no Python call per step, as in ``run_steps``), minimum and
+  median;
 - the one-thread step (``fused_step``) and the time each thread's share of
   the two-region steps takes when run alone on one thread (with a Python
   call, ~0.1-0.2 ns per disk at N = 8192).
@@ -116,6 +118,17 @@ def _steps_threads(nsteps, pos, forces, du, pi, pj, pcode, psr, band_pairs, rows
                              shift, k, alpha, c, dstrain, lim2, far2, counts, splits)
 
 
+@njit
+def _steps_two_regions(nsteps, pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift,
+                       k, alpha, c, dstrain, lim2, far2, counts, splits, stamps):
+    """``nsteps`` steps of two regions (even bands, then odd) with the given ``splits``."""
+    for _ in range(nsteps):
+        K._clear_counts(counts)
+        for which in range(2):
+            _region(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
+                    dstrain, lim2, far2, counts, splits, which, stamps[which])
+
+
 def _ticks_per_ns():
     """Time-stamp counter ticks per nanosecond (calibrated over ~0.2 s)."""
     _cycles_now()
@@ -140,20 +153,22 @@ def _splits_at_or_past(band_pairs, s0, s1, nthreads, splits):
     splits[nthreads] = s1
 
 
-def _best(funcs, reps, after=None):
+def _best(funcs, reps, after=None, medians=None):
     """Minimum wall seconds of each of ``funcs`` (dict), called alternately ``reps`` times;
-    ``after(name)`` runs after each call (untimed)."""
-    best = dict.fromkeys(funcs, np.inf)
+    ``after(name)`` runs after each call (untimed); the medians go into ``medians``."""
+    times = {name: [] for name in funcs}
     for f in funcs.values():
         f()
     for _ in range(reps):
         for name, f in funcs.items():
             t0 = time.perf_counter()
             f()
-            best[name] = min(best[name], time.perf_counter() - t0)
+            times[name].append(time.perf_counter() - t0)
             if after is not None:
                 after(name)
-    return best
+    if medians is not None:
+        medians.update({name: float(np.median(t)) for name, t in times.items()})
+    return {name: min(t) for name, t in times.items()}
 
 
 def measure_loop(n, steps, threads):
@@ -258,7 +273,8 @@ def measure_threads(n, reps, threads):
         for region in (0, 1):
             for t in range(threads):
                 serial[f"{key}_r{region}_t{t}_alone"] = alone(sp, region, t)
-    best = _best(serial, reps)
+    medians = {}
+    best = _best(serial, reps, medians=medians)
     K.set_threads(threads)
     parallel = {
         "step_threads": lambda: K.fused_step_threads(*state, pi, pj, pcode, psr, bands, rows,
@@ -272,7 +288,11 @@ def measure_threads(n, reps, threads):
         "empty_region": lambda: _empty_region(threads, empty),
         "loop_threads": lambda: _steps_threads(loop_steps, *state, pi, pj, pcode, psr, bands,
                                                rows, nrows, nbands, shift, 1.0, 2.0, 0.1, 1e-5,
-                                               1.0, 0.01, counts, run_splits)}
+                                               1.0, 0.01, counts, run_splits),
+        "loop_two_regions_before": lambda: _steps_two_regions(loop_steps, *state, *args, counts,
+                                                              old_splits, stamps["before"]),
+        "loop_two_regions_now": lambda: _steps_two_regions(loop_steps, *state, *args, counts,
+                                                           new_splits, stamps["now"])}
     busy = {key: np.full(a.shape[:-1], np.inf) for key, a in stamps.items()}
     span = {"before": np.full(2, np.inf), "now": np.full(2, np.inf), "one": np.full(1, np.inf)}
     keys = {"one_region_stamped": "one", "two_regions_before": "before",
@@ -286,11 +306,13 @@ def measure_threads(n, reps, threads):
         busy[key] = np.minimum(busy[key], (a[..., 1] - a[..., 0]).reshape(busy[key].shape))
         span[key] = np.minimum(span[key], a[..., 1].max(axis=1) - a[..., 0].min(axis=1))
 
-    best.update(_best(parallel, reps, after))
+    best.update(_best(parallel, reps, after, medians))
     tpn = _ticks_per_ns()
     out = {name: t / n * 1e9 for name, t in best.items()}
-    for name in ("loop_one_thread", "loop_threads"):
+    loops = [name for name in best if name.startswith("loop_")]
+    for name in loops:
         out[name] /= loop_steps
+    out["median"] = {name: medians[name] / loop_steps / n * 1e9 for name in loops}
     out["empty_region_us"] = best["empty_region"] * 1e6
     out["busy"] = {key: (v / tpn / n).tolist() for key, v in busy.items()}
     out["span"] = {key: (v / tpn / n).tolist() for key, v in span.items()}
@@ -324,6 +346,8 @@ def main(argv=None):
     for name, value in r.items():
         if isinstance(value, float) and name not in ("load_avg_1min", "empty_region_us"):
             print(f"  {name:26s} {value:7.3f} ns per disk")
+    for name, value in r["median"].items():
+        print(f"  median {name:19s} {value:7.3f} ns per disk")
     for key in ("busy", "span"):
         for name, value in r[key].items():
             print(f"  {key} {name:21s} {np.round(value, 3).tolist()} ns per disk")
