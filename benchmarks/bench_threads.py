@@ -211,7 +211,9 @@ def measure_threads(n, reps, threads):
     rows = st.rows.copy()
     shift = st.pair_list(Lx, Ly).shifts()
     state = [st.pos.copy().reshape(-1), np.zeros(2 * n), st.du.copy().reshape(-1)]
-    counts = np.zeros((threads, 3), np.int64)
+    # rows 128 bytes apart, as the driver's: each thread's counts on cache lines of its own
+    # (rows of 3 took ~1 % more in the threaded loop at N = 8192)
+    counts = np.zeros((threads, 16), np.int64)
     counts1 = np.zeros((1, 3), np.int64)
     half = (nbands + 1) // 2
     # the two-region step's cuts (list positions), before this round and now
