@@ -149,6 +149,8 @@ def stress_from_virial(virial, area):
 def check_finite_positions(atoms, what="atoms"):
     """Refuse NaN or inf positions with a one-line error naming the first bad disk."""
     pos = np.asarray(atoms.positions)
+    if np.isfinite(pos).all():         # the common case, ~15x cheaper than the per-row test
+        return
     bad = ~np.isfinite(pos[:, :2]).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

@@ -40,11 +40,13 @@ _DISPLACEMENT_CHECK_STEPS = 1000
 _CHECK_SKIP = 20
 
 #: From this many disks one thread takes a step as one sweep (each cell row's pairs, then
-#: its move: the same bits); below, the state fits the 2 MiB L2 cache and the two passes
-#: were 2-4% cheaper (benchmarks/bench_passes.py, step_one_sweep against step_two_passes,
-#: ns CPU per disk: 8.08 against 7.88 at N = 8192, 11.70 against 12.42 at 65536, 12.25
-#: against 13.62 at 1e6).  Threads always sweep (two parallel regions a step, not three).
-_SWEEP_MIN_DISKS = 32_768
+#: its move: the same bits as the pair pass and the move); below, two passes.  The sweep is
+#: the cheaper one at every N measured since the later sweep rounds (ninth round, the rest
+#: of the loop: the whole one-thread loop, run(3000), 8.01 -> 7.29 ns per particle-step at
+#: N = 1024, 7.14 -> 6.94 at 4096, 7.01 -> 6.85 at 8192, 16.7 -> 9.8 at 128), so every
+#: list with cell rows is swept (a brute-force list of a small box has none: two passes).
+#: Threads always sweep.
+_SWEEP_MIN_DISKS = 0
 
 #: Fewer disks than this per thread: the fixed cost of a parallel region
 #: (microseconds) outweighs the work, so fewer threads are used.
@@ -629,6 +631,10 @@ class OverdampedShear(MolecularDynamics):
         # does not survive fork()); several must not take every thread of numba's pool
         previous = K.set_threads(threads) if threads > 1 else None
         sweep = threads > 1 or len(st.perm) >= _SWEEP_MIN_DISKS
+        # no step and no list build leave the state as ``atoms`` hold it (synced when it was
+        # made or last changed): the call that only evaluates the current forces skips the
+        # conversion back to atoms (~20 ms at N = 1e6)
+        moved = steps > 0 or st.istate[K.NEED_REBUILD] != 0
         try:
             while True:
                 todo = min(steps, chunk)
@@ -658,7 +664,8 @@ class OverdampedShear(MolecularDynamics):
         finally:
             if previous is not None:
                 K.set_threads(previous)
-        self._sync_atoms()
+        if moved:
+            self._sync_atoms()
 
     def _raise_fast_fault(self, status, worst):
         """The error of a compiled-loop fault ``status`` at state row ``worst``."""
