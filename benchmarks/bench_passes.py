@@ -69,8 +69,13 @@ def _load_baseline(path, tmp):
 def _rebuild_cpu(kernels, st, Lx, Ly, xy, skin):
     """Thread CPU seconds of one whole list build (wrap, cell sort, permutations, search) by
     ``kernels`` on a fresh copy of the driver state ``st``."""
-    args = [a.copy() for a in (st.pos, st.base, st.du, st.radii, st.perm, st.fscr, st.iscr,
-                               st.cell_start)]
+    state = [a.copy() for a in (st.pos, st.base, st.du, st.radii, st.perm)]
+    if "pos_out" in kernels.rebuild.py_func.__code__.co_varnames:
+        # the state written in its new order into second buffers
+        scratch = [a.copy() for a in (st.pos, st.base, st.radii, st.perm)]  # touched pages
+    else:
+        scratch = [st.pos.copy()]        # the in-place permutation's scratch (touched)
+    args = state + scratch + [st.iscr.copy(), st.cell_start.copy()]
     args += [Lx, Ly, xy, skin] + [a.copy() for a in st.pairs] + [st.band_pairs.copy(),
                                                                   st.rows.copy()]
     t0 = time.thread_time()

@@ -454,3 +454,100 @@ def test_the_prefetching_list_search_of_large_n_finds_exactly_the_pairs_in_reach
     keep = np.hypot(d[:, 0], d[:, 1]) < radii[a] + radii[b] + skin
     want = np.sort(np.minimum(a, b)[keep] * n + np.maximum(a, b)[keep])
     assert len(want) > 2 * n and np.array_equal(found, want)
+
+
+# ---------------------------------------------------------------- double-buffered list builds
+def test_a_list_build_writes_the_state_in_cell_order_into_the_other_buffers():
+    # rebuild reads pos, base + du, radii, perm once and writes them, wrapped and in cell order
+    # (ties by id), into the *_out arrays (the driver swaps them in); du is zeroed; in a box
+    # too small for cells (brute force) the state stays where it is
+    rng = np.random.default_rng(11)
+    for n, L, swapped_expected in ((2000, 40.0, True), (12, 2.5, False)):
+        pos = rng.uniform(-0.3 * L, 1.3 * L, (n, 2))       # some outside the cell
+        base, du = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+        radii = rng.uniform(0.5, 0.7, n)
+        perm = rng.permutation(n).astype(np.int64)
+        ins = [a.copy() for a in (pos, base, du, radii, perm)]
+        outs = [np.full_like(a, -7) for a in (pos, base, radii, perm)]
+        cap = 40 * n
+        pairs = (np.empty(cap, np.uint32), np.empty(cap, np.uint32), np.empty(cap, np.uint16),
+                 np.empty(cap))
+        Lx = Ly = L
+        xy = 0.3
+        *_, nrows, xy_out, swapped = K.rebuild(
+            *ins, *outs, np.empty(n, np.int64), np.empty(4, np.int64), Lx, Ly, xy, 0.3,
+            *pairs, np.zeros(K.MAX_BANDS + 1, np.int64), np.zeros((200, 4), np.int64))
+        assert swapped == swapped_expected and xy_out == xy
+        wrapped = pos.copy()
+        K.wrap_positions(wrapped, Lx, Ly, xy)
+        assert np.array_equal(ins[2], np.zeros((n, 2)))
+        if not swapped:
+            assert np.array_equal(ins[0], wrapped) and np.array_equal(ins[1], base + du)
+            assert np.array_equal(ins[4], perm) and np.all(outs[0] == -7)
+            continue
+        pos_out, base_out, radii_out, perm_out = outs
+        order = np.argsort(perm)[perm_out]           # row of the input that went to row i
+        assert np.array_equal(np.sort(order), np.arange(n))
+        assert np.array_equal(pos_out, wrapped[order])
+        assert np.array_equal(base_out, (base + du)[order])
+        assert np.array_equal(radii_out, radii[order]) and np.array_equal(perm_out, perm[order])
+        ncx, ncy = K.cell_grid(Lx, Ly, xy, 2.0 * radii.max() + 0.3)
+        cell = np.empty(n, np.int64)
+        K._cells_flat(pos_out.reshape(-1), Lx, Ly, xy, ncx, ncy, cell)
+        key = cell * n + perm_out                    # cell order, ties by original id
+        assert np.all(np.diff(key) > 0) and nrows == ncy
+
+
+def _odd_build_driver(atoms):
+    dyn = OverdampedShear(fresh(atoms), 3e-2)
+    while dyn._state is None or dyn._state.istate[K.NREBUILDS] % 2 == 0:
+        dyn.run(25)
+    return dyn
+
+
+def test_a_state_saved_in_the_second_buffer_resumes_bit_identically_and_reads_as_before():
+    # after an odd number of list builds the state lives in buffer 1; state_dict saves its
+    # rows with parity 0, so the arrays mean what they meant before the double buffers, and
+    # a dict as older code wrote it (10 istate entries) resumes on the same bits
+    atoms = relaxed(300, 0.88, seed=6, steps=20)
+    first = _odd_build_driver(atoms)
+    st = first._state
+    assert st.istate[K.PARITY] == 1
+    builds = int(st.istate[K.NREBUILDS])
+    state = pickle.loads(pickle.dumps(first.state_dict()))
+    fast = state["fast_state"]
+    assert fast["istate"][K.PARITY] == 0 and len(fast["istate"]) == K.ISTATE_SIZE
+    assert np.array_equal(fast["pos"], st.pos) and np.array_equal(fast["perm"], st.perm)
+    assert np.array_equal(fast["base"], st.base_buf[1])
+    older = pickle.loads(pickle.dumps(state))
+    older["fast_state"]["istate"] = older["fast_state"]["istate"][:10]
+    runs = [OverdampedShear.from_state_dict(s) for s in (state, older)]
+    first.run(200)
+    for dyn in runs:
+        dyn.run(200)
+        assert dyn.n_rebuilds == first.n_rebuilds >= builds + 2
+        assert np.array_equal(dyn.atoms.positions, first.atoms.positions)
+        assert np.array_equal(dyn.nonaffine_displacement, first.nonaffine_displacement)
+
+
+def test_the_atoms_are_written_once_per_run_and_not_after_a_call_that_changed_nothing(
+        monkeypatch):
+    # every run starts with a call of no steps (the forces of the current configuration);
+    # when it builds no list either, the atoms hold its positions already and are not
+    # written again (~30 ms at N = 1e6); a call that stepped or built a list writes them
+    from shearjam.simulate import driver
+    atoms = relaxed(300, 0.88, seed=7, steps=20)
+    dyn, clean = OverdampedShear(fresh(atoms), 3e-2), OverdampedShear(fresh(atoms), 3e-2)
+    writes = []
+    sync = driver.OverdampedShear._sync_atoms
+    monkeypatch.setattr(driver.OverdampedShear, "_sync_atoms",
+                        lambda self: writes.append(self.nsteps) or sync(self))
+    dyn.run(30)
+    assert writes == [0, 0, 30]          # the new state, its first list build, the run's end
+    dyn.run(0)
+    dyn.run(30)
+    assert writes == [0, 0, 30, 60]
+    clean.run(60)
+    assert np.array_equal(dyn.atoms.positions, clean.atoms.positions)
+    assert np.array_equal(dyn.atoms.cell.array, clean.atoms.cell.array)
+    assert dyn.atoms.info["shear_strain"] == clean.atoms.info["shear_strain"]

@@ -64,7 +64,10 @@ STATUS_BAD_POSITION = 6   # a position is NaN/inf at a list build (worst = its r
 XY, STRAIN, STRAIN_REF = 0, 1, 2
 NPAIRS, NEED_REBUILD, NREBUILDS, NEEDED, CHECK_SKIP, FORCES_VALID = 0, 1, 2, 3, 4, 5
 NBANDS, IMAGE_KA, IMAGE_KB, NROWS = 6, 7, 8, 9
-ISTATE_SIZE = 10
+# which of the two buffers of pos, base, radii, perm holds the state (a list build writes the
+# other one and flips it); states saved before it have none: 0
+PARITY = 10
+ISTATE_SIZE = 11
 
 # most bands of rows of a pair list (see "Pair order and threads")
 MAX_BANDS = 16
@@ -1391,22 +1394,6 @@ def _fold_displacement(base, du):
 
 
 @njit(cache=True, error_model="numpy")
-def _gather_rows(a, order, scratch):
-    """a[i] = a[order[i]] for the rows of an (N, 2) array, through ``scratch`` (N, 2).
-
-    Rows at a time (both columns per read): at large N each pass over an
-    array is a pass over memory.
-    """
-    for i in range(order.shape[0]):
-        o = order[i]
-        scratch[i, 0] = a[o, 0]
-        scratch[i, 1] = a[o, 1]
-    for i in range(order.shape[0]):
-        a[i, 0] = scratch[i, 0]
-        a[i, 1] = scratch[i, 1]
-
-
-@njit(cache=True, error_model="numpy")
 def scatter_rows(a, perm, out):
     """out[perm[i]] = a[i] for the rows of (N, 2) arrays: the state back in the atoms' order.
 
@@ -1420,16 +1407,40 @@ def scatter_rows(a, perm, out):
 
 
 @njit(cache=True, error_model="numpy")
-def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
-            pi, pj, pcode, psr, band_pairs, rows):
+def _permute_state(order, pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out):
+    """Row i of the ``*_out`` arrays = row ``order[i]`` of pos, base + du, radii, perm; du = 0.
+
+    One pass reads each old array once and writes each new one once (~128
+    bytes per disk; the in-place permutation through a scratch array moved
+    ~224).  base_out = base + du: the total non-affine displacement at the
+    build (du: since the last one, zero from here).
+    """
+    for i in range(order.shape[0]):
+        o = order[i]
+        pos_out[i, 0] = pos[o, 0]
+        pos_out[i, 1] = pos[o, 1]
+        base_out[i, 0] = base[o, 0] + du[o, 0]
+        base_out[i, 1] = base[o, 1] + du[o, 1]
+        radii_out[i] = radii[o]
+        perm_out[i] = perm[o]
+    du[:] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def rebuild(pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out, iscr,
+            cell_start_buf, Lx, Ly, xy, skin, pi, pj, pcode, psr, band_pairs, rows):
     """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
 
     The non-affine displacement since the last build ``du`` joins the total
-    at that build ``base`` (base += du, du = 0); pos, base, radii, perm are
-    permuted in place into cell order (ties by original id, so the order
-    does not depend on the history; fscr, iscr are scratch).  Returns (npairs found, number of
-    bands, image ranges ka, kb, number of cell rows in ``rows`` (0: none,
-    brute-force list or too few rows), reduced tilt); npairs > capacity
+    at that build (base + du; du = 0).  With a cell list the state is
+    written in cell order (ties by original id, so the order does not
+    depend on the history) into ``pos_out``, ``base_out``, ``radii_out``,
+    ``perm_out``, which then hold it (the caller swaps them with pos, base,
+    radii, perm; ``iscr`` is scratch); with a brute-force list (box under
+    3 cells a side) pos and base are updated in place.  Returns (npairs
+    found, number of bands, image ranges ka, kb, number of cell rows in
+    ``rows`` (0: none, brute-force list or too few rows), reduced tilt,
+    whether the state moved to the ``*_out`` arrays); npairs > capacity
     means: grow the pair arrays and repeat.
     """
     n = pos.shape[0]
@@ -1443,31 +1454,17 @@ def rebuild(pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, 
         _fold_displacement(base, du)
         npairs, nbands, ka, kb = build_pairs_brute(pos, radii, Lx, Ly, xy, skin, pi, pj, pcode,
                                                    psr, band_pairs)
-        return npairs, nbands, ka, kb, 0, xy
+        return npairs, nbands, ka, kb, 0, xy, False
     ncell = ncx * ncy
     cell_start = cell_start_buf[:ncell + 1] if cell_start_buf.shape[0] > ncell \
         else np.empty(ncell + 1, np.int64)
     order = iscr[:n]
     cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
-    _gather_rows(pos, order, fscr)
-    # the total non-affine displacement, gathered into base (du is its scratch, then 0)
-    for i in range(n):
-        du[i, 0] += base[i, 0]
-        du[i, 1] += base[i, 1]
-    for i in range(n):
-        o = order[i]
-        base[i, 0] = du[o, 0]
-        base[i, 1] = du[o, 1]
-        fscr[i, 0] = radii[o]
-        fscr[i, 1] = perm[o]
-    for i in range(n):
-        du[i, 0] = 0.0
-        du[i, 1] = 0.0
-        radii[i] = fscr[i, 0]
-        perm[i] = np.int64(fscr[i, 1])
-    npairs, nbands, ka, kb = build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy,
-                                               skin, pi, pj, pcode, psr, band_pairs, rows)
-    return npairs, nbands, ka, kb, ncy if rows.shape[0] >= ncy else 0, xy
+    _permute_state(order, pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out)
+    npairs, nbands, ka, kb = build_pairs_cells(pos_out, radii_out, cell_start, ncx, ncy, Lx,
+                                               Ly, xy, skin, pi, pj, pcode, psr, band_pairs,
+                                               rows)
+    return npairs, nbands, ka, kb, ncy if rows.shape[0] >= ncy else 0, xy, True
 
 
 @njit(cache=True, error_model="numpy")
@@ -1516,7 +1513,8 @@ def _due_recorders(g, rec_kind, rec_interval, rec_next):
 
 
 @njit(cache=True, error_model="numpy")
-def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cell_start_buf,
+def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf, iscr,
+              cell_start_buf,
               pi, pj, pcode, psr, band_pairs, rows, shift, splits, counts, fstate, istate,
               Lx, Ly, k, alpha, dt, eta, rate, skin, srmax, check, sweep, leave_last,
               rec_kind, rec_interval, rec_next, rec_fill, rs_steps, rs_mask, rs_vals,
@@ -1530,6 +1528,10 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
     with the pair list rebuilt before the force evaluation whenever the
     Verlet criterion 2 max|du| + |d gamma| (srmax + skin) < skin failed
     (du: non-affine displacement since the last build; d gamma: strain since).
+    Positions, displacement at the last build, radii and original ids are
+    row ``istate[PARITY]`` of ``pos_buf`` (2, N, 2), ``base_buf`` (2, N, 2),
+    ``radii_buf`` (2, N), ``perm_buf`` (2, N): a list build writes them in
+    the new cell order into the other row and flips ``istate[PARITY]``.
     A pair out of the list was farther than R_i + R_j + skin at the build;
     its separation has since changed by at most that bound, so it cannot touch.
 
@@ -1586,6 +1588,11 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
     larger pair arrays, after the check, after draining the buffers).
     STATUS_BAD_POSITION: row ``worst`` had a NaN/inf position at a list build.
     """
+    parity = istate[PARITY]
+    pos = pos_buf[parity]
+    base = base_buf[parity]
+    radii = radii_buf[parity]
+    perm = perm_buf[parity]
     n = pos.shape[0]
     xy = fstate[XY]
     strain = fstate[STRAIN]
@@ -1606,9 +1613,19 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
                 bad = first_nonfinite(pos)
                 if bad >= 0:
                     return STATUS_BAD_POSITION, done, bad
-                npairs, nbands, ka, kb, nrows, xy = rebuild(
-                    pos, base, du, radii, perm, fscr, iscr, cell_start_buf, Lx, Ly, xy, skin,
+                other = 1 - parity
+                npairs, nbands, ka, kb, nrows, xy, swapped = rebuild(
+                    pos, base, du, radii, perm, pos_buf[other], base_buf[other],
+                    radii_buf[other], perm_buf[other], iscr, cell_start_buf, Lx, Ly, xy, skin,
                     pi, pj, pcode, psr, band_pairs, rows)
+                if swapped:
+                    parity = other
+                    istate[PARITY] = parity
+                    pos = pos_buf[parity]
+                    base = base_buf[parity]
+                    radii = radii_buf[parity]
+                    perm = perm_buf[parity]
+                    pos_flat = pos.reshape(-1)
                 fstate[XY] = xy
                 if npairs > pj.shape[0]:
                     istate[NEEDED] = npairs
@@ -1626,8 +1643,9 @@ def run_steps(nsteps, step0, pos, base, du, forces, radii, perm, fscr, iscr, cel
                         istate[CHECK_SKIP] -= 1
                     else:
                         image_shifts(ka, kb, Lx, Ly, xy, shift)
+                        # the buffer the state left is the row sums' scratch
                         if dt * gershgorin(pos, pi, pj, pcode, psr, npairs, shift, k, alpha,
-                                           fscr.reshape(-1)[:n]) >= 2.0 * eta:
+                                           pos_buf[1 - parity].reshape(-1)[:n]) >= 2.0 * eta:
                             return STATUS_CHECK, done, -1
             npairs = istate[NPAIRS]
             nbands = istate[NBANDS]

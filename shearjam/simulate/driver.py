@@ -96,16 +96,23 @@ class _FastState:
     """Arrays of the compiled loop (rows in cell order, ``perm`` = original ids)."""
 
     def __init__(self, pos, nad, radii, Lx, Ly, xy, strain, threads, skin):
-        n = pos.shape[0]
-        self.pos = np.ascontiguousarray(pos, dtype=np.float64).copy()
+        n = len(pos)
+        # two buffers each of the positions, the non-affine displacement at the last list build,
+        # the radii and the original ids: a build writes the state in its new order into the
+        # other one (istate[PARITY] says which holds it), reading the old once, no copy back
+        self.pos_buf = np.empty((2, n, 2))
+        self.base_buf = np.empty((2, n, 2))
+        self.radii_buf = np.empty((2, n))
+        self.perm_buf = np.empty((2, n), np.int64)
+        self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
+        self.pos[:] = pos
         # the non-affine displacement is base (its value at the last list build) + du (since
         # then): the move and the Verlet test stream du alone
-        self.base = np.ascontiguousarray(nad, dtype=np.float64).copy()
-        self.du = np.zeros_like(self.base)
-        self.radii = np.ascontiguousarray(radii, dtype=np.float64).copy()
-        self.perm = np.arange(n, dtype=np.int64)
+        self.base[:] = nad
+        self.du = np.zeros((n, 2))
+        self.radii[:] = radii
+        self.perm[:] = np.arange(n)
         self.forces = np.zeros((n, 2))
-        self.fscr = np.empty((n, 2))
         self.iscr = np.empty(n, np.int64)
         rcut = 2.0 * float(self.radii.max()) + skin
         self.cell_start = np.empty(int(Lx / rcut + 2) * int(Ly / rcut + 2) + 1, np.int64)
@@ -116,10 +123,19 @@ class _FastState:
         self.shift = np.zeros(2 * K.MAX_CODES)
         self.vir = np.zeros((K.MAX_BANDS, 3))
         self.fstate = np.array([xy, strain, strain])
-        self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         self.istate[K.NEED_REBUILD] = 1
         self.counts = None
         self.set_threads(threads)
+
+    # the state's rows (views of the buffer that holds it)
+    pos = property(lambda self: self.pos_buf[self.istate[K.PARITY]],
+                   doc="Positions of the rows, (N, 2) (cell order).")
+    base = property(lambda self: self.base_buf[self.istate[K.PARITY]],
+                    doc="Non-affine displacement of the rows at the last list build, (N, 2).")
+    radii = property(lambda self: self.radii_buf[self.istate[K.PARITY]],
+                     doc="Radii of the rows, (N,).")
+    perm = property(lambda self: self.perm_buf[self.istate[K.PARITY]],
+                    doc="Original id of each row, (N,).")
 
     def set_pair_capacity(self, capacity):
         """New (empty) pair arrays of that capacity."""
@@ -158,6 +174,8 @@ class _FastState:
         # forces are not saved: the resumed loop evaluates them again, bit for bit
         istate = self.istate.copy()
         istate[K.FORCES_VALID] = 0
+        # the rows below are the buffer that holds them: loaded into buffer 0
+        istate[K.PARITY] = 0
         return {"pos": self.pos.copy(), "base": self.base.copy(), "du": self.du.copy(),
                 "radii": self.radii.copy(), "perm": self.perm.copy(),
                 "pairs": tuple(a[:m].copy() for a in self.pairs),
@@ -173,15 +191,16 @@ class _FastState:
             # a state with the running total nad and its value at the build, ref
             self = cls(d["pos"], d["ref"], d["radii"], Lx, Ly, 0.0, 0.0, threads, skin)
             self.du = np.asarray(d["nad"], dtype=np.float64) - self.base
-        self.perm = np.array(d["perm"], dtype=np.int64)
+        self.perm[:] = d["perm"]
         pairs = d["pairs"]
         m = len(pairs[0])
         self.set_pair_capacity(max(m + 16, pair_capacity(len(self.perm), skin)))
         self.fstate = np.array(d["fstate"], dtype=np.float64)
-        self.istate = np.zeros(K.ISTATE_SIZE, dtype=np.int64)
         saved = np.array(d["istate"], dtype=np.int64)[:K.ISTATE_SIZE]
         self.istate[:len(saved)] = saved
         self.istate[K.FORCES_VALID] = 0
+        # the rows were loaded into buffer 0 (to_dict saves parity 0: older code reads it too)
+        self.istate[K.PARITY] = 0
         if len(pairs) == 5:
             # a state of the float64 pair records (i, j, ox = na Lx, nb, R_i + R_j): the same
             # list in the same order, as one band (its forces differ from the saved code's in
@@ -634,8 +653,9 @@ class OverdampedShear(MolecularDynamics):
                 todo = min(steps, chunk)
                 # a call with more to follow leaves its last forces to the next one's sweep
                 status, done, worst = K.run_steps(
-                    todo, self.nsteps, st.pos, st.base, st.du, st.forces, st.radii, st.perm,
-                    st.fscr, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows, st.shift,
+                    todo, self.nsteps, st.pos_buf, st.base_buf, st.du, st.forces, st.radii_buf,
+                    st.perm_buf, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows,
+                    st.shift,
                     st.splits, st.counts, st.fstate, st.istate, Lx, Ly, k, alpha, self.dt,
                     self.eta, self.rate, self.skin, 2.0 * rmax, self.check_stability, sweep,
                     steps > todo, *rec, st.vir)
@@ -658,7 +678,10 @@ class OverdampedShear(MolecularDynamics):
         finally:
             if previous is not None:
                 K.set_threads(previous)
-        self._sync_atoms()
+        if self._synced_at != (self.nsteps, int(st.istate[K.NREBUILDS])):
+            # (else no step and no list build since the atoms were written: they hold these
+            # positions; the call at the start of every run, ~30 ms at N = 1e6)
+            self._sync_atoms()
 
     def _raise_fast_fault(self, status, worst):
         """The error of a compiled-loop fault ``status`` at state row ``worst``."""
@@ -697,9 +720,8 @@ class OverdampedShear(MolecularDynamics):
         cell = atoms.cell.array.copy()
         cell[1, 0] = xy
         atoms.set_cell(cell, scale_atoms=False)
-        new = atoms.positions.copy()
-        new[:, :2] = pos
-        atoms.positions = new
+        # in place, as ASE's positions setter does (without two copies: ~10 ms at N = 1e6)
+        atoms.positions[:, :2] = pos
         atoms.info[STRAIN_KEY] = self._strain
 
     def _sync_atoms(self):
@@ -707,6 +729,7 @@ class OverdampedShear(MolecularDynamics):
         st = self._state
         self._write_atoms(st.to_original_order(st.pos), self._display_tilt())
         self._remember_atoms()
+        self._synced_at = (self.nsteps, int(st.istate[K.NREBUILDS]))
 
     # ------------------------------------------------------------------ stability
     def _raise(self, step, cause):
@@ -828,6 +851,7 @@ class OverdampedShear(MolecularDynamics):
     # ------------------------------------------------------------------ recording
     _records = None
     _threads_used = 0          # threads of the last compiled call (part of the load average)
+    _synced_at = None          # (step, list builds) of the state when last written into atoms
 
     def _recordings(self):
         if self._records is None:
