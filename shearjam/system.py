@@ -149,6 +149,10 @@ def stress_from_virial(virial, area):
 def check_finite_positions(atoms, what="atoms"):
     """Refuse NaN or inf positions with a one-line error naming the first bad disk."""
     pos = np.asarray(atoms.positions)
+    # a finite sum of all coordinates means no NaN/inf among them (1 ms against 19 for the
+    # test per disk at N = 1e6, at the start of every run); else the exact test on x and y
+    if np.isfinite(pos.sum()):
+        return
     bad = ~np.isfinite(pos[:, :2]).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

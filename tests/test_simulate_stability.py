@@ -46,6 +46,24 @@ def test_non_finite_position_is_refused_at_construction_naming_the_disk(bad):
         atoms.get_potential_energy()
 
 
+def test_the_finite_position_check_refuses_exactly_nan_and_inf_in_x_and_y():
+    # its fast path (one sum of all coordinates) must neither pass a NaN/inf nor refuse
+    # finite x, y whose sum overflows or a non-finite z, which is not checked
+    from shearjam.system import check_finite_positions
+    atoms = random_packing(16, 0.84, seed=1)
+    check_finite_positions(atoms)
+    atoms.positions[:, 0] = 1e308                  # the sum overflows to inf
+    atoms.positions[4, 2] = np.nan                  # z is not a coordinate of the disks
+    check_finite_positions(atoms)
+    for bad in (np.nan, np.inf, -np.inf):
+        atoms.positions[9, 1] = bad
+        with pytest.raises(InputError, match="disk 9 has a non-finite position"):
+            check_finite_positions(atoms)
+    atoms.positions[2, 0] = np.inf                  # inf + -inf: a NaN sum, first disk named
+    with pytest.raises(InputError, match="disk 2 has a non-finite position"):
+        check_finite_positions(atoms)
+
+
 def test_non_finite_position_set_between_runs_is_refused():
     atoms = random_packing(16, 0.84, seed=1)
     dyn = OverdampedShear(atoms, 1e-3)
