@@ -353,6 +353,25 @@ def test_matrix_thousand_strain_without_drift_of_p_and_sigma():
 
 
 # ---------------------------------------------------------------- one cell geometry
+def test_the_wrap_that_stores_only_the_rows_it_changes_is_the_wrap_bit_for_bit():
+    # the large-N list build's wrap skips the stores of rows already in the cell; with signed
+    # zeros (which the wrap may flip and == does not see), NaN, inf and rows outside the cell
+    from shearjam.simulate import _kernels as K
+    rng = np.random.default_rng(3)
+    lx, ly = 7.3, 5.1
+    for xy in (0.0, 1.7, -3.6):
+        pos = rng.uniform(0.0, 1.0, size=(400, 2)) * [lx, ly]
+        K.wrap_positions(pos, lx, ly, xy)
+        pos[::7] += rng.uniform(-15, 15, size=pos[::7].shape)
+        pos[:8] = [[-0.0, 1.0], [1.0, -0.0], [-0.0, -0.0], [0.0, 0.0], [np.nan, 1.0],
+                   [1.0, np.inf], [lx, ly], [-1e-17, 0.5]]
+        want, got = pos.copy(), pos.copy()
+        K._wrap_flat(want.reshape(-1), lx, ly, xy)
+        K._wrap_flat_moved(got.reshape(-1), lx, ly, xy)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        assert not np.array_equal(want.view(np.int64), pos.view(np.int64))
+
+
 def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
     from shearjam.simulate import _kernels as K
     from shearjam.system import nearest_image, reduce_tilt, wrap_positions

@@ -148,6 +148,28 @@ def _wrap_flat(pos, Lx, Ly, xy):
         pos[ix], pos[ix + one] = _wrapped(pos[ix], pos[ix + one], Lx, Ly, xy)
 
 
+@njit(cache=True, error_model="numpy")
+def _wrap_flat_moved(pos, Lx, Ly, xy):
+    """:func:`_wrap_flat` that stores only the rows the wrap changes (the same bits).
+
+    At a list build most disks are still in the cell: its lines stay
+    clean, so the pass is a read at large N (N = 1e6: 4.5 -> 2.8 ns per
+    disk from memory; in cache 2.0 -> 2.8 at N = 8192, where it is not
+    used).  A zero x is always stored: the wrap can turn x = -0.0 into
+    +0.0 (x - 0 xy with xy < 0), which compares equal; y - ny Ly keeps the
+    sign of a zero y (ny = 0 then, an integer).
+    """
+    one = np.uint64(1)
+    for i in range(np.uint64(pos.shape[0] // 2)):
+        ix = np.uint64(2) * i
+        x = pos[ix]
+        y = pos[ix + one]
+        wx, wy = _wrapped(x, y, Lx, Ly, xy)
+        if wx != x or wy != y or x == 0.0:
+            pos[ix] = wx
+            pos[ix + one] = wy
+
+
 def cell_grid(Lx, Ly, xy, rcut):
     """Number of cell columns and rows (fractional coordinates) for cut-off rcut.
 
@@ -1445,7 +1467,10 @@ def rebuild(pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out, 
     """
     n = pos.shape[0]
     xy = reduce_tilt(xy, Lx)
-    _wrap_flat(pos.reshape(-1), Lx, Ly, xy)
+    if n >= SWEEP_PREFETCH_MIN_DISKS:
+        _wrap_flat_moved(pos.reshape(-1), Lx, Ly, xy)
+    else:
+        _wrap_flat(pos.reshape(-1), Lx, Ly, xy)
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radii[i])
