@@ -46,6 +46,24 @@ def test_non_finite_position_is_refused_at_construction_naming_the_disk(bad):
         atoms.get_potential_energy()
 
 
+def test_the_finite_position_check_refuses_exactly_nan_and_inf_in_x_and_y():
+    # its fast path (one sum of all coordinates) must neither pass a NaN/inf nor refuse
+    # finite x, y whose sum overflows or a non-finite z, which is not checked
+    from shearjam.system import check_finite_positions
+    atoms = random_packing(16, 0.84, seed=1)
+    check_finite_positions(atoms)
+    atoms.positions[:, 0] = 1e308                  # the sum overflows to inf
+    atoms.positions[4, 2] = np.nan                  # z is not a coordinate of the disks
+    check_finite_positions(atoms)
+    for bad in (np.nan, np.inf, -np.inf):
+        atoms.positions[9, 1] = bad
+        with pytest.raises(InputError, match="disk 9 has a non-finite position"):
+            check_finite_positions(atoms)
+    atoms.positions[2, 0] = np.inf                  # inf + -inf: a NaN sum, first disk named
+    with pytest.raises(InputError, match="disk 2 has a non-finite position"):
+        check_finite_positions(atoms)
+
+
 def test_non_finite_position_set_between_runs_is_refused():
     atoms = random_packing(16, 0.84, seed=1)
     dyn = OverdampedShear(atoms, 1e-3)
@@ -335,6 +353,25 @@ def test_matrix_thousand_strain_without_drift_of_p_and_sigma():
 
 
 # ---------------------------------------------------------------- one cell geometry
+def test_the_wrap_that_stores_only_the_rows_it_changes_is_the_wrap_bit_for_bit():
+    # the large-N list build's wrap skips the stores of rows already in the cell; with signed
+    # zeros (which the wrap may flip and == does not see), NaN, inf and rows outside the cell
+    from shearjam.simulate import _kernels as K
+    rng = np.random.default_rng(3)
+    lx, ly = 7.3, 5.1
+    for xy in (0.0, 1.7, -3.6):
+        pos = rng.uniform(0.0, 1.0, size=(400, 2)) * [lx, ly]
+        K.wrap_positions(pos, lx, ly, xy)
+        pos[::7] += rng.uniform(-15, 15, size=pos[::7].shape)
+        pos[:8] = [[-0.0, 1.0], [1.0, -0.0], [-0.0, -0.0], [0.0, 0.0], [np.nan, 1.0],
+                   [1.0, np.inf], [lx, ly], [-1e-17, 0.5]]
+        want, got = pos.copy(), pos.copy()
+        K._wrap_flat(want.reshape(-1), lx, ly, xy)
+        K._wrap_flat_moved(got.reshape(-1), lx, ly, xy)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        assert not np.array_equal(want.view(np.int64), pos.view(np.int64))
+
+
 def test_cell_geometry_is_one_rule_with_a_bit_identical_compiled_twin():
     from shearjam.simulate import _kernels as K
     from shearjam.system import nearest_image, reduce_tilt, wrap_positions
