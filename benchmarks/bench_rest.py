@@ -57,15 +57,15 @@ def _call_run_steps(dyn, steps, threads):
     Lx, Ly = float(dyn.atoms.cell[0, 0]), float(dyn.atoms.cell[1, 1])
     rec = dyn._recordings().kernel_arrays(len(st.perm), (Lx, Ly), None)
     sweep = threads > 1 or len(st.perm) >= D._SWEEP_MIN_DISKS
-    return K.run_steps(steps, dyn.nsteps, st.pos, st.base, st.du, st.forces, st.radii, st.perm,
-                       st.fscr, st.iscr, st.cell_start, *st.pairs, st.band_pairs, st.rows,
-                       st.shift, st.splits, st.counts, st.fstate, st.istate, Lx, Ly, k, alpha,
+    return K.run_steps(steps, dyn.nsteps, st.pos_buf, st.base_buf, st.du, st.forces,
+                       st.radii_buf, st.perm_buf, st.iscr, st.cell_start, *st.pairs,
+                       st.band_pairs, st.rows, st.shift, st.splits, st.counts, st.fstate, st.istate, Lx, Ly, k, alpha,
                        dyn.dt, dyn.eta, dyn.rate, dyn.skin, 2.0 * float(st.radii.max()),
                        dyn.check_stability, sweep, True, *rec, st.vir)
 
 
-_STATE_ARRAYS = ("pos", "base", "du", "forces", "radii", "perm", "band_pairs", "rows", "shift",
-                 "fstate", "istate")
+_STATE_ARRAYS = ("pos_buf", "base_buf", "du", "forces", "radii_buf", "perm_buf", "band_pairs",
+                 "rows", "shift", "fstate", "istate")
 
 
 def _snapshot(st):
