@@ -6,8 +6,9 @@ one thread are timed, with the time spent inside the compiled
 ``run_steps`` calls counted apart (the rest is Python between the calls),
 and the list builds counted.  On the state those steps left, the parts are
 timed alone, alternately, ``--reps`` times (thread CPU, minimum): the step
-as the loop takes it (the one sweep ``fused_step`` from 32768 disks, below
-the pair pass and the move), a whole list build (``rebuild``, on a fresh
+as the loop takes it (the one sweep ``fused_step`` from the driver's
+``_SWEEP_MIN_DISKS`` disks, 0 since the ninth round; below it the pair pass
+and the move), a whole list build (``rebuild``, on a fresh
 copy each time) and its parts (the finite check before it, the wrap, the
 cell sort, the search), and the Gershgorin bound after it.  Printed per
 particle-step: the step, the builds and bounds times builds per step, the
