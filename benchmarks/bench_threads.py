@@ -20,7 +20,9 @@ relaxation steps, 50 sheared steps, one step).  On that state, with
 - a step in a compiled loop of 20 steps on one list (``loop_one_thread``,
   ``loop_threads``, and the two-region steps ``loop_two_regions_before`` /
   ``_now``: no Python call per step, as in ``run_steps``), minimum and
-  median;
+  median; and the 20 steps in one parallel region (``loop_one_region``:
+  ``fused_steps_threads``, the threads meeting by flags between steps, as
+  ``run_steps`` takes them since the tenth round);
 - the one-thread step (``fused_step``) and the time each thread's share of
   the two-region steps takes when run alone on one thread (with a Python
   call, ~0.1-0.2 ns per disk at N = 8192).
@@ -83,7 +85,7 @@ def _one_region(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows, nb
     for t in prange(nthreads):
         stamps[t, 0] = _cycles()
         K._sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
-                     c, dstrain, lim2, far2, counts, t, nruns, splits[0], splits[1])
+                     c, dstrain, lim2, far2, counts, t, nruns, splits[0], splits[1], 0)
         stamps[t, 1] = _cycles()
 
 
@@ -127,6 +129,12 @@ def _steps_two_regions(nsteps, pos, forces, du, pi, pj, pcode, psr, rows, nrows,
         for which in range(2):
             _region(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
                     dstrain, lim2, far2, counts, splits, which, stamps[which])
+
+
+def _region_steps(nsteps, *args):
+    """fused_steps_threads of ``nsteps`` steps; all of them must be taken (no disk gets far)."""
+    taken = K.fused_steps_threads(nsteps, *args)
+    assert taken == nsteps, (taken, nsteps)
 
 
 def _ticks_per_ns():
@@ -269,6 +277,12 @@ def measure_threads(n, reps, threads):
 
     # 20 steps in a compiled loop (the list stays valid: the disks move ~1e-4 d0 a step)
     loop_steps = 20
+    # the same steps in one region (fused_steps_threads: the threads meet by flags between
+    # steps); the driver's scratch: shifts and far2 per step, counts per step and thread
+    shifts = np.tile(shift, (loop_steps, 1))
+    far2s = np.full(loop_steps, np.inf)      # (the state moves on in every call: no halt)
+    ring = np.zeros((loop_steps, threads, 16), np.int64)
+    region_splits = np.zeros((3, threads + 1), np.int64)
     serial = {"step_one_thread": lambda: K.fused_step(*state, *args, counts1),
               "loop_one_thread": lambda: _steps_one_thread(loop_steps, *state, *args, counts1)}
     for key, sp in (("before", old_splits), ("now", new_splits)):
@@ -291,6 +305,9 @@ def measure_threads(n, reps, threads):
         "loop_threads": lambda: _steps_threads(loop_steps, *state, pi, pj, pcode, psr, bands,
                                                rows, nrows, nbands, shift, 1.0, 2.0, 0.1, 1e-5,
                                                1.0, 0.01, counts, run_splits),
+        "loop_one_region": lambda: _region_steps(loop_steps, *state, pi, pj, pcode, psr, bands,
+                                                 rows, nrows, nbands, shifts, 1.0, 2.0, 0.1,
+                                                 1e-5, 1.0, far2s, ring, region_splits),
         "loop_two_regions_before": lambda: _steps_two_regions(loop_steps, *state, *args, counts,
                                                               old_splits, stamps["before"]),
         "loop_two_regions_now": lambda: _steps_two_regions(loop_steps, *state, *args, counts,

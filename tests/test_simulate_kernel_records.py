@@ -235,6 +235,31 @@ def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
     assert np.array_equal(a["pressure"], b["pressure"])          # per-band sums, in list order
 
 
+def test_threaded_regions_of_many_steps_are_bit_identical_to_one_thread(monkeypatch):
+    # no recorder: the threads take the steps between list builds in regions of up to
+    # STEPS_PER_REGION steps, each region ending at the step after which a build is due
+    import numba
+    from shearjam.simulate import driver
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread only")
+    monkeypatch.setattr(driver, "_MIN_DISKS_PER_THREAD", 16)
+    monkeypatch.setattr(driver.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    atoms = relaxed(1024, 0.88, seed=9, steps=20)
+    runs = []
+    for threads in (1, 2):
+        dyn = OverdampedShear(fresh(atoms), 2e-3, threads=threads)
+        dyn.run(300)            # more than a region, then a call ending inside one
+        dyn.run(K.STEPS_PER_REGION + 37)
+        runs.append(dyn)
+    one, two = runs
+    assert two._threads_used == 2 and int(two._state.istate[K.NBANDS]) >= 4
+    assert one.n_rebuilds == two.n_rebuilds >= 4
+    assert one.nsteps == two.nsteps == 300 + K.STEPS_PER_REGION + 37
+    assert np.array_equal(one.atoms.positions, two.atoms.positions)
+    assert np.array_equal(one.nonaffine_displacement, two.nonaffine_displacement)
+    assert one.atoms.cell.tolist() == two.atoms.cell.tolist()
+
+
 @pytest.mark.parametrize("n", [32, 64, 256])
 def test_one_sweep_step_is_bit_identical_to_the_two_passes(n, monkeypatch):
     # a stress sample at every step keeps the loop on the pass-then-move path; without

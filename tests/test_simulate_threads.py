@@ -101,7 +101,7 @@ def by_hand(alpha, threads, order, preset=None):
         if preset is not None and step == 0:
             splits[1, preset[0]] = preset[1]
         K._sweep_run(*state, *pairs, st.rows, nrows, nbands, shift, law[0], alpha, *law[2:],
-                     counts, t, nruns, splits[0], splits[1])
+                     counts, t, nruns, splits[0], splits[1], 0)
         if preset is not None and step == 0:
             splits[1, preset[0]] = 0
     return state, counts
@@ -135,6 +135,77 @@ for alpha in (2.0, 2.5):
     # band b - 1 before it (and moves the first row of b, which b's pairs then read)
     broken, _ = by_hand(alpha, 2, [0, 1], preset=(1, 2))
     assert not all(np.array_equal(a, b) for a, b in zip(ref, broken)), alpha
+
+# several steps in one region (fused_steps_threads) against as many one-thread steps, each
+# step with its own image shifts (the tilt moves on) and Verlet bound; ``halt``: the step
+# whose bound is 0 (every disk far: a list build is due), after which the region must end
+ka, kb = int(st.istate[K.IMAGE_KA]), int(st.istate[K.IMAGE_KB])
+xy0 = float(st.fstate[K.XY])
+m = 7
+shifts = np.zeros((m, shift.shape[0]))
+for s in range(m):
+    K.image_shifts(ka, kb, Lx, Ly, xy0 + 0.01 * s, shifts[s])
+far2s = np.full(m, 1e300)          # no disk far
+
+
+def one_thread_steps(alpha, steps, far2s):
+    ref = fresh_state()
+    c1 = np.zeros((1, 3), np.int64)
+    for s in range(steps):
+        K.fused_step(*ref, *pairs, st.rows, nrows, nbands, shifts[s], law[0], alpha, *law[2:5],
+                     far2s[s], c1)
+    return ref, c1
+
+
+def region_state(taken, state, ring, what):
+    assert all(np.array_equal(a, b) for a, b in zip(ref, state)), what
+    last = ring[taken - 1]
+    assert last[:, 0].sum() == c1[0, 0] and last[:, 2].max() == -1, what
+
+
+def by_hand_region(alpha, threads, order, far2s):
+    # the prange iterations one after another on this thread: the first does every run of
+    # every step, the others find them done
+    state = fresh_state()
+    ring = np.zeros((m, threads, 16), np.int64)
+    splits = np.zeros((3, threads + 1), np.int64)
+    nruns = K._start_runs(st.band_pairs, nbands, threads, splits[0], splits[1])
+    for s in range(m):
+        K._clear_counts(ring[s])
+    for t in order:
+        K._steps_of_thread(t, m, nruns, *state, *pairs, st.rows, nrows, nbands, shifts, law[0],
+                           alpha, *law[2:5], far2s, ring, splits[0], splits[2], splits[1])
+    return state, ring
+
+
+for alpha in (2.0, 2.5):
+    for halt in (None, 0, 3, m - 1):
+        f2 = far2s.copy()
+        if halt is not None:
+            f2[halt] = 0.0
+        taken_ref = m if halt is None else halt + 1
+        ref, c1 = one_thread_steps(alpha, taken_ref, f2)
+        assert (c1[0, 0] > 0) == (halt is not None), (alpha, halt)
+        for pool, threads in ((2, 2), (2, 3), (2, 8), (1, 2), (1, 8)):
+            K.set_threads(pool)
+            state = fresh_state()
+            ring = np.zeros((m, threads, 16), np.int64)
+            splits = np.zeros((3, threads + 1), np.int64)
+            taken = K.fused_steps_threads(m, *state, *pairs, st.band_pairs, st.rows, nrows,
+                                          nbands, shifts, law[0], alpha, *law[2:5], f2, ring,
+                                          splits)
+            assert taken == taken_ref, (alpha, halt, pool, threads, taken)
+            region_state(taken, state, ring, (alpha, halt, pool, threads))
+        for threads, order in ((2, [0, 1]), (2, [1, 0]), (3, [2, 0, 1])):
+            state, ring = by_hand_region(alpha, threads, order, f2)
+            region_state(taken_ref, state, ring, (alpha, halt, threads, order))
+    # a region that did not end at the halting step would have taken one step more
+    ref, c1 = one_thread_steps(alpha, 2, far2s)
+    f2 = far2s.copy()
+    f2[1] = 0.0
+    state, _ = by_hand_region(alpha, 2, [0, 1], f2)
+    longer, _ = one_thread_steps(alpha, 3, f2)
+    assert not all(np.array_equal(a, b) for a, b in zip(longer, state))
 print("agree")
 """
 

@@ -78,6 +78,8 @@ MAX_BANDS = 16
 SWEEP_BATCH = 2048
 # most image codes of a pair list (uint16 codes; a cell list uses 9)
 MAX_CODES = 4096
+#: Most steps one parallel region takes (:func:`fused_steps_threads`; its scratch per step).
+STEPS_PER_REGION = 256
 # pairs ahead of the one-sweep step's pair loop that its records are prefetched (64 and 256
 # cost the same at N = 1e6, 1024 a little more; with _prefetch_state 128 and 256 took ~0.3 ns
 # per disk more off than 64 at 1e6, and made no difference at 65536)
@@ -1253,29 +1255,36 @@ def _flag_args(flags, index):
             and flags.layout == "C" and isinstance(index, types.Integer))
 
 
+def _flag_values(context, builder, signature, args):
+    """The int64 values args[2:] of a flag intrinsic (cast from their integer types)."""
+    return [context.cast(builder, v, t, types.int64)
+            for v, t in zip(args[2:], signature.args[2:])]
+
+
 @intrinsic
-def _claim(typingctx, flags, index):
-    """flags[index] 0 -> 1 if it is 0 (atomic compare-and-swap); True if this call did it."""
+def _compare_swap(typingctx, flags, index, expected, new):
+    """flags[index] expected -> new if it holds ``expected`` (atomic); True if this call did it."""
     def codegen(context, builder, signature, args):
-        i64 = ir.IntType(64)
-        swapped = builder.cmpxchg(_flag_pointer(context, builder, signature, args),
-                                  ir.Constant(i64, 0), ir.Constant(i64, 1), "acq_rel", "acquire")
+        old, value = _flag_values(context, builder, signature, args)
+        swapped = builder.cmpxchg(_flag_pointer(context, builder, signature, args), old, value,
+                                  "acq_rel", "acquire")
         return builder.extract_value(swapped, 1)
-    if not _flag_args(flags, index):
+    if not (_flag_args(flags, index) and isinstance(expected, types.Integer)
+            and isinstance(new, types.Integer)):
         return None
-    return types.boolean(flags, index), codegen
+    return types.boolean(flags, index, expected, new), codegen
 
 
 @intrinsic
-def _publish(typingctx, flags, index):
-    """flags[index] = 2, a release store: what this thread wrote before is seen with it."""
+def _store_release(typingctx, flags, index, value):
+    """flags[index] = value, a release store: what this thread wrote before is seen with it."""
     def codegen(context, builder, signature, args):
-        builder.store_atomic(ir.Constant(ir.IntType(64), 2),
+        builder.store_atomic(_flag_values(context, builder, signature, args)[0],
                              _flag_pointer(context, builder, signature, args), "release", 8)
         return context.get_dummy_value()
-    if not _flag_args(flags, index):
+    if not (_flag_args(flags, index) and isinstance(value, types.Integer)):
         return None
-    return types.none(flags, index), codegen
+    return types.none(flags, index, value), codegen
 
 
 @intrinsic
@@ -1286,6 +1295,26 @@ def _flag(typingctx, flags, index):
     if not _flag_args(flags, index):
         return None
     return types.int64(flags, index), codegen
+
+
+# A flag of a task done once per step s counts up and is never reset: 2 s nobody took it in
+# step s, 2 s + 1 a thread has, 2 s + 2 done (and free for step s + 1).
+@njit(cache=True, error_model="numpy", inline="always")
+def _claim(flags, index, step):
+    """Take task ``index`` of step ``step`` if nobody has; True if this call took it."""
+    return _compare_swap(flags, index, 2 * step, 2 * step + 1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _publish(flags, index, step):
+    """Task ``index`` of step ``step`` done: what this thread wrote for it is seen with it."""
+    _store_release(flags, index, 2 * step + 2)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _is_done(flags, index, step):
+    """Whether task ``index`` of step ``step`` is done (and what its thread wrote is seen)."""
+    return _flag(flags, index) >= 2 * step + 2
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1342,26 +1371,27 @@ def _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shi
 
 @njit(cache=True, error_model="numpy")
 def _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
-                     c, dstrain, lim2, far2, counts, t, cuts, claims, u):
+                     c, dstrain, lim2, far2, counts, t, cuts, claims, u, step):
     """Make sure the first band of run u is done: sweep it here if no thread has, else wait.
 
-    Its state in ``claims[u]``: 0 nobody took it, 1 a thread sweeps it,
-    2 done.  A thread waits only for a band another thread took: an even
-    band, which waits for nothing, so however the threads are scheduled
-    (even one after the other on one thread) nothing deadlocks.
+    Its state in ``claims[u]`` (:func:`_claim`): 2 step nobody took it,
+    2 step + 1 a thread sweeps it, 2 step + 2 done.  A thread waits only
+    for a band another thread took: an even band, which waits for nothing,
+    so however the threads are scheduled (even one after the other on one
+    thread) nothing deadlocks.
     """
-    if _claim(claims, u):
+    if _claim(claims, u, step):
         _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, cuts[u], shift, k,
                     alpha, c, dstrain, lim2, far2, counts, t)
-        _publish(claims, u)
+        _publish(claims, u, step)
     else:
-        while _flag(claims, u) != 2:
+        while not _is_done(claims, u, step):
             pass
 
 
 @njit(cache=True, error_model="numpy")
 def _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
-               dstrain, lim2, far2, counts, t, nruns, cuts, claims):
+               dstrain, lim2, far2, counts, t, nruns, cuts, claims, step):
     """Run t's bands cuts[t]..cuts[t+1]-1 of a step: its even bands, then its odd bands.
 
     A pair of band b touches band b and the first row of band b + 1, and
@@ -1370,15 +1400,16 @@ def _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, 
     this run's even bands, swept first, except the first band of this run
     (b - 1) and of the next (b + 1 = cuts[t + 1], band 0 for the last run),
     which the threads hand over through ``claims``
-    (:func:`_first_band_done`).  The first band of a run is swept first in
-    it, so a wait for it is short.
+    (:func:`_first_band_done`; ``step`` counts the steps since ``claims``
+    was cleared).  The first band of a run is swept first in it, so a wait
+    for it is short.  Its counts go to ``counts[t]``.
     """
     if t >= nruns:
         return
     b0 = cuts[t]
     b1 = cuts[t + 1]
     _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
-                     c, dstrain, lim2, far2, counts, t, cuts, claims, t)
+                     c, dstrain, lim2, far2, counts, t, cuts, claims, t, step)
     for b in range(b0 + 2, b1, 2):
         _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shift, k, alpha,
                     c, dstrain, lim2, far2, counts, t)
@@ -1386,7 +1417,7 @@ def _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, 
         if b + 1 == b1:
             _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k,
                              alpha, c, dstrain, lim2, far2, counts, t, cuts, claims,
-                             (t + 1) % nruns)
+                             (t + 1) % nruns, step)
         _sweep_band(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, b, shift, k, alpha,
                     c, dstrain, lim2, far2, counts, t)
 
@@ -1427,7 +1458,84 @@ def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nr
     nruns = _start_runs(band_pairs, nbands, nthreads, cuts, claims)
     for t in prange(nthreads):
         _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
-                   dstrain, lim2, far2, counts, t, nruns, cuts, claims)
+                   dstrain, lim2, far2, counts, t, nruns, cuts, claims, 0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _halts(counts, nruns):
+    """Whether the step of these counts ends a region: a disk far (a list build is due) or lost."""
+    for u in range(nruns):
+        if counts[u, 0] > 0 or counts[u, 2] >= 0:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _steps_of_thread(t, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands,
+                     shifts, k, alpha, c, dstrain, lim2, far2s, ring, cuts, tasks, claims):
+    """Thread t's part of :func:`fused_steps_threads`: in each step, its own run, then any left.
+
+    Step s starts once every run of step s - 1 is done (``tasks``,
+    :func:`_claim`), and not at all when step s - 1 ended the region
+    (:func:`_halts` of its counts ``ring[s - 1]``, which no thread writes
+    again: every thread decides alike).  Then the thread takes its own run
+    (t), so that each thread keeps its bands in its cache, and every other
+    run nobody has taken yet: a thread that came late, or a pool with fewer
+    threads than ``prange`` iterations (which then run one after another),
+    leaves nothing undone.  A thread waits only for runs of step s - 1,
+    every one of which it tried to take itself, so only for runs other
+    threads are sweeping, and a run waits only for a first band
+    (:func:`_first_band_done`): no schedule deadlocks.
+    """
+    for s in range(nsteps):
+        if s > 0:
+            for u in range(nruns):
+                while not _is_done(tasks, u, s - 1):
+                    pass
+            if _halts(ring[s - 1], nruns):
+                return
+        for v in range(nruns):
+            u = (t + v) % nruns
+            if _flag(tasks, u) == 2 * s and _claim(tasks, u, s):
+                _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shifts[s], k,
+                           alpha, c, dstrain, lim2, far2s[s], ring[s], u, nruns, cuts, claims, s)
+                _publish(tasks, u, s)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def fused_steps_threads(nsteps, pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
+                        nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, splits):
+    """Up to ``nsteps`` steps of :func:`fused_step_threads` in one parallel region.
+
+    Step s (0-based) uses the image shifts ``shifts[s]`` and the Verlet
+    bound ``far2s[s]`` and counts into ``ring[s]`` ((nthreads, >= 3) per
+    step, a row per run); the steps end after the first step in which a
+    disk got far (a list build is due) or was lost (:func:`_halts`).
+    Returns the steps taken.  The threads meet between steps through flags
+    (:func:`_steps_of_thread`) instead of the end of a parallel region:
+    one fork and join of numba's threads per region, not per step
+    (about 2 us, 0.25-0.35 ns per disk at N = 8192).  The bits are those
+    of as many calls of :func:`fused_step`.  ``splits`` (3, nthreads + 1):
+    the runs' cuts, the first bands' claims and the runs' tasks.  Needs
+    ``nbands`` >= 2.
+    """
+    nthreads = splits.shape[1] - 1
+    cuts = splits[0]
+    claims = splits[1]
+    tasks = splits[2]
+    nruns = _start_runs(band_pairs, nbands, nthreads, cuts, claims)
+    for u in range(nruns):
+        tasks[u] = 0
+    for s in range(nsteps):
+        _clear_counts(ring[s])
+    for t in prange(nthreads):
+        _steps_of_thread(t, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows, nrows,
+                         nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, cuts, tasks,
+                         claims)
+    for s in range(nsteps):
+        if _halts(ring[s], nruns):
+            return s + 1
+    return nsteps
 
 
 @njit(cache=True, error_model="numpy")
@@ -1803,9 +1911,17 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
     pos_flat = pos.reshape(-1)
     forces_flat = forces.reshape(-1)
     du_flat = du.reshape(-1)
+    # scratch of the threads' regions of several steps (fused_steps_threads)
+    nregion = STEPS_PER_REGION if counts.shape[0] > 1 and sweep else 0
+    ring = np.empty((nregion, counts.shape[0], counts.shape[1]), np.int64)
+    shifts = np.empty((nregion, shift.shape[0]), np.float64)
+    far2s = np.empty(nregion, np.float64)
+    region_splits = np.zeros((3, counts.shape[0] + 1), np.int64)
     done = 0
     while True:
         moved = False
+        last = counts
+        nmoved = 1
         if istate[FORCES_VALID] == 0:
             if leave_last and done == nsteps and done > 0:
                 return STATUS_OK, done, -1
@@ -1860,10 +1976,25 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
                     fused_step(pos_flat, forces_flat, du_flat, pi, pj, pcode, psr,
                                rows, nrows, nbands, shift, k, alpha, c, dstrain, lim2, far2,
                                counts)
-                else:
+                elif nbands < 2:
                     fused_step_threads(pos_flat, forces_flat, du_flat, pi, pj, pcode,
                                        psr, band_pairs, rows, nrows, nbands, shift, k, alpha, c,
                                        dstrain, lim2, far2, counts, splits)
+                else:
+                    # the steps up to the next sample or the end of the call in one region
+                    m = min(nsteps - done, nregion, _steps_to_sample(g, rec_next))
+                    x = xy
+                    e = strain
+                    for r in range(m):
+                        image_shifts(istate[IMAGE_KA], istate[IMAGE_KB], Lx, Ly, x, shifts[r])
+                        far2s[r] = _far2(skin, e + dstrain - fstate[STRAIN_REF], srmax)
+                        x += dxy
+                        e += dstrain
+                    nmoved = fused_steps_threads(m, pos_flat, forces_flat, du_flat, pi, pj,
+                                                 pcode, psr, band_pairs, rows, nrows, nbands,
+                                                 shifts, k, alpha, c, dstrain, lim2, far2s,
+                                                 ring, region_splits)
+                    last = ring[nmoved - 1]
                 moved = True
             else:
                 if counts.shape[0] == 1:
@@ -1889,22 +2020,33 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
             else:
                 move(pos_flat, forces_flat, du_flat, c, dstrain, lim2, far2, counts)
         istate[FORCES_VALID] = 0
-        done += 1
-        xy += dxy
-        strain += dstrain
+        for r in range(nmoved):
+            done += 1
+            xy += dxy
+            strain += dstrain
         fstate[XY] = xy
         fstate[STRAIN] = strain
         nfar = 0
         bad = -1
-        for t in range(counts.shape[0]):
-            nfar += counts[t, 0]
-            bad = max(bad, counts[t, 2])
+        for t in range(last.shape[0]):
+            nfar += last[t, 0]
+            bad = max(bad, last[t, 2])
         if bad >= 0:
             if math.isfinite(pos[bad, 0] + pos[bad, 1] + du[bad, 0] + du[bad, 1]):
                 return STATUS_RUNAWAY, done, bad
             return STATUS_NONFINITE, done, bad
         if nfar > 0:
             istate[NEED_REBUILD] = 1
+
+
+@njit(cache=True, error_model="numpy")
+def _steps_to_sample(g, rec_next):
+    """Configurations g, g + 1, ... before the next one a recorder samples (from g + 1 on)."""
+    m = 1 << 62
+    for r in range(rec_next.shape[0]):
+        if rec_next[r] > g:
+            m = min(m, rec_next[r] - g)
+    return m
 
 
 @njit(cache=True, error_model="numpy")
