@@ -218,3 +218,66 @@ def test_threaded_step_is_the_one_thread_step_on_every_schedule():
     out = subprocess.run([sys.executable, "-c", _SCHEDULES_AGREE], env=env, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]
+
+
+_SEARCHES_AGREE = r"""
+import numpy as np
+from shearjam import random_packing
+from shearjam.simulate import OverdampedShear, _kernels as K
+from shearjam.system import get_box
+
+atoms = random_packing(3000, 0.86, seed=6)
+atoms.set_array("radius", np.random.default_rng(3).uniform(0.5, 0.7, len(atoms)))
+dyn = OverdampedShear(atoms, 1e-3)
+dyn.run(30)
+st = dyn._state
+Lx, Ly, _ = get_box(atoms)
+xy = float(st.fstate[K.XY])
+skin = dyn.skin
+ncx, ncy = K._cell_grid_jit(Lx, Ly, xy, 2.0 * st.radii.max() + skin)
+cell_start = np.empty(ncx * ncy + 1, np.int64)
+order = np.empty(len(st.perm), np.int64)
+K.cell_sort(st.pos, Lx, Ly, xy, ncx, ncy, st.perm, order, cell_start)
+pos, radii = st.pos[order].copy(), st.radii[order].copy()
+
+
+def search(threads, capacity):
+    pairs = [np.full(capacity, 7, a.dtype) for a in st.pairs]
+    band_pairs = np.zeros_like(st.band_pairs)
+    rows = np.full((ncy, 4), -5, np.int64)
+    if threads == 0:
+        out = K.build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, *pairs,
+                                  band_pairs, rows)
+    else:
+        out = K.build_pairs_cells_threads(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin,
+                                          *pairs, band_pairs, rows, threads)
+    m = out[0]
+    return out, [a[:m] for a in pairs], band_pairs, rows
+
+
+ref_out, ref_pairs, ref_bands, ref_rows = search(0, 4 * len(pos))
+m = ref_out[0]
+assert ref_out[1] == 16 and m > 2 * len(pos), ref_out
+for pool, threads in ((2, 2), (2, 3), (2, 8), (1, 2), (1, 16), (2, 40)):
+    K.set_threads(pool)
+    # room to spare; just enough for one thread (a part overflows its share: one thread
+    # searches again); too little (the count past the capacity, as on one thread)
+    for capacity in (4 * len(pos), m + 1, m - 10):
+        out, pairs, bands, rows = search(threads, capacity)
+        what = (pool, threads, capacity)
+        if capacity < m:
+            assert out[0] == m, what
+            continue
+        assert out == ref_out, what
+        assert all(np.array_equal(a, b) for a, b in zip(ref_pairs, pairs)), what
+        assert np.array_equal(ref_bands, bands) and np.array_equal(ref_rows, rows), what
+print("agree")
+"""
+
+
+def test_threaded_list_search_is_the_one_thread_search():
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", _SEARCHES_AGREE], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]

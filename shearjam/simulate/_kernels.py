@@ -308,33 +308,16 @@ def _prefetch_search(pos, radii, pi, pj, pcode, psr, b, p):
     _prefetch_write(psr, q)
 
 
-@njit(cache=True, error_model="numpy")
-def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
-                      band_pairs, rows):
-    """Half list of pairs closer than R_i + R_j + skin, cell-list search.
-
-    Rows of ``pos`` must be sorted by cell (``cell_start`` from
-    :func:`cell_sort`); needs ncx >= 3 and ncy >= 3.  The half stencil is the
-    cell itself and (+1,0), (-1,+1), (0,+1), (+1,+1); away from the x edges
-    the cells of a stencil row are contiguous in memory and are scanned as
-    one range (fewer, longer loops).  Rows are visited band by band, even
-    bands first (:func:`band_count`); ``band_pairs`` (MAX_BANDS + 1,) gets
-    the first pair of each band in list order, then the total (repeated to
-    its end).  Within a band pairs come ordered by i.  Images are coded with
-    ka = kb = 1 (:func:`image_code`).  If ``rows`` (R, 4) has a row for
-    every cell row (R >= ncy), row cy gets (first pair, end of its pairs,
-    first disk, end of its disks) (for :func:`fused_step`).  Returns (number
-    of pairs found, number of bands, ka, kb); the first may exceed the
-    capacity: then nothing beyond it was written and the caller must grow
-    the arrays.
-    """
+@njit(cache=True, error_model="numpy", inline="always")
+def _search_bands(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                  band_pairs, rows, nbands, s0, s1, p, cap):
+    """The pairs of the bands at list positions s0..s1-1 (:func:`build_pairs_cells`), written
+    from slot p on and below slot ``cap``; returns the slot after the last pair (past
+    ``cap``: the pairs did not fit, and nothing was written at or past ``cap``)."""
     keep_rows = rows.shape[0] >= ncy
-    cap = pj.shape[0]
     far = pos.shape[0] >= SWEEP_PREFETCH_MIN_DISKS      # below, the prefetches only cost
-    nbands = band_count(ncy)
     own = image_code(0, 0, 1, 1)
-    p = 0
-    for s in range(nbands):
+    for s in range(s0, s1):
         band_pairs[s] = p
         band = _band_of(s, nbands)
         for cy in range(band * ncy // nbands, (band + 1) * ncy // nbands):
@@ -386,6 +369,100 @@ def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj
                                   radii, skin, pi, pj, pcode, psr)
             if keep_rows:
                 rows[cy, 1] = p
+    return p
+
+
+@njit(cache=True, error_model="numpy")
+def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                      band_pairs, rows):
+    """Half list of pairs closer than R_i + R_j + skin, cell-list search.
+
+    Rows of ``pos`` must be sorted by cell (``cell_start`` from
+    :func:`cell_sort`); needs ncx >= 3 and ncy >= 3.  The half stencil is the
+    cell itself and (+1,0), (-1,+1), (0,+1), (+1,+1); away from the x edges
+    the cells of a stencil row are contiguous in memory and are scanned as
+    one range (fewer, longer loops).  Rows are visited band by band, even
+    bands first (:func:`band_count`); ``band_pairs`` (MAX_BANDS + 1,) gets
+    the first pair of each band in list order, then the total (repeated to
+    its end).  Within a band pairs come ordered by i.  Images are coded with
+    ka = kb = 1 (:func:`image_code`).  If ``rows`` (R, 4) has a row for
+    every cell row (R >= ncy), row cy gets (first pair, end of its pairs,
+    first disk, end of its disks) (for :func:`fused_step`).  Returns (number
+    of pairs found, number of bands, ka, kb); the first may exceed the
+    capacity: then nothing beyond it was written and the caller must grow
+    the arrays.
+    """
+    nbands = band_count(ncy)
+    p = _search_bands(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                      band_pairs, rows, nbands, 0, nbands, 0, pj.shape[0])
+    for s in range(nbands, band_pairs.shape[0]):
+        band_pairs[s] = p
+    return p, nbands, 1, 1
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _search_parts(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                  band_pairs, rows, nbands, parts, ends):
+    """Part t of the list (list positions parts[t]..parts[t+1]-1) searched by thread t into
+    its share of the pair arrays, slots t cap / T up to (t + 1) cap / T; ``ends[t]``: the
+    slot after its last pair."""
+    nparts = parts.shape[0] - 1
+    cap = pj.shape[0]
+    for t in prange(nparts):
+        ends[t] = _search_bands(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj,
+                                pcode, psr, band_pairs, rows, nbands, parts[t], parts[t + 1],
+                                t * cap // nparts, (t + 1) * cap // nparts)
+
+
+@njit(cache=True, error_model="numpy")
+def build_pairs_cells_threads(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj,
+                              pcode, psr, band_pairs, rows, nthreads):
+    """:func:`build_pairs_cells` on ``nthreads`` of numba's threads: the same list, bit for bit.
+
+    Thread t searches a part of the list (a run of list positions, the
+    bands in list order) into its own share of the pair arrays
+    (:func:`_search_parts`); then each part moves down to follow the one
+    before it (one copy of the pairs past the first part: ~2 ns per disk
+    at N = 8192, against ~15 of search the thread takes off) and its pair
+    offsets in ``band_pairs`` and ``rows`` with it.  A part that did not
+    fit its share (the arrays have less room to spare than its pairs
+    need) makes the whole search run again on one thread, which grows
+    the arrays if it must.
+    """
+    nbands = band_count(ncy)
+    nparts = min(nthreads, nbands)
+    if nparts < 2:
+        return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj,
+                                 pcode, psr, band_pairs, rows)
+    parts = np.empty(nparts + 1, np.int64)
+    for t in range(nparts + 1):
+        parts[t] = t * nbands // nparts
+    ends = np.empty(nparts, np.int64)
+    _search_parts(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                  band_pairs, rows, nbands, parts, ends)
+    cap = pj.shape[0]
+    for t in range(nparts):
+        if ends[t] > (t + 1) * cap // nparts:
+            return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi,
+                                     pj, pcode, psr, band_pairs, rows)
+    keep_rows = rows.shape[0] >= ncy
+    p = ends[0]
+    for t in range(1, nparts):
+        start = t * cap // nparts
+        gap = start - p
+        for q in range(start, ends[t]):         # down: a slot is read before it is written
+            pi[q - gap] = pi[q]
+            pj[q - gap] = pj[q]
+            pcode[q - gap] = pcode[q]
+            psr[q - gap] = psr[q]
+        for s in range(parts[t], parts[t + 1]):
+            band_pairs[s] -= gap
+            if keep_rows:
+                band = _band_of(s, nbands)
+                for cy in range(band * ncy // nbands, (band + 1) * ncy // nbands):
+                    rows[cy, 0] -= gap
+                    rows[cy, 1] -= gap
+        p += ends[t] - start
     for s in range(nbands, band_pairs.shape[0]):
         band_pairs[s] = p
     return p, nbands, 1, 1
@@ -1733,7 +1810,7 @@ def _permute_state(order, pos, base, du, radii, perm, pos_out, base_out, radii_o
 
 @njit(cache=True, error_model="numpy")
 def rebuild(pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out, iscr,
-            cell_start_buf, Lx, Ly, xy, skin, pi, pj, pcode, psr, band_pairs, rows):
+            cell_start_buf, Lx, Ly, xy, skin, pi, pj, pcode, psr, band_pairs, rows, threads=1):
     """Wrap, reduce the tilt, sort particles by cell, rebuild the pair list.
 
     The non-affine displacement since the last build ``du`` joins the total
@@ -1746,7 +1823,9 @@ def rebuild(pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out, 
     found, number of bands, image ranges ka, kb, number of cell rows in
     ``rows`` (0: none, brute-force list or too few rows), reduced tilt,
     whether the state moved to the ``*_out`` arrays); npairs > capacity
-    means: grow the pair arrays and repeat.
+    means: grow the pair arrays and repeat.  With ``threads`` > 1 the cell
+    list's search runs on that many of numba's threads
+    (:func:`build_pairs_cells_threads`: the same list).
     """
     n = pos.shape[0]
     xy = reduce_tilt(xy, Lx)
@@ -1769,9 +1848,14 @@ def rebuild(pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out, 
     order = iscr[:n]
     cell_sort(pos, Lx, Ly, xy, ncx, ncy, perm, order, cell_start)
     _permute_state(order, pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out)
-    npairs, nbands, ka, kb = build_pairs_cells(pos_out, radii_out, cell_start, ncx, ncy, Lx,
-                                               Ly, xy, skin, pi, pj, pcode, psr, band_pairs,
-                                               rows)
+    if threads > 1:
+        npairs, nbands, ka, kb = build_pairs_cells_threads(pos_out, radii_out, cell_start, ncx,
+                                                           ncy, Lx, Ly, xy, skin, pi, pj, pcode,
+                                                           psr, band_pairs, rows, threads)
+    else:
+        npairs, nbands, ka, kb = build_pairs_cells(pos_out, radii_out, cell_start, ncx, ncy,
+                                                   Lx, Ly, xy, skin, pi, pj, pcode, psr,
+                                                   band_pairs, rows)
     return npairs, nbands, ka, kb, ncy if rows.shape[0] >= ncy else 0, xy, True
 
 
@@ -1933,7 +2017,7 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
                 npairs, nbands, ka, kb, nrows, xy, swapped = rebuild(
                     pos, base, du, radii, perm, pos_buf[other], base_buf[other],
                     radii_buf[other], perm_buf[other], iscr, cell_start_buf, Lx, Ly, xy, skin,
-                    pi, pj, pcode, psr, band_pairs, rows)
+                    pi, pj, pcode, psr, band_pairs, rows, counts.shape[0])
                 if swapped:
                     parity = other
                     istate[PARITY] = parity
