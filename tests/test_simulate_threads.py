@@ -210,14 +210,18 @@ print("agree")
 """
 
 
-def test_threaded_step_is_the_one_thread_step_on_every_schedule():
-    # in a child process: the prange step starts numba's OpenMP layer, which the fork test
-    # needs this process free of; a deadlock would end in the timeout
+def _agrees_in_a_child(script):
+    # in a child process: a prange starts numba's OpenMP layer, which the fork test needs
+    # this process free of; a deadlock would end in the timeout
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    out = subprocess.run([sys.executable, "-c", _SCHEDULES_AGREE], env=env, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]
+
+
+def test_threaded_step_is_the_one_thread_step_on_every_schedule():
+    _agrees_in_a_child(_SCHEDULES_AGREE)
 
 
 _SEARCHES_AGREE = r"""
@@ -276,8 +280,4 @@ print("agree")
 
 
 def test_threaded_list_search_is_the_one_thread_search():
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    out = subprocess.run([sys.executable, "-c", _SEARCHES_AGREE], env=env, capture_output=True,
-                         text=True, timeout=300)
-    assert out.returncode == 0 and out.stdout.strip() == "agree", out.stderr[-2000:]
+    _agrees_in_a_child(_SEARCHES_AGREE)
