@@ -34,7 +34,11 @@ list order.  The forces, and the virial (summed per band, then over bands
 in order), are therefore the same bits for any number of threads.  The
 one-sweep step on threads (:func:`fused_step_threads`) needs no second
 region: each thread sweeps a run of bands, even ones first, and an odd
-band waits only for the two even bands beside it (:func:`_sweep_run`).
+band waits only for the two even bands beside it (:func:`_sweep_run`);
+and the steps between two samples or list builds need no region each
+(:func:`fused_steps_threads`: the threads meet between steps by flags).
+The list search runs on the threads too (:func:`build_pairs_cells_threads`),
+the same list.
 
 Status codes returned by :func:`run_steps` are the ``STATUS_*`` constants.
 
@@ -1960,7 +1964,11 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
     With ``sweep``, a step whose configuration has nothing to sample (and
     not the last of the call) is one sweep over the cell rows
     (:func:`fused_step`, :func:`fused_step_threads`: each row's pairs, then
-    its move), the same bits as the pass and the move.
+    its move), the same bits as the pass and the move; on several threads
+    the steps up to the next sample, the call's last step or
+    STEPS_PER_REGION are one parallel region (:func:`fused_steps_threads`),
+    which ends early after a step that makes a list build due.  List
+    builds search on the threads (``rebuild(..., threads)``).
 
     With ``leave_last`` a call that took all its ``nsteps`` (> 0) steps
     returns without evaluating the forces of its last configuration
