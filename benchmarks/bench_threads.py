@@ -81,11 +81,12 @@ def _one_region(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows, nb
     """fused_step_threads (one region, a run of bands per thread), time-stamped per thread."""
     nthreads = splits.shape[1] - 1
     K._clear_counts(counts)
-    nruns = K._start_runs(band_pairs, nbands, nthreads, splits[0], splits[1])
+    claims = np.zeros(nthreads * K.FLAG_STRIDE, np.int64)
+    nruns = K._start_runs(band_pairs, nbands, nthreads, splits[0], claims)
     for t in prange(nthreads):
         stamps[t, 0] = _cycles()
         K._sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha,
-                     c, dstrain, lim2, far2, counts, t, nruns, splits[0], splits[1], 0)
+                     c, dstrain, lim2, far2, counts, t, nruns, splits[0], claims, 0)
         stamps[t, 1] = _cycles()
 
 
@@ -231,7 +232,7 @@ def measure_threads(n, reps, threads):
         _splits_at_or_past(bands, s0, s1, threads, old_splits[region])
         K._thread_splits(bands, s0, s1, threads, new_splits[region])
     run_splits = np.zeros((2, threads + 1), np.int64)
-    nruns = K._start_runs(bands, nbands, threads, run_splits[0], run_splits[1])
+    nruns = K._start_runs(bands, nbands, threads, run_splits[0], K.flag_slots(threads))
     cuts = run_splits[0].copy()
 
     def band_of(s):
@@ -281,8 +282,8 @@ def measure_threads(n, reps, threads):
     # steps); the driver's scratch: shifts and far2 per step, counts per step and thread
     shifts = np.tile(shift, (loop_steps, 1))
     far2s = np.full(loop_steps, np.inf)      # (the state moves on in every call: no halt)
-    ring = np.zeros((loop_steps, threads, 16), np.int64)
-    region_splits = np.zeros((3, threads + 1), np.int64)
+    ring = np.zeros((loop_steps, K.MAX_RUNS, 16), np.int64)
+    region_splits = np.zeros((3, K.MAX_RUNS * K.FLAG_STRIDE), np.int64)
     serial = {"step_one_thread": lambda: K.fused_step(*state, *args, counts1),
               "loop_one_thread": lambda: _steps_one_thread(loop_steps, *state, *args, counts1)}
     for key, sp in (("before", old_splits), ("now", new_splits)):
@@ -307,7 +308,8 @@ def measure_threads(n, reps, threads):
                                                1.0, 0.01, counts, run_splits),
         "loop_one_region": lambda: _region_steps(loop_steps, *state, pi, pj, pcode, psr, bands,
                                                  rows, nrows, nbands, shifts, 1.0, 2.0, 0.1,
-                                                 1e-5, 1.0, far2s, ring, region_splits),
+                                                 1e-5, 1.0, far2s, ring, region_splits,
+                                                 threads),
         "loop_two_regions_before": lambda: _steps_two_regions(loop_steps, *state, *args, counts,
                                                               old_splits, stamps["before"]),
         "loop_two_regions_now": lambda: _steps_two_regions(loop_steps, *state, *args, counts,

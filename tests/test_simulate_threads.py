@@ -47,12 +47,12 @@ def test_owner_cuts_are_even_runs_of_about_equal_pairs():
             bp = _band_pairs(counts)
             for nthreads in (1, 2, 3, 4, 16):
                 cuts = np.zeros(nthreads + 1, np.int64)
-                claims = np.ones(nthreads + 1, np.int64)
+                claims = np.ones(nthreads * K.FLAG_STRIDE, np.int64)
                 nruns = K._start_runs(bp, nbands, nthreads, cuts, claims)
                 assert nruns == min(nthreads, nbands // 2)
                 c = cuts[:nruns + 1]
                 assert c[0] == 0 and c[-1] == nbands and np.all(c % 2 == 0)
-                assert np.all(np.diff(c) >= 2) and np.all(claims[:nruns] == 0)
+                assert np.all(np.diff(c) >= 2) and np.all(claims[::K.FLAG_STRIDE][:nruns] == 0)
                 prefix = np.concatenate([[0], np.cumsum(counts)])
                 for u in range(1, nruns):
                     target = prefix[-1] * u // nruns
@@ -63,7 +63,7 @@ def test_owner_cuts_are_even_runs_of_about_equal_pairs():
     counts = [1354, 1125, 1196, 1188, 1165, 1368, 1374, 1386, 1298, 1235, 1288, 1359, 1365,
               1329, 1204, 1240]
     cuts = np.zeros(3, np.int64)
-    assert K._start_runs(_band_pairs(counts), 16, 2, cuts, np.zeros(3, np.int64)) == 2
+    assert K._start_runs(_band_pairs(counts), 16, 2, cuts, K.flag_slots(2)) == 2
     assert cuts.tolist() == [0, 8, 16]
 
 
@@ -95,15 +95,16 @@ def by_hand(alpha, threads, order, preset=None):
     state = fresh_state()
     counts = np.zeros((threads, 3), np.int64)
     K._clear_counts(counts)
-    splits = np.zeros((2, threads + 1), np.int64)
-    nruns = K._start_runs(st.band_pairs, nbands, threads, splits[0], splits[1])
+    cuts = np.zeros(threads + 1, np.int64)
+    claims = K.flag_slots(threads)
+    nruns = K._start_runs(st.band_pairs, nbands, threads, cuts, claims)
     for step, t in enumerate(order):
         if preset is not None and step == 0:
-            splits[1, preset[0]] = preset[1]
+            claims[preset[0] * K.FLAG_STRIDE] = preset[1]
         K._sweep_run(*state, *pairs, st.rows, nrows, nbands, shift, law[0], alpha, *law[2:],
-                     counts, t, nruns, splits[0], splits[1], 0)
+                     counts, t, nruns, cuts, claims, 0)
         if preset is not None and step == 0:
-            splits[1, preset[0]] = 0
+            claims[preset[0] * K.FLAG_STRIDE] = 0
     return state, counts
 
 
@@ -163,18 +164,25 @@ def region_state(taken, state, ring, what):
     assert last[:, 0].sum() == c1[0, 0] and last[:, 2].max() == -1, what
 
 
+def region_scratch():
+    return np.zeros((m, K.MAX_RUNS, 16), np.int64), np.zeros((3, K.MAX_RUNS * K.FLAG_STRIDE),
+                                                               np.int64)
+
+
 def by_hand_region(alpha, threads, order, far2s):
-    # the prange iterations one after another on this thread: the first does every run of
-    # every step, the others find them done
+    # the prange iterations one after another on this thread: the first does its own runs,
+    # then every other run, of every step; the others find them done
     state = fresh_state()
-    ring = np.zeros((m, threads, 16), np.int64)
-    splits = np.zeros((3, threads + 1), np.int64)
-    nruns = K._start_runs(st.band_pairs, nbands, threads, splits[0], splits[1])
+    ring, splits = region_scratch()
+    nruns = K._start_runs(st.band_pairs, nbands, K.RUNS_PER_THREAD * threads, splits[0],
+                          splits[1])
+    assert nruns == min(nbands // 2, K.RUNS_PER_THREAD * threads)
     for s in range(m):
         K._clear_counts(ring[s])
     for t in order:
-        K._steps_of_thread(t, m, nruns, *state, *pairs, st.rows, nrows, nbands, shifts, law[0],
-                           alpha, *law[2:5], far2s, ring, splits[0], splits[2], splits[1])
+        K._steps_of_thread(t, threads, m, nruns, *state, *pairs, st.rows, nrows, nbands, shifts,
+                           law[0], alpha, *law[2:5], far2s, ring, splits[0], splits[2],
+                           splits[1])
     return state, ring
 
 
@@ -189,14 +197,14 @@ for alpha in (2.0, 2.5):
         for pool, threads in ((2, 2), (2, 3), (2, 8), (1, 2), (1, 8)):
             K.set_threads(pool)
             state = fresh_state()
-            ring = np.zeros((m, threads, 16), np.int64)
-            splits = np.zeros((3, threads + 1), np.int64)
+            ring, splits = region_scratch()
             taken = K.fused_steps_threads(m, *state, *pairs, st.band_pairs, st.rows, nrows,
                                           nbands, shifts, law[0], alpha, *law[2:5], f2, ring,
-                                          splits)
+                                          splits, threads)
             assert taken == taken_ref, (alpha, halt, pool, threads, taken)
             region_state(taken, state, ring, (alpha, halt, pool, threads))
-        for threads, order in ((2, [0, 1]), (2, [1, 0]), (3, [2, 0, 1])):
+        for threads, order in ((2, [0, 1]), (2, [1, 0]), (3, [2, 0, 1]), (1, [0]),
+                               (8, [5, 2, 7, 0, 1, 3, 4, 6])):
             state, ring = by_hand_region(alpha, threads, order, f2)
             region_state(taken_ref, state, ring, (alpha, halt, threads, order))
     # a region that did not end at the halting step would have taken one step more

@@ -84,6 +84,17 @@ SWEEP_BATCH = 2048
 MAX_CODES = 4096
 #: Most steps one parallel region takes (:func:`fused_steps_threads`; its scratch per step).
 STEPS_PER_REGION = 256
+#: Runs of bands per thread in a region of several steps (at most MAX_BANDS / 2 runs): a
+#: thread that is done with its own runs takes those of a slower thread nobody has taken.
+#: One: four per thread cost ~3 % at N = 8192 (20 steps in one region, 3.67-3.69 against
+#: 3.53-3.60 ns per disk, more handovers and shorter sweeps) and did not help beside a CPU hog
+#: on one core (a thread stopped mid-run holds the others up, whatever the runs).
+RUNS_PER_THREAD = 1
+#: Most runs of a step (two bands each at least).
+MAX_RUNS = MAX_BANDS // 2
+#: int64 slots between two runs' flags: each on a 128-byte line of its own (two threads that
+#: claim and publish their own runs' flags in one line would pass it back and forth).
+FLAG_STRIDE = 16
 # pairs ahead of the one-sweep step's pair loop that its records are prefetched (64 and 256
 # cost the same at N = 1e6, 1024 a little more; with _prefetch_state 128 and 256 took ~0.3 ns
 # per disk more off than 64 at 1e6, and made no difference at 65536)
@@ -1380,22 +1391,34 @@ def _flag(typingctx, flags, index):
 
 # A flag of a task done once per step s counts up and is never reset: 2 s nobody took it in
 # step s, 2 s + 1 a thread has, 2 s + 2 done (and free for step s + 1).
+# Task u's flag is flags[u * FLAG_STRIDE].
 @njit(cache=True, error_model="numpy", inline="always")
 def _claim(flags, index, step):
     """Take task ``index`` of step ``step`` if nobody has; True if this call took it."""
-    return _compare_swap(flags, index, 2 * step, 2 * step + 1)
+    return _compare_swap(flags, index * FLAG_STRIDE, 2 * step, 2 * step + 1)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _publish(flags, index, step):
     """Task ``index`` of step ``step`` done: what this thread wrote for it is seen with it."""
-    _store_release(flags, index, 2 * step + 2)
+    _store_release(flags, index * FLAG_STRIDE, 2 * step + 2)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _is_done(flags, index, step):
     """Whether task ``index`` of step ``step`` is done (and what its thread wrote is seen)."""
-    return _flag(flags, index) >= 2 * step + 2
+    return _flag(flags, index * FLAG_STRIDE) >= 2 * step + 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _is_free(flags, index, step):
+    """Whether nobody has taken task ``index`` of step ``step`` yet (a hint: claim to know)."""
+    return _flag(flags, index * FLAG_STRIDE) == 2 * step
+
+
+def flag_slots(ntasks):
+    """A zeroed flag vector for ``ntasks`` tasks (:func:`_claim`)."""
+    return np.zeros(max(1, ntasks) * FLAG_STRIDE, np.int64)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1455,7 +1478,7 @@ def _first_band_done(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s
                      c, dstrain, lim2, far2, counts, t, cuts, claims, u, step):
     """Make sure the first band of run u is done: sweep it here if no thread has, else wait.
 
-    Its state in ``claims[u]`` (:func:`_claim`): 2 step nobody took it,
+    Its state in ``claims`` (:func:`_claim`): 2 step nobody took it,
     2 step + 1 a thread sweeps it, 2 step + 2 done.  A thread waits only
     for a band another thread took: an even band, which waits for nothing,
     so however the threads are scheduled (even one after the other on one
@@ -1504,12 +1527,15 @@ def _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _start_runs(band_pairs, nbands, nthreads, cuts, claims):
-    """Runs of a threaded step (min(threads, nbands / 2)); their cuts, their claims cleared."""
-    nruns = min(nthreads, nbands // 2)
+def _start_runs(band_pairs, nbands, most, cuts, claims):
+    """Runs of a threaded step (min(most, nbands / 2)); their cuts, their claims cleared.
+
+    ``cuts`` needs runs + 1 entries, ``claims`` runs flags (:func:`flag_slots`).
+    """
+    nruns = min(most, nbands // 2)
     _owner_cuts(band_pairs, nbands, nruns, cuts)
     for u in range(nruns):
-        claims[u] = 0
+        claims[u * FLAG_STRIDE] = 0
     return nruns
 
 
@@ -1521,12 +1547,13 @@ def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nr
     Thread t takes the bands cuts[t]..cuts[t+1]-1 (``splits[0]``, cut at
     even bands by pair count) and sweeps its even bands, then its odd bands
     (:func:`_sweep_run`); the only bands two threads depend on are the
-    first band of each run, handed over by atomic flags (``splits[1]``).
+    first band of each run, handed over by atomic flags.
     Every disk gets its pair forces in list order and moves after the last
     pair that reaches it, so the bits are those of :func:`fused_step`.  One
     region instead of two (even bands, then odd) saves one fork and join of
     the threads per step, and the runs balance whole steps, not halves.
-    ``counts`` (nthreads, 3), ``splits`` (2, nthreads + 1).
+    ``counts`` (nthreads, 3), ``splits`` (>= 1, nthreads + 1): the cuts in
+    its first row.
     """
     nthreads = splits.shape[1] - 1
     _clear_counts(counts)
@@ -1535,7 +1562,7 @@ def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nr
                      k, alpha, c, dstrain, lim2, far2, counts, 0)
         return
     cuts = splits[0]
-    claims = splits[1]
+    claims = np.zeros(nthreads * FLAG_STRIDE, np.int64)
     nruns = _start_runs(band_pairs, nbands, nthreads, cuts, claims)
     for t in prange(nthreads):
         _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
@@ -1552,22 +1579,28 @@ def _halts(counts, nruns):
 
 
 @njit(cache=True, error_model="numpy")
-def _steps_of_thread(t, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands,
-                     shifts, k, alpha, c, dstrain, lim2, far2s, ring, cuts, tasks, claims):
-    """Thread t's part of :func:`fused_steps_threads`: in each step, its own run, then any left.
+def _steps_of_thread(t, nthreads, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows,
+                     nrows, nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, cuts, tasks,
+                     claims):
+    """Thread t's part of :func:`fused_steps_threads`: in each step its own runs, then any left.
 
     Step s starts once every run of step s - 1 is done (``tasks``,
     :func:`_claim`), and not at all when step s - 1 ended the region
     (:func:`_halts` of its counts ``ring[s - 1]``, which no thread writes
-    again: every thread decides alike).  Then the thread takes its own run
-    (t), so that each thread keeps its bands in its cache, and every other
-    run nobody has taken yet: a thread that came late, or a pool with fewer
-    threads than ``prange`` iterations (which then run one after another),
-    leaves nothing undone.  A thread waits only for runs of step s - 1,
-    every one of which it tried to take itself, so only for runs other
-    threads are sweeping, and a run waits only for a first band
+    again: every thread decides alike).  Then the thread takes its own runs
+    (t nruns / nthreads up to (t + 1) nruns / nthreads, in order), so that
+    each thread keeps its bands in its cache, and then every run nobody has
+    taken yet, from the last one down (the owner of those works upwards):
+    a slower thread (a busy core), one that came late, or a pool with
+    fewer threads than ``prange`` iterations (which then run one after
+    another) leaves nothing undone and holds up the others for at most
+    the run it sweeps.  A thread waits only for runs of step s - 1, every
+    one of which it tried to take itself, so only for runs other threads
+    are sweeping, and a run waits only for a first band
     (:func:`_first_band_done`): no schedule deadlocks.
     """
+    own0 = t * nruns // nthreads
+    own1 = (t + 1) * nruns // nthreads
     for s in range(nsteps):
         if s > 0:
             for u in range(nruns):
@@ -1575,9 +1608,11 @@ def _steps_of_thread(t, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows
                     pass
             if _halts(ring[s - 1], nruns):
                 return
-        for v in range(nruns):
-            u = (t + v) % nruns
-            if _flag(tasks, u) == 2 * s and _claim(tasks, u, s):
+        nown = own1 - own0
+        for v in range(nown + nruns):
+            # own runs in order, then all the runs from the last one down
+            u = own0 + v if v < nown else nruns - 1 - (v - nown)
+            if _is_free(tasks, u, s) and _claim(tasks, u, s):
                 _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shifts[s], k,
                            alpha, c, dstrain, lim2, far2s[s], ring[s], u, nruns, cuts, claims, s)
                 _publish(tasks, u, s)
@@ -1585,34 +1620,36 @@ def _steps_of_thread(t, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def fused_steps_threads(nsteps, pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
-                        nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, splits):
+                        nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, splits, nthreads):
     """Up to ``nsteps`` steps of :func:`fused_step_threads` in one parallel region.
 
     Step s (0-based) uses the image shifts ``shifts[s]`` and the Verlet
-    bound ``far2s[s]`` and counts into ``ring[s]`` ((nthreads, >= 3) per
+    bound ``far2s[s]`` and counts into ``ring[s]`` ((MAX_RUNS, >= 3) per
     step, a row per run); the steps end after the first step in which a
-    disk got far (a list build is due) or was lost (:func:`_halts`).
+    disk got far (a list build is due) or was lost (:func:`_halts`).  A
+    step is cut into up to RUNS_PER_THREAD runs of bands per thread
+    (:func:`_steps_of_thread`: a thread that is done with its own takes
+    the others' nobody has started).
     Returns the steps taken.  The threads meet between steps through flags
     (:func:`_steps_of_thread`) instead of the end of a parallel region:
     one fork and join of numba's threads per region, not per step
     (about 2 us, 0.25-0.35 ns per disk at N = 8192).  The bits are those
-    of as many calls of :func:`fused_step`.  ``splits`` (3, nthreads + 1):
-    the runs' cuts, the first bands' claims and the runs' tasks.  Needs
-    ``nbands`` >= 2.
+    of as many calls of :func:`fused_step`.  ``splits`` (3, MAX_RUNS
+    FLAG_STRIDE): the runs' cuts, the first bands' claims and the runs'
+    tasks.  ``nthreads``: the ``prange`` iterations.  Needs ``nbands`` >= 2.
     """
-    nthreads = splits.shape[1] - 1
     cuts = splits[0]
     claims = splits[1]
     tasks = splits[2]
-    nruns = _start_runs(band_pairs, nbands, nthreads, cuts, claims)
+    nruns = _start_runs(band_pairs, nbands, RUNS_PER_THREAD * nthreads, cuts, claims)
     for u in range(nruns):
-        tasks[u] = 0
+        tasks[u * FLAG_STRIDE] = 0
     for s in range(nsteps):
         _clear_counts(ring[s])
     for t in prange(nthreads):
-        _steps_of_thread(t, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows, nrows,
-                         nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, cuts, tasks,
-                         claims)
+        _steps_of_thread(t, nthreads, nsteps, nruns, pos, forces, du, pi, pj, pcode, psr, rows,
+                         nrows, nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, cuts,
+                         tasks, claims)
     for s in range(nsteps):
         if _halts(ring[s], nruns):
             return s + 1
@@ -2005,10 +2042,10 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
     du_flat = du.reshape(-1)
     # scratch of the threads' regions of several steps (fused_steps_threads)
     nregion = STEPS_PER_REGION if counts.shape[0] > 1 and sweep else 0
-    ring = np.empty((nregion, counts.shape[0], counts.shape[1]), np.int64)
+    ring = np.empty((nregion, MAX_RUNS, counts.shape[1]), np.int64)
     shifts = np.empty((nregion, shift.shape[0]), np.float64)
     far2s = np.empty(nregion, np.float64)
-    region_splits = np.zeros((3, counts.shape[0] + 1), np.int64)
+    region_splits = np.zeros((3, MAX_RUNS * FLAG_STRIDE), np.int64)
     done = 0
     while True:
         moved = False
@@ -2085,7 +2122,7 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
                     nmoved = fused_steps_threads(m, pos_flat, forces_flat, du_flat, pi, pj,
                                                  pcode, psr, band_pairs, rows, nrows, nbands,
                                                  shifts, k, alpha, c, dstrain, lim2, far2s,
-                                                 ring, region_splits)
+                                                 ring, region_splits, counts.shape[0])
                     last = ring[nmoved - 1]
                 moved = True
             else:
