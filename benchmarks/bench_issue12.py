@@ -1,10 +1,10 @@
-"""The figures of issue 12 in one run, for a quiet machine (about 4 minutes).
+"""The figures of issue 12 in one run, for a quiet machine (about 5 minutes).
 
 Waits (up to ``--wait`` seconds) for the 1-minute load average to fall below
 ``--quiet-load`` (the driver's thread rule reads it: above ~1 on two cores
 a two-thread run is run on one thread), then runs, each in its own process:
 
-1. ``bench_vs_lammps.py --n 8192 65536 --reps 2 --threads 1 2``: one and
+1. ``bench_vs_lammps.py --n 8192 65536 --reps 3 --threads 1 2``: one and
    two threads against LAMMPS on 1 and 2 ranks (targets at N = 8192: one
    thread <= 7.5 ns per particle-step and <= 0.22x LAMMPS; two threads
    >= 1.6x one thread for N >= 8192);
@@ -77,7 +77,7 @@ def main(argv=None):
     result = {"sizes": args.sizes, "load_at_start": _wait_for_quiet(args.quiet_load, args.wait)}
     print(f"load average at the start: {result['load_at_start']:.2f}")
 
-    lmp = _run(ROOT, "bench_vs_lammps.py", "--n", small, mid, "--reps", 2, "--threads", 1, 2)
+    lmp = _run(ROOT, "bench_vs_lammps.py", "--n", small, mid, "--reps", 3, "--threads", 1, 2)
     result["vs_lammps"] = lmp
     for row in lmp["rows"]:
         print(f"  {row['code']:9s} N = {row['n']:6d}, {row['ranks_or_threads']} rank(s)/thread(s):"

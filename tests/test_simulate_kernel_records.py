@@ -218,13 +218,19 @@ def test_thread_count_follows_size_and_load():
     assert _threads_for(2, big, load=1.8, cores=2) == 1         # others' load leaves no free core
 
 
-def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
+def _allow_two_threads(monkeypatch, min_disks):
+    """Let the driver take two threads from ``min_disks`` disks per thread, whatever the load."""
     import numba
     from shearjam.simulate import driver
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("numba has one thread only")
-    monkeypatch.setattr(driver, "_MIN_DISKS_PER_THREAD", 16)         # use threads at this size
+    monkeypatch.setattr(driver, "_MIN_DISKS_PER_THREAD", min_disks)
     monkeypatch.setattr(driver.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    return driver
+
+
+def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
+    driver = _allow_two_threads(monkeypatch, 16)         # use threads at this size
     atoms = relaxed(256, 0.88, seed=8, steps=20)
     one, s1, _ = _recorded(atoms, 200, 10, batch=100)
     two, s2, _ = _recorded(atoms, 200, 10, batch=100, threads=2)
@@ -235,15 +241,23 @@ def test_threaded_loop_is_bit_identical_to_one_thread(monkeypatch):
     assert np.array_equal(a["pressure"], b["pressure"])          # per-band sums, in list order
 
 
+def test_threads_on_a_list_of_one_band_take_the_one_thread_sweep(monkeypatch):
+    # one band of cell rows: nothing for a second thread, the loop sweeps it on one
+    driver = _allow_two_threads(monkeypatch, 1)
+    atoms = relaxed(32, 0.88, seed=32, steps=20)
+    one, two = (OverdampedShear(fresh(atoms), 3e-2, threads=t) for t in (1, 2))
+    one.run(400)
+    two.run(400)
+    assert two._threads_used == 2 and int(two._state.istate[K.NBANDS]) == 1
+    assert int(two._state.istate[K.NROWS]) > 0 and one.n_rebuilds == two.n_rebuilds >= 3
+    assert np.array_equal(one.atoms.positions, two.atoms.positions)
+    assert np.array_equal(one.nonaffine_displacement, two.nonaffine_displacement)
+
+
 def test_threaded_regions_of_many_steps_are_bit_identical_to_one_thread(monkeypatch):
     # no recorder: the threads take the steps between list builds in regions of up to
     # STEPS_PER_REGION steps, each region ending at the step after which a build is due
-    import numba
-    from shearjam.simulate import driver
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("numba has one thread only")
-    monkeypatch.setattr(driver, "_MIN_DISKS_PER_THREAD", 16)
-    monkeypatch.setattr(driver.os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    driver = _allow_two_threads(monkeypatch, 16)
     atoms = relaxed(1024, 0.88, seed=9, steps=20)
     runs = []
     for threads in (1, 2):

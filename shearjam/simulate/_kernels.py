@@ -2101,14 +2101,12 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
             if sweep and done < nsteps and smask == 0 and dmask == 0 and fmask == 0 and nrows > 0:
                 # nothing to sample at this configuration: its forces and the move in one sweep
                 far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
-                if counts.shape[0] == 1:
+                if counts.shape[0] == 1 or nbands < 2:
+                    # (one band: nothing for a second thread; fused_step_threads would sweep
+                    # it on this one)
                     fused_step(pos_flat, forces_flat, du_flat, pi, pj, pcode, psr,
                                rows, nrows, nbands, shift, k, alpha, c, dstrain, lim2, far2,
                                counts)
-                elif nbands < 2:
-                    fused_step_threads(pos_flat, forces_flat, du_flat, pi, pj, pcode,
-                                       psr, band_pairs, rows, nrows, nbands, shift, k, alpha, c,
-                                       dstrain, lim2, far2, counts, splits)
                 else:
                     # the steps up to the next sample or the end of the call in one region
                     m = min(nsteps - done, nregion, _steps_to_sample(g, rec_next))
