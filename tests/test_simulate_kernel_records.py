@@ -590,3 +590,52 @@ def test_the_atoms_are_written_once_per_run_and_not_after_a_call_that_changed_no
     assert np.array_equal(dyn.atoms.positions, clean.atoms.positions)
     assert np.array_equal(dyn.atoms.cell.array, clean.atoms.cell.array)
     assert dyn.atoms.info["shear_strain"] == clean.atoms.info["shear_strain"]
+
+
+# ------------------------------------------------------------ arrays the list fills exactly
+def test_pair_arrays_the_list_fills_exactly_count_as_too_small(monkeypatch):
+    # the branch-free search writes every candidate at the next free slot, the last one once
+    # the arrays are full: a list that fills them exactly may have lost its last pair
+    from shearjam.simulate import pairs as P
+    atoms = relaxed(400, 0.9, seed=11, steps=20)
+    pos = atoms.positions[:, :2]
+    radii = np.full(len(atoms), 0.5)
+    radii[atoms.numbers != atoms.numbers[0]] = 0.7
+    Lx, Ly = float(atoms.cell[0, 0]), float(atoms.cell[1, 1])
+    ref = P.pair_list(pos, radii, Lx, Ly, 0.0, skin=0.2)
+    m = len(ref.i)
+    # a first guess below the count: the search runs again with room for one more
+    monkeypatch.setattr(P, "pair_capacity", lambda n, skin: m - 1)
+    again = P.pair_list(pos, radii, Lx, Ly, 0.0, skin=0.2)
+    assert all(np.array_equal(a, b) for a, b in
+               zip((ref.i, ref.j, ref.code, ref.sr), (again.i, again.j, again.code, again.sr)))
+    # the searched arrays at exactly the count: the last pair was overwritten there
+    order, cell_start = ref.order, None
+    ncx, ncy = K.cell_grid(Lx, Ly, 0.0, 2 * 0.7 + 0.2)
+    cell_start = np.empty(ncx * ncy + 1, np.int64)
+    K.cell_sort(pos, Lx, Ly, 0.0, ncx, ncy, np.arange(len(pos)), np.empty(len(pos), np.int64),
+                cell_start)
+    full = [np.empty(m, a.dtype) for a in (ref.i, ref.j, ref.code, ref.sr)]
+    count, *_ = K.build_pairs_cells(ref.pos, radii[order], cell_start, ncx, ncy, Lx, Ly, 0.0,
+                                    0.2, *full, np.empty(K.MAX_BANDS + 1, np.int64),
+                                    np.empty((0, 4), np.int64))
+    assert count == m
+    assert not all(np.array_equal(a, b) for a, b in zip((ref.i, ref.j, ref.code), full[:3]))
+
+
+def test_the_loop_grows_pair_arrays_its_list_would_fill_exactly():
+    atoms = relaxed(400, 0.9, seed=12, steps=20)
+    dyn = OverdampedShear(fresh(atoms), 1e-3)
+    dyn.run(1)
+    st = dyn._state
+    counts = []
+    for capacity in (None, "exact"):
+        # a list build of the current positions (run(0) takes no step), then another into
+        # arrays of exactly its count
+        if capacity == "exact":
+            st.set_pair_capacity(counts[0])
+        st.istate[K.NEED_REBUILD] = 1
+        st.istate[K.FORCES_VALID] = 0
+        dyn.run(0)
+        counts.append(int(st.istate[K.NPAIRS]))
+    assert counts[0] == counts[1] and len(st.pairs[0]) > counts[0]

@@ -273,11 +273,12 @@ assert ref_out[1] == 16 and m > 2 * len(pos), ref_out
 for pool, threads in ((2, 2), (2, 3), (2, 8), (1, 2), (1, 16), (2, 40)):
     K.set_threads(pool)
     # room to spare; just enough for one thread (a part overflows its share: one thread
-    # searches again); too little (the count past the capacity, as on one thread)
-    for capacity in (4 * len(pos), m + 1, m - 10):
+    # searches again); too little (the count at or past the capacity, as on one thread:
+    # arrays the list fills exactly may have lost its last pair, so they count as too small)
+    for capacity in (4 * len(pos), m + 1, m, m - 10):
         out, pairs, bands, rows = search(threads, capacity)
         what = (pool, threads, capacity)
-        if capacity < m:
+        if capacity <= m:
             assert out[0] == m, what
             continue
         assert out == ref_out, what

@@ -289,7 +289,10 @@ def _scan(p, cap, a, xi, yi, ri, b0, b1, code, Lx_shift, Ly_shift, pos, radii, s
     Branch-free: every candidate is written at the next free slot, which
     advances only for a pair (about one candidate in four is one, so a
     branch would mispredict often); past the capacity the writes go to the
-    last slot, and the caller grows the arrays and builds again.  Needs
+    last slot, and the caller grows the arrays and builds again.  So a
+    list that fills the arrays exactly may have had its last pair
+    overwritten by a later candidate: a list is whole only when its count
+    is below ``cap``.  Needs
     cap >= 1.
     """
     x0 = xi + Lx_shift
@@ -403,9 +406,9 @@ def build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj
     ka = kb = 1 (:func:`image_code`).  If ``rows`` (R, 4) has a row for
     every cell row (R >= ncy), row cy gets (first pair, end of its pairs,
     first disk, end of its disks) (for :func:`fused_step`).  Returns (number
-    of pairs found, number of bands, ka, kb); the first may exceed the
-    capacity: then nothing beyond it was written and the caller must grow
-    the arrays.
+    of pairs found, number of bands, ka, kb); the list is whole only when
+    the first is below the capacity (:func:`_scan`: at or past it the
+    caller must grow the arrays and search again).
     """
     nbands = band_count(ncy)
     p = _search_bands(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi, pj, pcode, psr,
@@ -457,7 +460,7 @@ def build_pairs_cells_threads(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin
                   band_pairs, rows, nbands, parts, ends)
     cap = pj.shape[0]
     for t in range(nparts):
-        if ends[t] > (t + 1) * cap // nparts:
+        if ends[t] >= (t + 1) * cap // nparts:       # (at the end: its last pair may be lost)
             return build_pairs_cells(pos, radii, cell_start, ncx, ncy, Lx, Ly, xy, skin, pi,
                                      pj, pcode, psr, band_pairs, rows)
     keep_rows = rows.shape[0] >= ncy
@@ -1863,7 +1866,7 @@ def rebuild(pos, base, du, radii, perm, pos_out, base_out, radii_out, perm_out, 
     3 cells a side) pos and base are updated in place.  Returns (npairs
     found, number of bands, image ranges ka, kb, number of cell rows in
     ``rows`` (0: none, brute-force list or too few rows), reduced tilt,
-    whether the state moved to the ``*_out`` arrays); npairs > capacity
+    whether the state moved to the ``*_out`` arrays); npairs >= capacity
     means: grow the pair arrays and repeat.  With ``threads`` > 1 the cell
     list's search runs on that many of numba's threads
     (:func:`build_pairs_cells_threads`: the same list).
@@ -2072,8 +2075,9 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
                     perm = perm_buf[parity]
                     pos_flat = pos.reshape(-1)
                 fstate[XY] = xy
-                if npairs > pj.shape[0]:
-                    istate[NEEDED] = npairs
+                if npairs >= pj.shape[0]:
+                    # (a list that fills the arrays may have lost its last pair: _scan)
+                    istate[NEEDED] = npairs + 1
                     return STATUS_OVERFLOW, done, -1
                 istate[NPAIRS] = npairs
                 istate[NBANDS] = nbands

@@ -152,9 +152,9 @@ def pair_list(positions, radii, Lx, Ly, xy, skin=0.0):
                                                *arrays, bands, np.zeros((0, 4), np.int64))
         else:
             m, _, ka, kb = K.build_pairs_brute(pos, radii, Lx, Ly, xy, skin, *arrays, bands)
-        if m <= cap:
+        if m < cap:
             break
-        cap = m
+        cap = m + 1     # a list that fills its arrays may have lost its last pair (_scan)
     return PairList(pos, order, Lx, Ly, xy, *(a[:m] for a in arrays), ka, kb)
 
 
