@@ -1281,7 +1281,7 @@ def _fused_bands_of(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0
 
 # Two compiled copies of _fused_bands_of, ``prefetch_state`` a constant in each (with a
 # run-time flag inside its loops a variant of the sweep compiled ~1 ns per disk slower at
-# N = 8192).  Not inlined: called from the prange bodies of fused_step_threads (see
+# N = 8192).  Not inlined: called from the prange bodies of fused_steps_threads (see
 # _pair_bands).
 @njit(cache=True, error_model="numpy")
 def _fused_bands_plain(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, s0, s1, shift,
@@ -1542,21 +1542,21 @@ def _start_runs(band_pairs, nbands, most, cuts, claims):
     return nruns
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
                        nbands, shift, k, alpha, c, dstrain, lim2, far2, counts, splits):
-    """:func:`fused_step` on numba's threads, one parallel region: a run of bands per thread.
+    """:func:`fused_step` on numba's threads: one step of :func:`fused_steps_threads`.
 
-    Thread t takes the bands cuts[t]..cuts[t+1]-1 (``splits[0]``, cut at
-    even bands by pair count) and sweeps its even bands, then its odd bands
-    (:func:`_sweep_run`); the only bands two threads depend on are the
-    first band of each run, handed over by atomic flags.
-    Every disk gets its pair forces in list order and moves after the last
-    pair that reaches it, so the bits are those of :func:`fused_step`.  One
-    region instead of two (even bands, then odd) saves one fork and join of
-    the threads per step, and the runs balance whole steps, not halves.
-    ``counts`` (nthreads, 3), ``splits`` (>= 1, nthreads + 1): the cuts in
-    its first row.
+    Each thread takes a run of bands (cut at even bands by pair count) and
+    sweeps its even bands, then its odd bands (:func:`_sweep_run`); the
+    only bands two threads depend on are the first band of each run,
+    handed over by atomic flags.  Every disk gets its pair forces in list
+    order and moves after the last pair that reaches it, so the bits are
+    those of :func:`fused_step`.  ``counts`` (nthreads, >= 3): the runs'
+    counts, summed into the rows by run modulo nthreads; ``splits`` (>= 1,
+    nthreads + 1) gives the thread count.  The loop takes its steps in
+    regions of several (:func:`run_steps`); this one-step form is the
+    reference of the tests and benchmarks.
     """
     nthreads = splits.shape[1] - 1
     _clear_counts(counts)
@@ -1564,12 +1564,16 @@ def fused_step_threads(pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nr
         _fused_bands(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, 0, nbands, shift,
                      k, alpha, c, dstrain, lim2, far2, counts, 0)
         return
-    cuts = splits[0]
-    claims = np.zeros(nthreads * FLAG_STRIDE, np.int64)
-    nruns = _start_runs(band_pairs, nbands, nthreads, cuts, claims)
-    for t in prange(nthreads):
-        _sweep_run(pos, forces, du, pi, pj, pcode, psr, rows, nrows, nbands, shift, k, alpha, c,
-                   dstrain, lim2, far2, counts, t, nruns, cuts, claims, 0)
+    ring = np.empty((1, MAX_RUNS, counts.shape[1]), np.int64)
+    far2s = np.full(1, far2)
+    fused_steps_threads(1, pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
+                        nbands, shift.reshape((1, shift.shape[0])), k, alpha, c, dstrain, lim2,
+                        far2s, ring, np.zeros((3, MAX_RUNS * FLAG_STRIDE), np.int64), nthreads)
+    for u in range(MAX_RUNS):
+        t = u % nthreads
+        counts[t, 0] += ring[0, u, 0]
+        counts[t, 1] += ring[0, u, 1]
+        counts[t, 2] = max(counts[t, 2], ring[0, u, 2])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1624,7 +1628,7 @@ def _steps_of_thread(t, nthreads, nsteps, nruns, pos, forces, du, pi, pj, pcode,
 @njit(cache=True, parallel=True, error_model="numpy")
 def fused_steps_threads(nsteps, pos, forces, du, pi, pj, pcode, psr, band_pairs, rows, nrows,
                         nbands, shifts, k, alpha, c, dstrain, lim2, far2s, ring, splits, nthreads):
-    """Up to ``nsteps`` steps of :func:`fused_step_threads` in one parallel region.
+    """Up to ``nsteps`` threaded one-sweep steps (:func:`_sweep_run`) in one parallel region.
 
     Step s (0-based) uses the image shifts ``shifts[s]`` and the Verlet
     bound ``far2s[s]`` and counts into ``ring[s]`` ((MAX_RUNS, >= 3) per
@@ -2048,7 +2052,7 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
     ring = np.empty((nregion, MAX_RUNS, counts.shape[1]), np.int64)
     shifts = np.empty((nregion, shift.shape[0]), np.float64)
     far2s = np.empty(nregion, np.float64)
-    region_splits = np.zeros((3, MAX_RUNS * FLAG_STRIDE), np.int64)
+    region_splits = np.zeros((3, MAX_RUNS * FLAG_STRIDE if nregion > 0 else 0), np.int64)
     done = 0
     while True:
         moved = False
@@ -2106,8 +2110,7 @@ def run_steps(nsteps, step0, pos_buf, base_buf, du, forces, radii_buf, perm_buf,
                 # nothing to sample at this configuration: its forces and the move in one sweep
                 far2 = _far2(skin, strain + dstrain - fstate[STRAIN_REF], srmax)
                 if counts.shape[0] == 1 or nbands < 2:
-                    # (one band: nothing for a second thread; fused_step_threads would sweep
-                    # it on this one)
+                    # (one band: nothing for a second thread)
                     fused_step(pos_flat, forces_flat, du_flat, pi, pj, pcode, psr,
                                rows, nrows, nbands, shift, k, alpha, c, dstrain, lim2, far2,
                                counts)
